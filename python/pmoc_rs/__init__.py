@@ -1,0 +1,12 @@
+"""pmoc_rs: polynomial mechanics and optimal control, with a Rust core.
+
+A pseudo-spectral discretization of the Lagrange–d'Alembert principle for trajectory
+optimization of mechanical systems, solved with Ipopt. See the README and ``docs/``.
+"""
+
+from pmoc_rs import _core
+
+__version__ = _core.__version__
+ConvergenceError = _core.ConvergenceError
+
+__all__ = ["ConvergenceError", "__version__"]

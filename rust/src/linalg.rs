@@ -1,0 +1,256 @@
+//! Dense linear algebra: a small row-major matrix type and the few kernels the crate needs.
+//!
+//! This is the only module that knows how matrices are stored; everything else goes through
+//! `Mat`. Sizes here are spectral-operator sizes (n <= a few thousand) and per-node mass
+//! matrices (a handful of links), so straightforward cache-friendly loops are enough.
+
+use crate::error::{Error, Result};
+
+/// A dense row-major matrix of `f64`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mat {
+    pub rows: usize,
+    pub cols: usize,
+    /// Row-major entries: `data[i * cols + j]` is entry `(i, j)`.
+    pub data: Vec<f64>,
+}
+
+impl Mat {
+    pub fn zeros(rows: usize, cols: usize) -> Mat {
+        Mat { rows, cols, data: vec![0.0; rows * cols] }
+    }
+
+    pub fn identity(n: usize) -> Mat {
+        let mut m = Mat::zeros(n, n);
+        for i in 0..n {
+            m.data[i * n + i] = 1.0;
+        }
+        m
+    }
+
+    /// Builds a matrix from row-major data; the length must be `rows * cols`.
+    pub fn from_vec(rows: usize, cols: usize, data: Vec<f64>) -> Mat {
+        assert_eq!(data.len(), rows * cols, "Mat::from_vec: data length");
+        Mat { rows, cols, data }
+    }
+
+    pub fn from_fn(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Mat {
+        let mut data = Vec::with_capacity(rows * cols);
+        for i in 0..rows {
+            for j in 0..cols {
+                data.push(f(i, j));
+            }
+        }
+        Mat { rows, cols, data }
+    }
+
+    #[inline]
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        self.data[i * self.cols + j]
+    }
+
+    #[inline]
+    pub fn set(&mut self, i: usize, j: usize, x: f64) {
+        self.data[i * self.cols + j] = x;
+    }
+
+    #[inline]
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.cols..(i + 1) * self.cols]
+    }
+
+    #[inline]
+    pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        let c = self.cols;
+        &mut self.data[i * c..(i + 1) * c]
+    }
+
+    pub fn transpose(&self) -> Mat {
+        Mat::from_fn(self.cols, self.rows, |i, j| self.get(j, i))
+    }
+
+    /// `self * other`.
+    pub fn matmul(&self, other: &Mat) -> Mat {
+        assert_eq!(self.cols, other.rows, "Mat::matmul: inner dimensions");
+        let mut out = Mat::zeros(self.rows, other.cols);
+        for i in 0..self.rows {
+            let out_row = &mut out.data[i * other.cols..(i + 1) * other.cols];
+            for k in 0..self.cols {
+                let a = self.data[i * self.cols + k];
+                if a == 0.0 {
+                    continue;
+                }
+                let b_row = &other.data[k * other.cols..(k + 1) * other.cols];
+                for (o, b) in out_row.iter_mut().zip(b_row) {
+                    *o += a * b;
+                }
+            }
+        }
+        out
+    }
+
+    /// `self * x`.
+    pub fn matvec(&self, x: &[f64]) -> Vec<f64> {
+        assert_eq!(self.cols, x.len(), "Mat::matvec: dimensions");
+        (0..self.rows).map(|i| dot(self.row(i), x)).collect()
+    }
+
+    /// `self^T * x`.
+    pub fn matvec_t(&self, x: &[f64]) -> Vec<f64> {
+        assert_eq!(self.rows, x.len(), "Mat::matvec_t: dimensions");
+        let mut out = vec![0.0; self.cols];
+        for (i, xi) in x.iter().enumerate() {
+            if *xi == 0.0 {
+                continue;
+            }
+            for (o, a) in out.iter_mut().zip(self.row(i)) {
+                *o += a * xi;
+            }
+        }
+        out
+    }
+
+    /// `a * self + b * other`, elementwise.
+    pub fn axpby(&self, a: f64, other: &Mat, b: f64) -> Mat {
+        assert_eq!((self.rows, self.cols), (other.rows, other.cols), "Mat::axpby: shapes");
+        let data = self.data.iter().zip(&other.data).map(|(x, y)| a * x + b * y).collect();
+        Mat { rows: self.rows, cols: self.cols, data }
+    }
+
+    pub fn scale(&self, a: f64) -> Mat {
+        Mat { rows: self.rows, cols: self.cols, data: self.data.iter().map(|x| a * x).collect() }
+    }
+
+    /// Largest absolute entry (0 for an empty matrix).
+    pub fn max_abs(&self) -> f64 {
+        self.data.iter().fold(0.0_f64, |m, x| m.max(x.abs()))
+    }
+}
+
+#[inline]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Solves `A x = b` for a small dense symmetric positive-definite `A` (row-major, `n x n`)
+/// by Cholesky; `Err(Singular)` when `A` is not numerically positive definite.
+pub fn cholesky_solve(a: &[f64], n: usize, b: &[f64]) -> Result<Vec<f64>> {
+    let l = cholesky(a, n)?;
+    Ok(cholesky_apply(&l, n, b))
+}
+
+/// Lower Cholesky factor of a small SPD matrix, row-major.
+pub fn cholesky(a: &[f64], n: usize) -> Result<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= l[j * n + k] * l[j * n + k];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return Err(Error::Singular(format!("matrix is not positive definite (pivot {j} = {d:e})")));
+        }
+        let d = d.sqrt();
+        l[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            l[i * n + j] = s / d;
+        }
+    }
+    Ok(l)
+}
+
+/// Solves `L L^T x = b` with a factor from [`cholesky`].
+pub fn cholesky_apply(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
+    let mut y = b.to_vec();
+    for i in 0..n {
+        for k in 0..i {
+            y[i] -= l[i * n + k] * y[k];
+        }
+        y[i] /= l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            y[i] -= l[k * n + i] * y[k];
+        }
+        y[i] /= l[i * n + i];
+    }
+    y
+}
+
+/// Solves the dense system `A x = b` (`A` row-major `n x n`) by LU with partial pivoting.
+pub fn lu_solve(a: &Mat, b: &[f64]) -> Result<Vec<f64>> {
+    let n = a.rows;
+    assert_eq!(a.cols, n, "lu_solve: square matrix");
+    assert_eq!(b.len(), n, "lu_solve: right-hand side");
+    let mut m = a.data.clone();
+    let mut x = b.to_vec();
+    let scale = a.max_abs().max(f64::MIN_POSITIVE);
+    for k in 0..n {
+        let (p, pv) = (k..n)
+            .map(|i| (i, m[i * n + k].abs()))
+            .fold((k, -1.0), |best, c| if c.1 > best.1 { c } else { best });
+        if !(pv > 1e-300 * scale) || !pv.is_finite() {
+            return Err(Error::Singular(format!("LU pivot {k} is {pv:e}")));
+        }
+        if p != k {
+            for j in 0..n {
+                m.swap(k * n + j, p * n + j);
+            }
+            x.swap(k, p);
+        }
+        let piv = m[k * n + k];
+        for i in k + 1..n {
+            let f = m[i * n + k] / piv;
+            if f == 0.0 {
+                continue;
+            }
+            m[i * n + k] = f;
+            for j in k + 1..n {
+                m[i * n + j] -= f * m[k * n + j];
+            }
+            x[i] -= f * x[k];
+        }
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for j in i + 1..n {
+            s -= m[i * n + j] * x[j];
+        }
+        x[i] = s / m[i * n + i];
+    }
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matmul_and_transpose_agree_with_hand_values() {
+        let a = Mat::from_vec(2, 3, vec![1., 2., 3., 4., 5., 6.]);
+        let b = a.transpose();
+        let c = a.matmul(&b);
+        assert_eq!(c.data, vec![14., 32., 32., 77.]);
+        assert_eq!(a.matvec(&[1., 0., -1.]), vec![-2., -2.]);
+        assert_eq!(a.matvec_t(&[1., -1.]), vec![-3., -3., -3.]);
+    }
+
+    #[test]
+    fn cholesky_and_lu_solve_a_known_system() {
+        let a = Mat::from_vec(3, 3, vec![4., 2., 0.6, 2., 5., 1., 0.6, 1., 3.]);
+        let x_true = [1.0, -2.0, 0.5];
+        let b = a.matvec(&x_true);
+        let x1 = cholesky_solve(&a.data, 3, &b).unwrap();
+        let x2 = lu_solve(&a, &b).unwrap();
+        for i in 0..3 {
+            assert!((x1[i] - x_true[i]).abs() < 1e-14);
+            assert!((x2[i] - x_true[i]).abs() < 1e-14);
+        }
+        assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_err());
+        assert!(lu_solve(&Mat::zeros(2, 2), &[1.0, 1.0]).is_err());
+    }
+}

@@ -1,0 +1,2 @@
+//! Mechanical systems.
+pub mod chain;

@@ -1,0 +1,20 @@
+//! The pyo3 bindings: conversion, GIL release, exceptions. No mathematics lives here.
+//!
+//! Each submodule registers its own functions and classes in `register`.
+
+use pyo3::prelude::*;
+
+mod errors;
+mod kernel;
+mod mechanics;
+mod transcription;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    kernel::register(m)?;
+    mechanics::register(m)?;
+    transcription::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

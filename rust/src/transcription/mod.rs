@@ -1,0 +1,1 @@
+//! (transcriptions: to be written)
