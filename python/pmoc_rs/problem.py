@@ -1,0 +1,159 @@
+"""What to solve: a mechanical system, its boundary conditions and its bounds.
+
+A :class:`Problem` is pure data (validated once, in ``__post_init__``); how it is discretized and
+solved is :func:`pmoc_rs.solve`'s business, and what came back is a :class:`pmoc_rs.Solution`.
+
+Notes
+-----
+Symbols (see ``MATH.md``): ``d`` joints, ``q, v`` (d,) joint coordinates and velocities,
+``tf`` the final time, ``p`` the design parameters: the lengths of the links listed in
+``design`` (0-based link indices); for uniform-rod chains masses and inertias follow them.
+The cost is ``J = integral_0^tf |u_act|^2 dt`` over the actuated joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence, Tuple
+
+import numpy as np
+
+__all__ = ["Problem", "Guess"]
+
+
+def _vector(name: str, value: object, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}: {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A point-to-point, minimum-effort optimal control problem for a chain.
+
+    Parameters
+    ----------
+    name : str
+        Short identifier (``"acrobot"``, ...), stored in solution files.
+    chain : pmoc_rs.Chain
+        The mechanical system; ``chain.actuated`` says which joints carry a control.
+    q0, v0, qf, vf : array_like, shape (d,)
+        Boundary conditions at ``t = 0`` and ``t = tf``.
+    tf_bounds : (float, float)
+        Bounds on the final time; equal bounds fix it.
+    design : tuple of int
+        Links whose lengths are decision variables (empty for none).
+    design_bounds : tuple of (float, float)
+        One bound pair per design length.
+    design_equalities : tuple of (coefficients, rhs)
+        Linear equalities ``coefficients . p = rhs`` on the design lengths (e.g. ``l2 + l3 = 1``).
+    q_bounds, u_bounds : optional (lower, upper) arrays of shape (d,)
+        Box bounds on the coordinates and on the generalized forces of actuated joints.
+    """
+
+    name: str
+    chain: object
+    q0: np.ndarray
+    v0: np.ndarray
+    qf: np.ndarray
+    vf: np.ndarray
+    tf_bounds: Tuple[float, float] = (1.0, 10.0)
+    design: Tuple[int, ...] = ()
+    design_bounds: Tuple[Tuple[float, float], ...] = ()
+    design_equalities: Tuple[Tuple[Tuple[float, ...], float], ...] = ()
+    q_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
+    u_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        d = int(self.chain.n_links)
+        for key in ("q0", "v0", "qf", "vf"):
+            object.__setattr__(self, key, _vector(key, getattr(self, key), d))
+        lo, hi = (float(x) for x in self.tf_bounds)
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0:
+            raise ValueError(f"tf_bounds must be finite and positive, got {self.tf_bounds!r}")
+        if lo > hi:
+            raise ValueError(f"tf_bounds are inverted: lower {lo} > upper {hi}")
+        object.__setattr__(self, "tf_bounds", (lo, hi))
+        design = tuple(int(i) for i in self.design)
+        for i in design:
+            if not 0 <= i < d:
+                raise ValueError(f"design link index {i} is out of range for a {d}-link chain")
+        if len(set(design)) != len(design):
+            raise ValueError(f"design link indices repeat: {design}")
+        object.__setattr__(self, "design", design)
+        if len(self.design_bounds) != len(design):
+            raise ValueError(
+                f"design_bounds needs one (lower, upper) per design length ({len(design)}), "
+                f"got {self.design_bounds!r}")
+        bounds = tuple((float(a), float(b)) for a, b in self.design_bounds)
+        for (a, b), i in zip(bounds, design):
+            if not (a > 0.0 and a <= b and np.isfinite(b)):
+                raise ValueError(f"design_bounds for link {i} must satisfy 0 < lower <= upper < inf, got {(a, b)}")
+        object.__setattr__(self, "design_bounds", bounds)
+        eqs = []
+        for coeffs, rhs in self.design_equalities:
+            c = tuple(float(x) for x in coeffs)
+            if len(c) != len(design) or not np.all(np.isfinite(c)) or not np.isfinite(float(rhs)):
+                raise ValueError(f"design equality needs {len(design)} finite coefficients, got {coeffs!r} = {rhs!r}")
+            eqs.append((c, float(rhs)))
+        object.__setattr__(self, "design_equalities", tuple(eqs))
+        for key in ("q_bounds", "u_bounds"):
+            b = getattr(self, key)
+            if b is None:
+                continue
+            lower = np.asarray(b[0], dtype=float)
+            upper = np.asarray(b[1], dtype=float)
+            if lower.shape != (d,) or upper.shape != (d,) or np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+                raise ValueError(f"{key} must be two arrays of shape ({d},) without NaN, got {b!r}")
+            if np.any(lower > upper):
+                raise ValueError(f"{key} are inverted: lower {lower.tolist()} > upper {upper.tolist()}")
+            object.__setattr__(self, key, (lower, upper))
+
+    @property
+    def n_links(self) -> int:
+        return int(self.chain.n_links)
+
+    @property
+    def free_tf(self) -> bool:
+        return self.tf_bounds[0] < self.tf_bounds[1]
+
+    @property
+    def actuated(self) -> np.ndarray:
+        return np.asarray(self.chain.actuated, dtype=bool)
+
+    def design_values(self) -> np.ndarray:
+        """The chain's current lengths of the design links (a starting point for ``p``)."""
+        return np.asarray(self.chain.lengths, dtype=float)[list(self.design)]
+
+
+@dataclass(frozen=True)
+class Guess:
+    """An initial guess in physical time, independent of any grid.
+
+    ``q(t)`` and ``u(t)`` map an array of times of shape (m,) to arrays of shape (m, d)
+    (``u`` holds generalized forces at every joint; passive entries are ignored); ``v(t)``, if
+    given, is used for the velocity unknowns of ``ode``, otherwise the derivative of the
+    interpolated ``q`` is used.
+    """
+
+    tf: float
+    params: np.ndarray
+    q: Callable[[np.ndarray], np.ndarray]
+    u: Callable[[np.ndarray], np.ndarray]
+    v: Optional[Callable[[np.ndarray], np.ndarray]] = None
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        tf = float(self.tf)
+        if not np.isfinite(tf) or tf <= 0:
+            raise ValueError(f"guess tf must be finite and positive, got {self.tf!r}")
+        object.__setattr__(self, "tf", tf)
+        p = np.asarray(self.params, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"guess params must be finite, got {p.tolist()}")
+        object.__setattr__(self, "params", p)
