@@ -1,0 +1,200 @@
+//! Node-wise derivative kernels of the chain Lagrangian, batched over `N` nodes.
+//!
+//! Layout: node-major arrays, `q[i*d + k]` (`d = n_links`); per node the variables are
+//! `y = (q (d), v (d), p (n_p))` with `p` the design lengths ([`Design`]), `n_y = 2d + n_p`;
+//! `p` is the same at every node. Hessians are `n_y x n_y`, row-major, per node.
+//!
+//! All derivatives are exact (forward-mode automatic differentiation with `num-dual` through the
+//! one generic [`Chain::lagrangian_t`]):
+//! - [`first_order`]: `Dual64`, one sweep per variable;
+//! - [`second_order`]: `HyperDual64`, one sweep per pair `a <= b` gives `L_ab`, and the gradient
+//!   from the diagonal sweeps;
+//! - [`third_contracted`]: `HyperHyperDual64` with `eps1 = e_a`, `eps2 = e_b`, `eps3 = w`: its
+//!   `eps1eps2eps3` part is `sum_c L_abc w_c`, the Hessian of `y -> grad L(y) . w`.
+//!
+//! The only allocations are one workspace per call (not per node).
+
+use super::chain::{Chain, Design};
+use crate::error::{check_finite, Result};
+use crate::invalid;
+use num_dual::{Dual64, DualNum, HyperDual64, HyperHyperDual64};
+
+/// Checked batch dimensions: `(n_nodes, d, n_p)`.
+pub(crate) fn batch_dims(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64]) -> Result<(usize, usize, usize)> {
+    let d = chain.n_links();
+    if q.len() % d != 0 {
+        return invalid!("q has {} entries, not a multiple of n_links = {d}", q.len());
+    }
+    if v.len() != q.len() {
+        return invalid!("v has {} entries, expected {} (as q)", v.len(), q.len());
+    }
+    if p.len() != design.len() {
+        return invalid!("p has {} entries, expected {} (one per design link)", p.len(), design.len());
+    }
+    if let Some(&i) = design.links().iter().find(|&&i| i >= d) {
+        return invalid!("design link {i} is out of range for a chain of {d} links");
+    }
+    check_finite("q", q)?;
+    check_finite("v", v)?;
+    check_finite("p", p)?;
+    Ok((q.len() / d, d, p.len()))
+}
+
+pub(crate) fn check_out(what: &str, got: usize, want: usize) -> Result<()> {
+    if got != want {
+        return invalid!("{what} has {got} entries, expected {want}");
+    }
+    Ok(())
+}
+
+/// Per-call buffers of one number type: `q`, `v` and the lengths (with the design lengths in
+/// place), so that variable `a` of `y` lives in exactly one slot.
+struct Work<'c, T> {
+    chain: &'c Chain,
+    links: &'c [usize],
+    d: usize,
+    q: Vec<T>,
+    v: Vec<T>,
+    l: Vec<T>,
+}
+
+impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
+    fn new(chain: &'c Chain, design: &'c Design, p: &[f64]) -> Self {
+        let d = chain.n_links();
+        let mut l: Vec<T> = chain.lengths().iter().map(|&x| T::from(x)).collect();
+        for (j, &i) in design.links().iter().enumerate() {
+            l[i] = T::from(p[j]);
+        }
+        Work { chain, links: design.links(), d, q: vec![T::from(0.0); d], v: vec![T::from(0.0); d], l }
+    }
+
+    /// Loads the real parts of one node.
+    #[inline]
+    fn load(&mut self, q: &[f64], v: &[f64]) {
+        for k in 0..self.d {
+            self.q[k] = T::from(q[k]);
+            self.v[k] = T::from(v[k]);
+        }
+    }
+
+    #[inline(always)]
+    fn slot(&mut self, a: usize) -> &mut T {
+        let d = self.d;
+        if a < d {
+            &mut self.q[a]
+        } else if a < 2 * d {
+            &mut self.v[a - d]
+        } else {
+            &mut self.l[self.links[a - 2 * d]]
+        }
+    }
+
+    #[inline(always)]
+    fn eval(&self) -> T {
+        self.chain.lagrangian_t(&self.q, &self.v, &self.l)
+    }
+}
+
+/// `L` and its gradient over `y` at every node (`out_l`: `N`, `out_grad`: `N n_y`); for
+/// residuals, where the Hessian is not needed.
+pub fn first_order(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64], out_l: &mut [f64], out_grad: &mut [f64]) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
+    let ny = 2 * d + n_p;
+    check_out("out_l", out_l.len(), n)?;
+    check_out("out_grad", out_grad.len(), n * ny)?;
+    let mut w = Work::<Dual64>::new(chain, design, p);
+    for i in 0..n {
+        w.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
+        let g = &mut out_grad[i * ny..(i + 1) * ny];
+        for a in 0..ny {
+            w.slot(a).eps = 1.0;
+            let r = w.eval();
+            w.slot(a).eps = 0.0;
+            g[a] = r.eps;
+            if a == 0 {
+                out_l[i] = r.re;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `L`, gradient (`n_y`) and full Hessian (`n_y x n_y`, row-major) of `L` at every node.
+/// `out_l`: `N`, `out_grad`: `N n_y`, `out_hess`: `N n_y^2`.
+pub fn second_order(
+    chain: &Chain,
+    design: &Design,
+    q: &[f64],
+    v: &[f64],
+    p: &[f64],
+    out_l: &mut [f64],
+    out_grad: &mut [f64],
+    out_hess: &mut [f64],
+) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
+    let ny = 2 * d + n_p;
+    check_out("out_l", out_l.len(), n)?;
+    check_out("out_grad", out_grad.len(), n * ny)?;
+    check_out("out_hess", out_hess.len(), n * ny * ny)?;
+    let mut w = Work::<HyperDual64>::new(chain, design, p);
+    for i in 0..n {
+        w.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
+        let g = &mut out_grad[i * ny..(i + 1) * ny];
+        let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
+        for a in 0..ny {
+            w.slot(a).eps1 = 1.0;
+            for b in a..ny {
+                w.slot(b).eps2 = 1.0;
+                let r = w.eval();
+                w.slot(b).eps2 = 0.0;
+                h[a * ny + b] = r.eps1eps2;
+                h[b * ny + a] = r.eps1eps2;
+                if b == a {
+                    g[a] = r.eps1;
+                    if a == 0 {
+                        out_l[i] = r.re;
+                    }
+                }
+            }
+            w.slot(a).eps1 = 0.0;
+        }
+    }
+    Ok(())
+}
+
+/// For directions `w_i` (`n_y` per node, node-major): the Hessian over `y` of
+/// `y -> grad L(y) . w_i`, i.e. `H_ab = sum_c L_abc(y_i) w_ic`, `n_y x n_y` per node
+/// (`out_hess`: `N n_y^2`). This is the per-node block of the NLP Lagrangian's Hessian
+/// (MATH.md §5) with `w_i = (mu_i, nu_i, ...)`.
+pub fn third_contracted(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64], w: &[f64], out_hess: &mut [f64]) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
+    let ny = 2 * d + n_p;
+    check_out("w", w.len(), n * ny)?;
+    check_finite("w", w)?;
+    check_out("out_hess", out_hess.len(), n * ny * ny)?;
+    let mut wk = Work::<HyperHyperDual64>::new(chain, design, p);
+    for i in 0..n {
+        wk.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
+        let wi = &w[i * ny..(i + 1) * ny];
+        for c in 0..ny {
+            wk.slot(c).eps3 = wi[c];
+        }
+        let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
+        for a in 0..ny {
+            wk.slot(a).eps1 = 1.0;
+            for b in a..ny {
+                wk.slot(b).eps2 = 1.0;
+                let r = wk.eval();
+                wk.slot(b).eps2 = 0.0;
+                h[a * ny + b] = r.eps1eps2eps3;
+                h[b * ny + a] = r.eps1eps2eps3;
+            }
+            wk.slot(a).eps1 = 0.0;
+        }
+        // eps3 of the design slots persists across nodes in `l`: reset them.
+        for c in 2 * d..ny {
+            wk.slot(c).eps3 = 0.0;
+        }
+    }
+    Ok(())
+}

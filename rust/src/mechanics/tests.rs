@@ -1,0 +1,348 @@
+//! Tests of the chain model and its kernels against closed forms and finite differences.
+
+use super::*;
+
+/// xorshift64*: a tiny seeded generator, uniform in [lo, hi).
+struct Rng(u64);
+impl Rng {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let x = (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 11) as f64 / (1u64 << 53) as f64;
+        lo + (hi - lo) * x
+    }
+    fn vec(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f64> {
+        (0..n).map(|_| self.uniform(lo, hi)).collect()
+    }
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0.0_f64, |m, x| m.max(x.abs())).max(1e-300);
+    a.iter().zip(b).fold(0.0_f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+/// The test chains: (chain, design links).
+fn chains() -> Vec<(Chain, Vec<usize>)> {
+    use Joint::*;
+    vec![
+        (Chain::uniform_rods(vec![1.0, 0.5, 0.5], vec![false, false, true], 1.0, 1.0).unwrap(), vec![1, 2]),
+        (Chain::uniform_rods(vec![1.0, 1.0], vec![false, true], 1.3, 9.81).unwrap(), vec![0]),
+        (
+            Chain::new(vec![1.2, 0.7], vec![0.8, 1.5], vec![0.4, 0.5], vec![0.1, 0.2], vec![Revolute, Revolute], vec![false, true], 1.0)
+                .unwrap(),
+            vec![0, 1],
+        ),
+        (
+            Chain::new(
+                vec![0.0, 1.0, 0.6],
+                vec![2.0, 1.0, 0.5],
+                vec![0.0, 0.5, 0.3],
+                vec![0.3, 0.08, 0.02],
+                vec![Prismatic, Revolute, Revolute],
+                vec![true, false, false],
+                1.0,
+            )
+            .unwrap(),
+            vec![0, 2],
+        ),
+        (
+            Chain::new(
+                vec![0.8, 0.3, 0.9, 0.5],
+                vec![1.0, 0.7, 0.9, 0.4],
+                vec![0.35, 0.1, 0.45, 0.2],
+                vec![0.05, 0.01, 0.07, 0.02],
+                vec![Revolute, Prismatic, Revolute, Prismatic],
+                vec![true, true, true, true],
+                2.0,
+            )
+            .unwrap(),
+            vec![1, 2],
+        ),
+    ]
+}
+
+/// Energies of a uniform-rod chain from the explicit formulas of PROBLEMS.md (O(n^2), independent).
+fn rods_reference(l: &[f64], rho: f64, g: f64, q: &[f64], v: &[f64]) -> f64 {
+    let n = l.len();
+    let phi: Vec<f64> = (0..n).map(|i| q[..=i].iter().sum()).collect();
+    let om: Vec<f64> = (0..n).map(|i| v[..=i].iter().sum()).collect();
+    let mut lag = 0.0;
+    for i in 0..n {
+        let (m, inertia) = (rho * l[i], rho * l[i] * l[i] * l[i] / 12.0);
+        let mut y = -(l[i] / 2.0) * phi[i].cos();
+        let mut vx = (l[i] / 2.0) * phi[i].cos() * om[i];
+        let mut vy = (l[i] / 2.0) * phi[i].sin() * om[i];
+        for j in 0..i {
+            y -= l[j] * phi[j].cos();
+            vx += l[j] * phi[j].cos() * om[j];
+            vy += l[j] * phi[j].sin() * om[j];
+        }
+        lag += 0.5 * m * (vx * vx + vy * vy) + 0.5 * inertia * om[i] * om[i] - m * g * y;
+    }
+    lag
+}
+
+#[test]
+fn rods_match_problems_md_formula() {
+    let mut rng = Rng(7);
+    for n in 1..6 {
+        let l = rng.vec(n, 0.2, 1.5);
+        let c = Chain::uniform_rods(l.clone(), vec![true; n], 1.7, 0.9).unwrap();
+        for _ in 0..20 {
+            let q = rng.vec(n, -3.0, 3.0);
+            let v = rng.vec(n, -2.0, 2.0);
+            let a = c.lagrangian(&q, &v);
+            let b = rods_reference(&l, 1.7, 0.9, &q, &v);
+            assert!((a - b).abs() <= 1e-13 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+}
+
+/// Spong / Tedrake's two-link equations, theta_1 from the downward vertical:
+/// `M q'' + C(q, q') q' = tau_g(q) + u`.
+fn spong(m: [f64; 2], l1: f64, lc: [f64; 2], inertia: [f64; 2], g: f64, q: &[f64], v: &[f64]) -> ([f64; 4], [f64; 2], [f64; 2]) {
+    let (c2, s1, s2, s12) = (q[1].cos(), q[0].sin(), q[1].sin(), (q[0] + q[1]).sin());
+    let m11 = inertia[0] + inertia[1] + m[0] * lc[0] * lc[0] + m[1] * (l1 * l1 + lc[1] * lc[1] + 2.0 * l1 * lc[1] * c2);
+    let m12 = inertia[1] + m[1] * (lc[1] * lc[1] + l1 * lc[1] * c2);
+    let m22 = inertia[1] + m[1] * lc[1] * lc[1];
+    let h = m[1] * l1 * lc[1] * s2;
+    let cv = [-2.0 * h * v[0] * v[1] - h * v[1] * v[1], h * v[0] * v[0]];
+    let tg = [-m[0] * g * lc[0] * s1 - m[1] * g * (l1 * s1 + lc[1] * s12), -m[1] * g * lc[1] * s12];
+    ([m11, m12, m12, m22], cv, tg)
+}
+
+#[test]
+fn acrobot_matches_spong() {
+    let mut rng = Rng(11);
+    let rods = Chain::uniform_rods(vec![1.0, 1.0], vec![false, true], 1.0, 1.0).unwrap();
+    let general = Chain::new(
+        vec![1.3, 0.8],
+        vec![0.9, 1.4],
+        vec![0.5, 0.45],
+        vec![0.11, 0.07],
+        vec![Joint::Revolute; 2],
+        vec![false, true],
+        9.81,
+    )
+    .unwrap();
+    for c in [rods, general] {
+        let (m, lc, inertia) = (c.masses(), c.com(), c.inertia());
+        let mut worst: f64 = 0.0;
+        for _ in 0..50 {
+            let q = rng.vec(2, -4.0, 4.0);
+            let v = rng.vec(2, -3.0, 3.0);
+            let u = rng.vec(2, -1.0, 1.0);
+            let (mm, cv, tg) = spong([m[0], m[1]], c.lengths()[0], [lc[0], lc[1]], [inertia[0], inertia[1]], c.gravity(), &q, &v);
+            let mut ours = vec![0.0; 4];
+            mass_matrix(&c, &q, &mut ours).unwrap();
+            worst = worst.max(rel_err(&ours, &mm));
+            // Coriolis + gravity: -(Lq - Lvq v) = C v - tau_g.
+            let d = derivatives(&c, &Design::none(), &q, &v, &[]).unwrap();
+            let bias: Vec<f64> = (0..2).map(|k| d.lq[k] - (0..2).map(|j| d.lqv[j * 2 + k] * v[j]).sum::<f64>()).collect();
+            let want = [tg[0] - cv[0], tg[1] - cv[1]];
+            worst = worst.max(rel_err(&bias, &want));
+            let mut acc = vec![0.0; 2];
+            forward_dynamics(&c, &q, &v, &u, &mut acc).unwrap();
+            let rhs = [u[0] + want[0], u[1] + want[1]];
+            let det = mm[0] * mm[3] - mm[1] * mm[2];
+            let acc_ref = [(mm[3] * rhs[0] - mm[1] * rhs[1]) / det, (mm[0] * rhs[1] - mm[2] * rhs[0]) / det];
+            worst = worst.max(rel_err(&acc, &acc_ref));
+        }
+        assert!(worst < 1e-12, "acrobot vs Spong: {worst:e}");
+    }
+}
+
+/// Random nodes, design values and weights for a chain.
+fn random_batch(rng: &mut Rng, c: &Chain, design: &Design, n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let d = c.n_links();
+    let q = rng.vec(n * d, -2.0, 2.0);
+    let v = rng.vec(n * d, -2.0, 2.0);
+    let p = rng.vec(design.len(), 0.3, 1.4);
+    let w = rng.vec(n * (2 * d + design.len()), -1.0, 1.0);
+    (q, v, p, w)
+}
+
+/// `L(y)` with y = (q, v, p) at one node, in f64, for finite differences.
+fn lag_y(c: &Chain, design: &Design, y: &[f64]) -> f64 {
+    let d = c.n_links();
+    let mut l = c.lengths().to_vec();
+    for (j, &i) in design.links().iter().enumerate() {
+        l[i] = y[2 * d + j];
+    }
+    c.lagrangian_t(&y[..d], &y[d..2 * d], &l)
+}
+
+fn node_y(q: &[f64], v: &[f64], p: &[f64], i: usize, d: usize) -> Vec<f64> {
+    let mut y = q[i * d..(i + 1) * d].to_vec();
+    y.extend_from_slice(&v[i * d..(i + 1) * d]);
+    y.extend_from_slice(p);
+    y
+}
+
+fn split(y: &[f64], d: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    (y[..d].to_vec(), y[d..2 * d].to_vec(), y[2 * d..].to_vec())
+}
+
+#[test]
+fn derivatives_match_finite_differences() {
+    let mut rng = Rng(2024);
+    let mut worst = [0.0_f64; 4];
+    for (c, links) in chains() {
+        let design = Design::new(&c, links).unwrap();
+        let d = c.n_links();
+        let ny = 2 * d + design.len();
+        let n = 5;
+        let (q, v, p, w) = random_batch(&mut rng, &c, &design, n);
+        let (mut l, mut g, mut h, mut t) = (vec![0.0; n], vec![0.0; n * ny], vec![0.0; n * ny * ny], vec![0.0; n * ny * ny]);
+        second_order(&c, &design, &q, &v, &p, &mut l, &mut g, &mut h).unwrap();
+        third_contracted(&c, &design, &q, &v, &p, &w, &mut t).unwrap();
+        let (mut l1, mut g1) = (vec![0.0; n], vec![0.0; n * ny]);
+        first_order(&c, &design, &q, &v, &p, &mut l1, &mut g1).unwrap();
+        assert_eq!(l, l1);
+        assert!(rel_err(&g1, &g) < 1e-15);
+        let hstep = 1e-5;
+        for i in 0..n {
+            let y = node_y(&q, &v, &p, i, d);
+            assert!((l[i] - lag_y(&c, &design, &y)).abs() < 1e-14 * (1.0 + l[i].abs()));
+            // gradient vs central differences of L
+            let fd_g: Vec<f64> = (0..ny)
+                .map(|a| {
+                    let (mut yp, mut ym) = (y.clone(), y.clone());
+                    yp[a] += hstep;
+                    ym[a] -= hstep;
+                    (lag_y(&c, &design, &yp) - lag_y(&c, &design, &ym)) / (2.0 * hstep)
+                })
+                .collect();
+            worst[0] = worst[0].max(rel_err(&g[i * ny..(i + 1) * ny], &fd_g));
+            // Hessian vs central differences of the (exact) gradient
+            let mut fd_h = vec![0.0; ny * ny];
+            for b in 0..ny {
+                let (mut yp, mut ym) = (y.clone(), y.clone());
+                yp[b] += hstep;
+                ym[b] -= hstep;
+                let (mut gp, mut gm, mut lt) = (vec![0.0; ny], vec![0.0; ny], [0.0]);
+                let (qp, vp, pp) = split(&yp, d);
+                first_order(&c, &design, &qp, &vp, &pp, &mut lt, &mut gp).unwrap();
+                let (qm, vm, pm) = split(&ym, d);
+                first_order(&c, &design, &qm, &vm, &pm, &mut lt, &mut gm).unwrap();
+                for a in 0..ny {
+                    fd_h[a * ny + b] = (gp[a] - gm[a]) / (2.0 * hstep);
+                }
+            }
+            worst[1] = worst[1].max(rel_err(&h[i * ny * ny..(i + 1) * ny * ny], &fd_h));
+            // design blocks separately (L_p, L_qp, L_vp, L_pp), so they are not hidden by larger entries
+            if !design.is_empty() {
+                let sel: Vec<usize> = (0..ny * ny).filter(|k| k % ny >= 2 * d).collect();
+                let ours: Vec<f64> = sel.iter().map(|&k| h[i * ny * ny + k]).collect();
+                let fd: Vec<f64> = sel.iter().map(|&k| fd_h[k]).collect();
+                worst[3] = worst[3].max(rel_err(&ours, &fd));
+                worst[3] = worst[3].max(rel_err(&g[i * ny + 2 * d..(i + 1) * ny], &fd_g[2 * d..]));
+            }
+            // third contraction vs central differences of the exact Hessian along w
+            let wi = &w[i * ny..(i + 1) * ny];
+            let yp: Vec<f64> = y.iter().zip(wi).map(|(a, b)| a + hstep * b).collect();
+            let ym: Vec<f64> = y.iter().zip(wi).map(|(a, b)| a - hstep * b).collect();
+            let (mut hp, mut hm, mut gt, mut lt) = (vec![0.0; ny * ny], vec![0.0; ny * ny], vec![0.0; ny], [0.0]);
+            let (qp, vp, pp) = split(&yp, d);
+            second_order(&c, &design, &qp, &vp, &pp, &mut lt, &mut gt, &mut hp).unwrap();
+            let (qm, vm, pm) = split(&ym, d);
+            second_order(&c, &design, &qm, &vm, &pm, &mut lt, &mut gt, &mut hm).unwrap();
+            let fd_t: Vec<f64> = hp.iter().zip(&hm).map(|(a, b)| (a - b) / (2.0 * hstep)).collect();
+            worst[2] = worst[2].max(rel_err(&t[i * ny * ny..(i + 1) * ny * ny], &fd_t));
+        }
+    }
+    eprintln!("FD relative errors: grad {:.2e} hess {:.2e} third {:.2e} design {:.2e}", worst[0], worst[1], worst[2], worst[3]);
+    for e in worst {
+        assert!(e < 1e-7, "{worst:?}");
+    }
+}
+
+#[test]
+fn hessian_is_symmetric_and_mass_matrix_spd() {
+    let mut rng = Rng(5);
+    for (c, _) in chains() {
+        let d = c.n_links();
+        let n = 20;
+        let q = rng.vec(n * d, -5.0, 5.0);
+        let mut m = vec![0.0; n * d * d];
+        mass_matrix(&c, &q, &mut m).unwrap();
+        for i in 0..n {
+            let mi = &m[i * d * d..(i + 1) * d * d];
+            for a in 0..d {
+                for b in 0..d {
+                    assert_eq!(mi[a * d + b], mi[b * d + a]);
+                }
+            }
+            crate::linalg::cholesky(mi, d).unwrap();
+        }
+    }
+}
+
+#[test]
+fn energy_and_momentum_consistent() {
+    // E = v . Lv - L for a Lagrangian quadratic in v.
+    let mut rng = Rng(9);
+    for (c, _) in chains() {
+        let d = c.n_links();
+        let n = 7;
+        let q = rng.vec(n * d, -3.0, 3.0);
+        let v = rng.vec(n * d, -3.0, 3.0);
+        let (mut e, mut l, mut p) = (vec![0.0; n], vec![0.0; n], vec![0.0; n * d]);
+        energy(&c, &q, &v, &mut e).unwrap();
+        lagrangian(&c, &q, &v, &mut l).unwrap();
+        momentum(&c, &q, &v, &mut p).unwrap();
+        for i in 0..n {
+            let vp: f64 = (0..d).map(|k| v[i * d + k] * p[i * d + k]).sum();
+            assert!((e[i] - (vp - l[i])).abs() < 1e-12 * (1.0 + e[i].abs()));
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    use Joint::*;
+    let msg = |r: crate::Result<Chain>| match r {
+        Err(crate::Error::InvalidArgument(m)) => m,
+        other => panic!("expected InvalidArgument, got {other:?}"),
+    };
+    assert!(msg(Chain::uniform_rods(vec![1.0, 0.0], vec![true, true], 1.0, 1.0)).contains("lengths[1] = 0"));
+    assert!(msg(Chain::uniform_rods(vec![1.0, f64::NAN], vec![true, true], 1.0, 1.0)).contains("lengths[1] = NaN"));
+    let ok = || (vec![0.0, 1.0], vec![1.0, 1.0], vec![0.0, 0.5], vec![0.0, 0.1], vec![Prismatic, Revolute], vec![true, false]);
+    let (l, m, c, i, j, a) = ok();
+    assert!(Chain::new(l, m, c, i, j, a, 1.0).is_ok(), "prismatic length 0 is allowed");
+    let (mut l, m, c, i, j, a) = ok();
+    l[0] = -0.1;
+    assert!(msg(Chain::new(l, m, c, i, j, a, 1.0)).contains("lengths[0] = -0.1"));
+    let (l, mut m, c, i, j, a) = ok();
+    m[1] = 0.0;
+    assert!(msg(Chain::new(l, m, c, i, j, a, 1.0)).contains("masses[1] = 0"));
+    let (l, m, c, mut i, j, a) = ok();
+    i[1] = -1.0;
+    assert!(msg(Chain::new(l, m, c, i, j, a, 1.0)).contains("inertia[1] = -1"));
+    let (l, m, _, i, j, a) = ok();
+    assert!(msg(Chain::new(l, m, vec![0.0], i, j, a, 1.0)).contains("com has 1 entries"));
+    assert!(Joint::parse("PRX").unwrap_err().to_string().contains("joint_types[2] = 'X'"));
+    let c = Chain::uniform_rods(vec![1.0, 1.0], vec![false, true], 1.0, 1.0).unwrap();
+    assert!(Design::new(&c, vec![2]).is_err());
+    assert!(Design::new(&c, vec![1, 1]).is_err());
+    let mut out = vec![0.0; 1];
+    assert!(energy(&c, &[0.0, 0.0, 0.0], &[0.0, 0.0, 0.0], &mut out).is_err());
+    assert!(energy(&c, &[0.0, f64::NAN], &[0.0, 0.0], &mut out).unwrap_err().to_string().contains("q[1] = NaN"));
+}
+
+#[test]
+fn rod_mode_follows_lengths() {
+    let c = Chain::uniform_rods(vec![1.0, 0.5], vec![false, true], 2.0, 1.0).unwrap();
+    let c2 = c.with_lengths(&[1.0, 0.3]).unwrap();
+    assert_eq!(c2.masses(), vec![2.0, 0.6]);
+    assert!((c2.inertia()[1] - 0.6 * 0.09 / 12.0).abs() < 1e-16);
+    assert_eq!(c2.com(), vec![0.5, 0.15]);
+    // design derivative dL/dl at rest hanging: V = -sum m g y, dV/dl2 for rod 2 (m = 2 l2, y = -1 - l2/2):
+    // V2 = -2 l2 (1 + l2/2), dV2/dl2 = -2 - 2 l2, so dL/dl2 = 2 + 2 l2.
+    let design = Design::new(&c, vec![1]).unwrap();
+    let (mut l, mut g) = (vec![0.0], vec![0.0; 5]);
+    first_order(&c, &design, &[0.0, 0.0], &[0.0, 0.0], &[0.3], &mut l, &mut g).unwrap();
+    assert!((g[4] - 2.6).abs() < 1e-14, "{}", g[4]);
+}
