@@ -9,4 +9,6 @@ from pmoc_rs import _core
 __version__ = _core.__version__
 ConvergenceError = _core.ConvergenceError
 
-__all__ = ["ConvergenceError", "__version__"]
+from pmoc_rs.chain import Chain  # noqa: E402  (mechanics)
+
+__all__ = ["Chain", "ConvergenceError", "__version__"]
