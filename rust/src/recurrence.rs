@@ -1,1 +1,511 @@
-//! (kernel: to be written)
+//! Three-term recurrences of the classical orthogonal polynomials on `[-1, 1]`.
+//!
+//! Every family is described by its **monic** recurrence [Gautschi 2004, §1.3]
+//!
+//! ```text
+//! pi_{-1} = 0,  pi_0 = 1,  pi_{k+1}(x) = (x - a_k) pi_k(x) - b_k pi_{k-1}(x),   k >= 0,
+//! ```
+//!
+//! with `b_k > 0` for `k >= 1`, and the total mass `mu_0 = \int_{-1}^{1} w(x) dx` of its weight.
+//! The symmetric tridiagonal Jacobi matrix `J_n` has diagonal `a_0..a_{n-1}` and off-diagonal
+//! `sqrt(b_1)..sqrt(b_{n-1})`; its eigenvalues are the `n`-point Gauss nodes (Golub–Welsch).
+//!
+//! Families (weights on `[-1, 1]`):
+//! - [`Legendre`]: `w = 1`, `a_k = 0`, `b_k = k^2 / (4k^2 - 1)`, `mu_0 = 2`.
+//! - [`Chebyshev`] (first kind): `w = (1 - x^2)^{-1/2}`, `a_k = 0`, `b_1 = 1/2`, `b_k = 1/4` (k >= 2),
+//!   `mu_0 = pi`.
+//! - [`Jacobi`]`(alpha, beta)`: `w = (1 - x)^alpha (1 + x)^beta`, `alpha, beta > -1`,
+//!   `a_k = (beta^2 - alpha^2) / ((2k+alpha+beta)(2k+alpha+beta+2))`,
+//!   `b_k = 4k(k+alpha)(k+beta)(k+alpha+beta) / ((2k+alpha+beta)^2 (2k+alpha+beta+1)(2k+alpha+beta-1))`,
+//!   `mu_0 = 2^(alpha+beta+1) Gamma(alpha+1) Gamma(beta+1) / Gamma(alpha+beta+2)`
+//!   [Gautschi 2004, Table 1.1; Abramowitz & Stegun 22.7.1].
+//!
+//! Evaluation ([`orthonormal`]) uses the **orthonormal** polynomials
+//! `p_k = pi_k / sqrt(b_0 b_1 ... b_k)` (with `b_0 = mu_0`), i.e. `\int p_j p_k w = delta_jk`,
+//! computed by the forward recurrence `sqrt(b_{k+1}) p_{k+1} = (x - a_k) p_k - sqrt(b_k) p_{k-1}`,
+//! which is stable on `[-1, 1]` and never overflows for moderate degree (`|p_k| = O(k^{max(alpha,beta)+1/2})`).
+//! [`legendre`] evaluates the standard Legendre `P_k` (`P_k(1) = 1`).
+//!
+//! References: W. Gautschi, *Orthogonal Polynomials: Computation and Approximation*, OUP 2004;
+//! G. H. Golub and J. H. Welsch, Math. Comp. 23 (1969) 221–230.
+
+use crate::error::Result;
+use crate::invalid;
+use crate::linalg::Mat;
+
+/// Which family a recurrence belongs to (used to dispatch to closed forms).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Family {
+    Legendre,
+    Chebyshev,
+    Jacobi { alpha: f64, beta: f64 },
+}
+
+impl Family {
+    /// The valid family names.
+    pub const NAMES: [&'static str; 3] = ["legendre", "chebyshev", "jacobi"];
+
+    /// Parses `"legendre" | "chebyshev" | "jacobi"`; `alpha`, `beta` are used for `"jacobi"` only
+    /// and must be 0 otherwise (the error names the value).
+    pub fn parse(name: &str, alpha: f64, beta: f64) -> Result<Family> {
+        match name {
+            "legendre" | "chebyshev" => {
+                if alpha != 0.0 || beta != 0.0 {
+                    return invalid!(
+                        "alpha = {alpha}, beta = {beta}: alpha and beta apply only to family \"jacobi\" (got family {name:?})"
+                    );
+                }
+                Ok(if name == "legendre" { Family::Legendre } else { Family::Chebyshev })
+            }
+            "jacobi" => {
+                let j = Jacobi::new(alpha, beta)?;
+                Ok(Family::Jacobi { alpha: j.alpha, beta: j.beta })
+            }
+            _ => invalid!("unknown family {name:?}; valid families are {:?}", Family::NAMES),
+        }
+    }
+
+    fn jacobi(&self) -> Jacobi {
+        match *self {
+            Family::Jacobi { alpha, beta } => Jacobi { alpha, beta },
+            _ => unreachable!(),
+        }
+    }
+}
+
+/// A three-term recurrence with its weight's mass; see the module documentation.
+pub trait Recurrence: Sync {
+    /// Monic diagonal coefficient `a_k`, `k >= 0`.
+    fn a(&self, k: usize) -> f64;
+    /// Monic off-diagonal coefficient `b_k`, `k >= 1` (`b(0)` returns `mu_0`).
+    fn b(&self, k: usize) -> f64;
+    /// `mu_0 = \int w`.
+    fn mu0(&self) -> f64;
+    /// The family (for closed forms and symmetry).
+    fn family(&self) -> Family;
+    /// `w(-x) = w(x)`: then `a_k = 0` and the rules are symmetric.
+    fn is_symmetric(&self) -> bool {
+        match self.family() {
+            Family::Legendre | Family::Chebyshev => true,
+            Family::Jacobi { alpha, beta } => alpha == beta,
+        }
+    }
+}
+
+/// Legendre polynomials, weight 1 on `[-1, 1]`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Legendre;
+
+/// Chebyshev polynomials of the first kind, weight `(1 - x^2)^{-1/2}`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Chebyshev;
+
+/// Jacobi polynomials, weight `(1 - x)^alpha (1 + x)^beta`; build with [`Jacobi::new`].
+#[derive(Clone, Copy, Debug)]
+pub struct Jacobi {
+    alpha: f64,
+    beta: f64,
+}
+
+impl Jacobi {
+    /// Validated constructor: `alpha`, `beta` finite and `> -1` (the weight must be integrable).
+    pub fn new(alpha: f64, beta: f64) -> Result<Jacobi> {
+        for (name, v) in [("alpha", alpha), ("beta", beta)] {
+            if !v.is_finite() || !(v > -1.0) {
+                return invalid!("Jacobi {name} = {v}: must be finite and > -1");
+            }
+        }
+        Ok(Jacobi { alpha, beta })
+    }
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+}
+
+impl Recurrence for Legendre {
+    fn a(&self, _k: usize) -> f64 {
+        0.0
+    }
+    fn b(&self, k: usize) -> f64 {
+        if k == 0 {
+            return 2.0;
+        }
+        let k = k as f64;
+        k * k / (4.0 * k * k - 1.0)
+    }
+    fn mu0(&self) -> f64 {
+        2.0
+    }
+    fn family(&self) -> Family {
+        Family::Legendre
+    }
+}
+
+impl Recurrence for Chebyshev {
+    fn a(&self, _k: usize) -> f64 {
+        0.0
+    }
+    fn b(&self, k: usize) -> f64 {
+        match k {
+            0 => std::f64::consts::PI,
+            1 => 0.5,
+            _ => 0.25,
+        }
+    }
+    fn mu0(&self) -> f64 {
+        std::f64::consts::PI
+    }
+    fn family(&self) -> Family {
+        Family::Chebyshev
+    }
+}
+
+impl Recurrence for Jacobi {
+    fn a(&self, k: usize) -> f64 {
+        let (al, be) = (self.alpha, self.beta);
+        if k == 0 {
+            return (be - al) / (al + be + 2.0);
+        }
+        let s = 2.0 * k as f64 + al + be;
+        (be - al) * (be + al) / (s * (s + 2.0))
+    }
+    fn b(&self, k: usize) -> f64 {
+        let (al, be) = (self.alpha, self.beta);
+        match k {
+            0 => self.mu0(),
+            // k = 1 with the factor (1 + alpha + beta) cancelled (it vanishes when alpha + beta = -1).
+            1 => 4.0 * (1.0 + al) * (1.0 + be) / ((2.0 + al + be).powi(2) * (3.0 + al + be)),
+            _ => {
+                let kf = k as f64;
+                let s = 2.0 * kf + al + be;
+                4.0 * kf * (kf + al) * (kf + be) * (kf + al + be) / (s * s * (s + 1.0) * (s - 1.0))
+            }
+        }
+    }
+    fn mu0(&self) -> f64 {
+        jacobi_mu0(self.alpha, self.beta)
+    }
+    fn family(&self) -> Family {
+        Family::Jacobi { alpha: self.alpha, beta: self.beta }
+    }
+}
+
+impl Recurrence for Family {
+    fn a(&self, k: usize) -> f64 {
+        match self {
+            Family::Legendre => Legendre.a(k),
+            Family::Chebyshev => Chebyshev.a(k),
+            Family::Jacobi { .. } => self.jacobi().a(k),
+        }
+    }
+    fn b(&self, k: usize) -> f64 {
+        match self {
+            Family::Legendre => Legendre.b(k),
+            Family::Chebyshev => Chebyshev.b(k),
+            Family::Jacobi { .. } => self.jacobi().b(k),
+        }
+    }
+    fn mu0(&self) -> f64 {
+        match self {
+            Family::Legendre => 2.0,
+            Family::Chebyshev => std::f64::consts::PI,
+            Family::Jacobi { alpha, beta } => jacobi_mu0(*alpha, *beta),
+        }
+    }
+    fn family(&self) -> Family {
+        *self
+    }
+}
+
+/// `mu_0 = 2^(a+b+1) Gamma(a+1) Gamma(b+1) / Gamma(a+b+2)` for the Jacobi weight.
+/// For `a + b + 2 <= 40` the Gammas come from [`gamma`] (relative error a few ulps); beyond, from
+/// [`ln_gamma`] with one `exp` of the combined logarithm. Closed forms where the Gammas are
+/// elementary: `a = b = 0` gives 2, `a = b = -1/2` gives `pi`.
+pub fn jacobi_mu0(a: f64, b: f64) -> f64 {
+    if a == 0.0 && b == 0.0 {
+        return 2.0;
+    }
+    if a == -0.5 && b == -0.5 {
+        return std::f64::consts::PI;
+    }
+    if a + b + 2.0 <= 40.0 {
+        return (a + b + 1.0).exp2() * (gamma(a + 1.0) / gamma(a + b + 2.0)) * gamma(b + 1.0);
+    }
+    ((a + b + 1.0) * std::f64::consts::LN_2 + ln_gamma(a + 1.0) + ln_gamma(b + 1.0) - ln_gamma(a + b + 2.0))
+        .exp()
+}
+
+/// `Gamma(x)` for `0 < x <= 40`: reduced to `Gamma(1 + t)`, `t in [-1/2, 1/2)`, by the
+/// functional equation, then `1 / Gamma(1 + t) = sum_k d_k t^k` (Taylor series, coefficients
+/// from mpmath at 40 digits; A&S 6.1.34 gives the same numbers for `1/Gamma(z)`). Relative error
+/// a few ulps (each reduction step adds one rounding).
+pub fn gamma(x: f64) -> f64 {
+    assert!(x > 0.0 && x <= 40.0, "gamma: x = {x} outside (0, 40]");
+    const D: [f64; 22] = [
+        1.0,
+        0.577_215_664_901_532_860_606_5,
+        -0.655_878_071_520_253_881_077,
+        -0.042_002_635_034_095_235_529,
+        0.166_538_611_382_291_489_501_7,
+        -0.042_197_734_555_544_336_748_21,
+        -0.009_621_971_527_876_973_562_115,
+        0.007_218_943_246_663_099_542_395,
+        -0.001_165_167_591_859_065_112_114,
+        -0.000_215_241_674_114_950_972_815_7,
+        0.000_128_050_282_388_116_186_153_2,
+        -0.000_020_134_854_780_788_238_655_69,
+        -0.000_001_250_493_482_142_670_657_345,
+        0.000_001_133_027_231_981_695_882_374,
+        -0.000_000_205_633_841_697_760_710_345,
+        0.000_000_006_116_095_104_481_415_817_862,
+        0.000_000_005_002_007_644_469_222_930_056,
+        -0.000_000_001_181_274_570_487_020_144_588,
+        0.000_000_000_104_342_671_169_110_051_049_2,
+        0.000_000_000_007_782_263_439_905_071_254_05,
+        -0.000_000_000_003_696_805_618_642_205_708_188,
+        0.000_000_000_000_510_037_028_745_447_597_901_5,
+    ];
+    // x = 1 + t + m with integer m (possibly negative: x < 1/2 gives m = -1).
+    let m = (x - 0.5).floor();
+    let t = x - 1.0 - m; // exact for the magnitudes here (Sterbenz / integer shifts)
+    let mut rg = 0.0;
+    for d in D.iter().rev() {
+        rg = rg * t + d;
+    }
+    let mut g = 1.0 / rg; // Gamma(1 + t)
+    if m < 0.0 {
+        g /= x; // Gamma(x) = Gamma(x + 1) / x
+    } else {
+        let mut z = 1.0 + t;
+        for _ in 0..m as usize {
+            g *= z;
+            z += 1.0;
+        }
+    }
+    g
+}
+
+/// `ln Gamma(x)` for `x > 0`: the Stirling series with Bernoulli terms through `B_16`, applied at
+/// `x + k >= 12` after the upward shift `ln Gamma(x) = ln Gamma(x + k) - ln(x (x+1) ... (x+k-1))`
+/// [Abramowitz & Stegun 6.1.40]. The truncation error at 12 is below `1e-19`; the result has an
+/// absolute error of a few ulps of `ln Gamma(x + k)` (~ 1e-15).
+pub fn ln_gamma(x: f64) -> f64 {
+    assert!(x > 0.0, "ln_gamma: x = {x} must be > 0");
+    let mut z = x;
+    let mut prod = 1.0;
+    while z < 12.0 {
+        prod *= z;
+        z += 1.0;
+    }
+    // B_{2k} / (2k (2k-1)) for k = 1..8.
+    const C: [f64; 8] = [
+        1.0 / 12.0,
+        -1.0 / 360.0,
+        1.0 / 1260.0,
+        -1.0 / 1680.0,
+        1.0 / 1188.0,
+        -691.0 / 360360.0,
+        1.0 / 156.0,
+        -3617.0 / 122400.0,
+    ];
+    let zi = 1.0 / z;
+    let zi2 = zi * zi;
+    let mut series = 0.0;
+    for c in C.iter().rev() {
+        series = series * zi2 + c;
+    }
+    series *= zi;
+    const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+    (z - 0.5) * z.ln() - z + HALF_LN_2PI + series - prod.ln()
+}
+
+/// Values and first derivatives of the orthonormal polynomials `p_0..p_{n-1}` at every point of
+/// `x` (see the module documentation): returns `(P, dP)` with `P[(i, k)] = p_k(x_i)`.
+pub fn orthonormal(rec: &impl Recurrence, n: usize, x: &[f64]) -> (Mat, Mat) {
+    let mut p = Mat::zeros(x.len(), n);
+    let mut dp = Mat::zeros(x.len(), n);
+    if n == 0 {
+        return (p, dp);
+    }
+    let sb: Vec<f64> = (0..=n).map(|k| rec.b(k).sqrt()).collect();
+    let a: Vec<f64> = (0..n).map(|k| rec.a(k)).collect();
+    for (i, &xi) in x.iter().enumerate() {
+        let (pr, dr) = (p.row_mut(i), &mut dp.data[i * n..(i + 1) * n]);
+        let (mut p0, mut p1) = (0.0, 1.0 / sb[0]);
+        let (mut d0, mut d1) = (0.0, 0.0);
+        pr[0] = p1;
+        dr[0] = 0.0;
+        for k in 0..n - 1 {
+            let p2 = ((xi - a[k]) * p1 - sb[k] * p0) / sb[k + 1];
+            let d2 = ((xi - a[k]) * d1 + p1 - sb[k] * d0) / sb[k + 1];
+            // sb[0] multiplies p_{-1} = 0, so its value (sqrt(mu_0)) does not matter.
+            p0 = p1;
+            p1 = p2;
+            d0 = d1;
+            d1 = d2;
+            pr[k + 1] = p1;
+            dr[k + 1] = d1;
+        }
+    }
+    (p, dp)
+}
+
+/// The standard Legendre polynomials at `x`: `(P_n(x), P_{n-1}(x), P_{n-2}(x))` by Bonnet's
+/// recurrence `(k+1) P_{k+1} = (2k+1) x P_k - k P_{k-1}` (A&S 22.7.10); `P_{-1} = 0`.
+pub fn legendre(n: usize, x: f64) -> (f64, f64, f64) {
+    let (mut pm2, mut pm1, mut p) = (0.0, 0.0, 1.0);
+    for k in 0..n {
+        let kf = k as f64;
+        let next = ((2.0 * kf + 1.0) * x * p - kf * pm1) / (kf + 1.0);
+        pm2 = pm1;
+        pm1 = p;
+        p = next;
+    }
+    (p, pm1, pm2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `\int_{-1}^{1} (1-x)^a (1+x)^b f(x) dx` by tanh-sinh quadrature (independent of the
+    /// recurrences under test; handles the endpoint singularities).
+    fn integrate_jacobi(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
+        // Simple and robust: tanh-sinh quadrature.
+        let h = 1.0 / 64.0;
+        let mut sum = 0.0;
+        let mut k = -(6.0 / h) as i64;
+        while (k as f64) * h <= 6.0 {
+            let t = k as f64 * h;
+            let u = std::f64::consts::FRAC_PI_2 * t.sinh();
+            let x = u.tanh();
+            let w = std::f64::consts::FRAC_PI_2 * t.cosh() / u.cosh().powi(2);
+            // 1 - x and 1 + x computed accurately
+            let one_m = 1.0 / (u.exp() * u.cosh());
+            let one_p = 1.0 / ((-u).exp() * u.cosh());
+            if one_m > 0.0 && one_p > 0.0 {
+                sum += h * w * one_m.powf(a) * one_p.powf(b) * f(x);
+            }
+            k += 1;
+        }
+        sum
+    }
+
+    #[test]
+    fn ln_gamma_matches_known_values() {
+        // mpmath.loggamma at 30 digits
+        let cases = [
+            (0.5, 0.572_364_942_924_700_087_071_713_675_677),
+            (1.0, 0.0),
+            (1.5, -0.120_782_237_635_245_222_345_518_445_782),
+            (0.7, 0.260_867_246_531_666_568_565_662_013_035),
+            (2.2, 0.096_947_466_790_638_873_177_952_085_434_7),
+            (10.0, 12.801_827_480_081_469_611_207_717_874_6),
+            (37.25, 96.619_884_588_278_101_178_988_131_630_4),
+        ];
+        for (x, v) in cases {
+            let got = ln_gamma(x);
+            assert!((got - v).abs() <= 8e-15 * v.abs().max(1.0), "ln_gamma({x}) = {got}, want {v}");
+        }
+    }
+
+    #[test]
+    fn gamma_matches_known_values() {
+        // mpmath.gamma at 30 digits, and closed forms
+        let pi = std::f64::consts::PI;
+        let cases = [
+            (0.5, pi.sqrt()),
+            (1.5, pi.sqrt() / 2.0),
+            (0.7, 1.298_055_332_647_557_856_009_717_713_73),
+            (0.2, 4.590_843_711_998_802_783_629_778_695_01),
+            (2.2, 1.101_802_490_879_712_839_297_948_095_22),
+            (6.0, 120.0),
+            (17.3, 4.864_762_854_615_696_534_731_866_036_95e13),
+        ];
+        for (x, v) in cases {
+            let got = gamma(x);
+            assert!(((got - v) / v).abs() <= 1.5e-15, "gamma({x}) = {got:e}, want {v:e}");
+        }
+    }
+
+    #[test]
+    fn jacobi_validation_names_the_value() {
+        for (a, b, bad) in [(-1.0, 0.0, "alpha = -1"), (0.0, f64::NAN, "beta = NaN"), (0.0, -3.5, "beta = -3.5")] {
+            let e = Jacobi::new(a, b).unwrap_err().to_string();
+            assert!(e.contains(bad), "{e}");
+        }
+        let e = Family::parse("hermite", 0.0, 0.0).unwrap_err().to_string();
+        assert!(e.contains("hermite") && e.contains("legendre") && e.contains("jacobi"), "{e}");
+        assert!(Family::parse("legendre", 0.5, 0.0).is_err());
+    }
+
+    #[test]
+    fn jacobi_reduces_to_legendre_and_chebyshev() {
+        let j = Jacobi::new(0.0, 0.0).unwrap();
+        let c = Jacobi::new(-0.5, -0.5).unwrap();
+        for k in 0..40 {
+            assert!((j.a(k) - Legendre.a(k)).abs() < 1e-16);
+            assert!((j.b(k) - Legendre.b(k)).abs() < 1e-15, "{k}");
+            assert!((c.a(k) - Chebyshev.a(k)).abs() < 1e-16);
+            assert!((c.b(k) - Chebyshev.b(k)).abs() < 1e-15, "{k}");
+        }
+    }
+
+    #[test]
+    fn jacobi_mu0_matches_mpmath() {
+        // mpmath: 2**(a+b+1)*gamma(a+1)*gamma(b+1)/gamma(a+b+2), 30 digits
+        let cases = [
+            (0.5, -0.3, 2.398_669_380_417_820_808_604_409_582_17),
+            (1.0, 1.0, 4.0 / 3.0),
+            (2.5, 0.0, 8.0 * std::f64::consts::SQRT_2 / 3.5),
+            (-0.9, 3.0, 71.840_701_301_134_037_794_242_755_976_4),
+        ];
+        for (a, b, v) in cases {
+            let got = jacobi_mu0(a, b);
+            assert!(((got - v) / v).abs() < 2e-15, "mu0({a},{b}) = {got:e}, want {v:e}, rel {:e}", (got - v) / v);
+        }
+    }
+
+    #[test]
+    fn orthonormal_polynomials_are_orthonormal() {
+        // Jacobi(0.5, -0.3): integrate p_j p_k w by tanh-sinh (independent of the recurrence).
+        let j = Jacobi::new(0.5, -0.3).unwrap();
+        let n = 6;
+        let gram = |jj: usize, kk: usize| {
+            integrate_jacobi(0.5, -0.3, |x| {
+                let (p, _) = orthonormal(&j, n, &[x]);
+                p.get(0, jj) * p.get(0, kk)
+            })
+        };
+        for jj in 0..n {
+            for kk in 0..=jj {
+                let g = gram(jj, kk);
+                let want = if jj == kk { 1.0 } else { 0.0 };
+                assert!((g - want).abs() < 1e-10, "<p{jj},p{kk}> = {g}");
+            }
+        }
+        // Derivatives against central differences.
+        let (_, d) = orthonormal(&j, n, &[0.3]);
+        let h = 1e-6;
+        let (pp, _) = orthonormal(&j, n, &[0.3 + h]);
+        let (pm, _) = orthonormal(&j, n, &[0.3 - h]);
+        for k in 0..n {
+            let fd = (pp.get(0, k) - pm.get(0, k)) / (2.0 * h);
+            assert!((fd - d.get(0, k)).abs() < 1e-7, "{k}: {fd} vs {}", d.get(0, k));
+        }
+    }
+
+    #[test]
+    fn legendre_standard_values() {
+        // P_5(x) = (63x^5 - 70x^3 + 15x)/8
+        let x: f64 = 0.37;
+        let (p5, p4, p3) = legendre(5, x);
+        assert!((p5 - (63.0 * x.powi(5) - 70.0 * x.powi(3) + 15.0 * x) / 8.0).abs() < 1e-15);
+        assert!((p4 - (35.0 * x.powi(4) - 30.0 * x * x + 3.0) / 8.0).abs() < 1e-15);
+        assert!((p3 - (5.0 * x.powi(3) - 3.0 * x) / 2.0).abs() < 1e-15);
+        assert_eq!(legendre(1000, 1.0).0, 1.0);
+    }
+}
