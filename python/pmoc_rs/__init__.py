@@ -11,4 +11,8 @@ ConvergenceError = _core.ConvergenceError
 
 from pmoc_rs.chain import Chain  # noqa: E402  (mechanics)
 
+from pmoc_rs import problems  # noqa: E402  (presets and guesses)
+from pmoc_rs.solution import Solution, load  # noqa: E402  (results and files)
+
 __all__ = ["Chain", "ConvergenceError", "__version__"]
+__all__ += ["problems", "Solution", "load"]

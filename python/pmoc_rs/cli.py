@@ -1,0 +1,259 @@
+"""The ``pmoc`` command line: a leaf that takes arguments and returns an exit code.
+
+Exit status: 0 on success; 1 when the solver did not converge (``--json`` output still printed);
+2 on bad input, with a one-line message on stderr naming the bad value (argparse's own errors
+also exit 2).
+
+Subcommands: ``solve`` (implemented), ``verify`` and ``paper`` (registered, not yet implemented:
+fill in :func:`_cmd_verify` / :func:`_cmd_paper` and their ``_add_*`` argument builders).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any, Callable, Dict, List, Optional, Sequence, TextIO
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """Raised by command handlers for input errors detected outside ``ValueError`` paths."""
+
+
+# --------------------------------------------------------------------------------------------
+# Argument types
+# --------------------------------------------------------------------------------------------
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def _option_value(text: str) -> Any:
+    """Ipopt option values: int if it parses as one, else float, else the string."""
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _key_value(text: str):
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), _option_value(value.strip())
+
+
+# --------------------------------------------------------------------------------------------
+# Progress
+# --------------------------------------------------------------------------------------------
+
+class _Progress:
+    """Per-iteration callback: a line rewritten in place on a TTY, else one line per 10 iterations."""
+
+    def __init__(self, stream: TextIO, every: int = 10) -> None:
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.every = every
+        self.dirty = False
+
+    @staticmethod
+    def _line(rec: Dict[str, Any]) -> str:
+        def num(key: str) -> str:
+            x = rec.get(key)
+            return f"{x:.3e}" if isinstance(x, (int, float)) else "?"
+
+        return f"iter {rec.get('iter', '?'):>5}  obj {num('obj')}  inf_pr {num('inf_pr')}  inf_du {num('inf_du')}"
+
+    def __call__(self, rec: Dict[str, Any]) -> None:
+        line = self._line(rec)
+        if self.tty:
+            self.stream.write("\r" + line + "\x1b[K")
+            self.dirty = True
+        else:
+            it = rec.get("iter", 0)
+            if not isinstance(it, int) or it % self.every == 0:
+                self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.dirty:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.dirty = False
+
+
+# --------------------------------------------------------------------------------------------
+# solve
+# --------------------------------------------------------------------------------------------
+
+def _add_solve(sub) -> None:
+    p = sub.add_parser("solve", help="solve a preset problem",
+                       description="Solve a preset problem and print a summary (or JSON).")
+    p.add_argument("problem", help="problem name (acrobot, 3crobot, 3crobot-l, pendulum, "
+                                   "cart-double-pendulum, chain-N)")
+    p.add_argument("--method", default="pmoc", help="transcription (default: pmoc)")
+    p.add_argument("-n", type=_positive_int, default=64, help="number of nodes (default: 64)")
+    p.add_argument("--grid", default="chebyshev-lobatto", help="node grid (default: chebyshev-lobatto)")
+    p.add_argument("--metric", default="gauss", help="metric (default: gauss)")
+    p.add_argument("--guess", default="paper",
+                   help="paper, linear, random:SEED, or a solution .npz (default: paper)")
+    p.add_argument("--out", metavar="FILE.npz", help="write the solution file")
+    p.add_argument("--plot", metavar="FILE.png", help="write a figure of the solution")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no per-iteration progress on stderr")
+    p.add_argument("--hessian", choices=("exact", "limited-memory"), default=None,
+                   help="Hessian of the Lagrangian (default: the solver's)")
+    p.add_argument("--max-iter", type=_positive_int, default=None, help="Ipopt max_iter")
+    p.add_argument("--tol", type=_positive_float, default=None, help="Ipopt tol")
+    p.add_argument("--ipopt", type=_key_value, nargs="+", action="extend", default=[],
+                   metavar="KEY=VALUE", help="further Ipopt options")
+    p.set_defaults(handler=_cmd_solve)
+
+
+def _summary(d: Dict[str, Any]) -> str:
+    params = ", ".join(f"{k} = {v:.6g}" for k, v in d["params"].items() if v is not None)
+
+    def g(x: Any, fmt: str) -> str:
+        return "n/a" if x is None else format(x, fmt)
+
+    lines = [
+        f"{d['problem']}: {d['method']}, n = {d['n']}, grid {d['grid']}, metric {d['metric']}, guess {d['guess']}",
+        f"  status     {d['status']} ({'converged' if d['success'] else 'NOT converged'}) after {d['iterations']} iterations",
+        f"  cost       {g(d['cost'], '.10g')}",
+        f"  tf         {g(d['tf'], '.10g')}",
+    ]
+    if params:
+        lines.append(f"  params     {params}")
+    lines.append(f"  wall       {g(d['wall_s'], '.3f')} s (callbacks {g(d['eval_s'], '.3f')} s)")
+    return "\n".join(lines)
+
+
+def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    import pmoc_rs as pm
+    from pmoc_rs import problems
+
+    problem = problems.get(args.problem)
+    options: Dict[str, Any] = dict(args.ipopt)
+    if args.max_iter is not None:
+        options["max_iter"] = args.max_iter
+    if args.tol is not None:
+        options["tol"] = args.tol
+    if args.hessian is not None:
+        options["hessian"] = args.hessian
+    progress = None if args.quiet else _Progress(err)
+    try:
+        sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
+                       guess=args.guess, progress=progress, **options)
+    finally:
+        if progress is not None:
+            progress.close()
+    if args.out:
+        sol.save(args.out)
+    if args.plot:
+        from pmoc_rs.plotting import plot_solution
+
+        plot_solution(sol, args.plot)
+    summary = sol.to_dict()
+    if args.json:
+        out.write(json.dumps(summary) + "\n")
+    else:
+        out.write(_summary(summary) + "\n")
+        if args.out:
+            out.write(f"  saved      {args.out}\n")
+        if args.plot:
+            out.write(f"  figure     {args.plot}\n")
+    out.flush()
+    return EXIT_OK if sol.success else EXIT_NOT_CONVERGED
+
+
+# --------------------------------------------------------------------------------------------
+# verify, paper (registered; to be implemented)
+# --------------------------------------------------------------------------------------------
+
+def _add_verify(sub) -> None:
+    p = sub.add_parser("verify", help="certificate of a solution file (not yet implemented)")
+    p.add_argument("file", metavar="FILE.npz")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_verify)
+
+
+def _cmd_verify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    err.write("pmoc verify: not yet implemented\n")
+    return EXIT_BAD_INPUT
+
+
+def _add_paper(sub) -> None:
+    p = sub.add_parser("paper", help="the paper's comparison (not yet implemented)")
+    p.add_argument("--out", metavar="DIR", default="paper-results")
+    p.add_argument("--quick", action="store_true")
+    p.set_defaults(handler=_cmd_paper)
+
+
+def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    err.write("pmoc paper: not yet implemented\n")
+    return EXIT_BAD_INPUT
+
+
+_SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_paper)
+
+
+# --------------------------------------------------------------------------------------------
+# Entry point
+# --------------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pmoc", description="Polynomial mechanics and optimal control.")
+    from pmoc_rs import __version__
+
+    parser.add_argument("--version", action="version", version=f"pmoc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for add in _SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Run ``pmoc`` with ``argv`` (default ``sys.argv[1:]``) and return the exit code.
+
+    Argparse usage errors (unknown options, unparsable numbers) print their message and give 2;
+    ``--help`` gives 0. Nothing here calls ``sys.exit``.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2, message printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    out, err = sys.stdout, sys.stderr
+    try:
+        return int(args.handler(args, out, err))
+    except (ValueError, BadInput) as exc:
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        err.write(f"pmoc {args.command}: error: {message}\n")
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

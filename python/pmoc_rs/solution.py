@@ -1,0 +1,324 @@
+"""What came back from a solve: node values, the polynomial trajectory they define, and a file format.
+
+A :class:`Solution` stores the trajectory by its values at the node times ``t``; the polynomial
+through them is rebuilt by barycentric interpolation from the times alone (no grid kind needed),
+which is also how any reader of the ``.npz`` file (``PROBLEMS.md``, "The solution file") can
+rebuild it.
+
+Notes
+-----
+Interpolation: on one polynomial, ``tau = 2 t / tf - 1`` maps the node times to ``[-1, 1]``; with
+barycentric weights ``w_i`` of those nodes,
+``p(tau) = sum_i (w_i / (tau - tau_i)) p_i / sum_i (w_i / (tau - tau_i))`` (second, "true"
+barycentric form; Berrut & Trefethen, SIAM Review 46 (2004) 501-517), evaluated by
+``pmoc_rs._core.interpolation_matrix``. Segmented (hp) solutions carry ``segment_bounds``
+``(K+1,)`` and ``K`` segments of ``len(t) / K`` consecutive nodes each; each segment is
+interpolated on its own interval, and a time on a junction uses the segment to its right (the
+last one at ``tf``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Union
+
+import numpy as np
+
+from pmoc_rs.problem import Guess
+
+__all__ = ["Solution", "load", "REQUIRED_KEYS"]
+
+#: The keys every solution file has (``PROBLEMS.md``); :func:`load` requires them.
+REQUIRED_KEYS = ("t", "q", "v", "u", "tf", "lengths", "masses", "com", "inertia", "gravity",
+                 "joint_types", "actuated", "problem", "method", "grid", "metric", "status",
+                 "success", "cost", "iterations")
+
+_TIMING_KEYS = ("total_s", "setup_s", "ipopt_s", "callbacks_s")
+_MULT_PREFIX = "multipliers__"
+# Relative tolerance on t outside [0, tf] that is still accepted (rounding of t = tf (tau+1)/2).
+_T_SLACK = 1e-13
+
+
+def _finite_or_none(x: float) -> Optional[float]:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+@dataclass
+class Solution:
+    """The result of :func:`pmoc_rs.solve` (or of :func:`load`).
+
+    Attributes
+    ----------
+    problem, method, grid, metric : str
+        What was solved and how (``grid`` and ``metric`` as passed to ``solve``).
+    n : int
+        Nodes per polynomial (per segment for hp solutions).
+    t : ndarray (N,)
+        Node times in ``[0, tf]``, ascending (segment by segment for hp solutions).
+    q, v, u : ndarray (N, d)
+        Coordinates, velocities and generalized forces at every joint (0 on passive joints).
+    tf : float
+    params : dict[str, float]
+        Design lengths by 1-based name (``"l2"``, ``"l3"``); empty when there are none.
+    chain : pmoc_rs.Chain
+        The chain as solved (design lengths applied).
+    cost : float
+        ``integral_0^tf |u_act|^2 dt``, as the solver computed it.
+    iterations : int
+    status : str
+    success : bool
+    timings : dict[str, float]
+        ``"total_s"``, ``"setup_s"``, ``"ipopt_s"``, ``"callbacks_s"`` (wall-clock seconds).
+    multipliers : dict[str, ndarray]
+        Constraint multipliers by constraint group (solver dependent).
+    guess : str
+        The guess spec that started the solve.
+    segment_bounds : ndarray (K+1,) or None
+        Segment end times ``0 = b_0 < ... < b_K = tf`` of an hp solution.
+    history : list of dict
+        Per-iteration solver records (e.g. ``{"iter", "obj", "inf_pr", "inf_du"}``).
+    """
+
+    problem: str
+    method: str
+    grid: str
+    metric: str
+    n: int
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    tf: float
+    params: Dict[str, float]
+    chain: Any
+    cost: float
+    iterations: int
+    status: str
+    success: bool
+    timings: Dict[str, float]
+    multipliers: Dict[str, np.ndarray] = field(default_factory=dict)
+    guess: str = ""
+    segment_bounds: Optional[np.ndarray] = None
+    history: List[Dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=float)
+        if self.t.ndim != 1 or self.t.size < 1:
+            raise ValueError(f"t must be a non-empty 1-d array, got shape {self.t.shape}")
+        n_t = self.t.size
+        for key in ("q", "v", "u"):
+            arr = np.asarray(getattr(self, key), dtype=float)
+            if arr.ndim != 2 or arr.shape[0] != n_t:
+                raise ValueError(f"{key} must have shape ({n_t}, d), got {arr.shape}")
+            setattr(self, key, arr)
+        if not (self.q.shape == self.v.shape == self.u.shape):
+            raise ValueError(f"q, v, u shapes differ: {self.q.shape}, {self.v.shape}, {self.u.shape}")
+        self.tf = float(self.tf)
+        if not (math.isfinite(self.tf) and self.tf > 0):
+            raise ValueError(f"tf must be finite and positive, got {self.tf!r}")
+        self.n = int(self.n)
+        self.cost = float(self.cost)
+        self.iterations = int(self.iterations)
+        self.success = bool(self.success)
+        self.params = {str(k): float(x) for k, x in self.params.items()}
+        if self.segment_bounds is not None:
+            b = np.asarray(self.segment_bounds, dtype=float)
+            if b.ndim != 1 or b.size < 2 or np.any(np.diff(b) <= 0):
+                raise ValueError(f"segment_bounds must be ascending with >= 2 entries, got {b.tolist()}")
+            if n_t % (b.size - 1) != 0:
+                raise ValueError(f"{n_t} node times do not split into {b.size - 1} equal segments")
+            self.segment_bounds = b
+
+    # ----------------------------------------------------------------------------------------
+    # Interpolation
+    # ----------------------------------------------------------------------------------------
+    @property
+    def n_links(self) -> int:
+        return int(self.q.shape[1])
+
+    def _segments(self):
+        """``[(a, b, node_slice)]``: the interval and the node rows of each polynomial piece."""
+        if self.segment_bounds is None:
+            return [(0.0, self.tf, slice(0, self.t.size))]
+        b = self.segment_bounds
+        k = b.size - 1
+        m = self.t.size // k
+        return [(float(b[i]), float(b[i + 1]), slice(i * m, (i + 1) * m)) for i in range(k)]
+
+    def _eval(self, values: np.ndarray, t) -> np.ndarray:
+        from pmoc_rs import _core
+
+        arr = np.asarray(t, dtype=float)
+        x = arr.reshape(-1)
+        slack = _T_SLACK * self.tf
+        bad = ~((x >= -slack) & (x <= self.tf + slack))  # also catches NaN
+        if np.any(bad):
+            raise ValueError(f"t = {x[bad][0]!r} is outside [0, tf] = [0, {self.tf!r}]")
+        x = np.clip(x, 0.0, self.tf)
+        out = np.empty((x.size, values.shape[1]))
+        segs = self._segments()
+        if len(segs) == 1:
+            which = np.zeros(x.size, dtype=int)
+        else:
+            inner = np.array([a for a, _, _ in segs[1:]])
+            which = np.searchsorted(inner, x, side="right")
+        for s, (a, b, rows) in enumerate(segs):
+            pick = np.flatnonzero(which == s)
+            if pick.size == 0:
+                continue
+            nodes = np.ascontiguousarray(2.0 * (self.t[rows] - a) / (b - a) - 1.0)
+            weights = np.asarray(_core.barycentric_weights(nodes), dtype=float)
+            xs = np.ascontiguousarray(2.0 * (x[pick] - a) / (b - a) - 1.0)
+            A = np.asarray(_core.interpolation_matrix(nodes, np.ascontiguousarray(weights), xs), dtype=float)
+            out[pick] = A @ values[rows]
+        return out.reshape(arr.shape + (values.shape[1],))
+
+    def q_at(self, t) -> np.ndarray:
+        """Coordinates at time(s) ``t``: scalar -> (d,), array (m,) -> (m, d). ValueError off ``[0, tf]``."""
+        return self._eval(self.q, t)
+
+    def v_at(self, t) -> np.ndarray:
+        """Velocities (interpolant of the node values ``v``) at time(s) ``t``; shapes as :meth:`q_at`."""
+        return self._eval(self.v, t)
+
+    def u_at(self, t) -> np.ndarray:
+        """Generalized forces (interpolant of the node values ``u``) at time(s) ``t``; shapes as :meth:`q_at`."""
+        return self._eval(self.u, t)
+
+    # ----------------------------------------------------------------------------------------
+    # Conversions
+    # ----------------------------------------------------------------------------------------
+    def as_guess(self) -> Guess:
+        """This trajectory as a grid-free :class:`Guess` (interpolants; ``params`` in stored order)."""
+        return Guess(tf=self.tf, params=np.array(list(self.params.values()), dtype=float),
+                     q=self.q_at, u=self.u_at, v=self.v_at,
+                     source=f"solution of {self.problem} ({self.method}, n={self.n}, {self.grid})")
+
+    def to_dict(self) -> Dict[str, Any]:
+        """A JSON-able summary (``pmoc solve --json``); non-finite numbers become ``None``."""
+        timings = {k: _finite_or_none(x) for k, x in self.timings.items()}
+        return {
+            "problem": self.problem,
+            "method": self.method,
+            "n": self.n,
+            "grid": self.grid,
+            "metric": self.metric,
+            "guess": self.guess,
+            "status": self.status,
+            "success": self.success,
+            "iterations": self.iterations,
+            "cost": _finite_or_none(self.cost),
+            "tf": _finite_or_none(self.tf),
+            "params": {k: _finite_or_none(x) for k, x in self.params.items()},
+            "wall_s": timings.get("total_s"),
+            "eval_s": timings.get("callbacks_s"),
+            "n_links": self.n_links,
+            "n_nodes": int(self.t.size),
+            "segments": None if self.segment_bounds is None else int(self.segment_bounds.size - 1),
+            "timings": timings,
+        }
+
+    # ----------------------------------------------------------------------------------------
+    # File format
+    # ----------------------------------------------------------------------------------------
+    def save(self, path: Union[str, "os.PathLike[str]"]) -> None:
+        """Write the ``.npz`` of ``PROBLEMS.md`` to exactly ``path`` (no suffix is added).
+
+        Extra keys beyond the required ones: ``n``, ``params_names``, ``params_values``, ``guess``,
+        ``timings_json``, ``history_json``, ``multipliers__NAME`` per multiplier group and, for hp
+        solutions, ``segment_bounds``.
+        """
+        chain = self.chain
+        types = chain.joint_types
+        types = types if isinstance(types, str) else "".join(types)
+        data: Dict[str, np.ndarray] = {
+            "t": self.t, "q": self.q, "v": self.v, "u": self.u,
+            "tf": np.array(self.tf, dtype=float),
+            "lengths": np.asarray(chain.lengths, dtype=float),
+            "masses": np.asarray(chain.masses, dtype=float),
+            "com": np.asarray(chain.com, dtype=float),
+            "inertia": np.asarray(chain.inertia, dtype=float),
+            "gravity": np.array(float(chain.gravity)),
+            "joint_types": np.array(list(types), dtype=str),
+            "actuated": np.asarray(chain.actuated, dtype=bool),
+            "problem": np.array(self.problem, dtype=str),
+            "method": np.array(self.method, dtype=str),
+            "grid": np.array(self.grid, dtype=str),
+            "metric": np.array(self.metric, dtype=str),
+            "status": np.array(self.status, dtype=str),
+            "success": np.array(bool(self.success)),
+            "cost": np.array(self.cost, dtype=float),
+            "iterations": np.array(self.iterations, dtype=np.int64),
+            "n": np.array(self.n, dtype=np.int64),
+            "params_names": np.array(list(self.params), dtype=str).reshape(-1),
+            "params_values": np.array(list(self.params.values()), dtype=float).reshape(-1),
+            "guess": np.array(self.guess, dtype=str),
+            "timings_json": np.array(json.dumps(self.timings), dtype=str),
+            "history_json": np.array(json.dumps(self.history), dtype=str),
+        }
+        for name, value in self.multipliers.items():
+            data[_MULT_PREFIX + name] = np.asarray(value)
+        if self.segment_bounds is not None:
+            data["segment_bounds"] = self.segment_bounds
+        with open(os.fspath(path), "wb") as fh:
+            np.savez(fh, **data)
+
+
+def _str(x: np.ndarray) -> str:
+    return str(x[()])
+
+
+def load(path: Union[str, "os.PathLike[str]"]) -> Solution:
+    """Read a solution ``.npz`` (``PROBLEMS.md`` format) back into a :class:`Solution`.
+
+    The chain is rebuilt from the stored fields with ``pm.Chain(lengths, masses, com, inertia,
+    joint_types=..., actuated=..., gravity=...)``. Arrays come back bitwise equal. Files from
+    other writers need only the required keys (:data:`REQUIRED_KEYS`); ``n`` then defaults to the
+    number of nodes per segment and ``params`` to empty.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a readable ``.npz`` or lacks required keys (named in the message).
+    """
+    import pmoc_rs as pm
+
+    path = os.fspath(path)
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read solution file {path!r}: {exc}") from None
+    with npz:
+        if not hasattr(npz, "files"):
+            raise ValueError(f"{path!r} is a single .npy array, not a solution .npz")
+        f = {k: npz[k] for k in npz.files}
+    missing = [k for k in REQUIRED_KEYS if k not in f]
+    if missing:
+        raise ValueError(f"solution file {path!r} lacks the keys {', '.join(missing)}")
+    chain = pm.Chain([float(x) for x in f["lengths"]], [float(x) for x in f["masses"]],
+                     [float(x) for x in f["com"]], [float(x) for x in f["inertia"]],
+                     joint_types="".join(str(c) for c in f["joint_types"]),
+                     actuated=[bool(a) for a in f["actuated"]], gravity=float(f["gravity"]))
+    segment_bounds = f.get("segment_bounds")
+    if "n" in f:
+        n = int(f["n"])
+    else:
+        k = 1 if segment_bounds is None else segment_bounds.size - 1
+        n = f["t"].size // k
+    params: Dict[str, float] = {}
+    if "params_names" in f:
+        params = {str(k): float(x) for k, x in zip(f["params_names"], f["params_values"])}
+    timings = json.loads(_str(f["timings_json"])) if "timings_json" in f else {}
+    history = json.loads(_str(f["history_json"])) if "history_json" in f else []
+    multipliers = {k[len(_MULT_PREFIX):]: v for k, v in f.items() if k.startswith(_MULT_PREFIX)}
+    return Solution(problem=_str(f["problem"]), method=_str(f["method"]), grid=_str(f["grid"]),
+                    metric=_str(f["metric"]), n=n, t=f["t"], q=f["q"], v=f["v"], u=f["u"],
+                    tf=float(f["tf"]), params=params, chain=chain, cost=float(f["cost"]),
+                    iterations=int(f["iterations"]), status=_str(f["status"]),
+                    success=bool(f["success"]), timings=timings, multipliers=multipliers,
+                    guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
+                    history=history)
