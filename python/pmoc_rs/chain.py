@@ -339,7 +339,7 @@ class Chain:
             if single:
                 out[k] = float(a[0]) if shape == () else a.reshape(shape)
             else:
-                out[k] = a.reshape((-1,) + shape)
+                out[k] = a.reshape((qf.size // n,) + shape)
         return out
 
     def second_order(
