@@ -155,6 +155,7 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from pmoc_rs import problems
 
     problem = problems.get(args.problem)
+    problems.parse_guess_spec(args.guess)  # bad spec: ValueError (exit 2) before any work
     options: Dict[str, Any] = dict(args.ipopt)
     if args.max_iter is not None:
         options["max_iter"] = args.max_iter
@@ -166,6 +167,9 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     try:
         sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
                        guess=args.guess, progress=progress, **options)
+    except pm.ConvergenceError as exc:  # a numerical failure without a Solution to report
+        err.write(f"pmoc solve: solver failed: {' '.join(str(exc).split())}\n")
+        return EXIT_NOT_CONVERGED
     finally:
         if progress is not None:
             progress.close()

@@ -86,6 +86,7 @@ __all__ = [
     "get",
     "names",
     "initial_guess",
+    "parse_guess_spec",
     "GUESS_FORMS",
     "PAPER_ACROBOT_AMPLITUDE",
     "PAPER_ACROBOT_OMEGA",
@@ -430,6 +431,37 @@ def _from_solution(problem: Problem, sol) -> Guess:
     return g
 
 
+def parse_guess_spec(spec: Union[str, "os.PathLike[str]", object]) -> Tuple[str, object]:
+    """Check a guess spec without building the guess: ``(kind, value)``.
+
+    ``kind`` is ``"paper"``, ``"linear"``, ``"random"`` (value: the seed), ``"file"`` (value: the
+    path; the file must exist) or ``"solution"`` (value: the :class:`~pmoc_rs.Solution`).
+    Raises ``ValueError`` naming the bad spec (or seed) and listing the valid forms.
+    """
+    from pmoc_rs.solution import Solution
+
+    if isinstance(spec, Solution):
+        return "solution", spec
+    if isinstance(spec, os.PathLike):
+        spec = os.fspath(spec)
+    if not isinstance(spec, str):
+        raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
+    if spec in ("paper", "linear"):
+        return spec, None
+    m = _RANDOM.match(spec)
+    if m:
+        seed_text = m.group(1)
+        if not re.fullmatch(r"[0-9]+", seed_text):
+            raise ValueError(f"bad seed {seed_text!r} in guess {spec!r}: SEED must be a non-negative "
+                             f"integer; valid forms: {GUESS_FORMS}")
+        return "random", int(seed_text)
+    if os.path.isfile(spec):
+        return "file", spec
+    if spec.endswith(".npz"):
+        raise ValueError(f"guess file {spec!r} does not exist; valid forms: {GUESS_FORMS}")
+    raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
+
+
 def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object] = "paper") -> Guess:
     """A deterministic, grid-free initial guess for ``problem`` (forms: module docstring).
 
@@ -443,35 +475,23 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
     Raises
     ------
     ValueError
-        On an unknown spec or a bad seed (the message names it and lists the valid forms), or a
-        solution whose number of coordinates does not match the problem.
+        On an unknown spec or a bad seed (the message names it and lists the valid forms), an
+        unreadable solution file, or a solution whose number of coordinates does not match.
     """
-    from pmoc_rs.solution import Solution, load
+    from pmoc_rs.solution import load
 
-    if isinstance(spec, Solution):
-        return _from_solution(problem, spec)
-    if isinstance(spec, os.PathLike):
-        spec = os.fspath(spec)
-    if not isinstance(spec, str):
-        raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
-    if spec == "linear":
-        return _linear(problem)
-    if spec == "paper":
+    kind, value = parse_guess_spec(spec)
+    if kind == "solution":
+        return _from_solution(problem, value)
+    if kind == "file":
+        return _from_solution(problem, load(value))
+    if kind == "random":
+        return _random(problem, int(value))  # type: ignore[arg-type]
+    if kind == "paper":
         builder = _PAPER.get(problem.name)
-        if builder is None:
-            g = _linear(problem)
-            return Guess(tf=g.tf, params=g.params, q=g.q, u=g.u, v=g.v,
-                         source=f"linear (no paper guess for {problem.name!r})")
-        return builder(problem)
-    m = _RANDOM.match(spec)
-    if m:
-        seed_text = m.group(1)
-        if not re.fullmatch(r"[0-9]+", seed_text):
-            raise ValueError(f"bad seed {seed_text!r} in guess {spec!r}: SEED must be a non-negative "
-                             f"integer; valid forms: {GUESS_FORMS}")
-        return _random(problem, int(seed_text))
-    if spec.endswith(".npz") or os.path.isfile(spec):
-        if not os.path.isfile(spec):
-            raise ValueError(f"guess file {spec!r} does not exist; valid forms: {GUESS_FORMS}")
-        return _from_solution(problem, load(spec))
-    raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
+        if builder is not None:
+            return builder(problem)
+        g = _linear(problem)
+        return Guess(tf=g.tf, params=g.params, q=g.q, u=g.u, v=g.v,
+                     source=f"linear (no paper guess for {problem.name!r})")
+    return _linear(problem)

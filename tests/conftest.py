@@ -1,0 +1,89 @@
+"""Shared fixtures: synthetic solutions with known polynomial trajectories."""
+
+from __future__ import annotations
+
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+import numpy.polynomial.chebyshev as C
+import pytest
+
+import pmoc_rs as pm
+
+
+def chebyshev_lobatto(n: int) -> np.ndarray:
+    """``tau_i = -cos(pi i / (n - 1))``, ascending on [-1, 1] (MATH.md section 1)."""
+    return -np.cos(np.pi * np.arange(n) / (n - 1))
+
+
+class PolySolution:
+    """A Solution whose q, v, u are known polynomials (Chebyshev series in tau per segment)."""
+
+    def __init__(self, sol: pm.Solution, coeffs: list, bounds: np.ndarray) -> None:
+        self.sol, self.coeffs, self.bounds = sol, coeffs, bounds
+
+    def exact(self, what: str, t: np.ndarray) -> np.ndarray:
+        """The exact polynomial ``what`` in q/v/u at times ``t`` (junctions: the right segment)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        seg = np.clip(np.searchsorted(self.bounds[1:-1], t, side="right"), 0, len(self.bounds) - 2)
+        out = np.empty((t.size, self.sol.n_links))
+        for s in range(len(self.bounds) - 1):
+            a, b = self.bounds[s], self.bounds[s + 1]
+            m = seg == s
+            tau = 2.0 * (t[m] - a) / (b - a) - 1.0
+            out[m] = C.chebval(tau, self.coeffs[s][what]).T
+        return out
+
+
+def make_poly_solution(n: int = 16, tf: float = 3.7, segments: int = 1, seed: int = 0,
+                       problem: str = "acrobot", params: Optional[dict] = None,
+                       node_fn: Callable[[int], np.ndarray] = chebyshev_lobatto) -> PolySolution:
+    rng = np.random.default_rng(seed)
+    prob = pm.problems.get(problem)
+    d = prob.n_links
+    chain = prob.chain
+    if params:
+        lengths = chain.lengths.copy()
+        for key, value in params.items():
+            lengths[int(key[1:]) - 1] = value
+        chain = chain.with_lengths(lengths)
+    bounds = np.linspace(0.0, tf, segments + 1)
+    ts, qs, vs, us, coeffs = [], [], [], [], []
+    tau = node_fn(n)
+    for s in range(segments):
+        a, b = bounds[s], bounds[s + 1]
+        # decaying Chebyshev coefficients (degree n-1), one column per coordinate
+        scale = 0.7 ** np.arange(n)
+        cs = {k: rng.standard_normal((n, d)) * scale[:, None] for k in ("q", "v", "u")}
+        cs["u"] = cs["u"] * prob.actuated[None, :]
+        coeffs.append(cs)
+        ts.append(a + (b - a) * (tau + 1.0) / 2.0)
+        qs.append(C.chebval(tau, cs["q"]).T)
+        vs.append(C.chebval(tau, cs["v"]).T)
+        us.append(C.chebval(tau, cs["u"]).T)
+    t = np.concatenate(ts)
+    t[0], t[-1] = 0.0, tf
+    sol = pm.Solution(problem=problem, method="pmoc", grid="chebyshev-lobatto", metric="gauss", n=n,
+                      t=t, q=np.concatenate(qs), v=np.concatenate(vs), u=np.concatenate(us), tf=tf,
+                      params=dict(params or {}), chain=chain, cost=0.123456789, iterations=42,
+                      status="Solve_Succeeded", success=True,
+                      timings={"total_s": 1.5, "setup_s": 0.1, "ipopt_s": 1.3, "callbacks_s": 0.9},
+                      guess="paper", segment_bounds=None if segments == 1 else bounds,
+                      multipliers={"dynamics": rng.standard_normal((n * segments, d))},
+                      history=[{"iter": 0, "obj": 1.0, "inf_pr": 0.5, "inf_du": 0.25}])
+    return PolySolution(sol, coeffs, bounds)
+
+
+@pytest.fixture
+def poly_solution() -> PolySolution:
+    return make_poly_solution()
+
+
+def fd_derivative(f: Callable[[np.ndarray], np.ndarray], t: np.ndarray, h: float = 1e-4) -> np.ndarray:
+    """Fourth-order central difference of ``f`` (times (m,) -> (m, d))."""
+    return (-f(t + 2 * h) + 8 * f(t + h) - 8 * f(t - h) + f(t - 2 * h)) / (12 * h)
+
+
+def assert_same_callable_values(f, g, ts: Sequence[float]) -> None:
+    ts = np.asarray(ts, dtype=float)
+    np.testing.assert_array_equal(f(ts), g(ts))
