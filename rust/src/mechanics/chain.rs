@@ -241,48 +241,126 @@ impl Chain {
     /// then `c_i = r + com_i e`, `c_i' = r' + com_i omega a`; and `r += l_i e`, `r' += l_i omega a`.
     #[inline]
     pub fn energies_t<T: DualNum<Primitive = f64> + Copy>(&self, q: &[T], v: &[T], lengths: &[T]) -> (T, T) {
+        self.energies_impl(q, v, lengths, None, |_, phi: T| phi.sin_cos())
+    }
+
+    /// As [`Chain::energies_t`], with the real parts of the link angles' sines and cosines given
+    /// (`trig[i] = (sin phi_i, cos phi_i)` at the real parts of `q`, see [`Chain::trig`]), so
+    /// that derivative sweeps do not recompute them: with `phi = phi_0 + delta`, `delta` nilpotent
+    /// (`delta^(k+1) = 0` for a number type of order `k <= 3`),
+    /// `sin phi = s_0 (1 - delta^2/2) + c_0 (delta - delta^3/6)`,
+    /// `cos phi = c_0 (1 - delta^2/2) - s_0 (delta - delta^3/6)` exactly.
+    #[inline]
+    ///
+    /// `var[i] == false` promises that `lengths[i]` is the chain's own length with zero dual
+    /// parts (not a design variable), which saves work.
+    pub fn energies_trig_t<T: DualNum<Primitive = f64> + Copy>(
+        &self,
+        q: &[T],
+        v: &[T],
+        lengths: &[T],
+        var: &[bool],
+        trig: &[(f64, f64)],
+    ) -> (T, T) {
+        if T::NDERIV > 3 {
+            return self.energies_impl(q, v, lengths, Some(var), |_, phi: T| phi.sin_cos());
+        }
+        self.energies_impl(q, v, lengths, Some(var), |i, phi: T| {
+            let (s0, c0) = trig[i];
+            let delta = phi - phi.re();
+            if T::NDERIV == 0 {
+                return (T::from(s0), T::from(c0));
+            }
+            let d2 = delta * delta;
+            let (cd, sd) = if T::NDERIV >= 3 {
+                (T::from(1.0) - d2 * 0.5, delta - d2 * delta * (1.0 / 6.0))
+            } else {
+                (T::from(1.0) - d2 * 0.5, delta)
+            };
+            (cd * s0 + sd * c0, cd * c0 - sd * s0)
+        })
+    }
+
+    /// `(sin phi_i, cos phi_i)` of the absolute link angles at `q` (real), for [`Chain::energies_trig_t`].
+    pub fn trig(&self, q: &[f64], out: &mut [(f64, f64)]) {
+        let mut phi = 0.0;
+        for i in 0..self.n_links() {
+            if self.joints[i] == Joint::Revolute {
+                phi += q[i];
+            }
+            out[i] = phi.sin_cos();
+        }
+    }
+
+    /// The recursion of [`Chain::energies_t`]. `var[i] == false` marks a length that is a plain
+    /// number (its dual parts are zero), so products with it and with the masses, com and
+    /// inertias it determines are taken as cheap scalar products.
+    #[inline(always)]
+    fn energies_impl<T: DualNum<Primitive = f64> + Copy>(
+        &self,
+        q: &[T],
+        v: &[T],
+        lengths: &[T],
+        var: Option<&[bool]>,
+        mut sin_cos: impl FnMut(usize, T) -> (T, T),
+    ) -> (T, T) {
         let n = self.n_links();
         debug_assert!(q.len() == n && v.len() == n && lengths.len() == n);
         let zero = T::from(0.0);
-        let (mut phi, mut omega) = (zero, zero);
+        let mut omega = zero;
+        let mut phi = zero;
         // sin/cos of phi; phi starts at 0.
         let (mut s, mut c) = (zero, T::from(1.0));
-        let (mut x, mut y, mut vx, mut vy) = (zero, zero, zero, zero);
+        let (mut y, mut vx, mut vy) = (zero, zero, zero);
         let (mut kin, mut pot) = (zero, zero);
+        let g = self.gravity;
         for i in 0..n {
             match self.joints[i] {
                 Joint::Revolute => {
                     phi += q[i];
                     omega += v[i];
-                    let sc = phi.sin_cos();
+                    let sc = sin_cos(i, phi);
                     s = sc.0;
                     c = sc.1;
                 }
                 Joint::Prismatic => {
                     // r += s_i a, a = (c, s); r' += v_i a - s_i omega e, e = (s, -c)
-                    x += q[i] * c;
                     y += q[i] * s;
                     let qo = q[i] * omega;
                     vx += v[i] * c - qo * s;
                     vy += v[i] * s + qo * c;
                 }
             }
-            let (m, ci, inertia) = self.link_inertial(i, lengths[i]);
-            // c_i = r + com e, c_i' = r' + com omega a
-            let cy = y - ci * c;
-            let co = ci * omega;
-            let cvx = vx + co * c;
-            let cvy = vy + co * s;
-            kin += m * (cvx * cvx + cvy * cvy) * 0.5 + inertia * omega * omega * 0.5;
-            pot += m * cy * self.gravity;
-            let l = lengths[i];
-            x += l * s;
-            y -= l * c;
-            let lo = l * omega;
-            vx += lo * c;
-            vy += lo * s;
+            let om2 = omega * omega;
+            if var.map_or(true, |m| m[i]) {
+                let l = lengths[i];
+                let (m, ci, inertia) = self.link_inertial(i, l);
+                // c_i = r + com e, c_i' = r' + com omega a
+                let cy = y - ci * c;
+                let co = ci * omega;
+                let cvx = vx + co * c;
+                let cvy = vy + co * s;
+                kin += m * (cvx * cvx + cvy * cvy) * 0.5 + inertia * om2 * 0.5;
+                pot += m * cy * g;
+                y -= l * c;
+                let lo = l * omega;
+                vx += lo * c;
+                vy += lo * s;
+            } else {
+                let l = self.lengths[i];
+                let (m, ci, inertia) = self.link_inertial::<f64>(i, l);
+                let cy = y - c * ci;
+                let co = omega * ci;
+                let cvx = vx + co * c;
+                let cvy = vy + co * s;
+                kin += (cvx * cvx + cvy * cvy) * (0.5 * m) + om2 * (0.5 * inertia);
+                pot += cy * (m * g);
+                y -= c * l;
+                let lo = omega * l;
+                vx += lo * c;
+                vy += lo * s;
+            }
         }
-        let _ = x;
         (kin, pot)
     }
 

@@ -56,6 +56,8 @@ struct Work<'c, T> {
     q: Vec<T>,
     v: Vec<T>,
     l: Vec<T>,
+    trig: Vec<(f64, f64)>,
+    var: Vec<bool>,
 }
 
 impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
@@ -65,7 +67,11 @@ impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
         for (j, &i) in design.links().iter().enumerate() {
             l[i] = T::from(p[j]);
         }
-        Work { chain, links: design.links(), d, q: vec![T::from(0.0); d], v: vec![T::from(0.0); d], l }
+        let mut var = vec![false; d];
+        for &i in design.links() {
+            var[i] = true;
+        }
+        Work { chain, links: design.links(), d, q: vec![T::from(0.0); d], v: vec![T::from(0.0); d], l, trig: vec![(0.0, 1.0); d], var }
     }
 
     /// Loads the real parts of one node.
@@ -75,6 +81,7 @@ impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
             self.q[k] = T::from(q[k]);
             self.v[k] = T::from(v[k]);
         }
+        self.chain.trig(q, &mut self.trig);
     }
 
     #[inline(always)]
@@ -91,7 +98,8 @@ impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
 
     #[inline(always)]
     fn eval(&self) -> T {
-        self.chain.lagrangian_t(&self.q, &self.v, &self.l)
+        let (kin, pot) = self.chain.energies_trig_t(&self.q, &self.v, &self.l, &self.var, &self.trig);
+        kin - pot
     }
 }
 
@@ -192,6 +200,66 @@ pub fn third_contracted(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p:
             wk.slot(a).eps1 = 0.0;
         }
         // eps3 of the design slots persists across nodes in `l`: reset them.
+        for c in 2 * d..ny {
+            wk.slot(c).eps3 = 0.0;
+        }
+    }
+    Ok(())
+}
+
+/// [`second_order`] and [`third_contracted`] in one pass, for the cost of the latter alone
+/// (the `HyperHyperDual64` sweeps carry `L`, `L_a` and `L_ab` in their `re`, `eps1` and
+/// `eps1eps2` parts). Same layouts as the two.
+#[allow(clippy::too_many_arguments)]
+pub fn second_and_third(
+    chain: &Chain,
+    design: &Design,
+    q: &[f64],
+    v: &[f64],
+    p: &[f64],
+    w: &[f64],
+    out_l: &mut [f64],
+    out_grad: &mut [f64],
+    out_hess: &mut [f64],
+    out_third: &mut [f64],
+) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
+    let ny = 2 * d + n_p;
+    check_out("w", w.len(), n * ny)?;
+    check_finite("w", w)?;
+    check_out("out_l", out_l.len(), n)?;
+    check_out("out_grad", out_grad.len(), n * ny)?;
+    check_out("out_hess", out_hess.len(), n * ny * ny)?;
+    check_out("out_third", out_third.len(), n * ny * ny)?;
+    let mut wk = Work::<HyperHyperDual64>::new(chain, design, p);
+    for i in 0..n {
+        wk.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
+        let wi = &w[i * ny..(i + 1) * ny];
+        for c in 0..ny {
+            wk.slot(c).eps3 = wi[c];
+        }
+        let g = &mut out_grad[i * ny..(i + 1) * ny];
+        let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
+        let t = &mut out_third[i * ny * ny..(i + 1) * ny * ny];
+        for a in 0..ny {
+            wk.slot(a).eps1 = 1.0;
+            for b in a..ny {
+                wk.slot(b).eps2 = 1.0;
+                let r = wk.eval();
+                wk.slot(b).eps2 = 0.0;
+                h[a * ny + b] = r.eps1eps2;
+                h[b * ny + a] = r.eps1eps2;
+                t[a * ny + b] = r.eps1eps2eps3;
+                t[b * ny + a] = r.eps1eps2eps3;
+                if b == a {
+                    g[a] = r.eps1;
+                    if a == 0 {
+                        out_l[i] = r.re;
+                    }
+                }
+            }
+            wk.slot(a).eps1 = 0.0;
+        }
         for c in 2 * d..ny {
             wk.slot(c).eps3 = 0.0;
         }

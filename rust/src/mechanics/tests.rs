@@ -198,6 +198,12 @@ fn derivatives_match_finite_differences() {
         let (mut l, mut g, mut h, mut t) = (vec![0.0; n], vec![0.0; n * ny], vec![0.0; n * ny * ny], vec![0.0; n * ny * ny]);
         second_order(&c, &design, &q, &v, &p, &mut l, &mut g, &mut h).unwrap();
         third_contracted(&c, &design, &q, &v, &p, &w, &mut t).unwrap();
+        {
+            let (mut l2, mut g2, mut h2, mut t2) = (vec![0.0; n], vec![0.0; n * ny], vec![0.0; n * ny * ny], vec![0.0; n * ny * ny]);
+            second_and_third(&c, &design, &q, &v, &p, &w, &mut l2, &mut g2, &mut h2, &mut t2).unwrap();
+            assert!(rel_err(&l2, &l) < 1e-15 && rel_err(&g2, &g) < 1e-15 && rel_err(&h2, &h) < 1e-14);
+            assert_eq!(t2, t);
+        }
         let (mut l1, mut g1) = (vec![0.0; n], vec![0.0; n * ny]);
         first_order(&c, &design, &q, &v, &p, &mut l1, &mut g1).unwrap();
         assert_eq!(l, l1);
@@ -345,4 +351,32 @@ fn rod_mode_follows_lengths() {
     let (mut l, mut g) = (vec![0.0], vec![0.0; 5]);
     first_order(&c, &design, &[0.0, 0.0], &[0.0, 0.0], &[0.3], &mut l, &mut g).unwrap();
     assert!((g[4] - 2.6).abs() < 1e-14, "{}", g[4]);
+}
+
+/// `cargo test --release kernel_timing -- --ignored --nocapture`: time per node of
+/// second_order + third_contracted (the Python benchmark is bench/chain.py).
+#[test]
+#[ignore]
+fn kernel_timing() {
+    let mut rng = Rng(3);
+    for (d, np) in [(2usize, 0usize), (3, 0), (3, 2), (5, 0), (10, 0)] {
+        let c = Chain::uniform_rods(rng.vec(d, 0.3, 1.2), vec![true; d], 1.0, 1.0).unwrap();
+        let design = Design::new(&c, (d - np..d).collect()).unwrap();
+        let n = 256;
+        let (q, v, p, w) = random_batch(&mut rng, &c, &design, n);
+        let ny = 2 * d + np;
+        let (mut l, mut g, mut h, mut t) = (vec![0.0; n], vec![0.0; n * ny], vec![0.0; n * ny * ny], vec![0.0; n * ny * ny]);
+        let reps = 20;
+        let mut best = [f64::INFINITY; 2];
+        for _ in 0..reps {
+            let t0 = std::time::Instant::now();
+            second_order(&c, &design, &q, &v, &p, &mut l, &mut g, &mut h).unwrap();
+            let t1 = std::time::Instant::now();
+            third_contracted(&c, &design, &q, &v, &p, &w, &mut t).unwrap();
+            let t2 = std::time::Instant::now();
+            best[0] = best[0].min((t1 - t0).as_secs_f64());
+            best[1] = best[1].min((t2 - t1).as_secs_f64());
+        }
+        eprintln!("d={d} n_p={np}: second_order {:.2} us/node, third_contracted {:.2} us/node", best[0] / n as f64 * 1e6, best[1] / n as f64 * 1e6);
+    }
 }
