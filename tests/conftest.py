@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional
 
 import numpy as np
 import numpy.polynomial.chebyshev as C
@@ -83,7 +83,3 @@ def fd_derivative(f: Callable[[np.ndarray], np.ndarray], t: np.ndarray, h: float
     """Fourth-order central difference of ``f`` (times (m,) -> (m, d))."""
     return (-f(t + 2 * h) + 8 * f(t + h) - 8 * f(t - h) + f(t - 2 * h)) / (12 * h)
 
-
-def assert_same_callable_values(f, g, ts: Sequence[float]) -> None:
-    ts = np.asarray(ts, dtype=float)
-    np.testing.assert_array_equal(f(ts), g(ts))
