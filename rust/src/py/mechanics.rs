@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 /// A planar serial chain (Rust core of `pmoc_rs.Chain`; see its docstring).
 #[pyclass(frozen, name = "ChainCore", module = "pmoc_rs._core")]
 pub struct ChainCore {
-    inner: Chain,
+    pub(crate) inner: Chain,
 }
 
 type Arr<'py> = Bound<'py, PyArray1<f64>>;

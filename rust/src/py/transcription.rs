@@ -1,5 +1,167 @@
-use pyo3::prelude::*;
+//! Bindings of `crate::transcription`: the frozen class `NlpCore`, one crossing per Ipopt
+//! callback, the GIL released in every evaluation.
 
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+use super::errors::{detach, to_py};
+use super::mechanics::ChainCore;
+use crate::error::Error;
+use crate::mechanics::Design;
+use crate::spectral::{GridKind, MetricKind};
+use crate::transcription::{Method, Nlp, Spec};
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+type Arr<'py> = Bound<'py, PyArray1<f64>>;
+
+/// One transcribed NLP (see `pmoc_rs.solve`).
+#[pyclass(frozen, name = "NlpCore", module = "pmoc_rs._core")]
+pub struct NlpCore {
+    inner: Nlp,
+}
+
+fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> crate::Result<Method> {
+    Ok(match method {
+        "pmoc" => Method::Pmoc(MetricKind::parse(metric)?),
+        "dae" => Method::Dae,
+        "ode" => Method::Ode,
+        "galerkin" => Method::Galerkin { points: points.unwrap_or((3 * n).div_ceil(2)) },
+        other => {
+            return Err(Error::InvalidArgument(format!(
+                "unknown method {other:?}; valid methods: {}",
+                Method::NAMES.join(", ")
+            )))
+        }
+    })
+}
+
+fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]> {
+    a.as_slice().map_err(|_| to_py(Error::InvalidArgument(format!("{what} must be a contiguous float64 array"))))
+}
+
+#[pymethods]
+impl NlpCore {
+    #[new]
+    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        chain: PyRef<'_, ChainCore>,
+        design: Vec<usize>,
+        method: String,
+        metric: String,
+        grid: String,
+        n: usize,
+        q0: Vec<f64>,
+        v0: Vec<f64>,
+        qf: Vec<f64>,
+        vf: Vec<f64>,
+        free_tf: bool,
+        tf: f64,
+        equalities: Vec<(Vec<f64>, f64)>,
+        quadrature_points: Option<usize>,
+    ) -> PyResult<NlpCore> {
+        let chain = chain.inner.clone();
+        let inner = detach(py, move || {
+            let method = parse_method(&method, &metric, n, quadrature_points)?;
+            let grid = GridKind::parse(&grid)?;
+            let design = Design::new(&chain, design)?;
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities })
+        })?;
+        Ok(NlpCore { inner })
+    }
+
+    #[getter]
+    fn n_vars(&self) -> usize {
+        self.inner.layout().n_vars()
+    }
+    #[getter]
+    fn n_cons(&self) -> usize {
+        self.inner.layout().n_cons()
+    }
+    /// Offsets of the blocks of `z` and of the constraint rows.
+    #[getter]
+    fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let l = self.inner.layout();
+        let d = PyDict::new(py);
+        d.set_item("n_nodes", l.n_nodes)?;
+        d.set_item("n_links", l.n_links)?;
+        d.set_item("n_act", l.n_act)?;
+        d.set_item("n_design", l.n_design)?;
+        d.set_item("has_velocity", l.has_velocity)?;
+        d.set_item("free_tf", l.free_tf)?;
+        d.set_item("q", l.q())?;
+        d.set_item("v", l.v())?;
+        d.set_item("u", l.u())?;
+        d.set_item("tf", l.tf())?;
+        d.set_item("p", l.p())?;
+        d.set_item("n_vars", l.n_vars())?;
+        d.set_item("n_dynamics", l.n_dynamics())?;
+        d.set_item("boundary", l.boundary())?;
+        d.set_item("equalities", l.equalities())?;
+        d.set_item("n_cons", l.n_cons())?;
+        Ok(d)
+    }
+    /// Grid nodes on [-1, 1].
+    #[getter]
+    fn nodes<'py>(&self, py: Python<'py>) -> Arr<'py> {
+        self.inner.grid().nodes().to_vec().into_pyarray(py)
+    }
+    /// Cost quadrature weights on [-1, 1].
+    #[getter]
+    fn cost_weights<'py>(&self, py: Python<'py>) -> Arr<'py> {
+        self.inner.cost_weights().to_vec().into_pyarray(py)
+    }
+    #[getter]
+    fn actuated_indices(&self) -> Vec<usize> {
+        self.inner.actuated_indices().to_vec()
+    }
+    #[getter]
+    fn grid_kind(&self) -> &'static str {
+        self.inner.spec().grid.name()
+    }
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.spec().method.name()
+    }
+
+    fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+        let z = slice(&z, "z")?;
+        detach(py, || self.inner.objective(z))
+    }
+    fn gradient<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let z = slice(&z, "z")?;
+        Ok(detach(py, || self.inner.gradient(z))?.into_pyarray(py))
+    }
+    fn constraints<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let z = slice(&z, "z")?;
+        Ok(detach(py, || self.inner.constraints(z))?.into_pyarray(py))
+    }
+    fn jacobian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let z = slice(&z, "z")?;
+        Ok(detach(py, || self.inner.jacobian(z))?.into_pyarray(py))
+    }
+    fn hessian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>, obj_factor: f64, lagrange: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let z = slice(&z, "z")?;
+        let lam = slice(&lagrange, "lagrange")?;
+        Ok(detach(py, || self.inner.hessian(z, obj_factor, lam))?.into_pyarray(py))
+    }
+    /// `(rows, cols)` of the Jacobian's non-zeros, as int64 arrays.
+    fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
+        let (r, c) = self.inner.jacobian_structure();
+        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    }
+    /// `(rows, cols)` of the lower triangle of the Lagrangian Hessian.
+    fn hessian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
+        let (r, c) = self.inner.hessian_structure();
+        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    }
+}
+
+fn to_i64(v: &[usize]) -> Vec<i64> {
+    v.iter().map(|&x| x as i64).collect()
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<NlpCore>()?;
     Ok(())
 }

@@ -1,0 +1,167 @@
+"""The only module that imports cyipopt: one Ipopt run on an NLP given by callbacks.
+
+Known traps handled here (from cyipopt's users): Ipopt wants the Hessian's lower triangle
+only (the Rust core emits exactly that); ``n`` and ``m`` must be plain Python ints; option
+values are strictly typed (an int option given as a float is an error, so values are checked
+here and the error names the option); cyipopt's ``info`` has no iteration count, so it is taken
+from the ``intermediate`` callback; Ipopt's ``new_x`` flag does not reach Python, so the Rust
+core caches its point-wise evaluation per ``z`` instead.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, Mapping, Optional
+
+import numpy as np
+
+__all__ = ["IpoptResult", "run_ipopt", "STATUS_NAMES", "SUCCESS_CODES"]
+
+#: Ipopt's ApplicationReturnStatus codes (IpReturnCodes_inc.h).
+STATUS_NAMES = {
+    0: "solve_succeeded",
+    1: "solved_to_acceptable_level",
+    2: "infeasible_problem_detected",
+    3: "search_direction_becomes_too_small",
+    4: "diverging_iterates",
+    5: "user_requested_stop",
+    6: "feasible_point_found",
+    -1: "maximum_iterations_exceeded",
+    -2: "restoration_failed",
+    -3: "error_in_step_computation",
+    -4: "maximum_cputime_exceeded",
+    -5: "maximum_walltime_exceeded",
+    -10: "not_enough_degrees_of_freedom",
+    -11: "invalid_problem_definition",
+    -12: "invalid_option",
+    -13: "invalid_number_detected",
+    -100: "unrecoverable_exception",
+    -101: "nonipopt_exception_thrown",
+    -102: "insufficient_memory",
+    -199: "internal_error",
+}
+#: Statuses reported as ``success``: converged to ``tol``, or to Ipopt's acceptable tolerances
+#: (the status string says which).
+SUCCESS_CODES = (0, 1)
+
+# Options whose values Ipopt reads as integers / strings; everything else numeric is a float.
+_INT_OPTIONS = {"max_iter", "print_level", "acceptable_iter", "limited_memory_max_history",
+                "max_soc", "watchdog_shortened_iter_trigger", "file_print_level",
+                "max_refinement_steps", "min_refinement_steps", "print_frequency_iter",
+                "mumps_mem_percent", "mumps_pivot_order", "max_resto_iter"}
+
+
+@dataclass
+class IpoptResult:
+    x: np.ndarray
+    status_code: int
+    status: str
+    message: str
+    success: bool
+    iterations: int
+    obj: float
+    mult_g: np.ndarray
+    mult_x_L: np.ndarray
+    mult_x_U: np.ndarray
+    ipopt_s: float
+    callbacks_s: float
+    history: list = field(default_factory=list)
+
+
+def _typed_option(key: str, value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError(f"Ipopt option {key}={value!r}: booleans are not Ipopt values (use 'yes'/'no')")
+    if key in _INT_OPTIONS:
+        if isinstance(value, (int, np.integer)) or (isinstance(value, float) and value.is_integer()):
+            return int(value)
+        raise ValueError(f"Ipopt option {key}={value!r} must be an integer")
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        v = float(value)
+        if not np.isfinite(v):
+            raise ValueError(f"Ipopt option {key}={value!r} must be finite")
+        return v
+    if isinstance(value, str):
+        return value
+    raise ValueError(f"Ipopt option {key}={value!r} has an unsupported type {type(value).__name__}")
+
+
+class _Callbacks:
+    """cyipopt's problem object: every call is one crossing into Rust, timed."""
+
+    def __init__(self, core: Any, progress: Optional[Callable[[Dict[str, float]], None]]) -> None:
+        self.core = core
+        self.progress = progress
+        self.seconds = 0.0
+        self.iterations = 0
+        self.history: list = []
+        self._jac_structure = core.jacobian_structure()
+        self._hess_structure = core.hessian_structure()
+
+    def _timed(self, f: Callable, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return f(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def objective(self, x: np.ndarray) -> float:
+        return self._timed(self.core.objective, x)
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        return self._timed(self.core.gradient, x)
+
+    def constraints(self, x: np.ndarray) -> np.ndarray:
+        return self._timed(self.core.constraints, x)
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self._timed(self.core.jacobian, x)
+
+    def jacobianstructure(self):
+        return self._jac_structure
+
+    def hessian(self, x: np.ndarray, lagrange: np.ndarray, obj_factor: float) -> np.ndarray:
+        return self._timed(self.core.hessian, x, float(obj_factor), np.ascontiguousarray(lagrange, dtype=float))
+
+    def hessianstructure(self):
+        return self._hess_structure
+
+    def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
+                     regularization_size, alpha_du, alpha_pr, ls_trials) -> bool:
+        self.iterations = int(iter_count)
+        row = {"iter": int(iter_count), "obj": float(obj_value), "inf_pr": float(inf_pr),
+               "inf_du": float(inf_du), "mu": float(mu)}
+        self.history.append(row)
+        if self.progress is not None:
+            self.progress(row)
+        return True
+
+
+def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+              options: Mapping[str, Any], hessian: str = "exact",
+              progress: Optional[Callable[[Dict[str, float]], None]] = None) -> IpoptResult:
+    """Solves ``min f(z) s.t. c(z) = 0, lb <= z <= ub`` with Ipopt (MUMPS)."""
+    import cyipopt
+
+    if hessian not in ("exact", "limited-memory"):
+        raise ValueError(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
+    cb = _Callbacks(core, progress)
+    n, m = int(core.n_vars), int(core.n_cons)
+    zeros = np.zeros(m)
+    nlp = cyipopt.Problem(n=n, m=m, problem_obj=cb, lb=lb, ub=ub, cl=zeros, cu=zeros)
+    opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian}
+    opts.update(options)
+    for key, value in opts.items():
+        nlp.add_option(key, _typed_option(key, value))
+    t0 = time.perf_counter()
+    x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
+    ipopt_s = time.perf_counter() - t0
+    code = int(info["status"])
+    msg = info.get("status_msg", b"")
+    msg = msg.decode() if isinstance(msg, bytes) else str(msg)
+    return IpoptResult(
+        x=np.asarray(x, dtype=float), status_code=code, status=STATUS_NAMES.get(code, f"status_{code}"),
+        message=msg, success=code in SUCCESS_CODES, iterations=cb.iterations, obj=float(info["obj_val"]),
+        mult_g=np.asarray(info["mult_g"], dtype=float), mult_x_L=np.asarray(info["mult_x_L"], dtype=float),
+        mult_x_U=np.asarray(info["mult_x_U"], dtype=float), ipopt_s=ipopt_s, callbacks_s=cb.seconds,
+        history=cb.history)

@@ -1,0 +1,226 @@
+"""How to solve: transcribe a :class:`~pmoc_rs.Problem` and hand it to Ipopt.
+
+Notes
+-----
+The NLP (residuals, sparse Jacobian, exact Lagrangian Hessian) lives in Rust
+(``pmoc_rs._core.NlpCore``); this module only builds the decision vector from a guess, sets the
+bounds, runs Ipopt (:mod:`pmoc_rs._ipopt`) and packs the result into a
+:class:`~pmoc_rs.Solution`. Decision vector (node-major blocks; offsets from ``core.layout``):
+``z = [Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (if free) | p (design lengths)]``.
+
+Methods (``MATH.md`` §4, §7): ``pmoc`` with ``metric`` in ``gauss``, ``lobatto``, ``quadrature``;
+``dae``; ``ode``; ``galerkin`` (de-aliased, exactly variational PMOC at ``quadrature_points``
+Gauss–Legendre points, default ``ceil(3n/2)``). ``metric`` is ignored by the other methods and
+recorded as ``"-"``.
+"""
+
+from __future__ import annotations
+
+import numbers
+import time
+from typing import Any, Callable, Dict, Optional, Union
+
+import numpy as np
+
+from pmoc_rs import _core
+from pmoc_rs._ipopt import run_ipopt
+from pmoc_rs.problem import Guess, Problem
+from pmoc_rs.solution import Solution
+
+__all__ = ["solve", "METHODS", "METRICS", "GRIDS"]
+
+METHODS = ("pmoc", "dae", "ode", "galerkin")
+METRICS = ("gauss", "lobatto", "quadrature")
+GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
+_INF = 1e20
+
+
+def _check_choice(name: str, value: object, valid: tuple) -> str:
+    if not isinstance(value, str) or value not in valid:
+        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+def _check_n(n: object) -> int:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise ValueError(f"n must be an integer, got {n!r}")
+    if int(n) < 4:
+        raise ValueError(f"n = {int(n)} is too small: at least 4 nodes are needed")
+    return int(n)
+
+
+def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
+    arr = np.asarray(arr, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"guess {name} has shape {arr.shape}, expected {shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"guess {name} is not finite at index {tuple(int(i) for i in bad)}: {arr[tuple(bad)]}")
+    return arr
+
+
+def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
+               quadrature_points: Optional[int] = None) -> Any:
+    """The Rust NLP for ``problem`` (validated arguments)."""
+    lo, hi = problem.tf_bounds
+    return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
+                         problem.q0.tolist(), problem.v0.tolist(), problem.qf.tolist(),
+                         problem.vf.tolist(), problem.free_tf, float(lo),
+                         [(list(c), float(r)) for c, r in problem.design_equalities],
+                         quadrature_points)
+
+
+def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
+    """The decision vector of ``guess`` on ``core``'s grid (the guess evaluated at the nodes)."""
+    lay = core.layout
+    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
+    lo, hi = problem.tf_bounds
+    tf = float(np.clip(guess.tf, lo, hi))
+    tau = np.asarray(core.nodes)
+    t = tf * (tau + 1.0) / 2.0
+    z = np.zeros(lay["n_vars"])
+    q = _guess_array("q", guess.q(t), (n, d))
+    z[lay["q"]:lay["q"] + n * d] = q.reshape(-1)
+    if lay["has_velocity"]:
+        if guess.v is not None:
+            v = _guess_array("v", guess.v(t), (n, d))
+        else:
+            from pmoc_rs.grid import Grid
+            v = (2.0 / tf) * Grid(n, _grid_of(core)).differentiation_matrix() @ q
+        z[lay["v"]:lay["v"] + n * d] = v.reshape(-1)
+    u = _guess_array("u", guess.u(t), (n, d))
+    act = list(core.actuated_indices)
+    z[lay["u"]:lay["u"] + n * na] = u[:, act].reshape(-1)
+    if lay["free_tf"]:
+        z[lay["tf"]] = tf
+    p = _guess_array("params", guess.params, (lay["n_design"],))
+    if p.size:
+        lower = np.array([b[0] for b in problem.design_bounds])
+        upper = np.array([b[1] for b in problem.design_bounds])
+        z[lay["p"]:lay["p"] + p.size] = np.clip(p, lower, upper)
+    return z
+
+
+def _grid_of(core: Any) -> str:
+    return core.grid_kind
+
+
+def variable_bounds(core: Any, problem: Problem) -> tuple:
+    """Lower and upper bounds on ``z`` (``+-1e20`` is Ipopt's infinity)."""
+    lay = core.layout
+    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
+    lb = np.full(lay["n_vars"], -_INF)
+    ub = np.full(lay["n_vars"], _INF)
+    if problem.q_bounds is not None:
+        qlo, qhi = problem.q_bounds
+        lb[lay["q"]:lay["q"] + n * d] = np.tile(np.maximum(qlo, -_INF), n)
+        ub[lay["q"]:lay["q"] + n * d] = np.tile(np.minimum(qhi, _INF), n)
+    if problem.u_bounds is not None:
+        act = list(core.actuated_indices)
+        ulo, uhi = problem.u_bounds
+        lb[lay["u"]:lay["u"] + n * na] = np.tile(np.maximum(ulo[act], -_INF), n)
+        ub[lay["u"]:lay["u"] + n * na] = np.tile(np.minimum(uhi[act], _INF), n)
+    if lay["free_tf"]:
+        lb[lay["tf"]], ub[lay["tf"]] = problem.tf_bounds
+    for r, (a, b) in enumerate(problem.design_bounds):
+        lb[lay["p"] + r], ub[lay["p"] + r] = a, b
+    return lb, ub
+
+
+def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
+    """Node values ``t, q, v, u`` (u at every joint), ``tf`` and the design lengths from ``z``."""
+    lay = core.layout
+    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
+    tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
+    tau = np.asarray(core.nodes)
+    q = z[lay["q"]:lay["q"] + n * d].reshape(n, d).copy()
+    if lay["has_velocity"]:
+        v = z[lay["v"]:lay["v"] + n * d].reshape(n, d).copy()
+    else:
+        from pmoc_rs.grid import Grid
+        v = (2.0 / tf) * (Grid(n, _grid_of(core)).differentiation_matrix() @ q)
+    u = np.zeros((n, d))
+    u[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + n * na].reshape(n, na)
+    p = z[lay["p"]:lay["p"] + lay["n_design"]].copy()
+    return {"t": tf * (tau + 1.0) / 2.0, "q": q, "v": v, "u": u, "tf": tf, "p": p}
+
+
+def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
+          grid: str = "chebyshev-lobatto", metric: str = "gauss",
+          guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
+          quadrature_points: Optional[int] = None,
+          progress: Optional[Callable[[Dict[str, float]], None]] = None,
+          **ipopt_options: Any) -> Solution:
+    """Transcribe ``problem`` and solve it with Ipopt.
+
+    Parameters
+    ----------
+    problem : Problem or str
+        A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
+    method : {"pmoc", "dae", "ode", "galerkin"}
+    n : int
+        Number of grid nodes (>= 4).
+    grid : {"chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss"}
+    metric : {"gauss", "lobatto", "quadrature"}
+        The metric of ``pmoc`` (``MATH.md`` §3); ignored (recorded as ``"-"``) by other methods.
+    guess : "paper", "linear", "random:SEED", a Solution, a solution ``.npz`` path, or a Guess
+        The initial guess; solutions are interpolated onto the new grid (warm start).
+    hessian : {"exact", "limited-memory"}
+    quadrature_points : int, optional
+        Gauss–Legendre points of ``galerkin`` (default ``ceil(3n/2)``).
+    progress : callable, optional
+        Called once per Ipopt iteration with ``{"iter", "obj", "inf_pr", "inf_du", "mu"}``.
+    **ipopt_options
+        Passed to Ipopt (e.g. ``max_iter=500, tol=1e-10, print_level=5``).
+
+    Returns
+    -------
+    Solution
+        ``success`` is True only when Ipopt reports convergence (``solve_succeeded`` or
+        ``solved_to_acceptable_level``, named in ``status``).
+    """
+    t_start = time.perf_counter()
+    if isinstance(problem, str):
+        from pmoc_rs import problems as _problems
+        problem = _problems.get(problem)
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a Problem or a preset name, got {problem!r}")
+    method = _check_choice("method", method, METHODS)
+    grid = _check_choice("grid", grid, GRIDS)
+    if method == "pmoc":
+        metric = _check_choice("metric", metric, METRICS)
+    n = _check_n(n)
+    if quadrature_points is not None:
+        if method != "galerkin":
+            raise ValueError(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
+        quadrature_points = _check_n(quadrature_points) if quadrature_points >= 4 else int(quadrature_points)
+        if quadrature_points < 1:
+            raise ValueError(f"quadrature_points must be >= 1, got {quadrature_points}")
+    if isinstance(guess, Guess):
+        g, guess_name = guess, guess.source or "guess"
+    else:
+        from pmoc_rs import problems as _problems
+        g = _problems.initial_guess(problem, guess)
+        guess_name = guess if isinstance(guess, str) else (g.source or "solution")
+    core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points)
+    z0 = initial_point(core, problem, g)
+    lb, ub = variable_bounds(core, problem)
+    setup_s = time.perf_counter() - t_start
+    res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress)
+    out = unpack(core, problem, res.x)
+    lengths = np.asarray(problem.chain.lengths, dtype=float).copy()
+    lengths[list(problem.design)] = out["p"]
+    chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
+    lay = core.layout
+    nd = lay["n_dynamics"]
+    mult = {"dynamics": res.mult_g[:nd], "boundary": res.mult_g[nd:lay["equalities"]],
+            "equalities": res.mult_g[lay["equalities"]:], "lower": res.mult_x_L, "upper": res.mult_x_U}
+    total = time.perf_counter() - t_start
+    return Solution(
+        problem=problem.name, method=method, grid=grid, metric=metric if method == "pmoc" else "-",
+        n=n, t=out["t"], q=out["q"], v=out["v"], u=out["u"], tf=out["tf"],
+        params={f"l{i + 1}": float(x) for i, x in zip(problem.design, out["p"])}, chain=chain,
+        cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
+        success=res.success,
+        timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
+        multipliers=mult, guess=str(guess_name), history=res.history)

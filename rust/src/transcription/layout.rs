@@ -1,0 +1,111 @@
+//! The decision-vector and constraint layout, written down once.
+//!
+//! Decision vector `z` (all blocks node-major):
+//! ```text
+//! z = [ Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (1 if free) | p (n_p) ]
+//! ```
+//! `Q[i*d + k] = q_k(t_i)`, `U[i*n_act + a]` the force on the `a`-th actuated joint at node `i`.
+//!
+//! Constraint rows:
+//! ```text
+//! c = [ dynamics (N*d; ode: kinematics N*d then dynamics N*d) | boundary (4d) | design equalities ]
+//! ```
+//! Boundary rows, per coordinate `k`: `q(0)`, `v(0)`, `q(tf)`, `v(tf)` in that order (block of
+//! `d` each).
+
+/// Offsets and sizes of every block of `z` and of `c`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    pub n_nodes: usize,
+    pub n_links: usize,
+    pub n_act: usize,
+    pub n_design: usize,
+    pub has_velocity: bool,
+    pub free_tf: bool,
+    pub n_eq: usize,
+}
+
+impl Layout {
+    /// Start of `Q`.
+    pub fn q(&self) -> usize {
+        0
+    }
+    /// Start of `V` (only meaningful with `has_velocity`).
+    pub fn v(&self) -> usize {
+        self.n_nodes * self.n_links
+    }
+    /// Start of `U`.
+    pub fn u(&self) -> usize {
+        self.n_nodes * self.n_links * if self.has_velocity { 2 } else { 1 }
+    }
+    /// Index of `tf` (only meaningful with `free_tf`).
+    pub fn tf(&self) -> usize {
+        self.u() + self.n_nodes * self.n_act
+    }
+    /// Start of `p`.
+    pub fn p(&self) -> usize {
+        self.tf() + usize::from(self.free_tf)
+    }
+    pub fn n_vars(&self) -> usize {
+        self.p() + self.n_design
+    }
+
+    /// Number of dynamics rows (including the kinematic rows of `ode`).
+    pub fn n_dynamics(&self) -> usize {
+        self.n_nodes * self.n_links * if self.has_velocity { 2 } else { 1 }
+    }
+    /// Start of the boundary rows.
+    pub fn boundary(&self) -> usize {
+        self.n_dynamics()
+    }
+    /// Start of the design-equality rows.
+    pub fn equalities(&self) -> usize {
+        self.boundary() + 4 * self.n_links
+    }
+    pub fn n_cons(&self) -> usize {
+        self.equalities() + self.n_eq
+    }
+
+    #[inline]
+    pub fn qi(&self, node: usize, k: usize) -> usize {
+        node * self.n_links + k
+    }
+    #[inline]
+    pub fn vi(&self, node: usize, k: usize) -> usize {
+        self.v() + node * self.n_links + k
+    }
+    #[inline]
+    pub fn ui(&self, node: usize, a: usize) -> usize {
+        self.u() + node * self.n_act + a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_tile_the_vector_without_gaps() {
+        for &(has_v, free) in &[(false, false), (false, true), (true, true)] {
+            let l = Layout { n_nodes: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1 };
+            let mut seen = vec![0u8; l.n_vars()];
+            for i in 0..5 {
+                for k in 0..3 {
+                    seen[l.qi(i, k)] += 1;
+                    if has_v {
+                        seen[l.vi(i, k)] += 1;
+                    }
+                }
+                seen[l.ui(i, 0)] += 1;
+            }
+            if free {
+                seen[l.tf()] += 1;
+            }
+            for r in 0..2 {
+                seen[l.p() + r] += 1;
+            }
+            assert!(seen.iter().all(|&c| c == 1), "{seen:?}");
+            assert_eq!(l.n_cons(), l.n_dynamics() + 12 + 1);
+        }
+    }
+}

@@ -1,0 +1,290 @@
+//! Point-wise derivative kernels of the transcriptions, by forward-mode AD (num-dual) through the
+//! one generic [`Chain::lagrangian_t`].
+//!
+//! **Collocation points** (`pmoc`, `dae`, `galerkin`). At one evaluation point the local
+//! variables are `x = (q (d), X (d), s, p)` with `X` the reference-time derivative (`X = D_tau q`
+//! at the point), `s = tf` (present only when `tf` is free) and `p` the design lengths; the
+//! physical velocity is `v = 2 X / s`. The residual channels are
+//! `F_q = alpha(s) L_q(q, v, p)` and `F_v = L_v(q, v, p)` with `alpha(s) = sign * s / 2`.
+//! [`Collocation::jacobian`] returns `F` and `dF/dx`; [`Collocation::hessian`] returns the Hessian
+//! over `x` of `mu . F_q + nu . F_v = d/de L(q + e alpha(s) mu, v + e nu, p) |_{e=0}`, i.e. third
+//! derivatives of `L` contracted with the multiplier direction (MATH.md §5).
+//!
+//! **ODE nodes** (`ode`). Local variables `x = (q (d), v (d), u_act (n_act), p)`; the function is
+//! the forward dynamics `a(x) = M(q)^{-1} (u + L_q - L_vq v)`. `M`, `L_q` and `L_vq v` are
+//! obtained from `L` alone, using that a chain's `L` is a quadratic form in `v` minus a potential:
+//! `M_jk = L(q, e_j + e_k) - L(q, e_j) - L(q, e_k) + L(q, 0)`,
+//! `(M(q) v)_j = L(q, v + e_j) - L(q, v) - L(q, e_j) + L(q, 0)`, and `L_vq v = d/de (M(q + e v) v)`.
+//! First derivatives by `Dual64` sweeps, the Hessian of `lambda . a` by `HyperDual64` sweeps
+//! (with a nested `Dual` inside for `L_q`).
+
+use crate::error::{Error, Result};
+use crate::mechanics::chain::Chain;
+use num_dual::{Dual, Dual64, DualNum, HyperDual64, HyperHyperDual64};
+
+/// Lengths of the chain with the design links replaced by `p`.
+fn lengths_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, links: &[usize], p: &[T]) -> Vec<T> {
+    let mut l: Vec<T> = chain.lengths().iter().map(|&x| T::from(x)).collect();
+    for (&i, &pi) in links.iter().zip(p) {
+        l[i] = pi;
+    }
+    l
+}
+
+/// Context of the collocation kernels.
+pub struct Collocation<'a> {
+    pub chain: &'a Chain,
+    pub links: &'a [usize],
+    /// `+1` for `pmoc`/`galerkin`, `-1` for `dae`.
+    pub sign: f64,
+    pub free_tf: bool,
+}
+
+impl Collocation<'_> {
+    pub fn d(&self) -> usize {
+        self.chain.n_links()
+    }
+    pub fn n_x(&self) -> usize {
+        2 * self.d() + usize::from(self.free_tf) + self.links.len()
+    }
+    fn s_index(&self) -> Option<usize> {
+        self.free_tf.then(|| 2 * self.d())
+    }
+
+    /// Values `(F_q, F_v)` (2d) and the Jacobian `dF/dx` (2d x n_x, row-major) at one point.
+    /// `x` holds `(q, X, s?, p)`; `tf` is used when `tf` is fixed.
+    pub fn jacobian(&self, x: &[f64], tf: f64, f: &mut [f64], jac: &mut [f64]) {
+        let d = self.d();
+        let nx = self.n_x();
+        let si = self.s_index();
+        let mut xt = vec![HyperDual64::from(0.0); nx];
+        let mut q = vec![HyperDual64::from(0.0); d];
+        let mut v = vec![HyperDual64::from(0.0); d];
+        for b in 0..2 * d {
+            for a in 0..nx {
+                for (c, (t, &xv)) in xt.iter_mut().zip(x).enumerate() {
+                    *t = HyperDual64::new(xv, if c == a { 1.0 } else { 0.0 }, 0.0, 0.0);
+                }
+                let s = match si {
+                    Some(i) => xt[i],
+                    None => HyperDual64::from(tf),
+                };
+                let p = &xt[nx - self.links.len()..];
+                for k in 0..d {
+                    q[k] = xt[k];
+                    v[k] = xt[d + k] * 2.0 / s;
+                }
+                let e2 = HyperDual64::new(0.0, 0.0, 1.0, 0.0);
+                if b < d {
+                    q[b] += e2 * s * (0.5 * self.sign);
+                } else {
+                    v[b - d] += e2;
+                }
+                let l = self.chain.lagrangian_t(&q, &v, &lengths_t(self.chain, self.links, p));
+                if a == 0 {
+                    f[b] = l.eps2;
+                }
+                jac[b * nx + a] = l.eps1eps2;
+            }
+        }
+    }
+
+    /// Hessian over `x` (n_x x n_x, row-major, symmetric) of `mu . F_q + nu . F_v` at one point.
+    pub fn hessian(&self, x: &[f64], tf: f64, mu: &[f64], nu: &[f64], hess: &mut [f64]) {
+        let d = self.d();
+        let nx = self.n_x();
+        let si = self.s_index();
+        let mut xt = vec![HyperHyperDual64::from(0.0); nx];
+        let mut q = vec![HyperHyperDual64::from(0.0); d];
+        let mut v = vec![HyperHyperDual64::from(0.0); d];
+        let e3 = HyperHyperDual64::new(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0);
+        for a in 0..nx {
+            for b in a..nx {
+                for (c, (t, &xv)) in xt.iter_mut().zip(x).enumerate() {
+                    let e1 = if c == a { 1.0 } else { 0.0 };
+                    let e2 = if c == b { 1.0 } else { 0.0 };
+                    *t = HyperHyperDual64::new(xv, e1, e2, 0.0, 0.0, 0.0, 0.0, 0.0);
+                }
+                let s = match si {
+                    Some(i) => xt[i],
+                    None => HyperHyperDual64::from(tf),
+                };
+                let alpha = s * (0.5 * self.sign);
+                let p = &xt[nx - self.links.len()..];
+                for k in 0..d {
+                    q[k] = xt[k] + e3 * alpha * mu[k];
+                    v[k] = xt[d + k] * 2.0 / s + e3 * nu[k];
+                }
+                let l = self.chain.lagrangian_t(&q, &v, &lengths_t(self.chain, self.links, p));
+                hess[a * nx + b] = l.eps1eps2eps3;
+                hess[b * nx + a] = l.eps1eps2eps3;
+            }
+        }
+    }
+}
+
+/// Context of the ODE kernels.
+pub struct OdeNode<'a> {
+    pub chain: &'a Chain,
+    pub links: &'a [usize],
+    /// Indices of the actuated joints.
+    pub act: &'a [usize],
+}
+
+/// `L(q, v)` for a nested number type.
+fn lag<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], l: &[T]) -> T {
+    chain.lagrangian_t(q, v, l)
+}
+
+/// Forward dynamics `M(q)^{-1} (u + L_q - L_vq v)` written once over the number type.
+pub fn accel_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], u: &[T], len: &[T]) -> Result<Vec<T>> {
+    let d = q.len();
+    let zero = T::from(0.0);
+    let mut e = vec![zero; d];
+    let l0 = lag(chain, q, &e, len);
+    let mut lj = vec![zero; d];
+    for j in 0..d {
+        e[j] = T::from(1.0);
+        lj[j] = lag(chain, q, &e, len);
+        e[j] = zero;
+    }
+    let mut m = vec![zero; d * d];
+    for j in 0..d {
+        m[j * d + j] = (lj[j] - l0) * 2.0;
+        for k in 0..j {
+            e[j] = T::from(1.0);
+            e[k] = T::from(1.0);
+            let ljk = lag(chain, q, &e, len);
+            e[j] = zero;
+            e[k] = zero;
+            let mjk = ljk - lj[j] - lj[k] + l0;
+            m[j * d + k] = mjk;
+            m[k * d + j] = mjk;
+        }
+    }
+    // b = u + L_q - L_vq v, with a nested Dual in the direction of q.
+    let dz = Dual::<T>::from_re(zero);
+    let vd: Vec<Dual<T>> = v.iter().map(|&x| Dual::from_re(x)).collect();
+    let ld: Vec<Dual<T>> = len.iter().map(|&x| Dual::from_re(x)).collect();
+    let mut qd: Vec<Dual<T>> = q.iter().map(|&x| Dual::from_re(x)).collect();
+    let mut b = u.to_vec();
+    for j in 0..d {
+        qd[j].eps = T::from(1.0);
+        b[j] += lag(chain, &qd, &vd, &ld).eps;
+        qd[j].eps = zero;
+    }
+    // (L_vq v)_j = d/de (M(q + e v) v)_j by polarization.
+    let qv: Vec<Dual<T>> = q.iter().zip(v).map(|(&x, &y)| Dual::new(x, y)).collect();
+    let mut ed = vec![dz; d];
+    let l_0 = lag(chain, &qv, &ed, &ld);
+    let l_v = lag(chain, &qv, &vd, &ld);
+    let mut vpe = vd.clone();
+    for j in 0..d {
+        ed[j] = Dual::from_re(T::from(1.0));
+        let l_e = lag(chain, &qv, &ed, &ld);
+        ed[j] = dz;
+        vpe[j].re += T::from(1.0);
+        let l_ve = lag(chain, &qv, &vpe, &ld);
+        vpe[j].re -= T::from(1.0);
+        b[j] -= (l_ve - l_v - l_e + l_0).eps;
+    }
+    cholesky_solve_t(&m, d, &b)
+}
+
+/// Cholesky solve of a small SPD system over a dual number type.
+fn cholesky_solve_t<T: DualNum<Primitive = f64> + Copy>(a: &[T], n: usize, b: &[T]) -> Result<Vec<T>> {
+    let zero = T::from(0.0);
+    let mut l = vec![zero; n * n];
+    for j in 0..n {
+        let mut dj = a[j * n + j];
+        for k in 0..j {
+            dj -= l[j * n + k] * l[j * n + k];
+        }
+        if !(dj.re() > 0.0) || !dj.re().is_finite() {
+            return Err(Error::Singular(format!("mass matrix is not positive definite (pivot {j} = {:e})", dj.re())));
+        }
+        let dj = dj.sqrt();
+        l[j * n + j] = dj;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            l[i * n + j] = s / dj;
+        }
+    }
+    let mut y = b.to_vec();
+    for i in 0..n {
+        for k in 0..i {
+            let t = l[i * n + k] * y[k];
+            y[i] -= t;
+        }
+        y[i] /= l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            let t = l[k * n + i] * y[k];
+            y[i] -= t;
+        }
+        y[i] /= l[i * n + i];
+    }
+    Ok(y)
+}
+
+impl OdeNode<'_> {
+    pub fn d(&self) -> usize {
+        self.chain.n_links()
+    }
+    pub fn n_x(&self) -> usize {
+        2 * self.d() + self.act.len() + self.links.len()
+    }
+
+    fn split<'t, T: DualNum<Primitive = f64> + Copy>(&self, x: &'t [T]) -> (&'t [T], &'t [T], Vec<T>, Vec<T>) {
+        let d = self.d();
+        let na = self.act.len();
+        let mut u = vec![T::from(0.0); d];
+        for (a, &k) in self.act.iter().enumerate() {
+            u[k] = x[2 * d + a];
+        }
+        let len = lengths_t(self.chain, self.links, &x[2 * d + na..]);
+        (&x[..d], &x[d..2 * d], u, len)
+    }
+
+    /// `a(x)` (d) and `da/dx` (d x n_x, row-major).
+    pub fn jacobian(&self, x: &[f64], a_out: &mut [f64], jac: &mut [f64]) -> Result<()> {
+        let nx = self.n_x();
+        let d = self.d();
+        let mut xt: Vec<Dual64> = x.iter().map(|&v| Dual64::from(v)).collect();
+        for c in 0..nx {
+            xt[c].eps = 1.0;
+            let (q, v, u, len) = self.split(&xt);
+            let acc = accel_t(self.chain, q, v, &u, &len)?;
+            xt[c].eps = 0.0;
+            for k in 0..d {
+                a_out[k] = acc[k].re;
+                jac[k * nx + c] = acc[k].eps;
+            }
+        }
+        Ok(())
+    }
+
+    /// Hessian over `x` (n_x x n_x, row-major) of `lambda . a(x)`.
+    pub fn hessian(&self, x: &[f64], lambda: &[f64], hess: &mut [f64]) -> Result<()> {
+        let nx = self.n_x();
+        let mut xt: Vec<HyperDual64> = x.iter().map(|&v| HyperDual64::from(v)).collect();
+        for a in 0..nx {
+            for b in a..nx {
+                xt[a].eps1 = 1.0;
+                xt[b].eps2 = 1.0;
+                let (q, v, u, len) = self.split(&xt);
+                let acc = accel_t(self.chain, q, v, &u, &len)?;
+                xt[a].eps1 = 0.0;
+                xt[b].eps2 = 0.0;
+                let h: f64 = acc.iter().zip(lambda).map(|(ak, lk)| ak.eps1eps2 * lk).sum();
+                hess[a * nx + b] = h;
+                hess[b * nx + a] = h;
+            }
+        }
+        Ok(())
+    }
+}

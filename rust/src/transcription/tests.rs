@@ -1,0 +1,222 @@
+//! Derivative checks of every transcription against central finite differences, structure
+//! checks, and the identity `pmoc(gauss) = -G_tau dae` (MATH.md §4).
+
+use super::*;
+use crate::mechanics::chain::{Chain, Design};
+use crate::spectral::{GridKind, MetricKind};
+
+/// A small deterministic generator (tests rebuild their inputs from the seed).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+}
+
+fn acrobot() -> (Chain, Design) {
+    (Chain::uniform_rods(vec![1.0, 1.0], vec![false, true], 1.0, 1.0).unwrap(), Design::none())
+}
+
+fn three_link_design() -> (Chain, Design) {
+    let c = Chain::uniform_rods(vec![1.0, 0.5, 0.5], vec![false, false, true], 1.0, 1.0).unwrap();
+    let d = Design::new(&c, vec![1, 2]).unwrap();
+    (c, d)
+}
+
+fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, free_tf: bool) -> Spec {
+    let d = chain.n_links();
+    let eq = if design.len() == 2 { vec![(vec![1.0, 1.0], 1.0)] } else { vec![] };
+    let mut qf = vec![0.0; d];
+    qf[0] = std::f64::consts::PI;
+    Spec {
+        chain,
+        design,
+        method,
+        grid,
+        n_nodes: n,
+        q0: vec![0.1; d],
+        v0: vec![0.2; d],
+        qf,
+        vf: vec![-0.1; d],
+        free_tf,
+        tf: 2.5,
+        equalities: eq,
+    }
+}
+
+fn random_z(nlp: &Nlp, rng: &mut Lcg) -> Vec<f64> {
+    let l = nlp.layout();
+    let mut z: Vec<f64> = (0..l.n_vars()).map(|_| rng.range(-1.0, 1.0)).collect();
+    if l.free_tf {
+        z[l.tf()] = rng.range(1.5, 3.0);
+    }
+    for r in 0..l.n_design {
+        z[l.p() + r] = rng.range(0.3, 0.7);
+    }
+    z
+}
+
+fn dense(rows: &[usize], cols: &[usize], vals: &[f64], nr: usize, nc: usize) -> Vec<f64> {
+    let mut m = vec![0.0; nr * nc];
+    for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
+        m[r * nc + c] += v;
+    }
+    m
+}
+
+fn assert_unique(rows: &[usize], cols: &[usize], what: &str) {
+    let mut pairs: Vec<(usize, usize)> = rows.iter().copied().zip(cols.iter().copied()).collect();
+    let n = pairs.len();
+    pairs.sort_unstable();
+    pairs.dedup();
+    assert_eq!(pairs.len(), n, "{what}: duplicate entries in the structure");
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+    a.iter().zip(b).fold(0.0_f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+fn check_derivatives(nlp: &Nlp, seed: u64) {
+    let mut rng = Lcg(seed);
+    let l = nlp.layout().clone();
+    let (nv, nc) = (l.n_vars(), l.n_cons());
+    let z = random_z(nlp, &mut rng);
+    let lambda: Vec<f64> = (0..nc).map(|_| rng.range(-1.0, 1.0)).collect();
+    let sigma = rng.range(0.5, 2.0);
+    let (jr, jc) = nlp.jacobian_structure();
+    assert_unique(jr, jc, "jacobian");
+    let jac = dense(jr, jc, &nlp.jacobian(&z).unwrap(), nc, nv);
+    let h = 1e-6;
+    let mut fd = vec![0.0; nc * nv];
+    let mut fd_grad_lag = vec![0.0; nv * nv];
+    let grad_lag = |z: &[f64]| -> Vec<f64> {
+        let mut g = nlp.gradient(z).unwrap();
+        g.iter_mut().for_each(|x| *x *= sigma);
+        let (jr, jc) = nlp.jacobian_structure();
+        for ((&r, &c), v) in jr.iter().zip(jc).zip(nlp.jacobian(z).unwrap()) {
+            g[c] += lambda[r] * v;
+        }
+        g
+    };
+    for c in 0..nv {
+        let (mut zp, mut zm) = (z.clone(), z.clone());
+        zp[c] += h;
+        zm[c] -= h;
+        let (cp, cm) = (nlp.constraints(&zp).unwrap(), nlp.constraints(&zm).unwrap());
+        for r in 0..nc {
+            fd[r * nv + c] = (cp[r] - cm[r]) / (2.0 * h);
+        }
+        let (gp, gm) = (grad_lag(&zp), grad_lag(&zm));
+        for r in 0..nv {
+            fd_grad_lag[r * nv + c] = (gp[r] - gm[r]) / (2.0 * h);
+        }
+    }
+    let name = format!("{:?} free_tf={} grid={:?}", nlp.spec().method, l.free_tf, nlp.spec().grid);
+    let e = rel_err(&jac, &fd);
+    assert!(e < 1e-6, "{name}: Jacobian vs FD rel error {e:e}");
+    // The structure covers every entry FD sees.
+    let (hr, hc) = nlp.hessian_structure();
+    assert!(hr.iter().zip(hc).all(|(r, c)| r >= c), "{name}: Hessian entries above the diagonal");
+    assert_unique(hr, hc, "hessian");
+    let hv = nlp.hessian(&z, sigma, &lambda).unwrap();
+    let lower = dense(hr, hc, &hv, nv, nv);
+    let mut full = lower.clone();
+    for r in 0..nv {
+        for c in 0..r {
+            full[c * nv + r] = lower[r * nv + c];
+        }
+    }
+    // FD of the gradient of the Lagrangian is symmetric up to O(h^2).
+    let e = rel_err(&full, &fd_grad_lag);
+    assert!(e < 1e-6, "{name}: Hessian vs FD rel error {e:e}");
+    // Objective gradient.
+    let g = nlp.gradient(&z).unwrap();
+    let fdg: Vec<f64> = (0..nv)
+        .map(|c| {
+            let (mut zp, mut zm) = (z.clone(), z.clone());
+            zp[c] += h;
+            zm[c] -= h;
+            (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h)
+        })
+        .collect();
+    assert!(rel_err(&g, &fdg) < 1e-7, "{name}: objective gradient");
+}
+
+const METHODS: [Method; 6] = [
+    Method::Pmoc(MetricKind::Gauss),
+    Method::Pmoc(MetricKind::Lobatto),
+    Method::Pmoc(MetricKind::Quadrature),
+    Method::Dae,
+    Method::Ode,
+    Method::Galerkin { points: 8 },
+];
+
+#[test]
+fn derivatives_match_finite_differences_acrobot() {
+    for (m, &method) in METHODS.iter().enumerate() {
+        for &free in &[true, false] {
+            let (c, d) = acrobot();
+            let nlp = Nlp::new(spec(c, d, method, GridKind::ChebyshevLobatto, 6, free)).unwrap();
+            check_derivatives(&nlp, 11 + m as u64);
+        }
+    }
+}
+
+#[test]
+fn derivatives_match_finite_differences_design_and_gauss_grid() {
+    for (m, &method) in METHODS.iter().enumerate() {
+        let (c, d) = three_link_design();
+        let nlp = Nlp::new(spec(c, d, method, GridKind::LegendreGauss, 5, true)).unwrap();
+        check_derivatives(&nlp, 101 + m as u64);
+    }
+}
+
+#[test]
+fn pmoc_gauss_is_minus_g_times_dae() {
+    for &grid in &[GridKind::ChebyshevLobatto, GridKind::LegendreGauss, GridKind::LegendreLobatto] {
+        let (c, d) = acrobot();
+        let n = 9;
+        let pm = Nlp::new(spec(c.clone(), d.clone(), Method::Pmoc(MetricKind::Gauss), grid, n, true)).unwrap();
+        let dae = Nlp::new(spec(c, d, Method::Dae, grid, n, true)).unwrap();
+        let mut rng = Lcg(7);
+        let z = random_z(&pm, &mut rng);
+        let (rp, rd) = (pm.constraints(&z).unwrap(), dae.constraints(&z).unwrap());
+        let g = pm.grid().metric(MetricKind::Gauss);
+        let nd = n * 2;
+        let rd_mat = crate::linalg::Mat::from_vec(n, 2, rd[..nd].to_vec());
+        let grd = g.matmul(&rd_mat).scale(-1.0);
+        let e = rel_err(&rp[..nd], &grd.data);
+        assert!(e < 1e-12, "{grid:?}: pmoc(gauss) vs -G dae: {e:e}");
+        // And not for the quadrature metric (a different discretization), except on the
+        // Legendre–Gauss grid, where diag(w_grid) *is* the Gauss metric.
+        if grid == GridKind::LegendreGauss {
+            continue;
+        }
+        let pq = Nlp::new(spec(acrobot().0, Design::none(), Method::Pmoc(MetricKind::Quadrature), grid, n, true)).unwrap();
+        let rq = pq.constraints(&z).unwrap();
+        assert!(rel_err(&rq[..nd], &grd.data) > 1e-6, "{grid:?}: quadrature should differ");
+    }
+}
+
+#[test]
+fn bad_specs_are_errors() {
+    let (c, d) = acrobot();
+    let mut s = spec(c, d, Method::Dae, GridKind::ChebyshevLobatto, 3, true);
+    assert!(matches!(Nlp::new(s.clone()), Err(crate::Error::InvalidArgument(m)) if m.contains("n = 3")));
+    s.n_nodes = 6;
+    s.q0 = vec![0.0];
+    assert!(matches!(Nlp::new(s.clone()), Err(crate::Error::InvalidArgument(m)) if m.contains("q0")));
+    s.q0 = vec![0.0, f64::NAN];
+    assert!(Nlp::new(s).is_err());
+    let (c, d) = acrobot();
+    let nlp = Nlp::new(spec(c, d, Method::Dae, GridKind::ChebyshevLobatto, 6, true)).unwrap();
+    assert!(nlp.constraints(&[0.0; 3]).is_err());
+    let mut z = vec![0.0; nlp.layout().n_vars()];
+    z[nlp.layout().tf()] = -1.0;
+    assert!(nlp.constraints(&z).is_err());
+}
