@@ -16,3 +16,8 @@ from pmoc_rs.solution import Solution, load  # noqa: E402  (results and files)
 
 __all__ = ["Chain", "ConvergenceError", "__version__"]
 __all__ += ["problems", "Solution", "load"]
+
+from pmoc_rs.problem import Guess, Problem  # noqa: E402  (what to solve)
+from pmoc_rs.solve import solve  # noqa: E402  (how)
+
+__all__ += ["Guess", "Problem", "solve"]

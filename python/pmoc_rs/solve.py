@@ -85,8 +85,7 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
         if guess.v is not None:
             v = _guess_array("v", guess.v(t), (n, d))
         else:
-            from pmoc_rs.grid import Grid
-            v = (2.0 / tf) * Grid(n, _grid_of(core)).differentiation_matrix() @ q
+            v = (2.0 / tf) * (_dtau(core) @ q)
         z[lay["v"]:lay["v"] + n * d] = v.reshape(-1)
     u = _guess_array("u", guess.u(t), (n, d))
     act = list(core.actuated_indices)
@@ -101,8 +100,9 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     return z
 
 
-def _grid_of(core: Any) -> str:
-    return core.grid_kind
+def _dtau(core: Any) -> np.ndarray:
+    n = core.layout["n_nodes"]
+    return np.asarray(core.differentiation_matrix()).reshape(n, n)
 
 
 def variable_bounds(core: Any, problem: Problem) -> tuple:
@@ -137,8 +137,7 @@ def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
     if lay["has_velocity"]:
         v = z[lay["v"]:lay["v"] + n * d].reshape(n, d).copy()
     else:
-        from pmoc_rs.grid import Grid
-        v = (2.0 / tf) * (Grid(n, _grid_of(core)).differentiation_matrix() @ q)
+        v = (2.0 / tf) * (_dtau(core) @ q)
     u = np.zeros((n, d))
     u[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + n * na].reshape(n, na)
     p = z[lay["p"]:lay["p"] + lay["n_design"]].copy()

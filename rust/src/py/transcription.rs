@@ -111,6 +111,10 @@ impl NlpCore {
     fn cost_weights<'py>(&self, py: Python<'py>) -> Arr<'py> {
         self.inner.cost_weights().to_vec().into_pyarray(py)
     }
+    /// `D_tau` on [-1, 1], flattened row-major (N*N).
+    fn differentiation_matrix<'py>(&self, py: Python<'py>) -> Arr<'py> {
+        self.inner.differentiation_matrix().data.clone().into_pyarray(py)
+    }
     #[getter]
     fn actuated_indices(&self) -> Vec<usize> {
         self.inner.actuated_indices().to_vec()

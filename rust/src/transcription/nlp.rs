@@ -306,6 +306,10 @@ impl Nlp {
     pub fn grid(&self) -> &Grid {
         &self.grid
     }
+    /// `D_tau` of the grid (N x N).
+    pub fn differentiation_matrix(&self) -> &Mat {
+        &self.dtau
+    }
     pub fn actuated_indices(&self) -> &[usize] {
         &self.act
     }
