@@ -121,7 +121,9 @@ fn sign(n: usize, j: usize) -> f64 {
 /// Chebyshev–Lobatto points `-cos(pi j/(n-1))`: `w_j = (-1)^j delta_j`, `delta = 1/2` at the
 /// ends [Berrut & Trefethen 2004, eq. 5.4]; `n >= 2`.
 pub fn chebyshev_lobatto_weights(n: usize) -> Vec<f64> {
-    (0..n).map(|j| sign(n, j) * if j == 0 || j == n - 1 { 0.5 } else { 1.0 }).collect()
+    let mut w: Vec<f64> = (0..n).map(|j| sign(n, j) * if j == 0 || j == n - 1 { 0.5 } else { 1.0 }).collect();
+    normalize(&mut w);
+    w
 }
 
 /// Chebyshev–Gauss points (roots of `T_n`), ascending: `w_j = (-1)^j sin((2j+1) pi/(2n))`

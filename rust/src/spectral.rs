@@ -352,7 +352,14 @@ mod tests {
                     let dtg = d.transpose().matmul(&gm);
                     let lhs = dtg.axpby(1.0, &gm.matmul(&d), 1.0);
                     let err = lhs.axpby(1.0, &b, -1.0).max_abs() / dtg.max_abs();
-                    if mk == MetricKind::Quadrature {
+                    if mk == MetricKind::Quadrature && kind.name().starts_with("legendre") {
+                        // On Legendre grids the grid's own rule is the Gauss / Lobatto rule, so
+                        // `quadrature` coincides with `gauss` (legendre-gauss) or `lobatto`
+                        // (legendre-lobatto) and integration by parts holds.
+                        let same = if kind == GridKind::LegendreGauss { MetricKind::Gauss } else { MetricKind::Lobatto };
+                        assert!(gm.axpby(1.0, &g.metric(same), -1.0).max_abs() < 1e-14);
+                        assert!(err < 1e-12, "{} quadrature n={n}: {err:e}", kind.name());
+                    } else if mk == MetricKind::Quadrature {
                         assert!(err > 1e-3, "{} n={n}: quadrature unexpectedly satisfies IBP ({err:e})", kind.name());
                     } else {
                         assert!(err < 1e-12, "{} {} n={n}: {err:e}", kind.name(), mk.name());

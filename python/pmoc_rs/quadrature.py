@@ -1,0 +1,95 @@
+"""Gauss, Gauss–Radau and Gauss–Lobatto quadrature rules on ``[-1, 1]`` (Rust core).
+
+``pm.quadrature.gauss(n, family="legendre", alpha=0.0, beta=0.0) -> (nodes, weights)`` and
+``gauss_lobatto`` / ``gauss_radau`` return NumPy float64 arrays, nodes ascending, weights
+positive, so that ``sum(weights * f(nodes))`` approximates ``integral_{-1}^{1} f(x) w(x) dx`` with
+
+- ``family="legendre"``: ``w = 1``;
+- ``family="chebyshev"``: ``w = (1 - x^2)^(-1/2)`` (first kind; closed-form rules);
+- ``family="jacobi"``: ``w = (1 - x)^alpha (1 + x)^beta``, ``alpha, beta > -1``.
+
+Exactness: Gauss degree ``2n - 1``; Radau ``2n - 2`` (the rule contains the *left* endpoint
+``-1``); Lobatto ``2n - 3`` (both endpoints; ``n >= 2``).
+
+Method: Golub–Welsch on the (Golub 1973 modified) Jacobi matrix, then a Newton polish on the
+three-term recurrence with weights recomputed from the polished nodes; Legendre–Gauss uses
+Newton from Tricomi's asymptotic initial guesses (O(n) per node). See the rustdoc of
+``rust/src/quadrature.rs`` for formulas and references (Golub & Welsch, Math. Comp. 23, 1969;
+Golub, SIAM Review 15, 1973; Hale & Townsend, SIAM J. Sci. Comput. 35, 2013).
+
+Example::
+
+    >>> import numpy as np, pmoc_rs as pm
+    >>> x, w = pm.quadrature.gauss(3)
+    >>> bool(abs(w @ x**4 - 0.4) < 1e-15)
+    True
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pmoc_rs import _core
+
+__all__ = ["gauss", "gauss_lobatto", "gauss_radau", "FAMILIES"]
+
+FAMILIES = ("legendre", "chebyshev", "jacobi")
+
+Rule = tuple[NDArray[np.float64], NDArray[np.float64]]
+
+
+def check_count(n: object, minimum: int, what: str) -> int:
+    """``n`` as a Python int: integers (also NumPy integers) and integral floats are accepted;
+    bools, strings, non-integral or non-finite numbers, and ``n < minimum`` raise ValueError
+    naming the value."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Real):
+        raise ValueError(f"n = {n!r}: {what} needs an integer number of nodes")
+    if isinstance(n, numbers.Integral):
+        value = int(n)
+    else:
+        f = float(n)
+        if not math.isfinite(f) or not f.is_integer():
+            raise ValueError(f"n = {n!r}: {what} needs an integer number of nodes")
+        value = int(f)
+    if value < minimum:
+        raise ValueError(f"n = {value}: {what} needs n >= {minimum} nodes")
+    return value
+
+
+def _family(family: object) -> str:
+    if not isinstance(family, str) or family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; valid families are {list(FAMILIES)}")
+    return family
+
+
+def _param(name: str, value: object) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} = {value!r} must be a real number")
+    return float(value)
+
+
+def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
+    """``n``-point Gauss rule ``(nodes, weights)``, exact for polynomials of degree ``<= 2n - 1``.
+
+    ``alpha``, ``beta`` are the Jacobi exponents (``family="jacobi"`` only; > -1).
+    """
+    n = check_count(n, 1, "a Gauss rule")
+    return _core.gauss(n, _family(family), _param("alpha", alpha), _param("beta", beta))
+
+
+def gauss_lobatto(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
+    """``n``-point Gauss–Lobatto rule (nodes include ``-1`` and ``1``; ``n >= 2``), exact for
+    degree ``<= 2n - 3``."""
+    n = check_count(n, 2, "a Gauss-Lobatto rule")
+    return _core.gauss_lobatto(n, _family(family), _param("alpha", alpha), _param("beta", beta))
+
+
+def gauss_radau(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
+    """``n``-point Gauss–Radau rule containing the left endpoint ``-1``, exact for degree
+    ``<= 2n - 2``."""
+    n = check_count(n, 1, "a Gauss-Radau rule")
+    return _core.gauss_radau(n, _family(family), _param("alpha", alpha), _param("beta", beta))
