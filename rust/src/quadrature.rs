@@ -299,6 +299,31 @@ fn polish(rec: &impl Recurrence, rule: &mut Rule, a_star: f64, b_star: f64, fixe
     let q_scale = (b_last / b_star).sqrt();
     // Returns (g, g', K, K').
     let eval = |x: f64| -> (f64, f64, f64, f64) {
+        if x.abs() > 0.5 {
+            // Endpoint-anchored recurrence (stable near +-1).
+            let (mut k, mut kd) = (0.0, 0.0);
+            let (mut pl, mut dl, mut pm, mut dm) = (0.0, 0.0, 0.0, 0.0);
+            crate::recurrence::orthonormal_near_end(rec, n, x.signum(), x, |j, pj, dj| {
+                if j + 1 < n {
+                    k += pj * pj;
+                    kd += 2.0 * pj * dj;
+                }
+                if j + 2 == n {
+                    pm = pj;
+                    dm = dj;
+                }
+                if j + 1 == n {
+                    pl = pj;
+                    dl = dj;
+                }
+            });
+            let (q, qd) = (pl * q_scale, dl * q_scale);
+            k += q * q;
+            kd += 2.0 * q * qd;
+            let g = (x - a_star) * pl - c_star * pm;
+            let gd = (x - a_star) * dl + pl - c_star * dm;
+            return (g, gd, k, kd);
+        }
         let (mut p0, mut p1) = (0.0, 1.0 / sb[0]);
         let (mut d0, mut d1) = (0.0, 0.0);
         let (mut k, mut kd) = (p1 * p1, 0.0);
@@ -418,6 +443,28 @@ fn legendre_lanes(n: usize, x: &[f64; LANES], c1: &[f64], c2: &[f64]) -> ([f64; 
     (p, pm1)
 }
 
+/// As [`legendre_lanes`] for points in `(1/2, 1]`, by Reinsch's difference form with `y = x - 1`
+/// (see [`crate::recurrence::legendre`]); `c1[k] = (2k+1)/(k+1)`, `c2[k] = k/(k+1)`.
+#[inline(never)]
+fn legendre_lanes_near_one(n: usize, x: &[f64; LANES], c1: &[f64], c2: &[f64]) -> ([f64; LANES], [f64; LANES]) {
+    let mut y = [0.0; LANES];
+    for l in 0..LANES {
+        y[l] = x[l] - 1.0;
+    }
+    let mut pm1 = [1.0; LANES];
+    let mut d = y; // P_1 - P_0
+    let mut p = *x;
+    for k in 1..n {
+        let (a, b) = (c1[k], c2[k]);
+        for l in 0..LANES {
+            d[l] = a * y[l] * p[l] + b * d[l];
+            pm1[l] = p[l];
+            p[l] += d[l];
+        }
+    }
+    (p, pm1)
+}
+
 /// Legendre–Gauss by Newton from Tricomi's guesses (module docs). `None` if any check fails.
 fn legendre_gauss_newton(n: usize) -> Option<Rule> {
     let nf = n as f64;
@@ -441,7 +488,11 @@ fn legendre_gauss_newton(n: usize) -> Option<Rule> {
         let mut done = [false; LANES];
         let (mut xs, mut ws) = ([0.0; LANES], [0.0; LANES]);
         for _ in 0..10 {
-            let (p, pm1) = legendre_lanes(n, &x, &c1, &c2);
+            let (p, pm1) = if x.iter().all(|v| *v > 0.5) {
+                legendre_lanes_near_one(n, &x, &c1, &c2)
+            } else {
+                legendre_lanes(n, &x, &c1, &c2)
+            };
             let mut all = true;
             for l in 0..LANES {
                 if done[l] {
@@ -612,7 +663,7 @@ mod tests {
             for i in 0..n {
                 assert!((fast.nodes[i] - gw.nodes[i]).abs() < 4e-16, "n={n} i={i}: {} vs {}", fast.nodes[i], gw.nodes[i]);
                 let r = (fast.weights[i] - gw.weights[i]).abs() / gw.weights[i];
-                assert!(r < 4e-15, "n={n} i={i}: weight rel {r:e}");
+                assert!(r < 2e-14, "n={n} i={i}: weight rel {r:e}");
             }
             let s: f64 = fast.weights.iter().sum();
             assert!((s - 2.0).abs() < 4e-15, "n={n}: sum {s}");

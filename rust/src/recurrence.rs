@@ -355,16 +355,72 @@ pub fn orthonormal(rec: &impl Recurrence, n: usize, x: &[f64]) -> (Mat, Mat) {
 
 /// The standard Legendre polynomials at `x`: `(P_n(x), P_{n-1}(x), P_{n-2}(x))` by Bonnet's
 /// recurrence `(k+1) P_{k+1} = (2k+1) x P_k - k P_{k-1}` (A&S 22.7.10); `P_{-1} = 0`.
+/// For `|x| > 1/2` it runs Reinsch's difference form at `t = |x|` (stable near the endpoints,
+/// where the plain recurrence loses accuracy to cancellation), with `y = t - 1` exact:
+/// `(k+1)(P_{k+1} - P_k) = (2k+1) y P_k + k (P_k - P_{k-1})`, and `P_k(-t) = (-1)^k P_k(t)`.
 pub fn legendre(n: usize, x: f64) -> (f64, f64, f64) {
-    let (mut pm2, mut pm1, mut p) = (0.0, 0.0, 1.0);
+    if x.abs() <= 0.5 {
+        let (mut pm2, mut pm1, mut p) = (0.0, 0.0, 1.0);
+        for k in 0..n {
+            let kf = k as f64;
+            let next = ((2.0 * kf + 1.0) * x * p - kf * pm1) / (kf + 1.0);
+            pm2 = pm1;
+            pm1 = p;
+            p = next;
+        }
+        return (p, pm1, pm2);
+    }
+    let y = x.abs() - 1.0;
+    let (mut pm2, mut pm1, mut p, mut d) = (0.0, 0.0, 1.0, 0.0);
     for k in 0..n {
         let kf = k as f64;
-        let next = ((2.0 * kf + 1.0) * x * p - kf * pm1) / (kf + 1.0);
+        d = ((2.0 * kf + 1.0) * y * p + kf * d) / (kf + 1.0);
         pm2 = pm1;
         pm1 = p;
-        p = next;
+        p += d;
     }
-    (p, pm1, pm2)
+    if x < 0.0 {
+        let s = if n % 2 == 0 { 1.0 } else { -1.0 };
+        (s * p, -s * pm1, s * pm2)
+    } else {
+        (p, pm1, pm2)
+    }
+}
+
+/// Orthonormal values and derivatives near an endpoint `x0 = +-1`, by the anchored difference
+/// recurrence (a Reinsch-type modification): with `rho_k = p_k(x0)`, `x = x0 + y`,
+/// `p_k = rho_k u_k`, `e_k = u_k - u_{k-1}`:
+/// `sqrt(b_{k+1}) rho_{k+1} e_{k+1} = y rho_k u_k + sqrt(b_k) rho_{k-1} e_k`.
+/// Calls `visit(k, p_k, p_k')` for `k = 0..n-1`. Stable for `x` near `x0`, where the plain
+/// recurrence suffers cancellation.
+pub(crate) fn orthonormal_near_end(
+    rec: &impl Recurrence,
+    n: usize,
+    x0: f64,
+    x: f64,
+    mut visit: impl FnMut(usize, f64, f64),
+) {
+    let y = x - x0;
+    let r0 = 1.0 / rec.mu0().sqrt();
+    let (mut rho_prev, mut rho) = (0.0, r0);
+    let (mut u, mut e, mut du, mut de) = (1.0, 0.0, 0.0, 0.0);
+    let mut sb_k = 0.0; // sqrt(b_k), with p_{-1} = 0
+    visit(0, rho, 0.0);
+    for k in 0..n.saturating_sub(1) {
+        let sb_next = rec.b(k + 1).sqrt();
+        let rho_next = ((x0 - rec.a(k)) * rho - sb_k * rho_prev) / sb_next;
+        let den = sb_next * rho_next;
+        let e_next = (y * rho * u + sb_k * rho_prev * e) / den;
+        let de_next = (rho * (u + y * du) + sb_k * rho_prev * de) / den;
+        u += e_next;
+        du += de_next;
+        e = e_next;
+        de = de_next;
+        rho_prev = rho;
+        rho = rho_next;
+        sb_k = sb_next;
+        visit(k + 1, rho * u, rho * du);
+    }
 }
 
 #[cfg(test)]
@@ -507,5 +563,24 @@ mod tests {
         assert!((p4 - (35.0 * x.powi(4) - 30.0 * x * x + 3.0) / 8.0).abs() < 1e-15);
         assert!((p3 - (5.0 * x.powi(3) - 3.0 * x) / 2.0).abs() < 1e-15);
         assert_eq!(legendre(1000, 1.0).0, 1.0);
+        // Near and beyond |x| = 1/2 both branches agree with the closed form, with parity.
+        for x in [0.6f64, -0.6, 0.999, -0.999] {
+            let (p5, p4, p3) = legendre(5, x);
+            assert!((p5 - (63.0 * x.powi(5) - 70.0 * x.powi(3) + 15.0 * x) / 8.0).abs() < 1e-15, "{x}");
+            assert!((p4 - (35.0 * x.powi(4) - 30.0 * x * x + 3.0) / 8.0).abs() < 1e-15, "{x}");
+            assert!((p3 - (5.0 * x.powi(3) - 3.0 * x) / 2.0).abs() < 1e-15, "{x}");
+        }
+    }
+
+    #[test]
+    fn anchored_recurrence_matches_plain_one() {
+        let j = Jacobi::new(0.5, -0.3).unwrap();
+        for (x0, x) in [(1.0, 0.93), (-1.0, -0.81), (1.0, 1.0)] {
+            let (p, d) = orthonormal(&j, 12, &[x]);
+            orthonormal_near_end(&j, 12, x0, x, |k, pk, dk| {
+                assert!((pk - p.get(0, k)).abs() < 1e-13 * pk.abs().max(1.0), "{k}: {pk} vs {}", p.get(0, k));
+                assert!((dk - d.get(0, k)).abs() < 1e-12 * dk.abs().max(1.0), "{k}: {dk} vs {}", d.get(0, k));
+            });
+        }
     }
 }
