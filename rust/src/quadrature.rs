@@ -663,7 +663,8 @@ mod tests {
             for i in 0..n {
                 assert!((fast.nodes[i] - gw.nodes[i]).abs() < 4e-16, "n={n} i={i}: {} vs {}", fast.nodes[i], gw.nodes[i]);
                 let r = (fast.weights[i] - gw.weights[i]).abs() / gw.weights[i];
-                assert!(r < 2e-14, "n={n} i={i}: weight rel {r:e}");
+                // The general path is the less accurate of the two near +-1 (see the mpmath tests).
+                assert!(r < 5e-14, "n={n} i={i}: weight rel {r:e}");
             }
             let s: f64 = fast.weights.iter().sum();
             assert!((s - 2.0).abs() < 4e-15, "n={n}: sum {s}");
