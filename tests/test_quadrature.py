@@ -1,0 +1,186 @@
+"""pm.quadrature against committed mpmath references (tests/data/make_reference.py), NumPy,
+SciPy, exactness properties and bad input.
+
+Accuracy reached (measured against the 40-digit references, n in {2, 3, 5, 16, 64, 200}):
+nodes within 1.2 ulp of 1/2 (absolute error <= 1.3e-16) for every rule; weights relative error
+<= 3.7e-15 for Legendre Gauss / Lobatto and Chebyshev Gauss, <= 1e-14 for Legendre Radau up to
+n = 64 (2.6e-14 at n = 200), <= 2.5e-15 for Jacobi(0.5, -0.3) up to n = 16 (2.5e-14 at 64,
+6.5e-13 at 200, at the nodes nearest +-1).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import mpmath as mp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import special
+
+import pmoc_rs as pm
+
+REF = json.loads((Path(__file__).parent / "data" / "quadrature_reference.json").read_text())
+ULP_HALF = 2.0**-53  # ulp of numbers in [1/2, 1)
+
+RULES = {
+    "legendre-gauss": lambda n: pm.quadrature.gauss(n),
+    "legendre-lobatto": lambda n: pm.quadrature.gauss_lobatto(n),
+    "legendre-radau": lambda n: pm.quadrature.gauss_radau(n),
+    "chebyshev-gauss": lambda n: pm.quadrature.gauss(n, "chebyshev"),
+    "jacobi-gauss": lambda n: pm.quadrature.gauss(n, "jacobi", alpha=0.5, beta=-0.3),
+}
+
+# weight relative-error bounds (see the module docstring for what is reached)
+WEIGHT_TOL = {
+    "legendre-gauss": lambda n: 1e-14,
+    "legendre-lobatto": lambda n: 1e-14,
+    "chebyshev-gauss": lambda n: 1e-14,
+    "legendre-radau": lambda n: 1e-14 if n <= 64 else 4e-14,
+    "jacobi-gauss": lambda n: 1e-14 if n <= 16 else (4e-14 if n <= 64 else 1e-12),
+}
+
+
+def _cases():
+    for name in RULES:
+        for n in REF[name]:
+            yield name, int(n)
+
+
+@pytest.mark.parametrize("name,n", list(_cases()))
+def test_against_mpmath_reference(name: str, n: int) -> None:
+    x, w = RULES[name](n)
+    assert x.dtype == np.float64 and w.dtype == np.float64 and x.shape == (n,) == w.shape
+    ref = REF[name][str(n)]
+    mp.mp.dps = 45
+    xr = [mp.mpf(s) for s in ref["nodes"]]
+    wr = [mp.mpf(s) for s in ref["weights"]]
+    node_err = max(abs(float(mp.mpf(float(a)) - b)) for a, b in zip(x, xr))
+    weight_err = max(abs(float((mp.mpf(float(a)) - b) / b)) for a, b in zip(w, wr))
+    assert node_err <= 2 * ULP_HALF, f"{name} n={n}: node error {node_err:.2e}"
+    assert weight_err <= WEIGHT_TOL[name](n), f"{name} n={n}: weight error {weight_err:.2e}"
+    assert np.all(np.diff(x) > 0) and np.all(w > 0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 64, 300, 1000])
+def test_agrees_with_numpy_and_scipy(n: int) -> None:
+    x, w = pm.quadrature.gauss(n)
+    xs, ws = special.roots_legendre(n)
+    np.testing.assert_allclose(x, xs, rtol=0, atol=1e-14)
+    # scipy's Legendre weights carry relative errors ~1e-12 at n = 64 and ~1e-8 at n = 1000 (ours
+    # are checked against mpmath above), so compare at scipy's level.
+    np.testing.assert_allclose(w, ws, rtol=1e-7)
+    if n <= 300:  # leggauss builds a dense companion matrix
+        xn, wn = np.polynomial.legendre.leggauss(n)
+        np.testing.assert_allclose(x, xn, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(w, wn, rtol=1e-9)  # leggauss weights: ~6e-11 rel error at n = 300
+    for a, b in [(0.5, -0.3), (2.0, 1.0), (-0.7, -0.7)]:
+        xj, wj = pm.quadrature.gauss(n, "jacobi", a, b)
+        xs, ws = special.roots_jacobi(n, a, b)
+        np.testing.assert_allclose(xj, xs, rtol=0, atol=1e-13)
+        # scipy's Jacobi weights are the less accurate ones (vs mpmath at n = 200: scipy 5.5e-10,
+        # pm 6.4e-13; see test_more_accurate_than_scipy_jacobi), so compare at scipy's level.
+        np.testing.assert_allclose(wj, ws, rtol=1e-7)
+
+
+@pytest.mark.parametrize("n", [64, 200])
+def test_more_accurate_than_scipy(n: int) -> None:
+    mp.mp.dps = 45
+
+    def err(name: str, w: np.ndarray) -> float:
+        wr = [mp.mpf(s) for s in REF[name][str(n)]["weights"]]
+        return max(abs(float((mp.mpf(float(a)) - b) / b)) for a, b in zip(w, wr))
+
+    ours = err("jacobi-gauss", pm.quadrature.gauss(n, "jacobi", 0.5, -0.3)[1])
+    assert ours < err("jacobi-gauss", special.roots_jacobi(n, 0.5, -0.3)[1]) / 10
+    assert err("legendre-gauss", pm.quadrature.gauss(n)[1]) < err("legendre-gauss", special.roots_legendre(n)[1]) / 10
+
+
+def test_chebyshev_and_lobatto_radau_endpoints() -> None:
+    x, w = pm.quadrature.gauss_lobatto(6, "chebyshev")
+    np.testing.assert_allclose(x, -np.cos(np.pi * np.arange(6) / 5), atol=1e-16)
+    assert x[0] == -1.0 and x[-1] == 1.0 and abs(w.sum() - np.pi) < 1e-14
+    x, w = pm.quadrature.gauss_radau(5)
+    assert x[0] == -1.0 and x[-1] < 1.0 and abs(w[0] - 2 / 25) < 1e-16
+    x, w = pm.quadrature.gauss_lobatto(5, "jacobi", alpha=1.0, beta=1.0)
+    assert x[0] == -1.0 and x[-1] == 1.0 and abs(w.sum() - 4 / 3) < 1e-15
+
+
+def _moment(family: str, k: int, a: float = 0.0, b: float = 0.0) -> float:
+    mp.mp.dps = 30
+    if family == "legendre":
+        return 0.0 if k % 2 else 2.0 / (k + 1)
+    if family == "chebyshev":
+        return float(mp.quad(lambda t: mp.cos(t) ** k, [0, mp.pi]))
+    return float(mp.quad(lambda x: (1 - x) ** a * (1 + x) ** b * x**k, [-1, 0, 1]))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 24),
+    rule=st.sampled_from(["gauss", "gauss_radau", "gauss_lobatto"]),
+    family=st.sampled_from(["legendre", "chebyshev"]),
+    seed=st.integers(0, 2**31),
+)
+def test_exactness_on_random_polynomials(n: int, rule: str, family: str, seed: int) -> None:
+    degree = {"gauss": 2 * n - 1, "gauss_radau": 2 * n - 2, "gauss_lobatto": 2 * n - 3}[rule]
+    x, w = getattr(pm.quadrature, rule)(n, family)
+    c = np.random.default_rng(seed).standard_normal(degree + 1)
+    # exact integral of sum c_k T_k-like random polynomial in the Legendre basis (well conditioned)
+    if family == "legendre":
+        exact = 2.0 * c[0]  # only P_0 has nonzero integral
+        got = w @ np.polynomial.legendre.legval(x, c)
+    else:
+        exact = np.pi * c[0]  # only T_0 has nonzero Chebyshev-weighted integral
+        got = w @ np.polynomial.chebyshev.chebval(x, c)
+    assert abs(got - exact) < 1e-13 * np.abs(c).sum()
+
+
+def test_jacobi_exactness_on_monomials() -> None:
+    a, b = 0.5, -0.3
+    for n in (3, 6):
+        for rule, deg in (("gauss", 2 * n - 1), ("gauss_radau", 2 * n - 2), ("gauss_lobatto", 2 * n - 3)):
+            x, w = getattr(pm.quadrature, rule)(n, "jacobi", alpha=a, beta=b)
+            for k in range(deg + 1):
+                assert abs(w @ x**k - _moment("jacobi", k, a, b)) < 1e-13, (rule, n, k)
+            assert abs(w @ x ** (deg + 1) - _moment("jacobi", deg + 1, a, b)) > 1e-8
+
+
+def test_large_n_holds_accuracy() -> None:
+    x, w = pm.quadrature.gauss(4096)
+    assert np.all(np.diff(x) > 0) and np.all(w > 0)
+    assert abs(w.sum() - 2.0) < 1e-13
+    np.testing.assert_array_equal(x, -x[::-1])
+    xs, ws = special.roots_legendre(4096)
+    assert np.max(np.abs(x - xs)) < 1e-14
+
+
+BAD_N = [3.5, "4", True, None, float("nan"), -1]
+
+
+@pytest.mark.parametrize("bad", BAD_N)
+@pytest.mark.parametrize("rule", ["gauss", "gauss_lobatto", "gauss_radau"])
+def test_bad_n_is_a_value_error_naming_it(rule: str, bad: object) -> None:
+    with pytest.raises(ValueError, match=r"n = "):
+        getattr(pm.quadrature, rule)(bad)
+
+
+def test_bad_input_messages() -> None:
+    with pytest.raises(ValueError, match="n = 1"):
+        pm.quadrature.gauss_lobatto(1)
+    with pytest.raises(ValueError, match="n = 0"):
+        pm.quadrature.gauss(0)
+    with pytest.raises(ValueError, match="hermite.*legendre.*chebyshev.*jacobi"):
+        pm.quadrature.gauss(4, "hermite")
+    with pytest.raises(ValueError, match="alpha = -1"):
+        pm.quadrature.gauss(4, "jacobi", alpha=-1.0)
+    with pytest.raises(ValueError, match="beta = -2.5"):
+        pm.quadrature.gauss_radau(4, "jacobi", beta=-2.5)
+    with pytest.raises(ValueError, match="alpha = nan|alpha = NaN"):
+        pm.quadrature.gauss(4, "jacobi", alpha=float("nan"))
+    with pytest.raises(ValueError, match="alpha"):
+        pm.quadrature.gauss(4, "legendre", alpha=0.5)
+    assert pm.quadrature.gauss(4.0)[0].shape == (4,)
+    assert pm.quadrature.gauss(np.int64(5))[0].shape == (5,)
