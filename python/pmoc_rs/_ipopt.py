@@ -149,7 +149,8 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     n, m = int(core.n_vars), int(core.n_cons)
     zeros = np.zeros(m)
     nlp = cyipopt.Problem(n=n, m=m, problem_obj=cb, lb=lb, ub=ub, cl=zeros, cu=zeros)
-    opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian}
+    opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian,
+                            "honor_original_bounds": "yes"}
     opts.update(options)
     for key, value in opts.items():
         nlp.add_option(key, _typed_option(key, value))

@@ -31,7 +31,7 @@ def _vector(name: str, value: object, size: int) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Problem:
     """A point-to-point, minimum-effort optimal control problem for a chain.
 
