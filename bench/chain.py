@@ -13,6 +13,7 @@ Run: ``python bench/chain.py [--quick]``.
 from __future__ import annotations
 
 import argparse
+import signal
 import time
 
 import numpy as np
@@ -52,7 +53,15 @@ def sympy_kernels(n: int, design: list[int]):
     return f, [k for k in range(n) if k not in design]
 
 
-def run(n: int, design: list[int], n_nodes: int, reps: int, rng: np.random.Generator) -> dict:
+class _Budget(Exception):
+    pass
+
+
+def _alarm(signum, frame):  # noqa: ARG001
+    raise _Budget()
+
+
+def run(n: int, design: list[int], n_nodes: int, reps: int, rng: np.random.Generator, budget: int) -> dict:
     lengths = rng.uniform(0.3, 1.2, n)
     c = pm.Chain.uniform_rods(lengths)
     ny = 2 * n + len(design)
@@ -75,7 +84,14 @@ def run(n: int, design: list[int], n_nodes: int, reps: int, rng: np.random.Gener
     t_rust = best / n_nodes
 
     t0 = time.perf_counter()
-    f, fixed_idx = sympy_kernels(n, design)
+    signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(budget)
+    try:
+        f, fixed_idx = sympy_kernels(n, design)
+    except _Budget:
+        return dict(n=n, n_p=len(design), ny=ny, rust=t_rust, sym=None, gen=budget)
+    finally:
+        signal.alarm(0)
     t_gen = time.perf_counter() - t0
     ones = np.ones(n_nodes)
     args = [*q.T, *v.T, *(pk * ones for pk in p), *w.T, *(lengths[k] for k in fixed_idx)]
@@ -104,6 +120,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="2, 3 links only")
     ap.add_argument("--nodes", type=int, default=256)
+    ap.add_argument("--sympy-budget", type=int, default=90, help="seconds allowed for sympy codegen per case")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     cases = [(2, []), (3, []), (3, [1, 2]), (5, []), (10, [])]
@@ -112,7 +129,14 @@ def main() -> None:
     print(f"chain derivative kernels, N = {args.nodes} nodes batched; time per node (second_order + third_contracted)")
     print(f"{'links':>5} {'n_p':>3} {'n_y':>3} | {'pmoc_rs [us]':>12} {'sympy [us]':>11} {'ratio':>7} | {'max |diff|':>10} {'max |value|':>11} | sympy codegen [s]")
     for n, design in cases:
-        r = run(n, design, args.nodes, reps=20, rng=rng)
+        r = run(n, design, args.nodes, reps=20, rng=rng, budget=args.sympy_budget)
+        if r["sym"] is None:
+            print(
+                f"{r['n']:>5} {r['n_p']:>3} {r['ny']:>3} | {r['rust'] * 1e6:12.2f} {'n/a':>11} {'n/a':>7} |"
+                f" {'n/a':>10} {'n/a':>11} | > {r['gen']} (sympy skipped)",
+                flush=True,
+            )
+            continue
         print(
             f"{r['n']:>5} {r['n_p']:>3} {r['ny']:>3} | {r['rust'] * 1e6:12.2f} {r['sym'] * 1e6:11.2f} {r['sym'] / r['rust']:7.1f} |"
             f" {r['diff']:10.1e} {r['scale']:11.1e} | {r['gen']:.1f}",
