@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numbers
 import time
-from typing import Any, Callable, Dict, Optional, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -59,15 +59,34 @@ def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
     return arr
 
 
+def segment_fractions(segments: Union[None, int, Sequence[float]]) -> List[float]:
+    """Segment bounds as fractions of ``tf``: ``None`` or 1 -> one polynomial, ``K`` -> ``K``
+    equal segments, or explicit ascending bounds from 0 to 1."""
+    if segments is None:
+        return [0.0, 1.0]
+    if isinstance(segments, numbers.Integral) and not isinstance(segments, bool):
+        k = int(segments)
+        if k < 1:
+            raise ValueError(f"segments must be >= 1, got {k}")
+        return [i / k for i in range(k)] + [1.0]
+    if isinstance(segments, (bool, str)):
+        raise ValueError(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}")
+    b = [float(x) for x in segments]
+    if len(b) < 2 or b[0] != 0.0 or b[-1] != 1.0 or any(not (y > x) for x, y in zip(b, b[1:])):
+        raise ValueError(f"segment bounds must ascend strictly from 0 to 1, got {b}")
+    return b
+
+
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
-               quadrature_points: Optional[int] = None) -> Any:
+               quadrature_points: Optional[int] = None,
+               segments: Union[None, int, Sequence[float]] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments)."""
     lo, hi = problem.tf_bounds
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
                          problem.q0.tolist(), problem.v0.tolist(), problem.qf.tolist(),
                          problem.vf.tolist(), problem.free_tf, float(lo),
                          [(list(c), float(r)) for c, r in problem.design_equalities],
-                         quadrature_points)
+                         quadrature_points, segment_fractions(segments))
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
@@ -76,17 +95,16 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     lo, hi = problem.tf_bounds
     tf = float(np.clip(guess.tf, lo, hi))
-    tau = np.asarray(core.nodes)
-    t = tf * (tau + 1.0) / 2.0
+    t = tf * np.asarray(core.node_fractions)
     z = np.zeros(lay["n_vars"])
     q = _guess_array("q", guess.q(t), (n, d))
     z[lay["q"]:lay["q"] + n * d] = q.reshape(-1)
     if lay["has_velocity"]:
         if guess.v is not None:
             v = _guess_array("v", guess.v(t), (n, d))
+            z[lay["v"]:lay["v"] + n * d] = v.reshape(-1)
         else:
-            v = (2.0 / tf) * (_dtau(core) @ q)
-        z[lay["v"]:lay["v"] + n * d] = v.reshape(-1)
+            z[lay["v"]:lay["v"] + n * d] = core.velocities(_with_tf(core, z, tf))
     u = _guess_array("u", guess.u(t), (n, d))
     act = list(core.actuated_indices)
     z[lay["u"]:lay["u"] + n * na] = u[:, act].reshape(-1)
@@ -100,9 +118,12 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     return z
 
 
-def _dtau(core: Any) -> np.ndarray:
-    n = core.layout["n_nodes"]
-    return np.asarray(core.differentiation_matrix()).reshape(n, n)
+def _with_tf(core: Any, z: np.ndarray, tf: float) -> np.ndarray:
+    """``z`` with the final time set (for fixed-tf problems the core knows it)."""
+    z = z.copy()
+    if core.layout["free_tf"]:
+        z[core.layout["tf"]] = tf
+    return z
 
 
 def variable_bounds(core: Any, problem: Problem) -> tuple:
@@ -132,22 +153,22 @@ def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
     lay = core.layout
     n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
-    tau = np.asarray(core.nodes)
     q = z[lay["q"]:lay["q"] + n * d].reshape(n, d).copy()
-    if lay["has_velocity"]:
-        v = z[lay["v"]:lay["v"] + n * d].reshape(n, d).copy()
-    else:
-        v = (2.0 / tf) * (_dtau(core) @ q)
+    v = np.asarray(core.velocities(np.ascontiguousarray(z))).reshape(n, d)
     u = np.zeros((n, d))
     u[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + n * na].reshape(n, na)
     p = z[lay["p"]:lay["p"] + lay["n_design"]].copy()
-    return {"t": tf * (tau + 1.0) / 2.0, "q": q, "v": v, "u": u, "tf": tf, "p": p}
+    k = lay["n_segments"]
+    bounds = None if k == 1 else tf * np.asarray(core.segment_bounds)
+    return {"t": tf * np.asarray(core.node_fractions), "q": q, "v": v, "u": u, "tf": tf, "p": p,
+            "segment_bounds": bounds}
 
 
 def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           grid: str = "chebyshev-lobatto", metric: str = "gauss",
           guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
           quadrature_points: Optional[int] = None,
+          segments: Union[None, int, Sequence[float]] = None,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
@@ -158,7 +179,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
     method : {"pmoc", "dae", "ode", "galerkin"}
     n : int
-        Number of grid nodes (>= 4).
+        Number of grid nodes (>= 4), per segment.
     grid : {"chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss"}
     metric : {"gauss", "lobatto", "quadrature"}
         The metric of ``pmoc`` (``MATH.md`` §3); ignored (recorded as ``"-"``) by other methods.
@@ -167,6 +188,9 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     hessian : {"exact", "limited-memory"}
     quadrature_points : int, optional
         Gauss–Legendre points of ``galerkin`` (default ``ceil(3n/2)``).
+    segments : int or sequence of float, optional
+        ``K`` equal segments, or their bounds as fractions of ``tf`` (``[0, ..., 1]``): an hp
+        discretization with ``q`` continuous and momentum matched at the junctions.
     progress : callable, optional
         Called once per Ipopt iteration with ``{"iter", "obj", "inf_pr", "inf_du", "mu"}``.
     **ipopt_options
@@ -201,7 +225,8 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         from pmoc_rs import problems as _problems
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
-    core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points)
+    core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points,
+                      segments)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -212,7 +237,8 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
     lay = core.layout
     nd = lay["n_dynamics"]
-    mult = {"dynamics": res.mult_g[:nd], "boundary": res.mult_g[nd:lay["equalities"]],
+    mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay["boundary"]],
+            "boundary": res.mult_g[lay["boundary"]:lay["equalities"]],
             "equalities": res.mult_g[lay["equalities"]:], "lower": res.mult_x_L, "upper": res.mult_x_U}
     total = time.perf_counter() - t_start
     return Solution(
@@ -222,4 +248,5 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
         success=res.success,
         timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
-        multipliers=mult, guess=str(guess_name), history=res.history)
+        multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
+        history=res.history)

@@ -41,7 +41,7 @@ fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]
 #[pymethods]
 impl NlpCore {
     #[new]
-    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None))]
+    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -59,13 +59,15 @@ impl NlpCore {
         tf: f64,
         equalities: Vec<(Vec<f64>, f64)>,
         quadrature_points: Option<usize>,
+        segments: Option<Vec<f64>>,
     ) -> PyResult<NlpCore> {
         let chain = chain.inner.clone();
         let inner = detach(py, move || {
             let method = parse_method(&method, &metric, n, quadrature_points)?;
             let grid = GridKind::parse(&grid)?;
             let design = Design::new(&chain, design)?;
-            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities })
+            let segments = segments.unwrap_or_else(|| vec![0.0, 1.0]);
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments })
         })?;
         Ok(NlpCore { inner })
     }
@@ -84,6 +86,9 @@ impl NlpCore {
         let l = self.inner.layout();
         let d = PyDict::new(py);
         d.set_item("n_nodes", l.n_nodes)?;
+        d.set_item("n_segments", l.n_segments)?;
+        d.set_item("nodes_per_segment", l.nodes_per_segment)?;
+        d.set_item("junctions", l.junctions())?;
         d.set_item("n_links", l.n_links)?;
         d.set_item("n_act", l.n_act)?;
         d.set_item("n_design", l.n_design)?;
@@ -101,7 +106,22 @@ impl NlpCore {
         d.set_item("n_cons", l.n_cons())?;
         Ok(d)
     }
-    /// Grid nodes on [-1, 1].
+    /// Segment bounds as fractions of tf.
+    #[getter]
+    fn segment_bounds(&self) -> Vec<f64> {
+        self.inner.spec().segments.clone()
+    }
+    /// Every node's time as a fraction of tf (segment by segment).
+    #[getter]
+    fn node_fractions<'py>(&self, py: Python<'py>) -> Arr<'py> {
+        self.inner.node_fractions().into_pyarray(py)
+    }
+    /// Nodal velocities (N*d, node-major) at z.
+    fn velocities<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let z = slice(&z, "z")?;
+        Ok(detach(py, || self.inner.velocities(z))?.into_pyarray(py))
+    }
+    /// Grid nodes on [-1, 1] (one segment).
     #[getter]
     fn nodes<'py>(&self, py: Python<'py>) -> Arr<'py> {
         self.inner.grid().nodes().to_vec().into_pyarray(py)

@@ -5,18 +5,26 @@
 //! z = [ Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (1 if free) | p (n_p) ]
 //! ```
 //! `Q[i*d + k] = q_k(t_i)`, `U[i*n_act + a]` the force on the `a`-th actuated joint at node `i`.
+//! With `K` segments of `n` nodes each, nodes are numbered segment by segment (`i = seg*n + j`),
+//! a junction time appearing once in each of its two segments.
 //!
 //! Constraint rows:
 //! ```text
-//! c = [ dynamics (N*d; ode: kinematics N*d then dynamics N*d) | boundary (4d) | design equalities ]
+//! c = [ dynamics (N*d; ode: kinematics N*d then dynamics N*d) | junctions ((K-1)*2d)
+//!     | boundary (4d) | design equalities ]
 //! ```
+//! Junction `j` (between segments `j` and `j+1`): `d` rows of continuity of `q`, then `d` rows of
+//! momentum matching (`ode`: continuity of `V`).
 //! Boundary rows, per coordinate `k`: `q(0)`, `v(0)`, `q(tf)`, `v(tf)` in that order (block of
 //! `d` each).
 
 /// Offsets and sizes of every block of `z` and of `c`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
+    /// Total number of nodes, `n_segments * nodes_per_segment`.
     pub n_nodes: usize,
+    pub n_segments: usize,
+    pub nodes_per_segment: usize,
     pub n_links: usize,
     pub n_act: usize,
     pub n_design: usize,
@@ -54,9 +62,13 @@ impl Layout {
     pub fn n_dynamics(&self) -> usize {
         self.n_nodes * self.n_links * if self.has_velocity { 2 } else { 1 }
     }
+    /// Start of the junction rows.
+    pub fn junctions(&self) -> usize {
+        self.n_dynamics()
+    }
     /// Start of the boundary rows.
     pub fn boundary(&self) -> usize {
-        self.n_dynamics()
+        self.junctions() + (self.n_segments - 1) * 2 * self.n_links
     }
     /// Start of the design-equality rows.
     pub fn equalities(&self) -> usize {
@@ -87,7 +99,7 @@ mod tests {
     #[test]
     fn blocks_tile_the_vector_without_gaps() {
         for &(has_v, free) in &[(false, false), (false, true), (true, true)] {
-            let l = Layout { n_nodes: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1 };
+            let l = Layout { n_nodes: 5, n_segments: 1, nodes_per_segment: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1 };
             let mut seen = vec![0u8; l.n_vars()];
             for i in 0..5 {
                 for k in 0..3 {

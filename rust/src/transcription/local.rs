@@ -4,8 +4,10 @@
 //! **Collocation points** (`pmoc`, `dae`, `galerkin`). At one evaluation point the local
 //! variables are `x = (q (d), X (d), s, p)` with `X` the reference-time derivative (`X = D_tau q`
 //! at the point), `s = tf` (present only when `tf` is free) and `p` the design lengths; the
-//! physical velocity is `v = 2 X / s`. The residual channels are
-//! `F_q = alpha(s) L_q(q, v, p)` and `F_v = L_v(q, v, p)` with `alpha(s) = sign * s / 2`.
+//! physical velocity is `v = 2 X / (f s)` (see below). The residual channels are
+//! `F_q = alpha(s) L_q(q, v, p)` and `F_v = L_v(q, v, p)` with `alpha(s) = sign * f * s / 2`,
+//! where `f` is the point's segment length as a fraction of `tf` (1 for one segment) and the
+//! velocity is `v = 2 X / (f s)`.
 //! [`Collocation::jacobian`] returns `F` and `dF/dx`; [`Collocation::hessian`] returns the Hessian
 //! over `x` of `mu . F_q + nu . F_v = d/de L(q + e alpha(s) mu, v + e nu, p) |_{e=0}`, i.e. third
 //! derivatives of `L` contracted with the multiplier direction (MATH.md §5).
@@ -53,7 +55,7 @@ impl Collocation<'_> {
 
     /// Values `(F_q, F_v)` (2d) and the Jacobian `dF/dx` (2d x n_x, row-major) at one point.
     /// `x` holds `(q, X, s?, p)`; `tf` is used when `tf` is fixed.
-    pub fn jacobian(&self, x: &[f64], tf: f64, f: &mut [f64], jac: &mut [f64]) {
+    pub fn jacobian(&self, x: &[f64], tf: f64, scale: f64, f: &mut [f64], jac: &mut [f64]) {
         let d = self.d();
         let nx = self.n_x();
         let si = self.s_index();
@@ -72,11 +74,11 @@ impl Collocation<'_> {
                 let p = &xt[nx - self.links.len()..];
                 for k in 0..d {
                     q[k] = xt[k];
-                    v[k] = xt[d + k] * 2.0 / s;
+                    v[k] = xt[d + k] * (2.0 / scale) / s;
                 }
                 let e2 = HyperDual64::new(0.0, 0.0, 1.0, 0.0);
                 if b < d {
-                    q[b] += e2 * s * (0.5 * self.sign);
+                    q[b] += e2 * s * (0.5 * self.sign * scale);
                 } else {
                     v[b - d] += e2;
                 }
@@ -90,7 +92,7 @@ impl Collocation<'_> {
     }
 
     /// Hessian over `x` (n_x x n_x, row-major, symmetric) of `mu . F_q + nu . F_v` at one point.
-    pub fn hessian(&self, x: &[f64], tf: f64, mu: &[f64], nu: &[f64], hess: &mut [f64]) {
+    pub fn hessian(&self, x: &[f64], tf: f64, scale: f64, mu: &[f64], nu: &[f64], hess: &mut [f64]) {
         let d = self.d();
         let nx = self.n_x();
         let si = self.s_index();
@@ -109,11 +111,11 @@ impl Collocation<'_> {
                     Some(i) => xt[i],
                     None => HyperHyperDual64::from(tf),
                 };
-                let alpha = s * (0.5 * self.sign);
+                let alpha = s * (0.5 * self.sign * scale);
                 let p = &xt[nx - self.links.len()..];
                 for k in 0..d {
                     q[k] = xt[k] + e3 * alpha * mu[k];
-                    v[k] = xt[d + k] * 2.0 / s + e3 * nu[k];
+                    v[k] = xt[d + k] * (2.0 / scale) / s + e3 * nu[k];
                 }
                 let l = self.chain.lagrangian_t(&q, &v, &lengths_t(self.chain, self.links, p));
                 hess[a * nx + b] = l.eps1eps2eps3;

@@ -6,6 +6,8 @@
 pub mod layout;
 pub mod local;
 pub mod nlp;
+pub mod dmoc;
+pub mod simulate;
 
 pub use layout::Layout;
 pub use nlp::{Method, Nlp, Spec};

@@ -16,6 +16,12 @@
 //! - Design equalities `c . p = rhs`.
 //! Cost `J = (s/2) sum_i w_i sum_a U_ia^2`, `w` the grid's quadrature weights.
 //!
+//! Segments (hp, MATH.md §7): `K` segments of `n` nodes each, segment `k` covering the fraction
+//! `f_k` of `[0, tf]`; every row of a segment is the single-polynomial row with `s` replaced by
+//! `f_k s`. Junction rows: continuity of `q`, and momentum matching
+//! `L_v(end of k) - L_v(start of k+1) = 0` (`ode`: continuity of `V`). Jacobian and Hessian
+//! blocks are per segment, so their size grows linearly in `K`.
+//!
 //! All collocation-type methods share one engine (MATH.md §5): rows are sums over *point sets*
 //! of `Op_q F_q + Op_v F_v`, `F = (alpha(s) L_q, L_v)` evaluated at points whose `(q, X)` are
 //! linear images `(R_q Q, R_x Q)` of the nodal values, plus `alpha(s) Op_u U`.
@@ -72,6 +78,8 @@ pub struct Spec {
     pub tf: f64,
     /// Linear equalities on the design lengths: `(coefficients, rhs)`.
     pub equalities: Vec<(Vec<f64>, f64)>,
+    /// Segment bounds as fractions of `tf`: `[0, ..., 1]` (`[0, 1]` for one polynomial).
+    pub segments: Vec<f64>,
 }
 
 /// A linear operator that is the identity, zero, or dense.
@@ -144,14 +152,22 @@ impl Op {
     }
 }
 
-/// Points where `L` is evaluated: `q = R_q Q`, `X = R_x Q`; rows get `Op_q F_q + Op_v F_v`.
+/// Points where `L` is evaluated: `q = R_q Q_seg`, `X = R_x Q_seg` on the nodes of one segment;
+/// row block `r` (coordinate `k`: constraint `row_base + r d + k`) gets `Op_q F_q + Op_v F_v`
+/// `+ alpha Op_u U_seg`.
 #[derive(Clone, Debug)]
 struct PointSet {
     n_pts: usize,
+    seg: usize,
+    /// Segment length as a fraction of `tf`.
+    f: f64,
     rq: Op,
     rx: Mat,
     op_q: Op,
     op_v: Op,
+    op_u: Op,
+    row_base: usize,
+    n_rows: usize,
 }
 
 /// Local data of one evaluation at `z`, shared by the constraint and Jacobian calls.
@@ -164,6 +180,17 @@ struct Local {
     ode: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
 }
 
+/// Accumulated Jacobian of one row block: per segment the `d x d` blocks (n_rows x n), and the
+/// `s` and `p` columns (n_rows x d each).
+struct RowGroup {
+    row_base: usize,
+    n_rows: usize,
+    /// `(segment, blocks[k][l], op_u and f if the segment's U enters these rows)`.
+    cols: Vec<(usize, Vec<Vec<Mat>>, Option<(Op, f64)>)>,
+    s: Mat,
+    p: Vec<Mat>,
+}
+
 /// One transcribed NLP.
 pub struct Nlp {
     spec: Spec,
@@ -171,14 +198,17 @@ pub struct Nlp {
     act: Vec<usize>,
     grid: Grid,
     dtau: Mat,
-    /// Cost weights on `[-1, 1]` (the grid's quadrature weights).
+    /// Quadrature weights on `[-1, 1]` of one segment.
     w: Vec<f64>,
+    /// Cost weight of every node: `f_seg w_i` (so `J = (s/2) sum_g wn_g |U_g|^2`).
+    wn: Vec<f64>,
+    /// Segment fractions `f_seg` and starts `b_seg` (fractions of `tf`).
+    frac: Vec<f64>,
     l0: Vec<f64>,
     lf: Vec<f64>,
     l0d: Vec<f64>,
     lfd: Vec<f64>,
     sets: Vec<PointSet>,
-    op_u: Op,
     sign: f64,
     jac_rows: Vec<usize>,
     jac_cols: Vec<usize>,
@@ -212,6 +242,13 @@ impl Nlp {
             check_finite("design equality", c)?;
             check_finite("design equality rhs", &[*rhs])?;
         }
+        let b = &spec.segments;
+        check_finite("segment bounds", b)?;
+        if b.len() < 2 || b[0] != 0.0 || b[b.len() - 1] != 1.0 || b.windows(2).any(|w| !(w[1] > w[0])) {
+            return invalid!("segment bounds must ascend strictly from 0 to 1, got {b:?}");
+        }
+        let n_seg = b.len() - 1;
+        let frac: Vec<f64> = b.windows(2).map(|w| w[1] - w[0]).collect();
         let n = spec.n_nodes;
         let min_nodes = 4;
         if n < min_nodes {
@@ -225,15 +262,27 @@ impl Nlp {
         let l0d = dtau.matvec_t(&l0);
         let lfd = dtau.matvec_t(&lf);
         let act: Vec<usize> = (0..d).filter(|&k| spec.chain.actuated()[k]).collect();
-        let colloc = |op_q: Op, op_v: Op| PointSet { n_pts: n, rq: Op::Identity, rx: dtau.clone(), op_q, op_v };
-        let (sets, op_u, sign) = match spec.method {
+        let layout = Layout {
+            n_nodes: n * n_seg,
+            n_segments: n_seg,
+            nodes_per_segment: n,
+            n_links: d,
+            n_act: act.len(),
+            n_design: n_p,
+            has_velocity: spec.method == Method::Ode,
+            free_tf: spec.free_tf,
+            n_eq: spec.equalities.len(),
+        };
+        let wn: Vec<f64> = frac.iter().flat_map(|&fk| w.iter().map(move |wi| wi * fk)).collect();
+        // The segment operators of each method.
+        let (seg_ops, sign): (Vec<(Op, Mat, Op, Op, Op, usize)>, f64) = match spec.method {
             Method::Pmoc(metric) => {
                 let g = grid.metric(metric);
                 let e = dtau.transpose().matmul(&g).axpby(1.0, &grid.boundary_matrix(), -1.0);
-                (vec![colloc(Op::Dense(g.clone()), Op::Dense(e))], Op::Dense(g), 1.0)
+                (vec![(Op::Identity, dtau.clone(), Op::Dense(g.clone()), Op::Dense(e), Op::Dense(g), n)], 1.0)
             }
-            Method::Dae => (vec![colloc(Op::Identity, Op::Dense(dtau.clone()))], Op::Identity, -1.0),
-            Method::Ode => (vec![], Op::Zero, 1.0),
+            Method::Dae => (vec![(Op::Identity, dtau.clone(), Op::Identity, Op::Dense(dtau.clone()), Op::Identity, n)], -1.0),
+            Method::Ode => (vec![], 1.0),
             Method::Galerkin { points } => {
                 if points < 1 {
                     return invalid!("quadrature_points = {points} must be >= 1");
@@ -249,23 +298,56 @@ impl Nlp {
                     }
                 }
                 let dtatw = dtau.transpose().matmul(&atw);
-                let interior = PointSet { n_pts: points, rq: Op::Dense(a), rx: ad, op_q: Op::Dense(atw), op_v: Op::Dense(dtatw) };
                 let ends = Mat::from_fn(2, n, |r, j| if r == 0 { l0[j] } else { lf[j] });
                 let ends_d = ends.matmul(&dtau);
                 let bnd = Mat::from_fn(n, 2, |i, r| if r == 0 { l0[i] } else { -lf[i] });
-                let boundary = PointSet { n_pts: 2, rq: Op::Dense(ends), rx: ends_d, op_q: Op::Zero, op_v: Op::Dense(bnd) };
-                (vec![interior, boundary], Op::Dense(grid.metric(MetricKind::Gauss)), 1.0)
+                (
+                    vec![
+                        (Op::Dense(a), ad, Op::Dense(atw), Op::Dense(dtatw), Op::Dense(grid.metric(MetricKind::Gauss)), points),
+                        (Op::Dense(ends), ends_d, Op::Zero, Op::Dense(bnd), Op::Zero, 2),
+                    ],
+                    1.0,
+                )
             }
         };
-        let layout = Layout {
-            n_nodes: n,
-            n_links: d,
-            n_act: act.len(),
-            n_design: n_p,
-            has_velocity: spec.method == Method::Ode,
-            free_tf: spec.free_tf,
-            n_eq: spec.equalities.len(),
-        };
+        let mut sets = Vec::new();
+        for seg in 0..n_seg {
+            for (rq, rx, op_q, op_v, op_u, n_pts) in &seg_ops {
+                sets.push(PointSet {
+                    n_pts: *n_pts,
+                    seg,
+                    f: frac[seg],
+                    rq: rq.clone(),
+                    rx: rx.clone(),
+                    op_q: op_q.clone(),
+                    op_v: op_v.clone(),
+                    op_u: op_u.clone(),
+                    row_base: seg * n * d,
+                    n_rows: n,
+                });
+            }
+        }
+        if spec.method != Method::Ode {
+            // Momentum matching at the junctions: L_v(end of seg j) - L_v(start of seg j+1) = 0.
+            for j in 0..n_seg.saturating_sub(1) {
+                let row_base = layout.junctions() + j * 2 * d + d;
+                for (seg, lrow, sgn) in [(j, &lf, 1.0), (j + 1, &l0, -1.0)] {
+                    let r = Mat::from_vec(1, n, lrow.clone());
+                    sets.push(PointSet {
+                        n_pts: 1,
+                        seg,
+                        f: frac[seg],
+                        rx: r.matmul(&dtau),
+                        rq: Op::Dense(r),
+                        op_q: Op::Zero,
+                        op_v: Op::Dense(Mat::from_vec(1, 1, vec![sgn])),
+                        op_u: Op::Zero,
+                        row_base,
+                        n_rows: 1,
+                    });
+                }
+            }
+        }
         let mut nlp = Nlp {
             spec,
             layout,
@@ -273,12 +355,13 @@ impl Nlp {
             grid,
             dtau,
             w,
+            wn,
+            frac,
             l0,
             lf,
             l0d,
             lfd,
             sets,
-            op_u,
             sign,
             jac_rows: vec![],
             jac_cols: vec![],
@@ -306,16 +389,39 @@ impl Nlp {
     pub fn grid(&self) -> &Grid {
         &self.grid
     }
-    /// `D_tau` of the grid (N x N).
+    /// `D_tau` of one segment's grid (n x n).
     pub fn differentiation_matrix(&self) -> &Mat {
         &self.dtau
     }
     pub fn actuated_indices(&self) -> &[usize] {
         &self.act
     }
-    /// Quadrature weights of the cost on `[-1, 1]`.
+    /// Quadrature weights of the cost on `[-1, 1]` (one segment).
     pub fn cost_weights(&self) -> &[f64] {
         &self.w
+    }
+    /// Every node's time as a fraction of `tf`, segment by segment.
+    pub fn node_fractions(&self) -> Vec<f64> {
+        let b = &self.spec.segments;
+        (0..self.layout.n_segments)
+            .flat_map(|k| self.grid.nodes().iter().map(move |tau| b[k] + (b[k + 1] - b[k]) * (tau + 1.0) / 2.0))
+            .collect()
+    }
+    /// Nodal velocities (N x d, node-major): `V` for `ode`, else `(2 / (f tf)) D_tau Q` per segment.
+    pub fn velocities(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        let (d, n) = (self.d(), self.n());
+        if self.layout.has_velocity {
+            return Ok(z[self.layout.v()..self.layout.v() + self.layout.n_nodes * d].to_vec());
+        }
+        let s = self.s(z);
+        let mut out = Vec::with_capacity(self.layout.n_nodes * d);
+        for seg in 0..self.layout.n_segments {
+            let q = self.seg_mat(z, 0, seg);
+            out.extend(self.dtau.matmul(&q).scale(2.0 / (self.frac[seg] * s)).data);
+        }
+        debug_assert_eq!(out.len(), n * self.layout.n_segments * d);
+        Ok(out)
     }
     pub fn jacobian_structure(&self) -> (&[usize], &[usize]) {
         (&self.jac_rows, &self.jac_cols)
@@ -327,8 +433,9 @@ impl Nlp {
     fn d(&self) -> usize {
         self.layout.n_links
     }
+    /// Nodes per segment.
     fn n(&self) -> usize {
-        self.layout.n_nodes
+        self.layout.nodes_per_segment
     }
     fn check_z(&self, z: &[f64]) -> Result<()> {
         if z.len() != self.layout.n_vars() {
@@ -346,19 +453,19 @@ impl Nlp {
     fn p<'z>(&self, z: &'z [f64]) -> &'z [f64] {
         &z[self.layout.p()..self.layout.n_vars()]
     }
-    fn q_mat(&self, z: &[f64]) -> Mat {
-        Mat::from_vec(self.n(), self.d(), z[..self.n() * self.d()].to_vec())
+    /// One segment's block (`offset` = start of Q or V in z) as an n x d matrix.
+    fn seg_mat(&self, z: &[f64], offset: usize, seg: usize) -> Mat {
+        let (n, d) = (self.n(), self.d());
+        let a = offset + seg * n * d;
+        Mat::from_vec(n, d, z[a..a + n * d].to_vec())
     }
-    fn v_mat(&self, z: &[f64]) -> Mat {
-        let v0 = self.layout.v();
-        Mat::from_vec(self.n(), self.d(), z[v0..v0 + self.n() * self.d()].to_vec())
-    }
-    /// Generalized forces at every joint (N x d; zero on passive joints).
-    fn u_full(&self, z: &[f64]) -> Mat {
-        let mut u = Mat::zeros(self.n(), self.d());
-        for i in 0..self.n() {
+    /// One segment's generalized forces at every joint (n x d; zero on passive joints).
+    fn u_seg(&self, z: &[f64], seg: usize) -> Mat {
+        let n = self.n();
+        let mut u = Mat::zeros(n, self.d());
+        for i in 0..n {
             for (a, &k) in self.act.iter().enumerate() {
-                u.set(i, k, z[self.layout.ui(i, a)]);
+                u.set(i, k, z[self.layout.ui(seg * n + i, a)]);
             }
         }
         u
@@ -369,6 +476,9 @@ impl Nlp {
     fn ode_node(&self) -> OdeNode<'_> {
         OdeNode { chain: &self.spec.chain, links: self.spec.design.links(), act: &self.act }
     }
+    fn seg_of(&self, node: usize) -> usize {
+        node / self.n()
+    }
 
     /// The local data at `z`, from the cache when `z` is the last point evaluated.
     fn local(&self, z: &[f64]) -> Result<Arc<Local>> {
@@ -378,17 +488,17 @@ impl Nlp {
             }
         }
         self.check_z(z)?;
-        let (d, n) = (self.d(), self.n());
+        let d = self.d();
         let s = self.s(z);
         if !(s > 0.0) {
             return invalid!("tf = {s} must be positive");
         }
         let p = self.p(z);
-        let qm = self.q_mat(z);
-        let mut sets = Vec::with_capacity(self.sets.len());
         let col = self.colloc();
         let nx = col.n_x();
+        let mut sets = Vec::with_capacity(self.sets.len());
         for set in &self.sets {
+            let qm = self.seg_mat(z, 0, set.seg);
             let qp = set.rq.apply(&qm, set.n_pts);
             let xp = set.rx.matmul(&qm);
             let mut xs = vec![0.0; set.n_pts * nx];
@@ -402,26 +512,28 @@ impl Nlp {
                     x[2 * d] = s;
                 }
                 x[nx - p.len()..].copy_from_slice(p);
-                col.jacobian(x, s, &mut f[m * 2 * d..(m + 1) * 2 * d], &mut jac[m * 2 * d * nx..(m + 1) * 2 * d * nx]);
+                col.jacobian(x, s, set.f, &mut f[m * 2 * d..(m + 1) * 2 * d], &mut jac[m * 2 * d * nx..(m + 1) * 2 * d * nx]);
             }
             sets.push((xs, f, jac));
         }
         let ode = if self.spec.method == Method::Ode {
             let node = self.ode_node();
             let nx = node.n_x();
-            let vm = self.v_mat(z);
-            let mut xs = vec![0.0; n * nx];
-            let mut a = vec![0.0; n * d];
-            let mut jac = vec![0.0; n * d * nx];
-            for i in 0..n {
-                let x = &mut xs[i * nx..(i + 1) * nx];
-                x[..d].copy_from_slice(qm.row(i));
-                x[d..2 * d].copy_from_slice(vm.row(i));
+            let nn = self.layout.n_nodes;
+            let mut xs = vec![0.0; nn * nx];
+            let mut a = vec![0.0; nn * d];
+            let mut jac = vec![0.0; nn * d * nx];
+            for g in 0..nn {
+                let x = &mut xs[g * nx..(g + 1) * nx];
+                for k in 0..d {
+                    x[k] = z[self.layout.qi(g, k)];
+                    x[d + k] = z[self.layout.vi(g, k)];
+                }
                 for a_ in 0..self.act.len() {
-                    x[2 * d + a_] = z[self.layout.ui(i, a_)];
+                    x[2 * d + a_] = z[self.layout.ui(g, a_)];
                 }
                 x[2 * d + self.act.len()..].copy_from_slice(p);
-                node.jacobian(x, &mut a[i * d..(i + 1) * d], &mut jac[i * d * nx..(i + 1) * d * nx])?;
+                node.jacobian(x, &mut a[g * d..(g + 1) * d], &mut jac[g * d * nx..(g + 1) * d * nx])?;
             }
             Some((xs, a, jac))
         } else {
@@ -432,15 +544,15 @@ impl Nlp {
         Ok(local)
     }
 
-    /// `J = (s/2) sum_i w_i sum_a U_ia^2`.
+    /// `J = (s/2) sum_g wn_g sum_a U_ga^2`.
     pub fn objective(&self, z: &[f64]) -> Result<f64> {
         self.check_z(z)?;
         let s = self.s(z);
         let mut j = 0.0;
-        for i in 0..self.n() {
+        for g in 0..self.layout.n_nodes {
             for a in 0..self.act.len() {
-                let u = z[self.layout.ui(i, a)];
-                j += self.w[i] * u * u;
+                let u = z[self.layout.ui(g, a)];
+                j += self.wn[g] * u * u;
             }
         }
         Ok(0.5 * s * j)
@@ -449,66 +561,89 @@ impl Nlp {
     pub fn gradient(&self, z: &[f64]) -> Result<Vec<f64>> {
         self.check_z(z)?;
         let s = self.s(z);
-        let mut g = vec![0.0; self.layout.n_vars()];
+        let mut grad = vec![0.0; self.layout.n_vars()];
         let mut sum = 0.0;
-        for i in 0..self.n() {
+        for g in 0..self.layout.n_nodes {
             for a in 0..self.act.len() {
-                let k = self.layout.ui(i, a);
-                g[k] = s * self.w[i] * z[k];
-                sum += self.w[i] * z[k] * z[k];
+                let k = self.layout.ui(g, a);
+                grad[k] = s * self.wn[g] * z[k];
+                sum += self.wn[g] * z[k] * z[k];
             }
         }
         if self.layout.free_tf {
-            g[self.layout.tf()] = 0.5 * sum;
+            grad[self.layout.tf()] = 0.5 * sum;
         }
-        Ok(g)
+        Ok(grad)
     }
 
     pub fn constraints(&self, z: &[f64]) -> Result<Vec<f64>> {
         let loc = self.local(z)?;
-        let (d, n) = (self.d(), self.n());
+        let l = &self.layout;
+        let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
         let s = self.s(z);
-        let mut c = vec![0.0; self.layout.n_cons()];
-        let qm = self.q_mat(z);
+        let mut c = vec![0.0; l.n_cons()];
         if let Some((_, a, _)) = &loc.ode {
-            let vm = self.v_mat(z);
-            let dq = self.dtau.matmul(&qm);
-            let dv = self.dtau.matmul(&vm);
-            for i in 0..n {
-                for k in 0..d {
-                    c[i * d + k] = dq.get(i, k) - 0.5 * s * vm.get(i, k);
-                    c[n * d + i * d + k] = dv.get(i, k) - 0.5 * s * a[i * d + k];
+            let nn = l.n_nodes;
+            for seg in 0..nseg {
+                let (qm, vm) = (self.seg_mat(z, 0, seg), self.seg_mat(z, l.v(), seg));
+                let (dq, dv) = (self.dtau.matmul(&qm), self.dtau.matmul(&vm));
+                let h = 0.5 * s * self.frac[seg];
+                for i in 0..n {
+                    let g = seg * n + i;
+                    for k in 0..d {
+                        c[g * d + k] = dq.get(i, k) - h * vm.get(i, k);
+                        c[nn * d + g * d + k] = dv.get(i, k) - h * a[g * d + k];
+                    }
                 }
             }
         } else {
-            let alpha = self.sign * 0.5 * s;
-            let mut r = self.op_u.apply(&self.u_full(z), n).scale(alpha);
             for (set, (_, f, _)) in self.sets.iter().zip(&loc.sets) {
                 let m = set.n_pts;
                 let fq = Mat::from_fn(m, d, |i, k| f[i * 2 * d + k]);
                 let fv = Mat::from_fn(m, d, |i, k| f[i * 2 * d + d + k]);
-                r = r.axpby(1.0, &set.op_q.apply(&fq, n), 1.0).axpby(1.0, &set.op_v.apply(&fv, n), 1.0);
+                let alpha = self.sign * 0.5 * s * set.f;
+                let r = set.op_q.apply(&fq, set.n_rows).axpby(1.0, &set.op_v.apply(&fv, set.n_rows), 1.0);
+                let r = match set.op_u {
+                    Op::Zero => r,
+                    _ => r.axpby(1.0, &set.op_u.apply(&self.u_seg(z, set.seg), set.n_rows), alpha),
+                };
+                for (o, x) in c[set.row_base..set.row_base + set.n_rows * d].iter_mut().zip(&r.data) {
+                    *o += x;
+                }
             }
-            c[..n * d].copy_from_slice(&r.data);
         }
-        let b = self.layout.boundary();
-        let vel = if self.layout.has_velocity { self.v_mat(z) } else { Mat::zeros(0, 0) };
+        let col_k = |m: &Mat, k: usize| -> Vec<f64> { (0..n).map(|i| m.get(i, k)).collect() };
+        // Junctions: continuity of q (and of V for ode; momentum rows come from the point sets).
+        for j in 0..nseg - 1 {
+            let (ql, qr) = (self.seg_mat(z, 0, j), self.seg_mat(z, 0, j + 1));
+            let base = l.junctions() + j * 2 * d;
+            for k in 0..d {
+                c[base + k] = dot(&self.lf, &col_k(&ql, k)) - dot(&self.l0, &col_k(&qr, k));
+                if l.has_velocity {
+                    let (vl, vr) = (self.seg_mat(z, l.v(), j), self.seg_mat(z, l.v(), j + 1));
+                    c[base + d + k] = dot(&self.lf, &col_k(&vl, k)) - dot(&self.l0, &col_k(&vr, k));
+                }
+            }
+        }
+        let b = l.boundary();
+        let (q_first, q_last) = (self.seg_mat(z, 0, 0), self.seg_mat(z, 0, nseg - 1));
+        let (f0, f1) = (self.frac[0], self.frac[nseg - 1]);
         for k in 0..d {
-            let qk: Vec<f64> = (0..n).map(|i| qm.get(i, k)).collect();
-            let (v0, vf) = if self.layout.has_velocity {
-                let vk: Vec<f64> = (0..n).map(|i| vel.get(i, k)).collect();
-                (dot(&self.l0, &vk) - self.spec.v0[k], dot(&self.lf, &vk) - self.spec.vf[k])
+            let (q0k, qfk) = (col_k(&q_first, k), col_k(&q_last, k));
+            let (v0, vf) = if l.has_velocity {
+                let (v_first, v_last) = (self.seg_mat(z, l.v(), 0), self.seg_mat(z, l.v(), nseg - 1));
+                (dot(&self.l0, &col_k(&v_first, k)) - self.spec.v0[k], dot(&self.lf, &col_k(&v_last, k)) - self.spec.vf[k])
             } else {
-                (dot(&self.l0d, &qk) - 0.5 * s * self.spec.v0[k], dot(&self.lfd, &qk) - 0.5 * s * self.spec.vf[k])
+                (dot(&self.l0d, &q0k) - 0.5 * s * f0 * self.spec.v0[k], dot(&self.lfd, &qfk) - 0.5 * s * f1 * self.spec.vf[k])
             };
-            c[b + k] = dot(&self.l0, &qk) - self.spec.q0[k];
+            c[b + k] = dot(&self.l0, &q0k) - self.spec.q0[k];
             c[b + d + k] = v0;
-            c[b + 2 * d + k] = dot(&self.lf, &qk) - self.spec.qf[k];
+            c[b + 2 * d + k] = dot(&self.lf, &qfk) - self.spec.qf[k];
             c[b + 3 * d + k] = vf;
         }
         let p = self.p(z);
         for (e, (coef, rhs)) in self.spec.equalities.iter().enumerate() {
-            c[self.layout.equalities() + e] = dot(coef, p) - rhs;
+            c[l.equalities() + e] = dot(coef, p) - rhs;
         }
         Ok(c)
     }
@@ -521,16 +656,39 @@ impl Nlp {
         Ok(v)
     }
 
-    /// The dense blocks of the collocation rows: `blocks[k][l]` (N x N) = d rows_k / d Q_l,
-    /// the `s` column (N x d) and the `p` columns (per design parameter, N x d).
-    fn colloc_blocks(&self, loc: &Local) -> (Vec<Vec<Mat>>, Mat, Vec<Mat>) {
+    /// The row groups of the collocation sets, with (when `loc` is given) their dense blocks.
+    fn row_groups(&self, loc: Option<&Local>) -> Vec<RowGroup> {
         let (d, n) = (self.d(), self.n());
         let nx = self.colloc().n_x();
         let np = self.layout.n_design;
-        let mut blocks = vec![vec![Mat::zeros(n, n); d]; d];
-        let mut scol = Mat::zeros(n, d);
-        let mut pcols = vec![Mat::zeros(n, d); np];
-        for (set, (_, _, jac)) in self.sets.iter().zip(&loc.sets) {
+        let mut groups: Vec<RowGroup> = Vec::new();
+        for (si, set) in self.sets.iter().enumerate() {
+            let gi = match groups.iter().position(|g| g.row_base == set.row_base) {
+                Some(i) => i,
+                None => {
+                    groups.push(RowGroup {
+                        row_base: set.row_base,
+                        n_rows: set.n_rows,
+                        cols: vec![],
+                        s: Mat::zeros(set.n_rows, d),
+                        p: vec![Mat::zeros(set.n_rows, d); np],
+                    });
+                    groups.len() - 1
+                }
+            };
+            let group = &mut groups[gi];
+            let ci = match group.cols.iter().position(|c| c.0 == set.seg) {
+                Some(i) => i,
+                None => {
+                    group.cols.push((set.seg, vec![vec![Mat::zeros(set.n_rows, n); d]; d], None));
+                    group.cols.len() - 1
+                }
+            };
+            if !matches!(set.op_u, Op::Zero) {
+                group.cols[ci].2 = Some((set.op_u.clone(), set.f));
+            }
+            let Some(loc) = loc else { continue };
+            let jac = &loc.sets[si].2;
             let m = set.n_pts;
             let dfdx = |pt: usize, row: usize, x: usize| jac[pt * 2 * d * nx + row * nx + x];
             for k in 0..d {
@@ -539,41 +697,42 @@ impl Nlp {
                     let b: Vec<f64> = (0..m).map(|pt| dfdx(pt, k, d + l)).collect();
                     let c: Vec<f64> = (0..m).map(|pt| dfdx(pt, d + k, l)).collect();
                     let e: Vec<f64> = (0..m).map(|pt| dfdx(pt, d + k, d + l)).collect();
-                    let mut p1 = Mat::zeros(n, m);
+                    let mut p1 = Mat::zeros(set.n_rows, m);
                     set.op_q.add_times_diag(&a, &mut p1);
                     set.op_v.add_times_diag(&c, &mut p1);
-                    let mut p2 = Mat::zeros(n, m);
+                    let mut p2 = Mat::zeros(set.n_rows, m);
                     set.op_q.add_times_diag(&b, &mut p2);
                     set.op_v.add_times_diag(&e, &mut p2);
                     let blk = set.rq.right(&p1).axpby(1.0, &p2.matmul(&set.rx), 1.0);
-                    blocks[k][l] = blocks[k][l].axpby(1.0, &blk, 1.0);
+                    let target = &mut group.cols[ci].1[k][l];
+                    *target = target.axpby(1.0, &blk, 1.0);
                 }
-                let mut cols: Vec<(usize, &mut Mat)> = Vec::new();
+                let mut extra: Vec<(usize, &mut Mat)> = Vec::new();
                 if self.layout.free_tf {
-                    cols.push((2 * d, &mut scol));
+                    extra.push((2 * d, &mut group.s));
                 }
-                for (r, pc) in pcols.iter_mut().enumerate() {
-                    cols.push((nx - np + r, pc));
+                for (r, pc) in group.p.iter_mut().enumerate() {
+                    extra.push((nx - np + r, pc));
                 }
-                for (x, target) in cols {
+                for (x, target) in extra {
                     let gq: Vec<f64> = (0..m).map(|pt| dfdx(pt, k, x)).collect();
                     let gv: Vec<f64> = (0..m).map(|pt| dfdx(pt, d + k, x)).collect();
-                    let col = set.op_q.apply_vec(&gq, n);
-                    let colv = set.op_v.apply_vec(&gv, n);
-                    for i in 0..n {
+                    let col = set.op_q.apply_vec(&gq, set.n_rows);
+                    let colv = set.op_v.apply_vec(&gv, set.n_rows);
+                    for i in 0..set.n_rows {
                         let t = target.get(i, k) + col[i] + colv[i];
                         target.set(i, k, t);
                     }
                 }
             }
         }
-        (blocks, scol, pcols)
+        groups
     }
 
     /// Walks the Jacobian in its fixed order; with `data = None` it emits the structure (values 0).
     fn emit_jacobian(&self, data: Option<(&[f64], &Local)>, rows: &mut Vec<usize>, cols: &mut Vec<usize>, vals: &mut Vec<f64>) {
         let l = &self.layout;
-        let (d, n, np) = (self.d(), self.n(), l.n_design);
+        let (d, n, np, nseg) = (self.d(), self.n(), l.n_design, l.n_segments);
         let s = data.map(|(z, _)| self.s(z)).unwrap_or(1.0);
         let mut push = |r: usize, c: usize, v: f64| {
             if data.is_none() {
@@ -587,109 +746,148 @@ impl Nlp {
             let node = self.ode_node();
             let nx = node.n_x();
             let na = self.act.len();
-            let zero = Vec::new();
+            let nn = l.n_nodes;
+            let empty = Vec::new();
             let (z, a, jac) = match data {
                 Some((z, loc)) => {
                     let (_, a, jac) = loc.ode.as_ref().expect("ode data");
                     (z, a, jac)
                 }
-                None => (&zero[..], &zero, &zero),
+                None => (&[][..], &empty, &empty),
             };
-            for i in 0..n {
+            for g in 0..nn {
+                let (seg, i) = (self.seg_of(g), g % n);
+                let h = 0.5 * s * self.frac[seg];
                 for k in 0..d {
-                    let row = i * d + k;
+                    let row = g * d + k;
                     for j in 0..n {
-                        push(row, l.qi(j, k), val(&|| self.dtau.get(i, j)));
+                        push(row, l.qi(seg * n + j, k), val(&|| self.dtau.get(i, j)));
                     }
-                    push(row, l.vi(i, k), -0.5 * s);
+                    push(row, l.vi(g, k), -h);
                     if l.free_tf {
-                        push(row, l.tf(), val(&|| -0.5 * z[l.vi(i, k)]));
+                        push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * z[l.vi(g, k)]));
                     }
                 }
             }
-            for i in 0..n {
+            for g in 0..nn {
+                let (seg, i) = (self.seg_of(g), g % n);
+                let h = 0.5 * s * self.frac[seg];
                 for k in 0..d {
-                    let row = n * d + i * d + k;
-                    let da = |x: usize| jac[i * d * nx + k * nx + x];
+                    let row = nn * d + g * d + k;
+                    let da = |x: usize| jac[g * d * nx + k * nx + x];
                     for m in 0..d {
-                        push(row, l.qi(i, m), val(&|| -0.5 * s * da(m)));
+                        push(row, l.qi(g, m), val(&|| -h * da(m)));
                     }
                     for m in 0..d {
                         if m == k {
                             for j in 0..n {
-                                push(row, l.vi(j, k), val(&|| self.dtau.get(i, j) - if j == i { 0.5 * s * da(d + k) } else { 0.0 }));
+                                push(row, l.vi(seg * n + j, k), val(&|| self.dtau.get(i, j) - if j == i { h * da(d + k) } else { 0.0 }));
                             }
                         } else {
-                            push(row, l.vi(i, m), val(&|| -0.5 * s * da(d + m)));
+                            push(row, l.vi(g, m), val(&|| -h * da(d + m)));
                         }
                     }
                     for a_ in 0..na {
-                        push(row, l.ui(i, a_), val(&|| -0.5 * s * da(2 * d + a_)));
+                        push(row, l.ui(g, a_), val(&|| -h * da(2 * d + a_)));
                     }
                     if l.free_tf {
-                        push(row, l.tf(), val(&|| -0.5 * a[i * d + k]));
+                        push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * a[g * d + k]));
                     }
                     for r in 0..np {
-                        push(row, l.p() + r, val(&|| -0.5 * s * da(2 * d + na + r)));
+                        push(row, l.p() + r, val(&|| -h * da(2 * d + na + r)));
                     }
                 }
             }
         } else {
-            let blocks = data.map(|(_, loc)| self.colloc_blocks(loc));
-            let alpha = self.sign * 0.5 * s;
-            let u = data.map(|(z, _)| self.u_full(z));
-            let ou = data.map(|_| self.op_u.apply(u.as_ref().unwrap(), n));
-            for i in 0..n {
-                for k in 0..d {
-                    let row = i * d + k;
-                    for j in 0..n {
-                        for m in 0..d {
-                            push(row, l.qi(j, m), val(&|| blocks.as_ref().unwrap().0[k][m].get(i, j)));
-                        }
-                    }
-                    for (a_, _) in self.act.iter().enumerate().filter(|(_, &ka)| ka == k) {
-                        match &self.op_u {
-                            Op::Identity => push(row, l.ui(i, a_), alpha),
-                            Op::Dense(g) => {
-                                for j in 0..n {
-                                    push(row, l.ui(j, a_), alpha * g.get(i, j));
+            let groups = self.row_groups(data.map(|(_, loc)| loc));
+            for group in &groups {
+                for r in 0..group.n_rows {
+                    for k in 0..d {
+                        let row = group.row_base + r * d + k;
+                        for (seg, blocks, op_u) in &group.cols {
+                            for j in 0..n {
+                                for m in 0..d {
+                                    push(row, l.qi(seg * n + j, m), blocks[k][m].get(r, j));
                                 }
                             }
-                            Op::Zero => {}
+                            let Some((op_u, f)) = op_u else { continue };
+                            let alpha = self.sign * 0.5 * s * f;
+                            for (a_, _) in self.act.iter().enumerate().filter(|(_, &ka)| ka == k) {
+                                match op_u {
+                                    Op::Identity => push(row, l.ui(seg * n + r, a_), alpha),
+                                    Op::Dense(g) => {
+                                        for j in 0..n {
+                                            push(row, l.ui(seg * n + j, a_), alpha * g.get(r, j));
+                                        }
+                                    }
+                                    Op::Zero => {}
+                                }
+                            }
+                        }
+                        if l.free_tf {
+                            let v = val(&|| {
+                                let z = data.unwrap().0;
+                                let mut t = group.s.get(r, k);
+                                for (seg, _, op_u) in &group.cols {
+                                    if let Some((op_u, f)) = op_u {
+                                        t += 0.5 * self.sign * f * op_u.apply(&self.u_seg(z, *seg), group.n_rows).get(r, k);
+                                    }
+                                }
+                                t
+                            });
+                            push(row, l.tf(), v);
+                        }
+                        for pr in 0..np {
+                            push(row, l.p() + pr, group.p[pr].get(r, k));
                         }
                     }
-                    if l.free_tf {
-                        push(row, l.tf(), val(&|| blocks.as_ref().unwrap().1.get(i, k) + 0.5 * self.sign * ou.as_ref().unwrap().get(i, k)));
+                }
+            }
+        }
+        // Junctions: continuity of q (and V).
+        let (nz0, nzf) = (nonzeros(&self.l0), nonzeros(&self.lf));
+        for j in 0..nseg - 1 {
+            let base = l.junctions() + j * 2 * d;
+            for k in 0..d {
+                for &i in &nzf {
+                    push(base + k, l.qi(j * n + i, k), self.lf[i]);
+                }
+                for &i in &nz0 {
+                    push(base + k, l.qi((j + 1) * n + i, k), -self.l0[i]);
+                }
+                if l.has_velocity {
+                    for &i in &nzf {
+                        push(base + d + k, l.vi(j * n + i, k), self.lf[i]);
                     }
-                    for r in 0..np {
-                        push(row, l.p() + r, val(&|| blocks.as_ref().unwrap().2[r].get(i, k)));
+                    for &i in &nz0 {
+                        push(base + d + k, l.vi((j + 1) * n + i, k), -self.l0[i]);
                     }
                 }
             }
         }
         let b = l.boundary();
-        let (nz0, nzf) = (nonzeros(&self.l0), nonzeros(&self.lf));
         let (nz0d, nzfd) = (nonzeros(&self.l0d), nonzeros(&self.lfd));
+        let (first, last) = (0, (nseg - 1) * n);
         for k in 0..d {
-            for (r, lrow, nz) in [(b + k, &self.l0, &nz0), (b + 2 * d + k, &self.lf, &nzf)] {
+            for (r, lrow, nz, base) in [(b + k, &self.l0, &nz0, first), (b + 2 * d + k, &self.lf, &nzf, last)] {
                 for &j in nz {
-                    push(r, l.qi(j, k), lrow[j]);
+                    push(r, l.qi(base + j, k), lrow[j]);
                 }
             }
-            for (r, lrow, lrowd, nz, nzd, target) in [
-                (b + d + k, &self.l0, &self.l0d, &nz0, &nz0d, self.spec.v0[k]),
-                (b + 3 * d + k, &self.lf, &self.lfd, &nzf, &nzfd, self.spec.vf[k]),
+            for (r, lrow, lrowd, nz, nzd, target, base, f) in [
+                (b + d + k, &self.l0, &self.l0d, &nz0, &nz0d, self.spec.v0[k], first, self.frac[0]),
+                (b + 3 * d + k, &self.lf, &self.lfd, &nzf, &nzfd, self.spec.vf[k], last, self.frac[nseg - 1]),
             ] {
                 if l.has_velocity {
                     for &j in nz {
-                        push(r, l.vi(j, k), lrow[j]);
+                        push(r, l.vi(base + j, k), lrow[j]);
                     }
                 } else {
                     for &j in nzd {
-                        push(r, l.qi(j, k), lrowd[j]);
+                        push(r, l.qi(base + j, k), lrowd[j]);
                     }
                     if l.free_tf {
-                        push(r, l.tf(), -0.5 * target);
+                        push(r, l.tf(), -0.5 * f * target);
                     }
                 }
             }
@@ -715,33 +913,34 @@ impl Nlp {
         Ok(v)
     }
 
-    /// The dense symmetric Hessian of the collocation rows over the core variables
-    /// `[Q (N d), s (if free), p]`, weighted by `lambda`.
-    fn colloc_core_hessian(&self, z: &[f64], lambda: &[f64], loc: &Local) -> Mat {
+    /// The Hessian of the collocation rows, weighted by `lambda`: per segment the dense
+    /// `(n d) x (n d)` block of `Q_seg`; the cross terms of every `Q` with the extra variables
+    /// `e = [s (if free), p]` (`N d x n_e`); and the `n_e x n_e` block.
+    fn colloc_hessian(&self, z: &[f64], lambda: &[f64], loc: &Local) -> (Vec<Mat>, Mat, Mat) {
         let (d, n) = (self.d(), self.n());
         let col = self.colloc();
         let nx = col.n_x();
-        let np = self.layout.n_design;
-        let free = usize::from(self.layout.free_tf);
-        let nc = n * d + free + np;
+        let ne = usize::from(self.layout.free_tf) + self.layout.n_design;
         let s = self.s(z);
-        let mut h = Mat::zeros(nc, nc);
-        let lam = Mat::from_vec(n, d, lambda[..n * d].to_vec());
-        // Extra (non-Q) local variables and where they go in the core.
-        let extra: Vec<(usize, usize)> = (0..free + np).map(|e| (2 * d + e, n * d + e)).collect();
+        let nseg = self.layout.n_segments;
+        let mut qq = vec![Mat::zeros(n * d, n * d); nseg];
+        let mut qe = Mat::zeros(self.layout.n_nodes * d, ne);
+        let mut ee = Mat::zeros(ne, ne);
         for (set, (xs, _, _)) in self.sets.iter().zip(&loc.sets) {
             let m = set.n_pts;
+            let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
             let mu = set.op_q.apply_t(&lam, m);
             let nu = set.op_v.apply_t(&lam, m);
             let mut hl = vec![0.0; m * nx * nx];
             for pt in 0..m {
-                col.hessian(&xs[pt * nx..(pt + 1) * nx], s, mu.row(pt), nu.row(pt), &mut hl[pt * nx * nx..(pt + 1) * nx * nx]);
+                col.hessian(&xs[pt * nx..(pt + 1) * nx], s, set.f, mu.row(pt), nu.row(pt), &mut hl[pt * nx * nx..(pt + 1) * nx * nx]);
             }
             let hx = |pt: usize, a: usize, b: usize| hl[pt * nx * nx + a * nx + b];
             let rq_dense = match &set.rq {
                 Op::Dense(r) => Some(r),
                 _ => None,
             };
+            let block = &mut qq[set.seg];
             for k in 0..d {
                 for l in 0..d {
                     // t1 = diag(H_qq) Rq + diag(H_qX) Rx ; t2 = diag(H_Xq) Rq + diag(H_XX) Rx
@@ -750,45 +949,32 @@ impl Nlp {
                     for pt in 0..m {
                         let (hqq, hqx, hxq, hxx) = (hx(pt, k, l), hx(pt, k, d + l), hx(pt, d + k, l), hx(pt, d + k, d + l));
                         let rx = set.rx.row(pt);
-                        let r1 = t1.row_mut(pt);
-                        match rq_dense {
-                            Some(r) => {
-                                for j in 0..n {
-                                    r1[j] = hqq * r.get(pt, j) + hqx * rx[j];
+                        for (t, (hq, hxv)) in [(&mut t1, (hqq, hqx)), (&mut t2, (hxq, hxx))] {
+                            let row = t.row_mut(pt);
+                            match rq_dense {
+                                Some(r) => {
+                                    for j in 0..n {
+                                        row[j] = hq * r.get(pt, j) + hxv * rx[j];
+                                    }
                                 }
-                            }
-                            None => {
-                                for j in 0..n {
-                                    r1[j] = hqx * rx[j];
+                                None => {
+                                    for j in 0..n {
+                                        row[j] = hxv * rx[j];
+                                    }
+                                    row[pt] += hq;
                                 }
-                                r1[pt] += hqq;
-                            }
-                        }
-                        let r2 = t2.row_mut(pt);
-                        match rq_dense {
-                            Some(r) => {
-                                for j in 0..n {
-                                    r2[j] = hxq * r.get(pt, j) + hxx * rx[j];
-                                }
-                            }
-                            None => {
-                                for j in 0..n {
-                                    r2[j] = hxx * rx[j];
-                                }
-                                r2[pt] += hxq;
                             }
                         }
                     }
                     let blk = set.rq.left_t(&t1).axpby(1.0, &set.rx.transpose().matmul(&t2), 1.0);
                     for i in 0..n {
                         for j in 0..n {
-                            let (a, b) = (i * d + k, j * d + l);
-                            h.data[a * nc + b] += blk.get(i, j);
+                            block.data[(i * d + k) * n * d + j * d + l] += blk.get(i, j);
                         }
                     }
                 }
-                // Q_k against the extra variables.
-                for &(xe, ce) in &extra {
+                for e in 0..ne {
+                    let xe = 2 * d + e;
                     let gq: Vec<f64> = (0..m).map(|pt| hx(pt, k, xe)).collect();
                     let gx: Vec<f64> = (0..m).map(|pt| hx(pt, d + k, xe)).collect();
                     let v1 = match &set.rq {
@@ -797,26 +983,27 @@ impl Nlp {
                     };
                     let v2 = set.rx.matvec_t(&gx);
                     for i in 0..n {
-                        let a = i * d + k;
-                        let t = v1[i] + v2[i];
-                        h.data[a * nc + ce] += t;
-                        h.data[ce * nc + a] += t;
+                        let a = (set.seg * n + i) * d + k;
+                        let t = qe.get(a, e) + v1[i] + v2[i];
+                        qe.set(a, e, t);
                     }
                 }
             }
-            for &(xa, ca) in &extra {
-                for &(xb, cb) in &extra {
-                    let t: f64 = (0..m).map(|pt| hx(pt, xa, xb)).sum();
-                    h.data[ca * nc + cb] += t;
+            for ea in 0..ne {
+                for eb in 0..ne {
+                    let t: f64 = (0..m).map(|pt| hx(pt, 2 * d + ea, 2 * d + eb)).sum();
+                    let t = ee.get(ea, eb) + t;
+                    ee.set(ea, eb, t);
                 }
             }
         }
-        h
+        (qq, qe, ee)
     }
 
     fn emit_hessian(&self, data: Option<(&[f64], f64, &[f64], &Local)>, rows: &mut Vec<usize>, cols: &mut Vec<usize>, vals: &mut Vec<f64>) {
         let l = &self.layout;
-        let (d, n, np, na) = (self.d(), self.n(), l.n_design, self.act.len());
+        let (d, n, np, na, nseg) = (self.d(), self.n(), l.n_design, self.act.len(), l.n_segments);
+        let nn = l.n_nodes;
         let mut push = |r: usize, c: usize, v: f64| {
             debug_assert!(r >= c);
             if data.is_none() {
@@ -830,130 +1017,147 @@ impl Nlp {
             let node = self.ode_node();
             let nx = node.n_x();
             let nl = 2 * d + na;
-            let zidx = |i: usize, x: usize| {
+            let zidx = |g: usize, x: usize| {
                 if x < d {
-                    l.qi(i, x)
+                    l.qi(g, x)
                 } else if x < 2 * d {
-                    l.vi(i, x - d)
+                    l.vi(g, x - d)
                 } else if x < 2 * d + na {
-                    l.ui(i, x - 2 * d)
+                    l.ui(g, x - 2 * d)
                 } else {
                     l.p() + (x - nl)
                 }
             };
-            // Per node: -(s/2) Hess(lambda_dyn . a), and the cost on U.
             let mut hs: Vec<Vec<f64>> = Vec::new();
             if let Some((_, _, lambda, loc)) = data {
                 let (xs, _, _) = loc.ode.as_ref().expect("ode data");
-                for i in 0..n {
+                for g in 0..nn {
                     let mut hl = vec![0.0; nx * nx];
-                    let lam = &lambda[n * d + i * d..n * d + (i + 1) * d];
-                    // An Err here would mean a singular mass matrix at a point where the
-                    // Jacobian already succeeded; it cannot happen, but never panic on it.
-                    if node.hessian(&xs[i * nx..(i + 1) * nx], lam, &mut hl).is_err() {
+                    let lam = &lambda[nn * d + g * d..nn * d + (g + 1) * d];
+                    // An Err would mean a singular mass matrix where the Jacobian succeeded;
+                    // never panic on it: Ipopt sees NaN and reports an invalid number.
+                    if node.hessian(&xs[g * nx..(g + 1) * nx], lam, &mut hl).is_err() {
                         hl.iter_mut().for_each(|x| *x = f64::NAN);
                     }
                     hs.push(hl);
                 }
             }
-            let hv = |i: usize, a: usize, b: usize| if data.is_some() { hs[i][a * nx + b] } else { 0.0 };
-            for i in 0..n {
+            let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
+            let hf = |g: usize| 0.5 * s * self.frac[self.seg_of(g)];
+            for g in 0..nn {
                 for a in 0..nl {
                     for b in 0..=a {
-                        let mut v = -0.5 * s * hv(i, a, b);
+                        let mut v = -hf(g) * hv(g, a, b);
                         if a == b && a >= 2 * d {
-                            v += sigma * s * self.w[i];
+                            v += sigma * s * self.wn[g];
                         }
-                        push(zidx(i, a), zidx(i, b), v);
+                        push(zidx(g, a), zidx(g, b), v);
                     }
                 }
             }
-            // The s row: -1/2 grad(lambda . a), -1/2 lambda_kin on V, cost sigma w U.
+            let (z, lambda, jac) = match data {
+                Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
+                None => (&[][..], &[][..], &Vec::new()),
+            };
             if l.free_tf {
-                let (z, lambda, jac) = match data {
-                    Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
-                    None => (&[][..], &[][..], &Vec::new()),
-                };
-                for i in 0..n {
+                for g in 0..nn {
+                    let f = self.frac[self.seg_of(g)];
                     for x in 0..nl {
                         let v = if data.is_some() {
-                            let mut t: f64 = (0..d).map(|k| -0.5 * lambda[n * d + i * d + k] * jac[i * d * nx + k * nx + x]).sum();
+                            let mut t: f64 = (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + x]).sum();
                             if (d..2 * d).contains(&x) {
-                                t -= 0.5 * lambda[i * d + (x - d)];
+                                t -= 0.5 * f * lambda[g * d + (x - d)];
                             }
                             if x >= 2 * d {
-                                t += sigma * self.w[i] * z[zidx(i, x)];
+                                t += sigma * self.wn[g] * z[zidx(g, x)];
                             }
                             t
                         } else {
                             0.0
                         };
-                        push(l.tf(), zidx(i, x), v);
+                        push(l.tf(), zidx(g, x), v);
                     }
                 }
             }
-            // The p rows.
             for r in 0..np {
-                for i in 0..n {
+                for g in 0..nn {
                     for x in 0..nl {
-                        push(l.p() + r, zidx(i, x), -0.5 * s * hv(i, nl + r, x));
+                        push(l.p() + r, zidx(g, x), -hf(g) * hv(g, nl + r, x));
                     }
                 }
                 if l.free_tf {
-                    let v = match data {
-                        Some((_, _, lambda, loc)) => {
-                            let jac = &loc.ode.as_ref().unwrap().2;
-                            (0..n).map(|i| (0..d).map(|k| -0.5 * lambda[n * d + i * d + k] * jac[i * d * nx + k * nx + nl + r]).sum::<f64>()).sum()
-                        }
-                        None => 0.0,
+                    let v = if data.is_some() {
+                        (0..nn)
+                            .map(|g| {
+                                let f = self.frac[self.seg_of(g)];
+                                (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + nl + r]).sum::<f64>()
+                            })
+                            .sum()
+                    } else {
+                        0.0
                     };
                     push(l.p() + r, l.tf(), v);
                 }
                 for t in 0..=r {
-                    let v: f64 = (0..n).map(|i| -0.5 * s * hv(i, nl + r, nl + t)).sum();
+                    let v: f64 = (0..nn).map(|g| -hf(g) * hv(g, nl + r, nl + t)).sum();
                     push(l.p() + r, l.p() + t, v);
                 }
             }
         } else {
             let free = usize::from(l.free_tf);
-            let nc = n * d + free + np;
-            let core = data.map(|(z, _, lambda, loc)| self.colloc_core_hessian(z, lambda, loc));
-            let zc = |c: usize| if c < n * d { c } else if c < n * d + free { l.tf() } else { l.p() + (c - n * d - free) };
-            let hc = |a: usize, b: usize| core.as_ref().map(|h| h.get(a, b)).unwrap_or(0.0);
-            // Core rows that come before U in z: Q.
-            for a in 0..n * d {
-                for b in 0..=a {
-                    push(zc(a), zc(b), hc(a, b));
+            let ne = free + np;
+            let hes = data.map(|(z, _, lambda, loc)| self.colloc_hessian(z, lambda, loc));
+            // Q blocks per segment (lower triangle).
+            for seg in 0..nseg {
+                for a in 0..n * d {
+                    for b in 0..=a {
+                        let v = hes.as_ref().map(|h| h.0[seg].get(a, b)).unwrap_or(0.0);
+                        push(seg * n * d + a, seg * n * d + b, v);
+                    }
                 }
             }
-            // U: the cost's diagonal.
-            for i in 0..n {
+            for g in 0..nn {
                 for a_ in 0..na {
-                    push(l.ui(i, a_), l.ui(i, a_), sigma * s * self.w[i]);
+                    push(l.ui(g, a_), l.ui(g, a_), sigma * s * self.wn[g]);
                 }
             }
-            // Core rows after U: s and p, against Q, U and each other.
-            let mu_u = data.map(|(z, _, lambda, _)| {
-                let lam = Mat::from_vec(n, d, lambda[..n * d].to_vec());
-                (self.op_u.apply_t(&lam, n), z)
-            });
-            for a in n * d..nc {
-                for b in 0..n * d {
-                    push(zc(a), zc(b), hc(a, b));
-                }
-                if l.free_tf && a == n * d {
+            // U-s: d/ds of alpha(s) Op_u U, and the cost.
+            let mu_u: Option<Mat> = data.map(|(z, _, lambda, _)| {
+                let mut m = Mat::zeros(nn, na);
+                for set in self.sets.iter().filter(|s| !matches!(s.op_u, Op::Zero)) {
+                    let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
+                    let mu = set.op_u.apply_t(&lam, n);
                     for i in 0..n {
+                        let g = set.seg * n + i;
                         for (a_, &k) in self.act.iter().enumerate() {
-                            let v = match &mu_u {
-                                Some((mu, z)) => 0.5 * self.sign * mu.get(i, k) + sigma * self.w[i] * z[l.ui(i, a_)],
-                                None => 0.0,
-                            };
-                            push(l.tf(), l.ui(i, a_), v);
+                            let t = m.get(g, a_) + 0.5 * self.sign * set.f * mu.get(i, k);
+                            m.set(g, a_, t);
                         }
                     }
                 }
-                for b in n * d..=a {
-                    push(zc(a), zc(b), hc(a, b));
+                for g in 0..nn {
+                    for a_ in 0..na {
+                        let t = m.get(g, a_) + sigma * self.wn[g] * z[l.ui(g, a_)];
+                        m.set(g, a_, t);
+                    }
+                }
+                m
+            });
+            for e in 0..ne {
+                let ze = if e < free { l.tf() } else { l.p() + (e - free) };
+                for a in 0..nn * d {
+                    push(ze, a, hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0));
+                }
+                if e < free {
+                    for g in 0..nn {
+                        for a_ in 0..na {
+                            push(l.tf(), l.ui(g, a_), mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0));
+                        }
+                    }
+                }
+                for e2 in 0..=e {
+                    let ze2 = if e2 < free { l.tf() } else { l.p() + (e2 - free) };
+                    push(ze, ze2, hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0));
                 }
             }
         }

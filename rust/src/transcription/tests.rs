@@ -45,6 +45,7 @@ fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, 
         free_tf,
         tf: 2.5,
         equalities: eq,
+        segments: vec![0.0, 1.0],
     }
 }
 
@@ -219,4 +220,62 @@ fn bad_specs_are_errors() {
     let mut z = vec![0.0; nlp.layout().n_vars()];
     z[nlp.layout().tf()] = -1.0;
     assert!(nlp.constraints(&z).is_err());
+}
+
+#[test]
+fn derivatives_match_finite_differences_with_segments() {
+    for (m, &method) in METHODS.iter().enumerate() {
+        for (chain, design, grid) in [
+            (acrobot().0, acrobot().1, GridKind::ChebyshevLobatto),
+            (three_link_design().0, three_link_design().1, GridKind::LegendreGauss),
+        ] {
+            let mut s = spec(chain, design, method, grid, 5, true);
+            s.segments = vec![0.0, 0.3, 0.55, 1.0];
+            let nlp = Nlp::new(s).unwrap();
+            assert_eq!(nlp.layout().n_segments, 3);
+            check_derivatives(&nlp, 201 + m as u64);
+        }
+    }
+}
+
+#[test]
+fn one_segment_split_in_two_keeps_the_physics() {
+    // A single polynomial that is feasible for 1 segment stays feasible in the 2-segment NLP
+    // when sampled on both halves: continuity and momentum rows vanish for a smooth q.
+    let (c, d) = acrobot();
+    let n = 7;
+    let mut s2 = spec(c, d, Method::Dae, GridKind::ChebyshevLobatto, n, false);
+    s2.segments = vec![0.0, 0.4, 1.0];
+    let nlp = Nlp::new(s2).unwrap();
+    let fr = nlp.node_fractions();
+    let tf = 2.5;
+    let mut z = vec![0.0; nlp.layout().n_vars()];
+    for (g, f) in fr.iter().enumerate() {
+        let t = f * tf;
+        z[nlp.layout().qi(g, 0)] = 0.3 * t * t - 0.1 * t;
+        z[nlp.layout().qi(g, 1)] = (0.7 * t).sin();
+    }
+    let c = nlp.constraints(&z).unwrap();
+    let j = nlp.layout().junctions();
+    for k in 0..2 {
+        assert!(c[j + k].abs() < 1e-14, "q continuity {k}: {}", c[j + k]);
+    }
+    // q_1 is a polynomial of degree 2 (exact on both segments); q_2 = sin is not, but its
+    // velocity mismatch at the junction is tiny at n = 7 on these short segments.
+    for k in 0..2 {
+        assert!(c[j + 2 + k].abs() < 1e-3, "momentum matching {k}: {}", c[j + 2 + k]);
+    }
+    let v = nlp.velocities(&z).unwrap();
+    let g = n + 2; // a node of the second segment
+    let t = fr[g] * tf;
+    assert!((v[g * 2] - (0.6 * t - 0.1)).abs() < 1e-12);
+}
+
+#[test]
+fn bad_segment_bounds_are_errors() {
+    for b in [vec![0.0], vec![0.1, 1.0], vec![0.0, 0.5, 0.5, 1.0], vec![0.0, 0.7, 0.4, 1.0], vec![0.0, f64::NAN, 1.0]] {
+        let mut s = spec(acrobot().0, Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 6, true);
+        s.segments = b.clone();
+        assert!(matches!(Nlp::new(s), Err(crate::Error::InvalidArgument(_))), "{b:?}");
+    }
 }
