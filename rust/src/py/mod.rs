@@ -8,6 +8,7 @@ mod errors;
 mod kernel;
 mod mechanics;
 mod transcription;
+mod verification;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     kernel::register(m)?;
     mechanics::register(m)?;
     transcription::register(m)?;
+    verification::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
