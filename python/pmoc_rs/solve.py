@@ -29,7 +29,7 @@ from pmoc_rs.solution import Solution
 
 __all__ = ["solve", "METHODS", "METRICS", "GRIDS"]
 
-METHODS = ("pmoc", "dae", "ode", "galerkin")
+METHODS = ("pmoc", "dae", "ode", "galerkin", "dmoc")
 METRICS = ("gauss", "lobatto", "quadrature")
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
 _INF = 1e20
@@ -81,6 +81,8 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                quadrature_points: Optional[int] = None,
                segments: Union[None, int, Sequence[float]] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments)."""
+    if method == "dmoc":
+        return _dmoc_core(problem, n, segments)
     lo, hi = problem.tf_bounds
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
                          problem.q0.tolist(), problem.v0.tolist(), problem.qf.tolist(),
@@ -91,6 +93,8 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     """The decision vector of ``guess`` on ``core``'s grid (the guess evaluated at the nodes)."""
+    if core.method == "dmoc":
+        return _dmoc_initial_point(core, problem, guess)
     lay = core.layout
     n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     lo, hi = problem.tf_bounds
@@ -128,6 +132,8 @@ def _with_tf(core: Any, z: np.ndarray, tf: float) -> np.ndarray:
 
 def variable_bounds(core: Any, problem: Problem) -> tuple:
     """Lower and upper bounds on ``z`` (``+-1e20`` is Ipopt's infinity)."""
+    if core.method == "dmoc":
+        return _dmoc_bounds(core, problem)
     lay = core.layout
     n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     lb = np.full(lay["n_vars"], -_INF)
@@ -150,6 +156,8 @@ def variable_bounds(core: Any, problem: Problem) -> tuple:
 
 def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
     """Node values ``t, q, v, u`` (u at every joint), ``tf`` and the design lengths from ``z``."""
+    if core.method == "dmoc":
+        return _dmoc_unpack(core, problem, z)
     lay = core.layout
     n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
@@ -242,7 +250,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
             "equalities": res.mult_g[lay["equalities"]:], "lower": res.mult_x_L, "upper": res.mult_x_U}
     total = time.perf_counter() - t_start
     return Solution(
-        problem=problem.name, method=method, grid=grid, metric=metric if method == "pmoc" else "-",
+        problem=problem.name, method=method, grid=out.get("grid", grid), metric=metric if method == "pmoc" else "-",
         n=n, t=out["t"], q=out["q"], v=out["v"], u=out["u"], tf=out["tf"],
         params={f"l{i + 1}": float(x) for i, x in zip(problem.design, out["p"])}, chain=chain,
         cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
@@ -250,3 +258,79 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
         multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
         history=res.history)
+
+
+# --------------------------------------------------------------------------------------------
+# dmoc (MATH.md §4): K uniform steps, midpoint discrete Lagrangian, one force per step.
+# ``n`` is the number of steps K. The Solution is the piecewise-linear trajectory as a segmented
+# solution: segment_bounds = the K+1 step times, t = each step's two end times (2K entries),
+# q at them, v = (q_{k+1} - q_k)/h on both, u = u_k on both, grid "uniform".
+# --------------------------------------------------------------------------------------------
+
+def _dmoc_core(problem: Problem, n: int, segments: Any = None) -> Any:
+    if segments not in (None, 1):
+        raise ValueError(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
+    lo, _ = problem.tf_bounds
+    return _core.DmocCore(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
+                          problem.v0.tolist(), problem.qf.tolist(), problem.vf.tolist(), problem.free_tf,
+                          float(lo), [(list(c), float(r)) for c, r in problem.design_equalities])
+
+
+def _dmoc_initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
+    """``q`` at the K+1 step times, ``u`` at the step midpoints."""
+    lay = core.layout
+    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
+    lo, hi = problem.tf_bounds
+    tf = float(np.clip(guess.tf, lo, hi))
+    z = np.zeros(lay["n_vars"])
+    t = tf * (np.asarray(core.nodes) + 1.0) / 2.0
+    z[:(k + 1) * d] = _guess_array("q", guess.q(t), (k + 1, d)).reshape(-1)
+    u = _guess_array("u", guess.u(tf * (np.arange(k) + 0.5) / k), (k, d))
+    z[lay["u"]:lay["u"] + k * na] = u[:, list(core.actuated_indices)].reshape(-1)
+    if lay["free_tf"]:
+        z[lay["tf"]] = tf
+    p = _guess_array("params", guess.params, (lay["n_design"],))
+    if p.size:
+        lower = np.array([b[0] for b in problem.design_bounds])
+        upper = np.array([b[1] for b in problem.design_bounds])
+        z[lay["p"]:lay["p"] + p.size] = np.clip(p, lower, upper)
+    return z
+
+
+def _dmoc_bounds(core: Any, problem: Problem) -> tuple:
+    lay = core.layout
+    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
+    lb = np.full(lay["n_vars"], -_INF)
+    ub = np.full(lay["n_vars"], _INF)
+    if problem.q_bounds is not None:
+        lb[:(k + 1) * d] = np.tile(np.maximum(problem.q_bounds[0], -_INF), k + 1)
+        ub[:(k + 1) * d] = np.tile(np.minimum(problem.q_bounds[1], _INF), k + 1)
+    if problem.u_bounds is not None:
+        act = list(core.actuated_indices)
+        lb[lay["u"]:lay["u"] + k * na] = np.tile(np.maximum(problem.u_bounds[0][act], -_INF), k)
+        ub[lay["u"]:lay["u"] + k * na] = np.tile(np.minimum(problem.u_bounds[1][act], _INF), k)
+    if lay["free_tf"]:
+        lb[lay["tf"]], ub[lay["tf"]] = problem.tf_bounds
+    for r, (a, b) in enumerate(problem.design_bounds):
+        lb[lay["p"] + r], ub[lay["p"] + r] = a, b
+    return lb, ub
+
+
+def _dmoc_unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
+    lay = core.layout
+    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
+    tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
+    h = tf / k
+    tk = tf * (np.asarray(core.nodes) + 1.0) / 2.0
+    tk[-1] = tf
+    qn = z[:(k + 1) * d].reshape(k + 1, d)
+    uk = np.zeros((k, d))
+    uk[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + k * na].reshape(k, na)
+    vk = (qn[1:] - qn[:-1]) / h
+
+    def ends(a: np.ndarray) -> np.ndarray:  # (K+1, ...) node values -> (2K, ...) step ends
+        return np.stack([a[:-1], a[1:]], axis=1).reshape((2 * k,) + a.shape[1:])
+
+    return {"t": ends(tk), "q": ends(qn), "v": np.repeat(vk, 2, axis=0), "u": np.repeat(uk, 2, axis=0),
+            "tf": tf, "p": z[lay["p"]:lay["p"] + lay["n_design"]].copy(), "segment_bounds": tk,
+            "grid": "uniform"}
