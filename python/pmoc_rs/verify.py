@@ -1,0 +1,444 @@
+"""Verification: solution certificates, momentum drift and the simulation-mode flow map.
+
+A cost is a result only together with its certificate (``MATH.md`` §7): optimizers exploit
+discretization error, so :func:`verify` judges a :class:`~pmoc_rs.Solution` by the *true*
+equations of motion, independently of the transcription that produced it.
+
+Notes
+-----
+The trajectory is the (piecewise) polynomial through the stored nodes ``t, q`` (one polynomial
+per segment of ``segment_bounds``; ``Solution.q_at``). On a segment ``[a, b]`` with reference
+nodes ``tau_i = 2 (t_i - a)/(b - a) - 1`` and barycentric weights ``w_i``,
+``D_ij = (w_j / w_i) / (tau_i - tau_j)``, ``D_ii = -sum_{j != i} D_ij`` (Berrut & Trefethen,
+SIAM Review 46 (2004), eq. 9.4) is exact on the polynomial, so ``q' = (2/(b-a)) D q`` and
+``q'' = (2/(b-a))^2 D D q`` at the nodes, and their interpolants are ``q'(t)``, ``q''(t)``
+exactly. The stored ``v`` is *not* used (an ``ode`` solution is judged on its ``q``).
+
+Certificate fields (all maxima are over joints and times; angles in radians):
+
+``boundary``
+    ``|q(0) - q0|, |q'(0) - v0|, |q(tf) - qf|, |q'(tf) - vf|`` with the targets of the preset
+    ``pm.problems.get(problem)`` when the file names one, else the stored end-node values
+    ``q[0], v[0], q[-1], v[-1]`` (``boundary_source`` says which).
+``residual``
+    ``r(t) = M(q) (q'' - forward_dynamics(q, q', u)) = M q'' + c(q, q') + g(q) - u`` at the nodes
+    and at ``n_check`` off-grid times (Gauss–Legendre points of every segment); absolute, and
+    relative to ``scale = max|u| + max|g(q)|`` (``g(q) = -dL/dq(q, 0)``, over the check times).
+``cost``
+    ``integral_0^tf |u_act(t)|^2 dt`` of the ``u`` interpolant by Gauss–Legendre quadrature with
+    ``max(2 n + 8, 32)`` points per segment (exact for the polynomial), against the stored cost.
+``replay``
+    The true equations of motion integrated by SciPy's DOP853 (``rtol = atol = 1e-12``, restarted
+    at every segment bound) from the preset's ``(q0, v0)`` (else ``(q(0), q'(0))``) under the
+    interpolated control; the largest ``|q_sim(t) - q(t)|`` over the check times in ``[0, tf/2]``
+    and in ``[0, tf]``, and the final-state errors ``|q_sim(tf) - qf|``, ``|v_sim(tf) - vf|``.
+
+``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``) and
+every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`). The replay and the cost check are
+reported, not required: a chaotic system can amplify a certified residual of ``1e-7`` into a
+visible replay drift, and that is information, not a contradiction.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "momentum_drift", "simulate_step",
+           "symplectic_defect", "differentiation_matrix"]
+
+#: Largest boundary-condition error a certified solution may have.
+BOUNDARY_TOL = 1e-8
+_RTOL = 1e-12
+_ATOL = 1e-12
+
+
+# --------------------------------------------------------------------------------------------
+# Polynomial pieces
+# --------------------------------------------------------------------------------------------
+
+def differentiation_matrix(nodes: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
+    """``D`` on distinct ``nodes`` from barycentric weights (negative-sum diagonal)."""
+    from pmoc_rs import _core
+
+    x = np.ascontiguousarray(nodes, dtype=float)
+    w = np.asarray(_core.barycentric_weights(x), float) if weights is None else np.asarray(weights, float)
+    diff = x[:, None] - x[None, :]
+    np.fill_diagonal(diff, 1.0)
+    D = (w[None, :] / w[:, None]) / diff
+    np.fill_diagonal(D, 0.0)
+    np.fill_diagonal(D, -D.sum(axis=1))
+    return D
+
+
+@dataclass
+class _Piece:
+    """One polynomial segment: its interval, nodal values and derivative values at the nodes."""
+
+    a: float
+    b: float
+    tau: np.ndarray
+    w: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    u: np.ndarray
+
+    def matrix(self, t: np.ndarray) -> np.ndarray:
+        from pmoc_rs import _core
+
+        x = np.ascontiguousarray(np.clip(2.0 * (np.asarray(t, float) - self.a) / (self.b - self.a) - 1.0, -1.0, 1.0))
+        return np.asarray(_core.interpolation_matrix(np.ascontiguousarray(self.tau), np.ascontiguousarray(self.w), x), float)
+
+    def u_at(self, t: float) -> np.ndarray:
+        """The control interpolant at one time (barycentric formula, for the ODE right-hand side)."""
+        x = 2.0 * (t - self.a) / (self.b - self.a) - 1.0
+        diff = x - self.tau
+        hit = np.flatnonzero(diff == 0.0)
+        if hit.size:
+            return self.u[hit[0]]
+        c = self.w / diff
+        return (c @ self.u) / c.sum()
+
+
+def _pieces(sol) -> List[_Piece]:
+    from pmoc_rs import _core
+
+    out = []
+    for a, b, rows in sol._segments():
+        t = sol.t[rows]
+        tau = np.ascontiguousarray(2.0 * (t - a) / (b - a) - 1.0)
+        w = np.asarray(_core.barycentric_weights(tau), float)
+        D = differentiation_matrix(tau, w) * (2.0 / (b - a))
+        q = sol.q[rows]
+        qd = D @ q
+        out.append(_Piece(a, b, tau, w, q, qd, D @ qd, sol.u[rows]))
+    return out
+
+
+def _check_times(pieces: List[_Piece], n_check: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre points of every segment (an even count, >= 2 each): times and piece index."""
+    m = max(2, int(math.ceil(n_check / len(pieces))))
+    m += m % 2
+    x, _ = np.polynomial.legendre.leggauss(m)
+    ts = [p.a + (p.b - p.a) * (x + 1.0) / 2.0 for p in pieces]
+    return np.concatenate(ts), np.repeat(np.arange(len(pieces)), m)
+
+
+def _evaluate(pieces: List[_Piece], t: np.ndarray, which: np.ndarray) -> Dict[str, np.ndarray]:
+    d = pieces[0].q.shape[1]
+    out = {k: np.empty((t.size, d)) for k in ("q", "qd", "qdd", "u")}
+    for s, p in enumerate(pieces):
+        pick = np.flatnonzero(which == s)
+        if pick.size == 0:
+            continue
+        A = p.matrix(t[pick])
+        for k in out:
+            out[k][pick] = A @ getattr(p, k)
+    return out
+
+
+def _residual(chain, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``M(q) (q'' - forward_dynamics(q, q', u))`` per row."""
+    acc = np.asarray(chain.forward_dynamics(q, qd, u)).reshape(q.shape)
+    M = np.asarray(chain.mass_matrix(q)).reshape(q.shape[0], q.shape[1], q.shape[1])
+    return np.einsum("nij,nj->ni", M, qdd - acc)
+
+
+def _gravity(chain, q: np.ndarray) -> np.ndarray:
+    """``g(q) = -dL/dq (q, 0)``, the generalized gravity force of ``M q'' + c + g = u``."""
+    return -np.asarray(chain.derivatives(q, np.zeros_like(q))["Lq"]).reshape(q.shape)
+
+
+# --------------------------------------------------------------------------------------------
+# The certificate
+# --------------------------------------------------------------------------------------------
+
+def _num(x: Any) -> Any:
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, dict):
+        return {k: _num(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_num(v) for v in x]
+    return x
+
+
+@dataclass
+class Certificate:
+    """What :func:`verify` found (fields: module docstring). ``certified``: relative off-grid
+    residual ``<= tol`` and every boundary error ``<= BOUNDARY_TOL``; ``reasons`` says why not."""
+
+    problem: str
+    method: str
+    grid: str
+    metric: str
+    n: int
+    n_nodes: int
+    n_segments: int
+    tf: float
+    tol: float
+    boundary_source: str
+    boundary: Dict[str, float]
+    boundary_error: float
+    residual_scale: float
+    residual_nodes_abs: float
+    residual_nodes_rel: float
+    residual_abs: float
+    residual_rel: float
+    residual_worst_time: float
+    n_check: int
+    cost_stored: float
+    cost_recomputed: float
+    cost_error: float
+    replay: bool
+    replay_start: str
+    replay_status: str
+    replay_half: float
+    replay_full: float
+    replay_final_q: float
+    replay_final_v: float
+    certified: bool
+    reasons: List[str] = field(default_factory=list)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """A JSON-able dict (non-finite numbers become ``None``)."""
+        return _num(asdict(self))
+
+    def summary(self) -> str:
+        """A few lines for humans."""
+        def g(x: float) -> str:
+            return f"{x:.2e}" if math.isfinite(x) else str(x)
+
+        head = "CERTIFIED" if self.certified else "NOT certified"
+        lines = [
+            f"{self.problem}: {self.method}, n = {self.n}, {self.n_nodes} nodes, {self.n_segments} segment(s), tf = {self.tf:.6g}: {head}",
+            f"  residual   off-grid {g(self.residual_rel)} rel ({g(self.residual_abs)} abs, scale {g(self.residual_scale)}, "
+            f"worst at t = {self.residual_worst_time:.4g}); nodes {g(self.residual_nodes_rel)} rel",
+            f"  boundary   {g(self.boundary_error)} ({self.boundary_source}: "
+            + ", ".join(f"{k} {g(v)}" for k, v in self.boundary.items()) + ")",
+            f"  cost       stored {self.cost_stored:.10g}, recomputed {self.cost_recomputed:.10g} (diff {g(self.cost_error)})",
+        ]
+        if self.replay:
+            lines.append(f"  replay     max |dq| {g(self.replay_half)} on [0, tf/2], {g(self.replay_full)} on [0, tf]; "
+                         f"final |q - qf| {g(self.replay_final_q)}, |v - vf| {g(self.replay_final_v)} ({self.replay_status})")
+        if self.reasons:
+            lines.append("  fails      " + "; ".join(self.reasons))
+        return "\n".join(lines)
+
+
+def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    from pmoc_rs import problems
+
+    if sol.problem in problems.names():
+        p = problems.get(sol.problem)
+        if p.n_links == sol.n_links:
+            return "preset", p.q0, p.v0, p.qf, p.vf
+    return "nodes", sol.q[0], sol.v[0], sol.q[-1], sol.v[-1]
+
+
+def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: np.ndarray
+            ) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """DOP853 per segment; returns (status, q at t_check (nan after a failure), q(tf), v(tf))."""
+    from scipy.integrate import solve_ivp
+
+    chain = sol.chain
+    d = sol.n_links
+    y = np.concatenate([q0, v0]).astype(float)
+    q_check = np.full((t_check.size, d), np.nan)
+    status = "ok"
+    for p in pieces:
+        def rhs(t: float, s: np.ndarray, p: _Piece = p) -> np.ndarray:
+            acc = np.asarray(chain.forward_dynamics(s[:d], s[d:], p.u_at(t)), float)
+            return np.concatenate([s[d:], acc])
+
+        try:
+            r = solve_ivp(rhs, (p.a, p.b), y, method="DOP853", rtol=_RTOL, atol=_ATOL, dense_output=True)
+        except Exception as exc:  # singular mass matrix, overflow: the replay failed
+            status = f"failed at t = {p.a:.4g}: {type(exc).__name__}"
+            break
+        if r.status < 0 or not np.all(np.isfinite(r.y[:, -1])):
+            status = f"failed at t = {p.a:.4g}: {r.message}"
+            break
+        pick = (t_check >= p.a) & (t_check <= p.b)
+        if np.any(pick):
+            q_check[pick] = r.sol(t_check[pick])[:d].T
+        y = r.y[:, -1]
+    if status != "ok":
+        return status, q_check, np.full(d, np.nan), np.full(d, np.nan)
+    return status, q_check, y[:d], y[d:]
+
+
+def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000, tol: float = 1e-6,
+           replay: bool = True) -> Certificate:
+    """The certificate of a solution (or of the path of a solution ``.npz``).
+
+    Parameters
+    ----------
+    solution : Solution or path
+    n_check : int
+        Number of off-grid check times (at least 2 per segment).
+    tol : float
+        Largest relative off-grid residual of a certified solution.
+    replay : bool
+        Also integrate the true dynamics under the control (DOP853) and compare.
+
+    Raises
+    ------
+    ValueError
+        On an unreadable file, ``n_check < 1`` or ``tol <= 0``.
+    """
+    from pmoc_rs.solution import Solution, load
+
+    sol = solution if isinstance(solution, Solution) else load(solution)
+    if int(n_check) < 1:
+        raise ValueError(f"n_check must be >= 1, got {n_check!r}")
+    if not (float(tol) > 0):
+        raise ValueError(f"tol must be positive, got {tol!r}")
+    chain = sol.chain
+    act = np.asarray(chain.actuated, bool)
+    pieces = _pieces(sol)
+
+    # Boundary conditions, from the q polynomial.
+    source, q0, v0, qf, vf = _targets(sol)
+    first, last = pieces[0], pieces[-1]
+    row0 = first.matrix(np.array([first.a]))[0]
+    rowf = last.matrix(np.array([last.b]))[0]
+    bnd = {"q0": float(np.max(np.abs(row0 @ first.q - q0))), "v0": float(np.max(np.abs(row0 @ first.qd - v0))),
+           "qf": float(np.max(np.abs(rowf @ last.q - qf))), "vf": float(np.max(np.abs(rowf @ last.qd - vf)))}
+    bnd_err = max(bnd.values())
+
+    # Dynamics residual at the nodes and off the grid.
+    tc, which = _check_times(pieces, n_check)
+    ev = _evaluate(pieces, tc, which)
+    r_off = _residual(chain, ev["q"], ev["qd"], ev["qdd"], ev["u"])
+    nodes_q = np.concatenate([p.q for p in pieces])
+    r_nodes = _residual(chain, nodes_q, np.concatenate([p.qd for p in pieces]),
+                        np.concatenate([p.qdd for p in pieces]), np.concatenate([p.u for p in pieces]))
+    scale = float(np.max(np.abs(ev["u"])) + np.max(np.abs(_gravity(chain, ev["q"]))))
+    denom = scale if scale > 0 else 1.0
+    abs_off = float(np.max(np.abs(r_off)))
+    worst_t = float(tc[np.argmax(np.max(np.abs(r_off), axis=1))])
+    abs_nodes = float(np.max(np.abs(r_nodes)))
+
+    # Cost by dense Gauss–Legendre quadrature of the u interpolant.
+    cost = 0.0
+    for p in pieces:
+        m = max(2 * p.tau.size + 8, 32)
+        x, w = np.polynomial.legendre.leggauss(m)
+        uu = p.matrix(p.a + (p.b - p.a) * (x + 1.0) / 2.0) @ p.u
+        cost += 0.5 * (p.b - p.a) * float(w @ np.sum(uu[:, act] ** 2, axis=1))
+
+    # Replay.
+    rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan}
+    start = "-"
+    if replay:
+        if source == "preset":
+            y0q, y0v, start = np.asarray(q0, float), np.asarray(v0, float), "preset (q0, v0)"
+        else:
+            y0q, y0v, start = row0 @ first.q, row0 @ first.qd, "interpolant (q(0), q'(0))"
+        status, q_sim, q_end, v_end = _replay(sol, pieces, y0q, y0v, tc)
+        dev = np.max(np.abs(q_sim - ev["q"]), axis=1)
+        dev = np.where(np.isnan(dev), np.inf, dev)
+        half = tc <= 0.5 * sol.tf
+        rep = {"status": status, "half": float(np.max(dev[half])) if np.any(half) else math.nan,
+               "full": float(np.max(dev)), "fq": float(np.max(np.abs(q_end - qf))),
+               "fv": float(np.max(np.abs(v_end - vf)))}
+        if status != "ok":
+            rep["fq"] = rep["fv"] = math.inf
+
+    rel_off = abs_off / denom
+    reasons = []
+    if not rel_off <= tol:
+        reasons.append(f"off-grid relative residual {rel_off:.2e} > tol {tol:.0e}")
+    if not bnd_err <= BOUNDARY_TOL:
+        worst = max(bnd, key=bnd.get)
+        reasons.append(f"boundary error {bnd_err:.2e} ({worst}) > {BOUNDARY_TOL:.0e}")
+    return Certificate(
+        problem=sol.problem, method=sol.method, grid=sol.grid, metric=sol.metric, n=sol.n,
+        n_nodes=int(sol.t.size), n_segments=len(pieces), tf=sol.tf, tol=float(tol), boundary_source=source,
+        boundary=bnd, boundary_error=bnd_err, residual_scale=scale, residual_nodes_abs=abs_nodes,
+        residual_nodes_rel=abs_nodes / denom, residual_abs=abs_off, residual_rel=rel_off,
+        residual_worst_time=worst_t, n_check=int(tc.size), cost_stored=float(sol.cost),
+        cost_recomputed=cost, cost_error=abs(cost - float(sol.cost)), replay=bool(replay),
+        replay_start=start, replay_status=rep["status"], replay_half=rep["half"], replay_full=rep["full"],
+        replay_final_q=rep["fq"], replay_final_v=rep["fv"], certified=not reasons, reasons=reasons)
+
+
+# --------------------------------------------------------------------------------------------
+# Conservation (MATH.md §6)
+# --------------------------------------------------------------------------------------------
+
+def momentum_drift(solution, coordinate: int = 0) -> Dict[str, float]:
+    """Drift of the generalized momentum ``p_k = dL/dv_k (q_i, v_i)`` at the stored nodes.
+
+    Returns ``{"abs": max_i |p_k(t_i) - p_k(t_0)|, "rel": abs / max_i ||p(t_i)||_inf,
+    "ends": |p_k(tf) - p_k(0)|}``. ``v`` are the stored node velocities (``D q`` for the
+    collocation methods, the ``V`` unknowns for ``ode``, the step slopes for ``dmoc``).
+    """
+    p = np.asarray(solution.chain.momentum(solution.q, solution.v)).reshape(solution.q.shape)
+    pk = p[:, coordinate]
+    drift = float(np.max(np.abs(pk - pk[0])))
+    scale = float(np.max(np.abs(p)))
+    return {"abs": drift, "rel": drift / scale if scale > 0 else drift, "ends": float(abs(pk[-1] - pk[0]))}
+
+
+# --------------------------------------------------------------------------------------------
+# Simulation mode (MATH.md §6)
+# --------------------------------------------------------------------------------------------
+
+def simulate_step(chain, q0: Sequence[float], p0: Sequence[float], u: Any, h: float, *, n: int = 8,
+                  metric: str = "quadrature", method: str = "pmoc", grid: str = "chebyshev-lobatto",
+                  quadrature_points: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of length ``h`` of a PMOC scheme with fixed control (Rust: ``transcription::simulate``).
+
+    Given ``q_0`` and the momentum ``p_0``, solves the rows whose test functions vanish at
+    ``t = h`` for ``q_1 .. q_{N-1}`` (Newton, exact Jacobian) and returns ``(q_h, p_h, dPhi)``,
+    ``dPhi`` the ``(2d, 2d)`` Jacobian of ``(q_0, p_0) -> (q_h, p_h)`` (implicit differentiation).
+
+    Parameters
+    ----------
+    chain : pmoc_rs.Chain
+    q0, p0 : (d,)
+    u : float, (d,) or (n, d)
+        Generalized forces at every joint: constant, or at the grid nodes.
+    h : float
+    n : int
+        Nodes of the (Lobatto) grid.
+    metric : {"gauss", "lobatto", "quadrature"}
+        The metric of the ``pmoc`` rows (ignored by ``galerkin``).
+    method : {"pmoc", "galerkin"}
+    grid : {"chebyshev-lobatto", "legendre-lobatto"}
+    quadrature_points : int, optional
+        Gauss–Legendre points of ``galerkin`` (default ``ceil(3n/2)``).
+    """
+    from pmoc_rs import _core
+
+    d = int(chain.n_links)
+    ua = np.asarray(u, dtype=float)
+    if ua.ndim == 0 or ua.shape == (d,):
+        ua = np.broadcast_to(ua, (n, d))
+    if ua.shape != (n, d):
+        raise ValueError(f"u has shape {np.shape(u)}, expected (), ({d},) or ({n}, {d})")
+    _, qh, ph, jac, _, _ = _core.simulate_step(chain._core, [float(x) for x in np.ravel(q0)],
+                                               [float(x) for x in np.ravel(p0)],
+                                               np.ascontiguousarray(ua.reshape(-1)), float(h), int(n), grid,
+                                               metric, method, quadrature_points)
+    return np.asarray(qh), np.asarray(ph), np.asarray(jac).reshape(2 * d, 2 * d)
+
+
+def symplectic_defect(jacobian: np.ndarray) -> float:
+    """``max |dPhi^T J dPhi - J|`` with ``J = [[0, I], [-I, 0]]``."""
+    m = jacobian.shape[0]
+    d = m // 2
+    J = np.block([[np.zeros((d, d)), np.eye(d)], [-np.eye(d), np.zeros((d, d))]])
+    return float(np.max(np.abs(jacobian.T @ J @ jacobian - J)))
