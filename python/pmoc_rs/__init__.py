@@ -24,3 +24,7 @@ from pmoc_rs.problem import Guess, Problem  # noqa: E402  (what to solve)
 from pmoc_rs.solve import solve  # noqa: E402  (how)
 
 __all__ += ["Guess", "Problem", "solve"]
+
+from pmoc_rs.verify import Certificate, simulate_step, verify  # noqa: E402  (certificates)
+
+__all__ += ["verify", "Certificate", "simulate_step"]
