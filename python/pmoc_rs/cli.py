@@ -4,8 +4,8 @@ Exit status: 0 on success; 1 when the solver did not converge (``--json`` output
 2 on bad input, with a one-line message on stderr naming the bad value (argparse's own errors
 also exit 2).
 
-Subcommands: ``solve`` (implemented), ``verify`` and ``paper`` (registered, not yet implemented:
-fill in :func:`_cmd_verify` / :func:`_cmd_paper` and their ``_add_*`` argument builders).
+Subcommands: ``solve``; ``verify`` (exit 0 when the certificate passes, 1 when it fails, 2 on
+bad input); ``paper`` (registered, not yet implemented: fill in :func:`_cmd_paper`).
 """
 
 from __future__ import annotations
@@ -197,15 +197,30 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 def _add_verify(sub) -> None:
-    p = sub.add_parser("verify", help="certificate of a solution file (not yet implemented)")
+    p = sub.add_parser("verify", help="certificate of a solution file",
+                       description="Check a solution .npz against the true equations of motion "
+                                   "(pmoc_rs.verify). Exit 0 when certified, 1 when not, 2 on bad input.")
     p.add_argument("file", metavar="FILE.npz")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--n-check", type=_positive_int, default=2000, help="off-grid check times (default: 2000)")
+    p.add_argument("--tol", type=_positive_float, default=1e-6,
+                   help="largest relative off-grid residual (default: 1e-6)")
+    p.add_argument("--no-replay", action="store_true", help="skip the DOP853 replay")
     p.set_defaults(handler=_cmd_verify)
 
 
 def _cmd_verify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    err.write("pmoc verify: not yet implemented\n")
-    return EXIT_BAD_INPUT
+    import os
+
+    from pmoc_rs.solution import load
+    from pmoc_rs.verify import verify
+
+    if not os.path.isfile(args.file):
+        raise BadInput(f"no such solution file: {args.file!r}")
+    cert = verify(load(args.file), n_check=args.n_check, tol=args.tol, replay=not args.no_replay)
+    out.write((json.dumps(cert.to_dict()) if args.json else cert.summary()) + "\n")
+    out.flush()
+    return EXIT_OK if cert.certified else EXIT_NOT_CONVERGED
 
 
 def _add_paper(sub) -> None:
