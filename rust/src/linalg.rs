@@ -1,8 +1,9 @@
 //! Dense linear algebra: a small row-major matrix type and the few kernels the crate needs.
 //!
-//! This is the only module that knows how matrices are stored; everything else goes through
-//! `Mat`. Sizes here are spectral-operator sizes (n <= a few thousand) and per-node mass
-//! matrices (a handful of links), so straightforward cache-friendly loops are enough.
+//! This is the only module that knows how matrices are stored, and the only one that names
+//! faer: everything else goes through `Mat`. Products of spectral operators (n up to a few
+//! thousand) use faer's gemm, sequentially (deterministic, no thread pool); per-node mass
+//! matrices (a handful of links) use the small Cholesky below.
 
 use crate::error::{Error, Result};
 
@@ -69,23 +70,23 @@ impl Mat {
         Mat::from_fn(self.cols, self.rows, |i, j| self.get(j, i))
     }
 
-    /// `self * other`.
+    fn view(&self) -> faer::MatRef<'_, f64> {
+        faer::MatRef::from_row_major_slice(&self.data, self.rows, self.cols)
+    }
+
+    /// `self * other` (faer gemm).
     pub fn matmul(&self, other: &Mat) -> Mat {
         assert_eq!(self.cols, other.rows, "Mat::matmul: inner dimensions");
         let mut out = Mat::zeros(self.rows, other.cols);
-        for i in 0..self.rows {
-            let out_row = &mut out.data[i * other.cols..(i + 1) * other.cols];
-            for k in 0..self.cols {
-                let a = self.data[i * self.cols + k];
-                if a == 0.0 {
-                    continue;
-                }
-                let b_row = &other.data[k * other.cols..(k + 1) * other.cols];
-                for (o, b) in out_row.iter_mut().zip(b_row) {
-                    *o += a * b;
-                }
-            }
-        }
+        gemm(&mut out, self.view(), other.view());
+        out
+    }
+
+    /// `self^T * other` without forming the transpose.
+    pub fn matmul_tn(&self, other: &Mat) -> Mat {
+        assert_eq!(self.rows, other.rows, "Mat::matmul_tn: inner dimensions");
+        let mut out = Mat::zeros(self.cols, other.cols);
+        gemm(&mut out, self.view().transpose(), other.view());
         out
     }
 
@@ -125,6 +126,15 @@ impl Mat {
     pub fn max_abs(&self) -> f64 {
         self.data.iter().fold(0.0_f64, |m, x| m.max(x.abs()))
     }
+}
+
+fn gemm(out: &mut Mat, a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>) {
+    if out.data.is_empty() || a.ncols() == 0 {
+        return;
+    }
+    let (r, c) = (out.rows, out.cols);
+    let dst = faer::MatMut::from_row_major_slice_mut(&mut out.data, r, c);
+    faer::linalg::matmul::matmul(dst, faer::Accum::Replace, a, b, 1.0, faer::Par::Seq);
 }
 
 #[inline]
@@ -235,6 +245,12 @@ mod tests {
         let b = a.transpose();
         let c = a.matmul(&b);
         assert_eq!(c.data, vec![14., 32., 32., 77.]);
+        assert_eq!(a.matmul_tn(&a).data, b.matmul(&a).data);
+        let big = Mat::from_fn(37, 29, |i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
+        let other = Mat::from_fn(29, 41, |i, j| ((i * 5 + j) % 13) as f64 * 0.5);
+        let fast = big.matmul(&other);
+        let slow = Mat::from_fn(37, 41, |i, j| (0..29).map(|k| big.get(i, k) * other.get(k, j)).sum());
+        assert!(fast.axpby(1.0, &slow, -1.0).max_abs() < 1e-12);
         assert_eq!(a.matvec(&[1., 0., -1.]), vec![-2., -2.]);
         assert_eq!(a.matvec_t(&[1., -1.]), vec![-3., -3., -3.]);
     }

@@ -104,7 +104,7 @@ impl Op {
         match self {
             Op::Identity => x.clone(),
             Op::Zero => Mat::zeros(cols, x.cols),
-            Op::Dense(m) => m.transpose().matmul(x),
+            Op::Dense(m) => m.matmul_tn(x),
         }
     }
     /// Adds `op * diag(dg)` (rows x M) into `out`.
@@ -147,7 +147,7 @@ impl Op {
         match self {
             Op::Identity => left.clone(),
             Op::Zero => Mat::zeros(left.rows, left.cols),
-            Op::Dense(r) => r.transpose().matmul(left),
+            Op::Dense(r) => r.matmul_tn(left),
         }
     }
 }
@@ -966,7 +966,7 @@ impl Nlp {
                             }
                         }
                     }
-                    let blk = set.rq.left_t(&t1).axpby(1.0, &set.rx.transpose().matmul(&t2), 1.0);
+                    let blk = set.rq.left_t(&t1).axpby(1.0, &set.rx.matmul_tn(&t2), 1.0);
                     for i in 0..n {
                         for j in 0..n {
                             block.data[(i * d + k) * n * d + j * d + l] += blk.get(i, j);
