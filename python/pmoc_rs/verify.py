@@ -61,6 +61,19 @@ _ATOL = 1e-12
 # Polynomial pieces
 # --------------------------------------------------------------------------------------------
 
+_GAUSS: Dict[int, Tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _gauss(m: int) -> Tuple[np.ndarray, np.ndarray]:
+    """The ``m``-point Gauss–Legendre rule (the library's Golub–Welsch + Newton, cached)."""
+    if m not in _GAUSS:
+        from pmoc_rs import quadrature
+
+        x, w = quadrature.gauss(m)
+        _GAUSS[m] = (np.asarray(x, float), np.asarray(w, float))
+    return _GAUSS[m]
+
+
 def differentiation_matrix(nodes: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
     """``D`` on distinct ``nodes`` from barycentric weights (negative-sum diagonal)."""
     from pmoc_rs import _core
@@ -124,7 +137,7 @@ def _check_times(pieces: List[_Piece], n_check: int) -> Tuple[np.ndarray, np.nda
     """Gauss–Legendre points of every segment (an even count, >= 2 each): times and piece index."""
     m = max(2, int(math.ceil(n_check / len(pieces))))
     m += m % 2
-    x, _ = np.polynomial.legendre.leggauss(m)
+    x, _ = _gauss(m)
     ts = [p.a + (p.b - p.a) * (x + 1.0) / 2.0 for p in pieces]
     return np.concatenate(ts), np.repeat(np.arange(len(pieces)), m)
 
@@ -334,7 +347,7 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     cost = 0.0
     for p in pieces:
         m = max(2 * p.tau.size + 8, 32)
-        x, w = np.polynomial.legendre.leggauss(m)
+        x, w = _gauss(m)
         uu = p.matrix(p.a + (p.b - p.a) * (x + 1.0) / 2.0) @ p.u
         cost += 0.5 * (p.b - p.a) * float(w @ np.sum(uu[:, act] ** 2, axis=1))
 
@@ -442,3 +455,22 @@ def symplectic_defect(jacobian: np.ndarray) -> float:
     d = m // 2
     J = np.block([[np.zeros((d, d)), np.eye(d)], [-np.eye(d), np.zeros((d, d))]])
     return float(np.max(np.abs(jacobian.T @ J @ jacobian - J)))
+
+
+# --------------------------------------------------------------------------------------------
+# Residual profile (for refinement)
+# --------------------------------------------------------------------------------------------
+
+def residual_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The certificate's off-grid residual as a profile: ``(times, segment, rel)``.
+
+    ``rel[i] = max_k |r_k(times[i])| / scale`` with the certificate's ``r`` and ``scale``
+    (module notes); ``segment[i]`` is the index of the segment of ``times[i]``. Used by
+    :mod:`pmoc_rs.refine` to split where the residual is largest.
+    """
+    pieces = _pieces(solution)
+    tc, which = _check_times(pieces, n_check)
+    ev = _evaluate(pieces, tc, which)
+    r = _residual(solution.chain, ev["q"], ev["qd"], ev["qdd"], ev["u"])
+    scale = float(np.max(np.abs(ev["u"])) + np.max(np.abs(_gravity(solution.chain, ev["q"]))))
+    return tc, which, np.max(np.abs(r), axis=1) / (scale if scale > 0 else 1.0)
