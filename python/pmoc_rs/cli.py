@@ -129,6 +129,15 @@ def _add_solve(sub) -> None:
     p.add_argument("--tol", type=_positive_float, default=None, help="Ipopt tol")
     p.add_argument("--ipopt", type=_key_value, nargs="+", action="extend", default=[],
                    metavar="KEY=VALUE", help="further Ipopt options")
+    p.add_argument("--segments", type=_positive_int, default=None, metavar="K",
+                   help="K equal segments of n nodes each (hp; default: one polynomial)")
+    p.add_argument("--refine", action="store_true",
+                   help="certify with pm.verify and refine until certified (exit 1 if the budget runs out)")
+    p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
+                   help="largest relative off-grid residual of a certified solution (default: 1e-6)")
+    p.add_argument("--max-rounds", type=_positive_int, default=6, help="refinement rounds (default: 6)")
+    p.add_argument("--time-budget", type=_positive_float, default=600.0,
+                   help="refinement wall-time budget in seconds (default: 600)")
     p.set_defaults(handler=_cmd_solve)
 
 
@@ -147,6 +156,12 @@ def _summary(d: Dict[str, Any]) -> str:
     if params:
         lines.append(f"  params     {params}")
     lines.append(f"  wall       {g(d['wall_s'], '.3f')} s (callbacks {g(d['eval_s'], '.3f')} s)")
+    for r in d.get("refinement") or []:
+        lines.append(f"  round {r['round']:<4} n = {r['n']}, {r['segments']} segment(s): cost {g(r['cost'], '.10g')}, "
+                     f"residual {g(r['residual_rel'], '.2e')}, {r['iterations']} it., {r['status']}"
+                     + (f" -> {r['stop']}" if "stop" in r else ""))
+    if d.get("certified") is not None:
+        lines.append(f"  certified  {'yes' if d['certified'] else 'NO'}")
     return "\n".join(lines)
 
 
@@ -165,8 +180,12 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         options["hessian"] = args.hessian
     progress = None if args.quiet else _Progress(err)
     try:
+        refine: Dict[str, Any] = {}
+        if args.refine:
+            refine = {"refine": True, "certify_tol": args.certify_tol, "max_rounds": args.max_rounds,
+                      "time_budget": args.time_budget}
         sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
-                       guess=args.guess, progress=progress, **options)
+                       guess=args.guess, progress=progress, segments=args.segments, **refine, **options)
     except pm.ConvergenceError as exc:  # a numerical failure without a Solution to report
         err.write(f"pmoc solve: solver failed: {' '.join(str(exc).split())}\n")
         return EXIT_NOT_CONVERGED
@@ -189,6 +208,8 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         if args.plot:
             out.write(f"  figure     {args.plot}\n")
     out.flush()
+    if args.refine and not sol.certified:
+        return EXIT_NOT_CONVERGED
     return EXIT_OK if sol.success else EXIT_NOT_CONVERGED
 
 

@@ -81,6 +81,10 @@ class Solution:
         Segment end times ``0 = b_0 < ... < b_K = tf`` of an hp solution.
     history : list of dict
         Per-iteration solver records (e.g. ``{"iter", "obj", "inf_pr", "inf_du"}``).
+    certified : bool or None
+        Whether :func:`pmoc_rs.verify` passed (set by ``solve(refine=True)``; ``None`` otherwise).
+    refinement : list of dict
+        The rounds of ``solve(refine=True)``.
     """
 
     problem: str
@@ -104,6 +108,10 @@ class Solution:
     guess: str = ""
     segment_bounds: Optional[np.ndarray] = None
     history: List[Dict[str, Any]] = field(default_factory=list)
+    #: Whether the certificate passed (``None``: never checked); set by ``solve(refine=True)``.
+    certified: Optional[bool] = None
+    #: The refinement rounds of ``solve(refine=True)``: resolution, cost, residual, time each.
+    refinement: List[Dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float)
@@ -220,6 +228,9 @@ class Solution:
             "n_nodes": int(self.t.size),
             "segments": None if self.segment_bounds is None else int(self.segment_bounds.size - 1),
             "timings": timings,
+            "certified": self.certified,
+            "refinement": [{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in r.items()}
+                           for r in self.refinement],
         }
 
     # ----------------------------------------------------------------------------------------
@@ -259,6 +270,8 @@ class Solution:
             "guess": np.array(self.guess, dtype=str),
             "timings_json": np.array(json.dumps(self.timings), dtype=str),
             "history_json": np.array(json.dumps(self.history), dtype=str),
+            "refinement_json": np.array(json.dumps(self.refinement), dtype=str),
+            "certified": np.array("" if self.certified is None else str(bool(self.certified)), dtype=str),
         }
         for name, value in self.multipliers.items():
             data[_MULT_PREFIX + name] = np.asarray(value)
@@ -315,10 +328,13 @@ def load(path: Union[str, "os.PathLike[str]"]) -> Solution:
     timings = json.loads(_str(f["timings_json"])) if "timings_json" in f else {}
     history = json.loads(_str(f["history_json"])) if "history_json" in f else []
     multipliers = {k[len(_MULT_PREFIX):]: v for k, v in f.items() if k.startswith(_MULT_PREFIX)}
+    refinement = json.loads(_str(f["refinement_json"])) if "refinement_json" in f else []
+    cert_text = _str(f["certified"]) if "certified" in f else ""
+    certified = None if cert_text == "" else cert_text == "True"
     return Solution(problem=_str(f["problem"]), method=_str(f["method"]), grid=_str(f["grid"]),
                     metric=_str(f["metric"]), n=n, t=f["t"], q=f["q"], v=f["v"], u=f["u"],
                     tf=float(f["tf"]), params=params, chain=chain, cost=float(f["cost"]),
                     iterations=int(f["iterations"]), status=_str(f["status"]),
                     success=bool(f["success"]), timings=timings, multipliers=multipliers,
                     guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
-                    history=history)
+                    history=history, certified=certified, refinement=refinement)

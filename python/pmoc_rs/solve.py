@@ -178,6 +178,8 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           quadrature_points: Optional[int] = None,
           segments: Union[None, int, Sequence[float]] = None,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
+          refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
+          max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -201,6 +203,12 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         discretization with ``q`` continuous and momentum matched at the junctions.
     progress : callable, optional
         Called once per Ipopt iteration with ``{"iter", "obj", "inf_pr", "inf_du", "mu"}``.
+    refine : bool
+        Solve, certify (:func:`pmoc_rs.verify`), and while the relative off-grid residual
+        exceeds ``certify_tol``, refine (``refine_strategy``: ``"auto"``, ``"h"`` splits the worst
+        segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
+        ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
+        ``certified`` and ``refinement`` say how it ended.
     **ipopt_options
         Passed to Ipopt (e.g. ``max_iter=500, tol=1e-10, print_level=5``).
 
@@ -210,6 +218,13 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         ``success`` is True only when Ipopt reports convergence (``solve_succeeded`` or
         ``solved_to_acceptable_level``, named in ``status``).
     """
+    if refine:
+        from pmoc_rs.refine import solve_refined
+        return solve_refined(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
+                             segments=segments, certify_tol=certify_tol, strategy=refine_strategy,
+                             max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
+                             hessian=hessian, quadrature_points=quadrature_points,
+                             progress=progress, **ipopt_options)
     t_start = time.perf_counter()
     if isinstance(problem, str):
         from pmoc_rs import problems as _problems

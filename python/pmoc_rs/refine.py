@@ -1,0 +1,126 @@
+"""Refinement until the certificate passes (issue 7, ``MATH.md`` §7).
+
+Optimizers on these problems happily return optima that the grid does not resolve. This module
+wraps :func:`pmoc_rs.solve`: solve, certify with :func:`pmoc_rs.verify`, and while the
+certificate fails, refine the discretization and solve again, warm-started from the last
+solution, until it passes or a stated budget runs out.
+
+Notes
+-----
+Refinement strategies (``strategy``):
+
+``"h"``
+    Split every segment whose relative off-grid residual exceeds ``certify_tol`` into two
+    halves (all segments when none does, e.g. when only the boundary or Ipopt failed).
+``"p"``
+    Raise the number of nodes per segment by half (``n -> ceil(1.5 n)``).
+``"auto"`` (default)
+    ``"p"`` while ``n < 16``, then ``"h"``: segments keep the Jacobian block-sparse (cost linear
+    in the number of segments), where a single polynomial would grow as ``n^2``.
+
+A round is certified when Ipopt converged (``Solution.success``) *and* the certificate passed.
+The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
+seconds of wall time; whichever ends first, the result says plainly that it is not certified.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Dict, List, Sequence, Tuple
+
+import numpy as np
+
+__all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRATEGIES"]
+
+STRATEGIES = ("auto", "h", "p")
+
+
+def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
+    """The certificate's relative off-grid dynamics residual, per segment (shape ``(K,)``)."""
+    from pmoc_rs.verify import residual_profile
+
+    _, which, rel = residual_profile(solution, n_check=n_check)
+    k = 1 if solution.segment_bounds is None else solution.segment_bounds.size - 1
+    out = np.zeros(k)
+    np.maximum.at(out, which, rel)
+    return out
+
+
+def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndarray, tol: float,
+                          strategy: str = "auto") -> Tuple[int, List[float]]:
+    """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate."""
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+    b = [float(x) for x in bounds]
+    if strategy == "p" or (strategy == "auto" and n < 16):
+        return int(math.ceil(1.5 * n)), b
+    bad = [i for i, r in enumerate(seg_residual) if not r <= tol]
+    if not bad:
+        bad = list(range(len(b) - 1))
+    out = [b[0]]
+    for i in range(len(b) - 1):
+        if i in bad:
+            out.append(0.5 * (b[i] + b[i + 1]))
+        out.append(b[i + 1])
+    return n, out
+
+
+def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, guess: Any,
+                  segments: Any, certify_tol: float = 1e-6, strategy: str = "auto",
+                  max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
+                  n_check: int = 2000, **solve_kwargs: Any):
+    """Solve, certify, refine until certified or out of budget (see the module notes).
+
+    Returns the last :class:`~pmoc_rs.Solution`, with ``certified`` set and ``refinement``
+    listing every round: ``round, n, segments, n_nodes, cost, residual_rel, boundary_error,
+    iterations, status, success, certified, time_s``, and ``stop`` on the last round.
+    """
+    from pmoc_rs.solve import segment_fractions, solve
+    from pmoc_rs.verify import verify
+
+    if not (isinstance(certify_tol, (int, float)) and certify_tol > 0 and math.isfinite(certify_tol)):
+        raise ValueError(f"certify_tol must be a positive number, got {certify_tol!r}")
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+    for name, value in (("max_rounds", max_rounds), ("max_nodes", max_nodes)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    if not (time_budget > 0):
+        raise ValueError(f"time_budget must be positive, got {time_budget!r}")
+    start = time.perf_counter()
+    bounds = segment_fractions(segments)
+    rounds: List[Dict[str, Any]] = []
+    sol = solve(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
+                segments=bounds, **solve_kwargs)
+    first_guess = sol.guess
+    for r in range(max_rounds + 1):
+        cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
+        certified = bool(cert.certified and sol.success)
+        rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
+                       "cost": float(sol.cost), "residual_rel": float(cert.residual_rel),
+                       "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
+                       "status": sol.status, "success": bool(sol.success), "certified": certified,
+                       "time_s": float(sol.timings.get("total_s", math.nan))})
+        if certified:
+            rounds[-1]["stop"] = "certified"
+            break
+        if r == max_rounds:
+            rounds[-1]["stop"] = f"budget: {max_rounds} refinement rounds"
+            break
+        if time.perf_counter() - start > time_budget:
+            rounds[-1]["stop"] = f"budget: {time_budget:g} s"
+            break
+        new_n, new_bounds = refine_discretization(n, bounds, segment_residuals(sol, n_check),
+                                                  certify_tol, strategy)
+        if new_n * (len(new_bounds) - 1) > max_nodes:
+            rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
+            break
+        n, bounds = new_n, new_bounds
+        sol = solve(problem, method=method, n=n, grid=grid, metric=metric, guess=sol,
+                    segments=bounds, **solve_kwargs)
+    sol.guess = first_guess
+    sol.certified = rounds[-1]["certified"]
+    sol.refinement = rounds
+    sol.timings["refine_total_s"] = time.perf_counter() - start
+    return sol
