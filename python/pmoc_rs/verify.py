@@ -48,7 +48,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "momentum_drift", "simulate_step",
+__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix"]
 
 #: Largest boundary-condition error a certified solution may have.
@@ -399,6 +399,23 @@ def momentum_drift(solution, coordinate: int = 0) -> Dict[str, float]:
     collocation methods, the ``V`` unknowns for ``ode``, the step slopes for ``dmoc``).
     """
     p = np.asarray(solution.chain.momentum(solution.q, solution.v)).reshape(solution.q.shape)
+    pk = p[:, coordinate]
+    drift = float(np.max(np.abs(pk - pk[0])))
+    scale = float(np.max(np.abs(p)))
+    return {"abs": drift, "rel": drift / scale if scale > 0 else drift, "ends": float(abs(pk[-1] - pk[0]))}
+
+
+def dmoc_momentum_drift(solution, coordinate: int = 0) -> Dict[str, float]:
+    """Drift of DMOC's discrete momentum ``L_v(q_{k+1/2}, (q_{k+1} - q_k)/h)`` over the steps.
+
+    For a cyclic coordinate with no force, the forced discrete Euler–Lagrange row is
+    ``D2 L_d(q_{k-1}, q_k) + D1 L_d(q_k, q_{k+1}) = L_v(mid_{k-1}) - L_v(mid_k) = 0``
+    (Ober-Blöbaum et al. 2011, discrete Noether): this, not ``L_v`` at the nodes, is conserved.
+    Same keys as :func:`momentum_drift`.
+    """
+    q, v = solution.q, solution.v
+    mid = 0.5 * (q[0::2] + q[1::2])
+    p = np.asarray(solution.chain.momentum(mid, v[0::2])).reshape(mid.shape)
     pk = p[:, coordinate]
     drift = float(np.max(np.abs(pk - pk[0])))
     scale = float(np.max(np.abs(p)))

@@ -1,0 +1,60 @@
+"""Noether (MATH.md §6) on the cart-double-pendulum preset: the cart coordinate is cyclic and
+unforced, so the horizontal momentum ``L_v[0]`` is conserved by every pmoc metric and dae at all
+nodes, by galerkin between the two ends (its weak form with the constant test function), and by
+dmoc as its discrete (midpoint) momentum. ode is measured, not required."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pmoc_rs as pm
+from pmoc_rs.verify import dmoc_momentum_drift, momentum_drift
+
+# Feasibility to 1e-13: conservation holds on the feasible set, so it is measured only as well as
+# the constraints are met (Ipopt's default acceptable level would stop at 1e-2).
+OPTS = dict(guess="linear", tol=1e-10, constr_viol_tol=1e-13, acceptable_constr_viol_tol=1e-13, max_iter=1000)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    p = pm.problems.get("cart-double-pendulum")
+    assert p.chain.joint_types == "PRR" and not p.actuated[0]
+    # The Lagrangian does not depend on the cart position.
+    q = np.array([[0.0, 0.3, -0.2], [5.0, 0.3, -0.2]])
+    v = np.array([[0.1, 0.2, 0.3]] * 2)
+    d = p.chain.derivatives(q, v)
+    assert np.allclose(d["Lq"][:, 0], 0.0, atol=1e-15) and np.allclose(d["Lv"][0], d["Lv"][1])
+    return p
+
+
+@pytest.mark.parametrize("method,metric", [("pmoc", "gauss"), ("pmoc", "lobatto"), ("pmoc", "quadrature"),
+                                           ("dae", "gauss")])
+def test_collocated_forms_conserve_momentum_at_every_node(problem, method, metric):
+    s = pm.solve(problem, method=method, metric=metric, n=12, **OPTS)
+    assert s.success, s.status
+    drift = momentum_drift(s, 0)
+    assert drift["rel"] <= 1e-10, drift
+    # Not trivially: the pendulum's swing moves the cart.
+    assert np.ptp(s.q[:, 0]) > 1e-2
+
+
+def test_galerkin_conserves_momentum_between_the_ends(problem):
+    s = pm.solve(problem, method="galerkin", n=12, **OPTS)
+    assert s.success, s.status
+    drift = momentum_drift(s, 0)
+    scale = np.max(np.abs(s.chain.momentum(s.q, s.v)))
+    assert drift["ends"] <= 1e-10 * scale, drift
+    # (At the interior nodes L_v(q_i, (Dq)_i) is not the conserved quantity of the weak form.)
+
+
+def test_dmoc_conserves_its_discrete_momentum(problem):
+    s = pm.solve(problem, method="dmoc", n=24, **OPTS)
+    assert s.success, s.status
+    assert dmoc_momentum_drift(s, 0)["rel"] <= 1e-10
+
+
+def test_ode_drift_is_measured(problem):
+    s = pm.solve(problem, method="ode", n=12, **OPTS)
+    drift = momentum_drift(s, 0)
+    assert np.isfinite(drift["rel"])
