@@ -65,11 +65,10 @@ def test_help_exits_zero(capsys):
     assert code == 0 and "--guess" in out and "--ipopt" in out
 
 
-@pytest.mark.parametrize("argv", [["verify", "x.npz"], ["verify", "x.npz", "--json"],
-                                  ["paper"], ["paper", "--out", "d", "--quick"]])
-def test_placeholders(capsys, argv):
+@pytest.mark.parametrize("argv", [["verify", "x.npz"], ["verify", "x.npz", "--json"]])
+def test_verify_of_a_missing_file_is_bad_input(capsys, argv):
     code, out, err = run(capsys, *argv)
-    assert code == 2 and out == "" and "not yet implemented" in err
+    assert code == 2 and out == "" and "x.npz" in err
 
 
 def test_module_entry_point():
