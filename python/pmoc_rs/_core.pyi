@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from typing import final
+
+__all__ = ["ChainCore", "ConvergenceError", "DmocCore", "GridCore", "NlpCore", "__version__",
+           "_panic_for_test", "barycentric_weights", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
+           "interpolation_matrix", "simulate_step"]
 
 __version__: str
 
 class ConvergenceError(RuntimeError): ...
 
 # --- mechanics ---
+@final
 class ChainCore:
     """Rust core of pmoc_rs.Chain (flat, node-major float64 arrays)."""
     @staticmethod
@@ -67,6 +73,7 @@ def interpolation_matrix(
 ) -> NDArray[np.float64]: ...
 def _panic_for_test() -> None: ...
 
+@final
 class GridCore:
     """Rust core of pmoc_rs.Grid (all operators on [-1, 1])."""
     def __new__(cls, n_nodes: int, kind: str) -> GridCore: ...
@@ -86,6 +93,7 @@ class GridCore:
     def boundary_matrix(self) -> NDArray[np.float64]: ...
 
 # --- verification (dmoc, simulation mode) ---
+@final
 class DmocCore:
     """The DMOC NLP (same interface as NlpCore; n_nodes = K + 1, one control per step)."""
     def __new__(
@@ -118,3 +126,54 @@ def simulate_step(
     chain: ChainCore, q0: list[float], p0: list[float], u: NDArray[np.float64], h: float, n: int,
     grid: str, metric: str, method: str, quadrature_points: int | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int, float]: ...
+
+# --- transcription ---
+@final
+class NlpCore:
+    def __new__(
+        cls,
+        chain: ChainCore,
+        design: list[int],
+        method: str,
+        metric: str,
+        grid: str,
+        n: int,
+        q0: list[float],
+        v0: list[float],
+        qf: list[float],
+        vf: list[float],
+        free_tf: bool,
+        tf: float,
+        equalities: list[tuple[list[float], float]],
+        quadrature_points: int | None = None,
+        segments: list[float] | None = None,
+    ) -> NlpCore: ...
+    @property
+    def n_vars(self) -> int: ...
+    @property
+    def n_cons(self) -> int: ...
+    @property
+    def layout(self) -> dict[str, int | bool]: ...
+    @property
+    def segment_bounds(self) -> list[float]: ...
+    @property
+    def node_fractions(self) -> NDArray[np.float64]: ...
+    @property
+    def nodes(self) -> NDArray[np.float64]: ...
+    @property
+    def cost_weights(self) -> NDArray[np.float64]: ...
+    @property
+    def actuated_indices(self) -> list[int]: ...
+    @property
+    def grid_kind(self) -> str: ...
+    @property
+    def method(self) -> str: ...
+    def velocities(self, z: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def differentiation_matrix(self) -> NDArray[np.float64]: ...
+    def objective(self, z: NDArray[np.float64]) -> float: ...
+    def gradient(self, z: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def constraints(self, z: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def jacobian(self, z: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def hessian(self, z: NDArray[np.float64], obj_factor: float, lagrange: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def jacobian_structure(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]: ...
+    def hessian_structure(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]: ...
