@@ -5,7 +5,8 @@ Exit status: 0 on success; 1 when the solver did not converge (``--json`` output
 also exit 2).
 
 Subcommands: ``solve``; ``verify`` (exit 0 when the certificate passes, 1 when it fails, 2 on
-bad input); ``paper`` (registered, not yet implemented: fill in :func:`_cmd_paper`).
+bad input); ``paper`` (the paper's comparison, :func:`pmoc_rs.paper.run_paper`; exit 0 when its files
+were written, whatever the runs' statuses).
 """
 
 from __future__ import annotations
@@ -245,15 +246,28 @@ def _cmd_verify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
 
 def _add_paper(sub) -> None:
-    p = sub.add_parser("paper", help="the paper's comparison (not yet implemented)")
-    p.add_argument("--out", metavar="DIR", default="paper-results")
-    p.add_argument("--quick", action="store_true")
+    p = sub.add_parser("paper", help="reproduce the paper's comparison, certified",
+                       description="Solve acrobot, 3crobot and 3crobot-l with every method from the paper "
+                                   "guesses and random multi-starts, certify every run (pmoc_rs.verify), refine "
+                                   "until certified within a budget, and write results.md, results.json, "
+                                   "figures and GIFs into DIR (pmoc_rs.paper.run_paper).")
+    p.add_argument("--out", metavar="DIR", default="paper-results", help="output directory (default: paper-results)")
+    p.add_argument("--quick", action="store_true", help="reduced run (n = 16, 3 methods, 1 random start; < 2 min)")
+    p.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
     p.set_defaults(handler=_cmd_paper)
 
 
 def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    err.write("pmoc paper: not yet implemented\n")
-    return EXIT_BAD_INPUT
+    import os
+
+    from pmoc_rs.paper import run_paper
+
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise BadInput(f"--out {args.out!r} exists and is not a directory")
+    run_paper(args.out, quick=args.quick, log=None if args.quiet else err)
+    out.write(f"wrote {os.path.join(args.out, 'results.md')} and {os.path.join(args.out, 'results.json')}\n")
+    out.flush()
+    return EXIT_OK
 
 
 _SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_paper)
