@@ -11,7 +11,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-__all__ = ["plot_solution"]
+__all__ = ["plot_solution", "plot_paper_figure"]
 
 _DENSE = 400
 
@@ -68,4 +68,55 @@ def plot_solution(sol, path: Optional[Union[str, "os.PathLike[str]"]] = None):
                  + ("" if sol.success else f" [{sol.status}]"))
     if path is not None:
         fig.savefig(os.fspath(path), dpi=120)
+    return fig
+
+
+def plot_paper_figure(columns, path: Optional[Union[str, "os.PathLike[str]"]] = None, *,
+                      title: Optional[str] = None):
+    """A figure in the layout of the paper's figures 2 and 4: one column per solution, the optimal
+    control on top and the trajectory found by the optimizer below.
+
+    Parameters
+    ----------
+    columns : sequence of (Solution, str)
+        The solutions and their column headings (e.g. method, cost and whether it is certified).
+    path : str or path, optional
+        If given, the figure is also written there.
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    columns = list(columns)
+    if not columns:
+        raise ValueError("plot_paper_figure needs at least one (solution, heading) column")
+    fig = Figure(figsize=(4.6 * len(columns) + 0.6, 6.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.asarray(fig.subplots(2, len(columns), squeeze=False))
+    for c, (sol, heading) in enumerate(columns):
+        ax_u, ax_q = axes[0, c], axes[1, c]
+        td = np.linspace(0.0, sol.tf, _DENSE)
+        ud, qd = sol.u_at(td), sol.q_at(td)
+        for k in np.flatnonzero(np.asarray(sol.chain.actuated, dtype=bool)):
+            ax_u.plot(td, ud[:, k], label=f"tau (joint {k + 1})")
+        ax_u.set_title(heading, fontsize="small")
+        ax_u.set_ylabel("control tau")
+        ax_u.legend(loc="best", fontsize="x-small")
+        for k in range(sol.q.shape[1]):
+            ax_q.plot(td, qd[:, k], label=f"theta{k + 1}")
+        ax_q.set_xlabel("t")
+        ax_q.set_ylabel("joint angles (rad)")
+        ax_q.legend(loc="best", fontsize="x-small")
+        for ax in (ax_u, ax_q):
+            ax.grid(True, alpha=0.3)
+            ax.set_xlim(0.0, sol.tf)
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    if path is not None:
+        fig.savefig(os.fspath(path), dpi=110)
     return fig
