@@ -28,3 +28,7 @@ __all__ += ["Guess", "Problem", "solve"]
 from pmoc_rs.verify import Certificate, simulate_step, verify  # noqa: E402  (certificates)
 
 __all__ += ["verify", "Certificate", "simulate_step"]
+
+from pmoc_rs.paper import run_paper  # noqa: E402  (the paper's comparison, `pmoc paper`)
+
+__all__ += ["run_paper"]
