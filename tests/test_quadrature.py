@@ -2,10 +2,11 @@
 SciPy, exactness properties and bad input.
 
 Accuracy reached (measured against the 40-digit references, n in {2, 3, 5, 16, 64, 200}):
-nodes within 1.2 ulp of 1/2 (absolute error <= 1.3e-16) for every rule; weights relative error
-<= 3.7e-15 for Legendre Gauss / Lobatto and Chebyshev Gauss, <= 1e-14 for Legendre Radau up to
-n = 64 (2.6e-14 at n = 200), <= 2.5e-15 for Jacobi(0.5, -0.3) up to n = 16 (2.5e-14 at 64,
-6.5e-13 at 200, at the nodes nearest +-1).
+nodes within 1.17 ulp of 1/2 (absolute error <= 1.3e-16) for every rule; weights relative
+error <= 3.5e-15 for Legendre Gauss, 3.6e-15 Legendre Lobatto, 4.3e-15 Legendre Radau,
+4.9e-17 Chebyshev Gauss, and for Jacobi(0.5, -0.3) 4.5e-15 Gauss, 5.7e-15 Radau, 4.0e-15 Lobatto
+(before the endpoint-offset polish: 2.6e-14 Legendre Radau and 6.4e-13 Jacobi Gauss at n = 200).
+The bounds below are these with a margin of ~1.4; Chebyshev's is the rigorous one for pi/n.
 """
 
 from __future__ import annotations
@@ -31,16 +32,21 @@ RULES = {
     "legendre-radau": lambda n: pm.quadrature.gauss_radau(n),
     "chebyshev-gauss": lambda n: pm.quadrature.gauss(n, "chebyshev"),
     "jacobi-gauss": lambda n: pm.quadrature.gauss(n, "jacobi", alpha=0.5, beta=-0.3),
+    "jacobi-radau": lambda n: pm.quadrature.gauss_radau(n, "jacobi", alpha=0.5, beta=-0.3),
+    "jacobi-lobatto": lambda n: pm.quadrature.gauss_lobatto(n, "jacobi", alpha=0.5, beta=-0.3),
 }
 
 # weight relative-error bounds (see the module docstring for what is reached)
 WEIGHT_TOL = {
-    "legendre-gauss": lambda n: 1e-14,
-    "legendre-lobatto": lambda n: 1e-14,
-    "chebyshev-gauss": lambda n: 1e-14,
-    "legendre-radau": lambda n: 1e-14 if n <= 64 else 4e-14,
-    "jacobi-gauss": lambda n: 1e-14 if n <= 16 else (4e-14 if n <= 64 else 1e-12),
+    "legendre-gauss": 5e-15,
+    "legendre-lobatto": 5e-15,
+    "legendre-radau": 6e-15,
+    "chebyshev-gauss": 1.6e-16,  # pi/n: one rounding of pi and one of the quotient
+    "jacobi-gauss": 6e-15,
+    "jacobi-radau": 8e-15,
+    "jacobi-lobatto": 6e-15,
 }
+NODE_TOL = 1.25 * ULP_HALF  # absolute; measured 1.17 ulp of 1/2 (Jacobi n = 2, 3)
 
 
 def _cases():
@@ -59,8 +65,8 @@ def test_against_mpmath_reference(name: str, n: int) -> None:
     wr = [mp.mpf(s) for s in ref["weights"]]
     node_err = max(abs(float(mp.mpf(float(a)) - b)) for a, b in zip(x, xr))
     weight_err = max(abs(float((mp.mpf(float(a)) - b) / b)) for a, b in zip(w, wr))
-    assert node_err <= 2 * ULP_HALF, f"{name} n={n}: node error {node_err:.2e}"
-    assert weight_err <= WEIGHT_TOL[name](n), f"{name} n={n}: weight error {weight_err:.2e}"
+    assert node_err <= NODE_TOL, f"{name} n={n}: node error {node_err:.2e}"
+    assert weight_err <= WEIGHT_TOL[name], f"{name} n={n}: weight error {weight_err:.2e}"
     assert np.all(np.diff(x) > 0) and np.all(w > 0)
 
 
@@ -81,7 +87,7 @@ def test_agrees_with_numpy_and_scipy(n: int) -> None:
         xs, ws = special.roots_jacobi(n, a, b)
         np.testing.assert_allclose(xj, xs, rtol=0, atol=1e-13)
         # scipy's Jacobi weights are the less accurate ones (vs mpmath at n = 200: scipy 5.5e-10,
-        # pm 6.4e-13; see test_more_accurate_than_scipy_jacobi), so compare at scipy's level.
+        # pm 4.5e-15; see test_more_accurate_than_scipy_jacobi), so compare at scipy's level.
         np.testing.assert_allclose(wj, ws, rtol=1e-7)
 
 
@@ -94,7 +100,7 @@ def test_more_accurate_than_scipy(n: int) -> None:
         return max(abs(float((mp.mpf(float(a)) - b) / b)) for a, b in zip(w, wr))
 
     ours = err("jacobi-gauss", pm.quadrature.gauss(n, "jacobi", 0.5, -0.3)[1])
-    assert ours < err("jacobi-gauss", special.roots_jacobi(n, 0.5, -0.3)[1]) / 10
+    assert ours < err("jacobi-gauss", special.roots_jacobi(n, 0.5, -0.3)[1]) / 100
     assert err("legendre-gauss", pm.quadrature.gauss(n)[1]) < err("legendre-gauss", special.roots_legendre(n)[1]) / 10
 
 

@@ -8,7 +8,8 @@
 //! 2. **Radau / Lobatto** [Golub 1973]: the same on the *modified* Jacobi matrix, whose last
 //!    diagonal entry (Radau) or last diagonal and off-diagonal entries (Lobatto) are chosen so
 //!    that the prescribed endpoint(s) are eigenvalues. With `r(x) = pi_{n-1}(x) / pi_{n-2}(x)`
-//!    (monic, computed as a continued fraction so nothing overflows):
+//!    (monic; `r(+-1) = t_{n-1}(+-1) sqrt(b_{n-1})` with the closed-form endpoint ratios
+//!    `t_k = p_k(+-1) / p_{k-1}(+-1)` of [`crate::recurrence::endpoint_ratio_sq`] in double-double):
 //!    Radau at `a`: `a* = a - b_{n-1} / r(a)`; Lobatto at `a, b`:
 //!    `a* = (a r(a) - b r(b)) / (r(a) - r(b))`, `b* = (a - a*) r(a)`.
 //! 3. **Newton polish** of each free node on the characteristic polynomial of the (modified)
@@ -18,6 +19,11 @@
 //!    orthonormal polynomials of the modified matrix), with a first-order correction
 //!    `w(x*) = w(x) (1 + (K'/K) dx)` for the sub-ulp remainder `dx = g/g'` of the last Newton
 //!    step (near `+-1` the weights are sensitive to the node; `K = sum q_k^2`).
+//!    Nodes with `|x| > 3/4` are polished in the offset `y = x -+ 1` from the nearer endpoint, with
+//!    the anchored recurrence [`crate::recurrence::orthonormal_near_end`] (rounding errors
+//!    proportional to `y`), so the weight is that of the root known to the relative accuracy of
+//!    `y` (see [`polish`]). Measured against 40-digit mpmath references at `n <= 200`: weights
+//!    within 6e-15 (relative) for Legendre, Jacobi(0.5, -0.3) Gauss, Radau and Lobatto.
 //!
 //! Closed forms and fast paths:
 //! - **Chebyshev** (first kind): Gauss `x_j = -cos((2j+1) pi / (2n))`, `w = pi/n`;
@@ -42,7 +48,7 @@
 
 use crate::error::{Error, Result};
 use crate::invalid;
-use crate::recurrence::{legendre, Family, Recurrence};
+use crate::recurrence::{endpoint_ratio_sq, legendre, orthonormal_near_end, Dd, EndTable, Family, Recurrence};
 use std::f64::consts::PI;
 
 /// A quadrature rule `\int f w ~ sum_j weights_j f(nodes_j)`.
@@ -227,15 +233,14 @@ pub fn tridiagonal_eigen(d: &mut [f64], e: &mut [f64], z: &mut [f64]) -> Result<
     Ok(())
 }
 
-/// `pi_{n-1}(x) / pi_{n-2}(x)` (monic) by the continued fraction
-/// `r_1 = x - a_0`, `r_k = (x - a_{k-1}) - b_{k-1} / r_{k-1}`; `n >= 2`. At `x = +-1` (outside
-/// the open support) no `pi_k` vanishes.
-fn monic_ratio(rec: &impl Recurrence, n: usize, x: f64) -> f64 {
-    let mut r = x - rec.a(0);
-    for k in 2..n {
-        r = (x - rec.a(k - 1)) - rec.b(k - 1) / r;
-    }
-    r
+/// `|t_{n-1}(x0)|` in double-double, with `t_k = p_k(x0) / p_{k-1}(x0)` the closed-form endpoint
+/// ratio of the orthonormal polynomials ([`endpoint_ratio_sq`]); `n >= 2`. The monic ratio is
+/// `pi_{n-1}(x0) / pi_{n-2}(x0) = t_{n-1} sqrt(b_{n-1})`. (The continued fraction
+/// `r_k = (x0 - a_{k-1}) - b_{k-1} / r_{k-1}` has a parabolic fixed point at `x0 = +-1`: its
+/// rounding errors are not damped and grow with `n`, which cost 1e-12 in the Jacobi Radau/Lobatto
+/// weights at `n = 200`.)
+fn endpoint_ratio_abs(rec: &impl Recurrence, n: usize, x0: f64) -> Dd {
+    endpoint_ratio_sq(rec, n - 1, x0).sqrt()
 }
 
 /// The general path: Golub–Welsch on the (modified) Jacobi matrix, Newton polish, Christoffel
@@ -256,11 +261,15 @@ fn general(rec: &impl Recurrence, n: usize, kind: Kind) -> Result<Rule> {
     // Modified last entries (a*, b*) of Golub (1973).
     let (a_star, b_star) = match kind {
         Kind::Gauss => (rec.a(n - 1), b_last),
-        Kind::Radau => (-1.0 - b_last / monic_ratio(rec, n, -1.0), b_last),
+        // a* = -1 - b_{n-1} / r(-1) = -1 + sqrt(b_{n-1}) / |t_{n-1}(-1)|.
+        Kind::Radau => (-1.0 + b_last.sqrt() / endpoint_ratio_abs(rec, n, -1.0).to_f64(), b_last),
+        // With r(-1) = -|t_a| s, r(1) = t_b s (s = sqrt(b_{n-1})), Golub's formulas become
+        // a* = (t_b - |t_a|) / (t_b + |t_a|), b* = 2 |t_a| t_b s / (t_b + |t_a|) (no cancellation).
         Kind::Lobatto => {
-            let (ra, rb) = (monic_ratio(rec, n, -1.0), monic_ratio(rec, n, 1.0));
-            let a_star = (-ra - rb) / (ra - rb);
-            let b_star = (-1.0 - a_star) * ra;
+            let (ta, tb) = (endpoint_ratio_abs(rec, n, -1.0), endpoint_ratio_abs(rec, n, 1.0));
+            let den = tb.add_dd(ta);
+            let a_star = tb.add_dd(Dd { hi: -ta.hi, lo: -ta.lo }).div(den).to_f64();
+            let b_star = ta.mul(tb).mul_f(2.0 * b_last.sqrt()).div(den).to_f64();
             if !(b_star > 0.0) {
                 return Err(Error::NoConvergence(format!("Lobatto modification gave b* = {b_star:e} <= 0 (n = {n})")));
             }
@@ -288,8 +297,21 @@ fn general(rec: &impl Recurrence, n: usize, kind: Kind) -> Result<Rule> {
 
 /// Newton polish of the free nodes on `g(x) = (x - a*) p_{n-1} - c* p_{n-2}`
 /// (`c* = b*/sqrt(b_{n-1})`), then Christoffel weights with the sub-ulp correction (module docs).
+///
+/// For `|x| > 1/2` the unknown is the offset `y = x - x0` from the nearer endpoint `x0 = +-1`
+/// (exact by Sterbenz's lemma), and `g`, `K` are evaluated by the anchored recurrence
+/// [`crate::recurrence::orthonormal_near_end`], whose rounding errors are proportional to `y`:
+/// Newton then resolves `y` to its own relative accuracy. This matters for the weights: near
+/// `x0` the Christoffel function varies like `|y|^(gamma + 1/2)` (`gamma` the exponent of the
+/// weight at `x0`), so `d ln w / dx ~ (2 gamma + 1) / (2 |y|)`, which reaches `1e4` at
+/// `n = 200`; a node known only to the ulp of `x` (1.1e-16) would cost ~1e-12 in its weight.
+/// The node returned is `x0 + y` rounded once; the weight is that of the exact root.
+///
 /// A Newton step that would leave the node's neighbourhood (half the gap to a neighbour) is
 /// refused and the Golub–Welsch value kept.
+/// Nodes with `|x| > NEAR_END` are polished in the offset from the nearer endpoint ([`polish`]).
+const NEAR_END: f64 = 0.75;
+
 fn polish(rec: &impl Recurrence, rule: &mut Rule, a_star: f64, b_star: f64, fixed_left: bool, fixed_right: bool) {
     let n = rule.len();
     let sb: Vec<f64> = (0..n).map(|k| rec.b(k).sqrt()).collect(); // sb[0] = sqrt(mu0)
@@ -297,33 +319,35 @@ fn polish(rec: &impl Recurrence, rule: &mut Rule, a_star: f64, b_star: f64, fixe
     let b_last = rec.b(n - 1);
     let c_star = b_star / b_last.sqrt();
     let q_scale = (b_last / b_star).sqrt();
-    // Returns (g, g', K, K').
-    let eval = |x: f64| -> (f64, f64, f64, f64) {
-        if x.abs() > 0.5 {
-            // Endpoint-anchored recurrence (stable near +-1).
-            let (mut k, mut kd) = (0.0, 0.0);
-            let (mut pl, mut dl, mut pm, mut dm) = (0.0, 0.0, 0.0, 0.0);
-            crate::recurrence::orthonormal_near_end(rec, n, x.signum(), x, |j, pj, dj| {
-                if j + 1 < n {
-                    k += pj * pj;
-                    kd += 2.0 * pj * dj;
-                }
-                if j + 2 == n {
-                    pm = pj;
-                    dm = dj;
-                }
-                if j + 1 == n {
-                    pl = pj;
-                    dl = dj;
-                }
-            });
-            let (q, qd) = (pl * q_scale, dl * q_scale);
-            k += q * q;
-            kd += 2.0 * q * qd;
-            let g = (x - a_star) * pl - c_star * pm;
-            let gd = (x - a_star) * dl + pl - c_star * dm;
-            return (g, gd, k, kd);
-        }
+    let ends = [EndTable::new(rec, n, -1.0), EndTable::new(rec, n, 1.0)];
+    // Near an endpoint: returns (g, g', K, K') at x = x0 + y (derivatives in x).
+    let eval_end = |table: &EndTable, y: f64| -> (f64, f64, f64, f64) {
+        let (mut k, mut kd) = (0.0, 0.0);
+        let (mut pl, mut dl, mut pm, mut dm) = (0.0, 0.0, 0.0, 0.0);
+        orthonormal_near_end(table, n, y, |j, pj, dj| {
+            if j + 1 < n {
+                k += pj * pj;
+                kd += 2.0 * pj * dj;
+            }
+            if j + 2 == n {
+                pm = pj;
+                dm = dj;
+            }
+            if j + 1 == n {
+                pl = pj;
+                dl = dj;
+            }
+        });
+        let (q, qd) = (pl * q_scale, dl * q_scale);
+        k += q * q;
+        kd += 2.0 * q * qd;
+        let s = (table.x0 - a_star) + y; // x - a*
+        let g = s * pl - c_star * pm;
+        let gd = s * dl + pl - c_star * dm;
+        (g, gd, k, kd)
+    };
+    // Interior (|x| <= 1/2): the plain orthonormal recurrence.
+    let eval_mid = |x: f64| -> (f64, f64, f64, f64) {
         let (mut p0, mut p1) = (0.0, 1.0 / sb[0]);
         let (mut d0, mut d1) = (0.0, 0.0);
         let (mut k, mut kd) = (p1 * p1, 0.0);
@@ -352,29 +376,42 @@ fn polish(rec: &impl Recurrence, rule: &mut Rule, a_star: f64, b_star: f64, fixe
     for j in 0..n {
         let x0 = old[j];
         let fixed = (j == 0 && fixed_left) || (j == n - 1 && fixed_right);
+        // Unknown: x itself (interior) or y = x - end (near an end); `origin + t = x`.
+        let (end, origin) = if x0.abs() > NEAR_END {
+            let end = &ends[usize::from(x0 > 0.0)];
+            (Some(end), end.x0)
+        } else {
+            (None, 0.0)
+        };
+        let eval = |t: f64| match end {
+            Some(table) => eval_end(table, t),
+            None => eval_mid(t),
+        };
+        let t0 = x0 - origin; // exact (Sterbenz) for |x0| > 1/2
         if fixed {
-            let (_, _, k, _) = eval(x0);
-            rule.weights[j] = 1.0 / k;
+            rule.weights[j] = 1.0 / eval(t0).2;
             continue;
         }
         let lo = if j > 0 { 0.5 * (old[j] - old[j - 1]) } else { f64::INFINITY };
         let hi = if j + 1 < n { 0.5 * (old[j + 1] - old[j]) } else { f64::INFINITY };
         let radius = lo.min(hi);
-        let mut x = x0;
+        // Convergence relative to |t| (near an end, t = y is resolved to its relative accuracy).
+        let scale = if end.is_some() { t0.abs() } else { t0.abs().max(1e-3) };
+        let mut t = t0;
         for _ in 0..8 {
-            let (g, gd, k, kd) = eval(x);
-            let dx = g / gd;
-            if !dx.is_finite() || (x - dx - x0).abs() > radius {
+            let (g, gd, k, kd) = eval(t);
+            let dt = g / gd;
+            if !dt.is_finite() || (t - dt - t0).abs() > radius {
                 break;
             }
-            if dx.abs() <= 1e-14 * x.abs().max(1e-3) {
-                rule.nodes[j] = x - dx;
-                rule.weights[j] = (1.0 + kd / k * dx) / k;
+            if dt.abs() <= 1e-14 * scale {
+                rule.nodes[j] = origin + (t - dt);
+                rule.weights[j] = (1.0 + kd / k * dt) / k;
                 break;
             }
-            x -= dx;
-            rule.nodes[j] = x;
-            rule.weights[j] = 1.0 / eval(x).2;
+            t -= dt;
+            rule.nodes[j] = origin + t;
+            rule.weights[j] = 1.0 / eval(t).2;
         }
     }
 }
@@ -663,8 +700,8 @@ mod tests {
             for i in 0..n {
                 assert!((fast.nodes[i] - gw.nodes[i]).abs() < 4e-16, "n={n} i={i}: {} vs {}", fast.nodes[i], gw.nodes[i]);
                 let r = (fast.weights[i] - gw.weights[i]).abs() / gw.weights[i];
-                // The general path is the less accurate of the two near +-1 (see the mpmath tests).
-                assert!(r < 5e-14, "n={n} i={i}: weight rel {r:e}");
+                // Both are within ~5e-15 of mpmath (tests/test_quadrature.py).
+                assert!(r < 1e-14, "n={n} i={i}: weight rel {r:e}");
             }
             let s: f64 = fast.weights.iter().sum();
             assert!((s - 2.0).abs() < 4e-15, "n={n}: sum {s}");
@@ -729,6 +766,33 @@ mod tests {
         let rj = gauss(&j, 1000).unwrap();
         check_rule(&rj, 1000);
         assert!((rj.weights.iter().sum::<f64>() - j.mu0()).abs() < 1e-13 * j.mu0());
+    }
+
+    #[test]
+    fn legendre_radau_lobatto_general_path_against_closed_forms() {
+        // Legendre-Radau at -1: w_0 = 2/n^2 and, for the free nodes, w = (1 - x) / (n^2 P_{n-1}(x)^2)
+        // [A&S 25.4.31]; Lobatto via the general path only (no Legendre polish): w_end = 2/(n(n-1)).
+        for n in [5, 40, 200] {
+            let nf = n as f64;
+            let r = gauss_radau(&Legendre, n).unwrap();
+            assert!((r.weights[0] - 2.0 / (nf * nf)).abs() < 4e-16 * r.weights[0]);
+            for i in 1..n {
+                let x = r.nodes[i];
+                let (p, pm1, _) = legendre(n - 1, x);
+                let w = (1.0 - x) / (nf * nf * p * p);
+                // The closed form is not stationary at the node: at the rounded node it is off by
+                // |d ln w/dx| |x - x*| (4e-14 at n = 40 even in exact arithmetic), with
+                // d ln w/dx = -1/(1-x) - 2 P'/P, P_m' = m (P_{m-1} - x P_m)/(1 - x^2).
+                // The 40-digit references (tests/test_quadrature.py) bound the rule at 6e-15.
+                let dp = (nf - 1.0) * (pm1 - x * p) / ((1.0 - x) * (1.0 + x));
+                let sens = (1.0 / (1.0 - x) + 2.0 * dp / p).abs();
+                let tol = 5e-15 + sens * 0.5 * f64::EPSILON * x.abs() * 1.5;
+                assert!((r.weights[i] - w).abs() < tol * w, "n={n} i={i}: {} vs {w}", r.weights[i]);
+            }
+            let l = general(&Legendre, n, Kind::Lobatto).unwrap();
+            let w_end = 2.0 / (nf * (nf - 1.0));
+            assert!((l.weights[0] - w_end).abs() < 4e-16 * w_end && (l.weights[n - 1] - w_end).abs() < 4e-16 * w_end);
+        }
     }
 
     #[test]

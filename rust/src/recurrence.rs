@@ -387,39 +387,147 @@ pub fn legendre(n: usize, x: f64) -> (f64, f64, f64) {
     }
 }
 
-/// Orthonormal values and derivatives near an endpoint `x0 = +-1`, by the anchored difference
-/// recurrence (a Reinsch-type modification): with `rho_k = p_k(x0)`, `x = x0 + y`,
-/// `p_k = rho_k u_k`, `e_k = u_k - u_{k-1}`:
-/// `sqrt(b_{k+1}) rho_{k+1} e_{k+1} = y rho_k u_k + sqrt(b_k) rho_{k-1} e_k`.
-/// Calls `visit(k, p_k, p_k')` for `k = 0..n-1`. Stable for `x` near `x0`, where the plain
-/// recurrence suffers cancellation.
-pub(crate) fn orthonormal_near_end(
-    rec: &impl Recurrence,
-    n: usize,
-    x0: f64,
-    x: f64,
-    mut visit: impl FnMut(usize, f64, f64),
-) {
-    let y = x - x0;
-    let r0 = 1.0 / rec.mu0().sqrt();
-    let (mut rho_prev, mut rho) = (0.0, r0);
+/// Closed-form squared ratios of consecutive orthonormal endpoint values,
+/// `t_k^2 = (p_k(x0) / p_{k-1}(x0))^2` (`k >= 1`, `x0 = +-1`), for the Jacobi family (Legendre and
+/// Chebyshev are the cases `alpha = beta = 0` and `alpha = beta = -1/2`), in double-double
+/// arithmetic (relative error ~1e-30); the sign of `t_k` is that of `x0`.
+///
+/// From `P_k^(a,b)(1) = (a+1)_k / k!` and `h_k = 2^(a+b+1) Gamma(k+a+1) Gamma(k+b+1) /
+/// ((2k+a+b+1) Gamma(k+a+b+1) k!)` [Szego 1975, (4.1.1), (4.3.3); A&S 22.2.1, 22.4.1]:
+/// `t_k^2 = (k+a)(k+a+b)(2k+a+b+1) / (k (k+b)(2k+a+b-1))` at `x0 = 1`
+/// (for `k = 1`, with the factor `1+a+b` cancelled: `(1+a)(3+a+b)/(1+b)`); at `x0 = -1` swap
+/// `a` and `b` (`P_k^(a,b)(-1) = (-1)^k (b+1)_k / k!`).
+/// The plain recurrence at `x0` would instead suffer a cancellation that grows with `k`
+/// (`p_k(1)` varies slowly in `k`), and a product of double-precision ratios accumulates the
+/// correlated roundings of `k + b` (the same bits of `b` are rounded away for every `k` in a binade).
+pub fn endpoint_ratio_sq(rec: &impl Recurrence, k: usize, x0: f64) -> Dd {
+    assert!(k >= 1 && (x0 == 1.0 || x0 == -1.0), "endpoint_ratio_sq: k = {k}, x0 = {x0}");
+    let (al, be) = match rec.family() {
+        Family::Legendre => (0.0, 0.0),
+        Family::Chebyshev => (-0.5, -0.5),
+        Family::Jacobi { alpha, beta } => (alpha, beta),
+    };
+    let (a, b) = if x0 > 0.0 { (al, be) } else { (be, al) };
+    let ab = Dd::sum(a, b);
+    let kf = k as f64;
+    if k == 1 {
+        return Dd::sum(1.0, a).mul(ab.add_f(3.0)).div(Dd::sum(1.0, b));
+    }
+    let num = Dd::sum(kf, a).mul(ab.add_f(kf)).mul(ab.add_f(2.0 * kf + 1.0));
+    let den = Dd::sum(kf, b).mul(ab.add_f(2.0 * kf - 1.0)).mul_f(kf);
+    num.div(den)
+}
+
+/// A double-double number `hi + lo` (`|lo| <= ulp(hi)/2`) for the few endpoint constants that
+/// must be exact to ~1e-30 [Dekker 1971; Hida, Li & Bailey, QD library]: sums by TwoSum,
+/// products by FMA.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dd {
+    pub hi: f64,
+    pub lo: f64,
+}
+
+impl Dd {
+    /// The exact sum `a + b` (TwoSum).
+    pub fn sum(a: f64, b: f64) -> Dd {
+        let s = a + b;
+        let bb = s - a;
+        Dd::norm(s, (a - (s - bb)) + (b - bb))
+    }
+    fn norm(hi: f64, lo: f64) -> Dd {
+        let s = hi + lo;
+        Dd { hi: s, lo: lo - (s - hi) }
+    }
+    pub fn add_f(self, b: f64) -> Dd {
+        let s = Dd::sum(self.hi, b);
+        Dd::norm(s.hi, s.lo + self.lo)
+    }
+    pub fn mul_f(self, b: f64) -> Dd {
+        let p = self.hi * b;
+        Dd::norm(p, self.hi.mul_add(b, -p) + self.lo * b)
+    }
+    pub fn mul(self, o: Dd) -> Dd {
+        let p = self.hi * o.hi;
+        Dd::norm(p, self.hi.mul_add(o.hi, -p) + (self.hi * o.lo + self.lo * o.hi))
+    }
+    pub fn div(self, o: Dd) -> Dd {
+        let q1 = self.hi / o.hi;
+        let r = self.add_dd(o.mul_f(-q1));
+        let q2 = r.hi / o.hi;
+        Dd::sum(q1, q2)
+    }
+    pub fn add_dd(self, o: Dd) -> Dd {
+        let s = Dd::sum(self.hi, o.hi);
+        Dd::norm(s.hi, s.lo + self.lo + o.lo)
+    }
+    /// `sqrt` by one Newton step from the double square root.
+    pub fn sqrt(self) -> Dd {
+        let r = self.hi.sqrt();
+        let e = self.add_dd(Dd { hi: -r * r, lo: -r.mul_add(r, -r * r) });
+        Dd::sum(r, e.hi / (2.0 * r))
+    }
+    pub fn to_f64(self) -> f64 {
+        self.hi + self.lo
+    }
+}
+
+/// The coefficients of the anchored recurrence of [`orthonormal_near_end`] at `x0 = +-1` for
+/// degrees `0..n-1`: computed once per endpoint (O(n)), then each evaluation is O(n).
+pub(crate) struct EndTable {
+    /// `x0 = +-1`.
+    pub x0: f64,
+    /// `1 / (sqrt(b_{k+1}) t_{k+1})`, `k = 0..n-2`.
+    c1: Vec<f64>,
+    /// `sqrt(b_k) / t_k`, `k = 0..n-2` (`c2[0] = 0`: it multiplies `e_0 = 0`).
+    c2: Vec<f64>,
+    /// `rho_k = p_k(x0)`, `k = 0..n-1`.
+    pub rho: Vec<f64>,
+}
+
+impl EndTable {
+    pub fn new(rec: &impl Recurrence, n: usize, x0: f64) -> EndTable {
+        let m = n.saturating_sub(1);
+        let mut c1 = Vec::with_capacity(m);
+        let mut c2 = Vec::with_capacity(m);
+        let mut rho = Vec::with_capacity(n);
+        // rho_k^2 = (1/mu_0) prod t_i^2 in double-double; t_k, rho_k rounded once from it.
+        let mut rho2 = Dd { hi: 1.0, lo: 0.0 }.div(Dd { hi: rec.mu0(), lo: 0.0 });
+        rho.push(rho2.sqrt().to_f64());
+        let mut t_prev = 1.0;
+        for k in 0..m {
+            let t2 = endpoint_ratio_sq(rec, k + 1, x0);
+            let t = t2.sqrt().to_f64().copysign(x0);
+            c1.push(1.0 / (rec.b(k + 1).sqrt() * t));
+            c2.push(if k == 0 { 0.0 } else { rec.b(k).sqrt() / t_prev });
+            rho2 = rho2.mul(t2);
+            rho.push(rho2.sqrt().to_f64().copysign(rho[k] * x0));
+            t_prev = t;
+        }
+        EndTable { x0, c1, c2, rho }
+    }
+}
+
+/// Orthonormal values and derivatives at `x = x0 + y` near an endpoint `x0 = +-1`, by the
+/// anchored difference recurrence (a Reinsch-type modification): with `rho_k = p_k(x0)`,
+/// `t_k = rho_k / rho_{k-1}` (closed form, [`endpoint_ratio`]), `p_k = rho_k u_k`,
+/// `e_k = u_k - u_{k-1}`:
+/// `e_{k+1} = (y u_k + sqrt(b_k) e_k / t_k) / (sqrt(b_{k+1}) t_{k+1})`, `u_0 = 1`, `e_0 = 0`
+/// (and the same differentiated in `y`). The offset `y` is passed directly, so a node at
+/// `x0 + y` is resolved to the relative accuracy of `y`, not to the ulp of `x`: near the end,
+/// every term is proportional to `y` and no cancellation occurs.
+/// Calls `visit(k, p_k, p_k')` for `k = 0..n-1`.
+pub(crate) fn orthonormal_near_end(table: &EndTable, n: usize, y: f64, mut visit: impl FnMut(usize, f64, f64)) {
     let (mut u, mut e, mut du, mut de) = (1.0, 0.0, 0.0, 0.0);
-    let mut sb_k = 0.0; // sqrt(b_k), with p_{-1} = 0
-    visit(0, rho, 0.0);
+    visit(0, table.rho[0], 0.0);
     for k in 0..n.saturating_sub(1) {
-        let sb_next = rec.b(k + 1).sqrt();
-        let rho_next = ((x0 - rec.a(k)) * rho - sb_k * rho_prev) / sb_next;
-        let den = sb_next * rho_next;
-        let e_next = (y * rho * u + sb_k * rho_prev * e) / den;
-        let de_next = (rho * (u + y * du) + sb_k * rho_prev * de) / den;
+        let (c1, c2) = (table.c1[k], table.c2[k]);
+        let e_next = (y * u + c2 * e) * c1;
+        let de_next = (u + y * du + c2 * de) * c1;
         u += e_next;
         du += de_next;
         e = e_next;
         de = de_next;
-        rho_prev = rho;
-        rho = rho_next;
-        sb_k = sb_next;
-        visit(k + 1, rho * u, rho * du);
+        visit(k + 1, table.rho[k + 1] * u, table.rho[k + 1] * du);
     }
 }
 
@@ -573,11 +681,48 @@ mod tests {
     }
 
     #[test]
+    fn endpoint_ratios_match_closed_forms() {
+        // Legendre: p_k(1)^2 = (2k+1)/2. Chebyshev: p_k(+-1)^2 = 2/pi (k >= 1).
+        let t = EndTable::new(&Legendre, 300, 1.0);
+        for k in 0..300 {
+            let want = ((2.0 * k as f64 + 1.0) / 2.0).sqrt();
+            assert!((t.rho[k] - want).abs() <= f64::EPSILON * want, "{k}");
+        }
+        let t = EndTable::new(&Chebyshev, 50, -1.0);
+        for k in 1..50 {
+            let want = (2.0 / std::f64::consts::PI).sqrt() * if k % 2 == 0 { 1.0 } else { -1.0 };
+            assert!((t.rho[k] - want).abs() <= f64::EPSILON, "{k}: {}", t.rho[k]);
+        }
+        // Jacobi(0.5, -0.3) at both ends: p_k(+-1)^2 = P_k(+-1)^2 / h_k with Gamma closed forms
+        // (A&S 22.2.1, 22.4.1), evaluated via `gamma` (k small enough for its range).
+        let (a, b) = (0.5, -0.3);
+        let j = Jacobi::new(a, b).unwrap();
+        for (x0, (aa, bb)) in [(1.0, (a, b)), (-1.0, (b, a))] {
+            let t = EndTable::new(&j, 30, x0);
+            for k in 0..30usize {
+                let kf = k as f64;
+                let pk1 = gamma(kf + aa + 1.0) / (gamma(aa + 1.0) * gamma(kf + 1.0));
+                let h = (a + b + 1.0).exp2() / (2.0 * kf + a + b + 1.0) * gamma(kf + a + 1.0) * gamma(kf + b + 1.0)
+                    / (gamma(kf + a + b + 1.0) * gamma(kf + 1.0));
+                let want = pk1 / h.sqrt() * if x0 < 0.0 && k % 2 == 1 { -1.0 } else { 1.0 };
+                assert!((t.rho[k] - want).abs() < 2e-14 * want.abs(), "x0={x0} k={k}: {} vs {want}", t.rho[k]);
+            }
+        }
+        // Double-double: (1/3)^2 * 9 = 1 to ~1e-32, sqrt(2)^2 = 2.
+        let third = Dd { hi: 1.0, lo: 0.0 }.div(Dd { hi: 3.0, lo: 0.0 });
+        let one = third.mul(third).mul_f(9.0).add_f(-1.0);
+        assert!(one.to_f64().abs() < 1e-31, "{one:?}");
+        let r2 = Dd { hi: 2.0, lo: 0.0 }.sqrt();
+        assert!(r2.mul(r2).add_f(-2.0).to_f64().abs() < 1e-31);
+    }
+
+    #[test]
     fn anchored_recurrence_matches_plain_one() {
         let j = Jacobi::new(0.5, -0.3).unwrap();
         for (x0, x) in [(1.0, 0.93), (-1.0, -0.81), (1.0, 1.0)] {
             let (p, d) = orthonormal(&j, 12, &[x]);
-            orthonormal_near_end(&j, 12, x0, x, |k, pk, dk| {
+            let table = EndTable::new(&j, 12, x0);
+            orthonormal_near_end(&table, 12, x - x0, |k, pk, dk| {
                 assert!((pk - p.get(0, k)).abs() < 1e-13 * pk.abs().max(1.0), "{k}: {pk} vs {}", p.get(0, k));
                 assert!((dk - d.get(0, k)).abs() < 1e-12 * dk.abs().max(1.0), "{k}: {dk} vs {}", d.get(0, k));
             });

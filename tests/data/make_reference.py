@@ -1,12 +1,12 @@
 """Writes the 40-digit reference rules used by tests/test_quadrature.py.
 
-Run from the repository root:  python tests/data/make_reference.py   (about 20 s)
+Run from the repository root:  python tests/data/make_reference.py   (about a minute)
 
 Output: tests/data/quadrature_reference.json, a dict
     {"<rule>": {"<n>": {"nodes": [decimal strings], "weights": [decimal strings]}}}
 for the rules
     legendre-gauss, legendre-lobatto, legendre-radau (left endpoint -1 included),
-    chebyshev-gauss, jacobi-gauss(alpha=0.5, beta=-0.3)
+    chebyshev-gauss, jacobi-gauss, jacobi-radau, jacobi-lobatto (alpha=0.5, beta=-0.3)
 and n in {2, 3, 5, 16, 64, 200}.
 
 Method (independent of pmoc_rs): mpmath at 50 significant digits, written with 40.
@@ -21,7 +21,15 @@ Method (independent of pmoc_rs): mpmath at 50 significant digits, written with 4
     w_{-1} = 2 / n^2, w = (1 - x) / (n^2 P_{n-1}(x)^2);
   * Chebyshev–Gauss: x_j = -cos((2j+1) pi / (2n)), w = pi / n (closed form in mpmath);
   * Jacobi–Gauss: roots of P_n^(a,b) (three-term recurrence in mpmath), weights
-    w = Gamma(n+a+1) Gamma(n+b+1) / (Gamma(n+a+b+1) n!) * 2^(a+b+1) / ((1 - x^2) P_n^(a,b)'(x)^2).
+    w = Gamma(n+a+1) Gamma(n+b+1) / (Gamma(n+a+b+1) n!) * 2^(a+b+1) / ((1 - x^2) P_n^(a,b)'(x)^2);
+  * Jacobi–Gauss–Radau (left endpoint -1): the free nodes are the (n-1)-point Gauss–Jacobi(a, b+1)
+    nodes, w_j = w_j^{GJ(a,b+1)} / (1 + x_j), and w_{-1} = mu_0 - sum_j w_j;
+  * Jacobi–Gauss–Lobatto: the free nodes are the (n-2)-point Gauss–Jacobi(a+1, b+1) nodes,
+    w_j = w_j^{GJ(a+1,b+1)} / (1 - x_j^2), and the end weights from the moments of degree 0 and 1:
+    w_{-1} + w_1 = mu_0 - sum_j w_j, w_1 - w_{-1} = mu_1 - sum_j w_j x_j, mu_1 = mu_0 (b-a)/(a+b+2)
+    [Gautschi 2004, §3.1.1 (modified weights (1+x) w and (1-x^2) w)].
+    The shifted parameters b+1, a+1 are formed in mpmath (0.7 = -0.3 + 1 in binary is not the
+    double nearest 0.7: the difference alone moves the end weights by 1e-13).
 - Each rule is checked before it is written: the weights sum to mu_0 to 1e-35 and the nodes
   ascend strictly.
 """
@@ -128,14 +136,43 @@ def chebyshev_gauss(n: int):
     return xs, [mp.pi / n] * n, mp.pi
 
 
-def jacobi_gauss(n: int):
-    a, b = mp.mpf(JACOBI[0]), mp.mpf(JACOBI[1])
-    x0, _ = special.roots_jacobi(n, *JACOBI)
+def _gauss_jacobi(n: int, a: mp.mpf, b: mp.mpf) -> tuple[list, list]:
+    """n-point Gauss–Jacobi(a, b) nodes and weights in mpmath (a, b exact mpf values)."""
+    if n == 0:
+        return [], []
+    x0, _ = special.roots_jacobi(n, float(a), float(b))
     xs = [newton(lambda x: jacobi_pd(n, a, b, x), float(v)) for v in x0]
     c = mp.gamma(n + a + 1) * mp.gamma(n + b + 1) / (mp.gamma(n + a + b + 1) * mp.factorial(n)) * 2 ** (a + b + 1)
     ws = [c / ((1 - x * x) * jacobi_pd(n, a, b, x)[1] ** 2) for x in xs]
-    mu0 = 2 ** (a + b + 1) * mp.gamma(a + 1) * mp.gamma(b + 1) / mp.gamma(a + b + 2)
-    return xs, ws, mu0
+    return xs, ws
+
+
+def _jacobi_mu0(a: mp.mpf, b: mp.mpf) -> mp.mpf:
+    return 2 ** (a + b + 1) * mp.gamma(a + 1) * mp.gamma(b + 1) / mp.gamma(a + b + 2)
+
+
+def jacobi_gauss(n: int):
+    a, b = mp.mpf(JACOBI[0]), mp.mpf(JACOBI[1])
+    xs, ws = _gauss_jacobi(n, a, b)
+    return xs, ws, _jacobi_mu0(a, b)
+
+
+def jacobi_radau(n: int):
+    a, b = mp.mpf(JACOBI[0]), mp.mpf(JACOBI[1])
+    mu0 = _jacobi_mu0(a, b)
+    xi, wi = _gauss_jacobi(n - 1, a, b + 1)
+    wi = [w / (1 + x) for x, w in zip(xi, wi)]
+    return [mp.mpf(-1)] + xi, [mu0 - mp.fsum(wi)] + wi, mu0
+
+
+def jacobi_lobatto(n: int):
+    a, b = mp.mpf(JACOBI[0]), mp.mpf(JACOBI[1])
+    mu0 = _jacobi_mu0(a, b)
+    mu1 = mu0 * (b - a) / (a + b + 2)
+    xi, wi = _gauss_jacobi(n - 2, a + 1, b + 1)
+    wi = [w / (1 - x * x) for x, w in zip(xi, wi)]
+    s0, s1 = mu0 - mp.fsum(wi), mu1 - mp.fsum(w * x for x, w in zip(xi, wi))
+    return [mp.mpf(-1)] + xi + [mp.mpf(1)], [(s0 - s1) / 2] + wi + [(s0 + s1) / 2], mu0
 
 
 RULES = {
@@ -144,6 +181,8 @@ RULES = {
     "legendre-radau": legendre_radau,
     "chebyshev-gauss": chebyshev_gauss,
     "jacobi-gauss": jacobi_gauss,
+    "jacobi-radau": jacobi_radau,
+    "jacobi-lobatto": jacobi_lobatto,
 }
 
 
