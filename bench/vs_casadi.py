@@ -23,7 +23,9 @@ What is compared (one run prints everything):
 
 Timings: setup (ours: build_core + structures; CasADi: symbolic construction + ``nlpsol``),
 total solve wall time, evaluation time (ours: time inside the Rust callbacks including the
-Python crossing, ``IpoptResult.callbacks_s``; CasADi: the sum of its ``t_wall_nlp_*`` stats).
+Python crossing, ``IpoptResult.callbacks_s``; CasADi: the sum of its ``t_wall_nlp_*`` stats,
+which include ``nlp_grad``, its final multiplier computation). The optimum check compares the
+objectives Ipopt reports (``obj_val`` / ``f``) and the final iterates.
 Best of ``--repeat`` runs for each timing (the machine is shared); solves longer than
 ``--long`` seconds are run once.
 """
