@@ -135,6 +135,29 @@ fn gemm(out: &mut Mat, a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>) {
     let (r, c) = (out.rows, out.cols);
     let dst = faer::MatMut::from_row_major_slice_mut(&mut out.data, r, c);
     faer::linalg::matmul::matmul(dst, faer::Accum::Replace, a, b, 1.0, faer::Par::Seq);
+    clear_upper_vector_state();
+}
+
+/// faer's gemm runs AVX/AVX-512 kernels and may return with the upper halves of the vector
+/// registers dirty; the rest of the crate (the AD sweeps, libm's `sin_cos`) is SSE code, which
+/// then pays an SSE/AVX transition penalty on every call (measured: `constraints` 3.7x slower
+/// on the acrobot). `vzeroupper` restores the clean state.
+#[inline]
+fn clear_upper_vector_state() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the instruction exists (AVX detected at run time) and only clears the
+            // upper halves of the ymm registers, which hold no live values between calls.
+            unsafe { zeroupper() }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn zeroupper() {
+    std::arch::x86_64::_mm256_zeroupper();
 }
 
 #[inline]

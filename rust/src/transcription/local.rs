@@ -21,7 +21,8 @@
 //! (with a nested `Dual` inside for `L_q`).
 
 use crate::error::{Error, Result};
-use crate::mechanics::chain::Chain;
+use crate::mechanics::chain::{Chain, Design};
+use crate::mechanics::derivatives::{first_order, second_order};
 use num_dual::{Dual, Dual64, DualNum, HyperDual64, HyperHyperDual64};
 
 /// Lengths of the chain with the design links replaced by `p`.
@@ -53,7 +54,75 @@ impl Collocation<'_> {
         self.free_tf.then(|| 2 * self.d())
     }
 
-    /// Values `(F_q, F_v)` (2d) and the Jacobian `dF/dx` (2d x n_x, row-major) at one point.
+    /// Values `(F_q, F_v)` at `m` points (`f`: `m x 2d`), from one gradient sweep of the
+    /// mechanics kernel: `q`, `xv` are the points' `q` and `X` (`m x d`, node-major).
+    #[allow(clippy::too_many_arguments)]
+    pub fn values(&self, design: &Design, q: &[f64], xv: &[f64], s: f64, scale: f64, p: &[f64], f: &mut [f64]) -> Result<()> {
+        let d = self.d();
+        let m = q.len() / d;
+        let ny = 2 * d + p.len();
+        let c = 2.0 / (scale * s);
+        let v: Vec<f64> = xv.iter().map(|x| x * c).collect();
+        let mut l = vec![0.0; m];
+        let mut grad = vec![0.0; m * ny];
+        first_order(self.chain, design, q, &v, p, &mut l, &mut grad)?;
+        let alpha = self.sign * 0.5 * scale * s;
+        for i in 0..m {
+            for k in 0..d {
+                f[i * 2 * d + k] = alpha * grad[i * ny + k];
+                f[i * 2 * d + d + k] = grad[i * ny + d + k];
+            }
+        }
+        Ok(())
+    }
+
+    /// The Jacobian `dF/dx` (`m x 2d x n_x`, row-major per point) at `m` points, from the
+    /// Hessian of `L` over `y = (q, v, p)` (mechanics kernel) and the chain rule through
+    /// `v = 2 X / (f s)` and `alpha(s) = sign f s / 2`:
+    /// `dF_q/dq = alpha L_qq`, `dF_q/dX = alpha L_qv c`, `dF_q/ds = alpha' L_q - alpha L_qv v / s`,
+    /// `dF_v/dq = L_vq`, `dF_v/dX = L_vv c`, `dF_v/ds = -L_vv v / s`, `c = 2 / (f s)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn jacobian_batch(&self, design: &Design, q: &[f64], xv: &[f64], s: f64, scale: f64, p: &[f64], jac: &mut [f64]) -> Result<()> {
+        let d = self.d();
+        let m = q.len() / d;
+        let np = p.len();
+        let ny = 2 * d + np;
+        let nx = self.n_x();
+        let c = 2.0 / (scale * s);
+        let v: Vec<f64> = xv.iter().map(|x| x * c).collect();
+        let mut l = vec![0.0; m];
+        let mut grad = vec![0.0; m * ny];
+        let mut hess = vec![0.0; m * ny * ny];
+        second_order(self.chain, design, q, &v, p, &mut l, &mut grad, &mut hess)?;
+        let alpha = self.sign * 0.5 * scale * s;
+        let dalpha = self.sign * 0.5 * scale;
+        for i in 0..m {
+            let h = |a: usize, b: usize| hess[i * ny * ny + a * ny + b];
+            let vi = &v[i * d..(i + 1) * d];
+            let out = &mut jac[i * 2 * d * nx..(i + 1) * 2 * d * nx];
+            for k in 0..d {
+                for (row, ya, scale_row) in [(k, k, alpha), (d + k, d + k, 1.0)] {
+                    let r = &mut out[row * nx..(row + 1) * nx];
+                    for l in 0..d {
+                        r[l] = scale_row * h(ya, l);
+                        r[d + l] = scale_row * h(ya, d + l) * c;
+                    }
+                    if self.free_tf {
+                        let dv: f64 = (0..d).map(|l| h(ya, d + l) * vi[l]).sum::<f64>() / s;
+                        r[2 * d] = -scale_row * dv + if row < d { dalpha * grad[i * ny + k] } else { 0.0 };
+                    }
+                    for pr in 0..np {
+                        r[nx - np + pr] = scale_row * h(ya, 2 * d + pr);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Values `(F_q, F_v)` (2d) and the Jacobian `dF/dx` (2d x n_x, row-major) at one point, by
+    /// `HyperDual64` sweeps with `s` among the variables (the reference for
+    /// [`Collocation::jacobian_batch`] in the tests).
     /// `x` holds `(q, X, s?, p)`; `tf` is used when `tf` is fixed.
     pub fn jacobian(&self, x: &[f64], tf: f64, scale: f64, f: &mut [f64], jac: &mut [f64]) {
         let d = self.d();

@@ -26,7 +26,7 @@
 //! of `Op_q F_q + Op_v F_v`, `F = (alpha(s) L_q, L_v)` evaluated at points whose `(q, X)` are
 //! linear images `(R_q Q, R_x Q)` of the nodal values, plus `alpha(s) Op_u U`.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use super::layout::Layout;
 use super::local::{Collocation, OdeNode};
@@ -170,12 +170,15 @@ struct PointSet {
     n_rows: usize,
 }
 
-/// Local data of one evaluation at `z`, shared by the constraint and Jacobian calls.
+/// Local data of one evaluation at `z`, shared by the constraint, Jacobian and Hessian calls.
 #[derive(Debug)]
 struct Local {
     z: Vec<f64>,
-    /// Per point set: local variables `x` (n_pts x n_x), values `F` (n_pts x 2d), `dF/dx`.
-    sets: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)>,
+    /// Per point set: local variables `x` (n_pts x n_x) and values `F` (n_pts x 2d).
+    sets: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Per point set `dF/dx` (n_pts x 2d x n_x), computed on the first Jacobian call at `z`
+    /// (Ipopt evaluates the constraints several times per Jacobian).
+    jac: OnceLock<Result<Vec<Vec<f64>>>>,
     /// ODE: per node `x`, `a`, `da/dx`.
     ode: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
 }
@@ -480,6 +483,32 @@ impl Nlp {
         node / self.n()
     }
 
+    /// The `q` and `X` of a point set's points (`n_pts x d` each).
+    fn set_points(&self, z: &[f64], set: &PointSet) -> (Mat, Mat) {
+        let qm = self.seg_mat(z, 0, set.seg);
+        (set.rq.apply(&qm, set.n_pts), set.rx.matmul(&qm))
+    }
+
+    /// `dF/dx` of every point set at `loc.z` (computed once per point).
+    fn local_jac<'a>(&self, loc: &'a Local) -> Result<&'a Vec<Vec<f64>>> {
+        let r = loc.jac.get_or_init(|| {
+            let z = &loc.z;
+            let (s, p) = (self.s(z), self.p(z));
+            let col = self.colloc();
+            let (d, nx) = (self.d(), col.n_x());
+            self.sets
+                .iter()
+                .map(|set| {
+                    let (qp, xp) = self.set_points(z, set);
+                    let mut jac = vec![0.0; set.n_pts * 2 * d * nx];
+                    col.jacobian_batch(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut jac)?;
+                    Ok(jac)
+                })
+                .collect()
+        });
+        r.as_ref().map_err(|e| e.clone())
+    }
+
     /// The local data at `z`, from the cache when `z` is the last point evaluated.
     fn local(&self, z: &[f64]) -> Result<Arc<Local>> {
         if let Some(c) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
@@ -498,12 +527,8 @@ impl Nlp {
         let nx = col.n_x();
         let mut sets = Vec::with_capacity(self.sets.len());
         for set in &self.sets {
-            let qm = self.seg_mat(z, 0, set.seg);
-            let qp = set.rq.apply(&qm, set.n_pts);
-            let xp = set.rx.matmul(&qm);
+            let (qp, xp) = self.set_points(z, set);
             let mut xs = vec![0.0; set.n_pts * nx];
-            let mut f = vec![0.0; set.n_pts * 2 * d];
-            let mut jac = vec![0.0; set.n_pts * 2 * d * nx];
             for m in 0..set.n_pts {
                 let x = &mut xs[m * nx..(m + 1) * nx];
                 x[..d].copy_from_slice(qp.row(m));
@@ -512,9 +537,10 @@ impl Nlp {
                     x[2 * d] = s;
                 }
                 x[nx - p.len()..].copy_from_slice(p);
-                col.jacobian(x, s, set.f, &mut f[m * 2 * d..(m + 1) * 2 * d], &mut jac[m * 2 * d * nx..(m + 1) * 2 * d * nx]);
             }
-            sets.push((xs, f, jac));
+            let mut f = vec![0.0; set.n_pts * 2 * d];
+            col.values(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut f)?;
+            sets.push((xs, f));
         }
         let ode = if self.spec.method == Method::Ode {
             let node = self.ode_node();
@@ -539,7 +565,7 @@ impl Nlp {
         } else {
             None
         };
-        let local = Arc::new(Local { z: z.to_vec(), sets, ode });
+        let local = Arc::new(Local { z: z.to_vec(), sets, jac: OnceLock::new(), ode });
         *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(local.clone());
         Ok(local)
     }
@@ -597,7 +623,7 @@ impl Nlp {
                 }
             }
         } else {
-            for (set, (_, f, _)) in self.sets.iter().zip(&loc.sets) {
+            for (set, (_, f)) in self.sets.iter().zip(&loc.sets) {
                 let m = set.n_pts;
                 let fq = Mat::from_fn(m, d, |i, k| f[i * 2 * d + k]);
                 let fv = Mat::from_fn(m, d, |i, k| f[i * 2 * d + d + k]);
@@ -651,13 +677,16 @@ impl Nlp {
     /// Jacobian values in the order of [`Nlp::jacobian_structure`].
     pub fn jacobian(&self, z: &[f64]) -> Result<Vec<f64>> {
         let loc = self.local(z)?;
+        if self.spec.method != Method::Ode {
+            self.local_jac(&loc)?;
+        }
         let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.jac_rows.len()));
         self.emit_jacobian(Some((z, &loc)), &mut r, &mut c, &mut v);
         Ok(v)
     }
 
     /// The row groups of the collocation sets, with (when `loc` is given) their dense blocks.
-    fn row_groups(&self, loc: Option<&Local>) -> Vec<RowGroup> {
+    fn row_groups(&self, jacs: Option<&Vec<Vec<f64>>>) -> Vec<RowGroup> {
         let (d, n) = (self.d(), self.n());
         let nx = self.colloc().n_x();
         let np = self.layout.n_design;
@@ -687,8 +716,8 @@ impl Nlp {
             if !matches!(set.op_u, Op::Zero) {
                 group.cols[ci].2 = Some((set.op_u.clone(), set.f));
             }
-            let Some(loc) = loc else { continue };
-            let jac = &loc.sets[si].2;
+            let Some(jacs) = jacs else { continue };
+            let jac = &jacs[si];
             let m = set.n_pts;
             let dfdx = |pt: usize, row: usize, x: usize| jac[pt * 2 * d * nx + row * nx + x];
             for k in 0..d {
@@ -799,7 +828,11 @@ impl Nlp {
                 }
             }
         } else {
-            let groups = self.row_groups(data.map(|(_, loc)| loc));
+            let jacs = match data {
+                Some((_, loc)) => Some(self.local_jac(loc).expect("checked in jacobian()")),
+                None => None,
+            };
+            let groups = self.row_groups(jacs);
             for group in &groups {
                 for r in 0..group.n_rows {
                     for k in 0..d {
@@ -926,7 +959,7 @@ impl Nlp {
         let mut qq = vec![Mat::zeros(n * d, n * d); nseg];
         let mut qe = Mat::zeros(self.layout.n_nodes * d, ne);
         let mut ee = Mat::zeros(ne, ne);
-        for (set, (xs, _, _)) in self.sets.iter().zip(&loc.sets) {
+        for (set, (xs, _)) in self.sets.iter().zip(&loc.sets) {
             let m = set.n_pts;
             let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
             let mu = set.op_q.apply_t(&lam, m);

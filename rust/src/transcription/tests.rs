@@ -279,3 +279,34 @@ fn bad_segment_bounds_are_errors() {
         assert!(matches!(Nlp::new(s), Err(crate::Error::InvalidArgument(_))), "{b:?}");
     }
 }
+
+#[test]
+fn batched_jacobian_kernel_matches_the_hyperdual_reference() {
+    let (chain, design) = three_link_design();
+    for &free in &[true, false] {
+        let col = super::local::Collocation { chain: &chain, links: design.links(), sign: -1.0, free_tf: free };
+        let (d, nx) = (3, col.n_x());
+        let mut rng = Lcg(99);
+        let m = 4;
+        let q: Vec<f64> = (0..m * d).map(|_| rng.range(-2.0, 2.0)).collect();
+        let xv: Vec<f64> = (0..m * d).map(|_| rng.range(-2.0, 2.0)).collect();
+        let p = [0.4, 0.6];
+        let (s, scale) = (2.3, 0.35);
+        let mut jac = vec![0.0; m * 2 * d * nx];
+        col.jacobian_batch(&design, &q, &xv, s, scale, &p, &mut jac).unwrap();
+        let mut f = vec![0.0; m * 2 * d];
+        col.values(&design, &q, &xv, s, scale, &p, &mut f).unwrap();
+        for i in 0..m {
+            let mut x = q[i * d..(i + 1) * d].to_vec();
+            x.extend_from_slice(&xv[i * d..(i + 1) * d]);
+            if free {
+                x.push(s);
+            }
+            x.extend_from_slice(&p);
+            let (mut f1, mut j1) = (vec![0.0; 2 * d], vec![0.0; 2 * d * nx]);
+            col.jacobian(&x, s, scale, &mut f1, &mut j1);
+            assert!(rel_err(&jac[i * 2 * d * nx..(i + 1) * 2 * d * nx], &j1) < 1e-13);
+            assert!(rel_err(&f[i * 2 * d..(i + 1) * 2 * d], &f1) < 1e-14);
+        }
+    }
+}
