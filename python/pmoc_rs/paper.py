@@ -689,7 +689,8 @@ def _table_multistart(result: Dict[str, Any], p: str) -> List[str]:
 
 
 def _table_refine(result: Dict[str, Any], p: str) -> List[str]:
-    head = ["method", "certified (refined)", "refined from", "rounds (resolution: status, cost, residual)", "time s"]
+    head = ["method", "certified (refined)", "tf", "replay dev. [0, tf/2]", "refined from",
+            "rounds (resolution: status, cost, residual)", "time s"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in result["refinement"]:
         if e["problem"] != p:
@@ -710,7 +711,9 @@ def _table_refine(result: Dict[str, Any], p: str) -> List[str]:
                 rounds.append(f"{res}: {ok}, {_g(rd.get('cost'))}, {_e(rd.get('residual_rel'))}")
             else:
                 rounds.append(str(rd)[:80])
-        out.append("| " + " | ".join([e["label"], cell, start, "; ".join(rounds) or "—",
+        fin, cert = e.get("final") or {}, e.get("certificate") or {}
+        rep = _e(cert.get("replay_half")) if cert.get("replay") else "—"
+        out.append("| " + " | ".join([e["label"], cell, _g(fin.get("tf")), rep, start, "; ".join(rounds) or "—",
                                        _g(e.get("wall_s"), ".1f")]) + " |")
     return out
 
@@ -778,6 +781,23 @@ def _differences(result: Dict[str, Any]) -> List[str]:
     lines.append(f"- Of {n_all} solves at n = {result['meta']['config']['n']} that returned a solution, "
                  f"{n_conv} converged and {n_cert} are certified results; {tf_hi} of the converged ones sit "
                  f"at the upper bound tf = 10.")
+    for p in result["meta"]["config"]["problems"]:
+        pm_conv = [r["metric"] for r in runs if r["problem"] == p and r["method"] == "pmoc" and r["success"]]
+        pm_all = [r for r in runs if r["problem"] == p and r["method"] == "pmoc"]
+        if pm_all:
+            others = sorted({r["status"] for r in pm_all if not r["success"]})
+            lines.append(f"- PMOC from the paper guess on {p}: converged with "
+                         + (", ".join(f"metric {m}" for m in pm_conv) if pm_conv else "no metric")
+                         + f" ({len(pm_conv)} of {len(pm_all)})"
+                         + (f"; the others stopped with {', '.join(others)}" if others else "")
+                         + "; converged or not, no n = %d PMOC run is certified." % result["meta"]["config"]["n"]
+                         if not any(r["certified_result"] for r in pm_all) else ".")
+        cert = [e for e in result["refinement"] if e["problem"] == p and e["certified_cost"] is not None]
+        if cert:
+            lines.append(f"- Certified costs on {p} (after refinement): " + "; ".join(
+                f"{e['label']} {_g(e['certified_cost'])} at {e['certified_n']}, tf {_g((e.get('final') or {}).get('tf'))}"
+                for e in cert) + f". The paper reports {_paper_cell(p, 'pmoc')} (PMOC) and "
+                f"{_paper_cell(p, 'ode')} (ODE-EL); different certified costs are different local optima.")
     n_ref = len([e for e in result["refinement"] if e["certified_cost"] is not None])
     lines.append(f"- Refinement certified {n_ref} of {len(result['refinement'])} (problem, method) pairs "
                  f"within its budget.")
@@ -869,6 +889,12 @@ def render_markdown(result: Dict[str, Any]) -> str:
     L.append("Per method: the best certified cost and the resolution that certified it. A method with a "
              "certified run at n = %d needs no refinement; otherwise its converged run with the smallest "
              "residual is refined until certified or out of budget." % cfg["n"])
+    over = [e["wall_s"] for e in result["refinement"] if e.get("wall_s")]
+    if meta["lead_refine"] and over and max(over) > cfg["refine_chain_budget_s"]:
+        L.append("")
+        L.append(f"The library's refinement checks its time budget between rounds, so a chain can overrun "
+                 f"its {cfg['refine_chain_budget_s']:.0f} s by one round (longest here: {max(over):.0f} s); "
+                 "the phase budget is checked before each chain.")
     for p in cfg["problems"]:
         L.append("")
         L.append(f"### {p}")
