@@ -35,14 +35,14 @@ def _f(x: Any, fmt: str = ".2e") -> str:
 
 
 # --------------------------------------------------------------------------------------------
-def certificates() -> List[Dict[str, Any]]:
+def certificates(max_iter: int = 500) -> List[Dict[str, Any]]:
     rows = []
     for prob in ("acrobot", "3crobot", "3crobot-l"):
         for method, metric, n in (("pmoc", "gauss", 64), ("dae", "gauss", 64), ("ode", "gauss", 64),
                                   ("galerkin", "gauss", 64), ("dmoc", "-", 256)):
             t0 = time.perf_counter()
             s = pm.solve(prob, method=method, n=n, metric=metric if method == "pmoc" else "gauss",
-                         guess="paper", max_iter=500)
+                         guess="paper", max_iter=max_iter)
             solve_s = time.perf_counter() - t0
             t0 = time.perf_counter()
             c = pm.verify(s)
@@ -162,7 +162,10 @@ def certificates_figure(rows, path: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reuse-convergence", metavar="FILE.json")
+    ap.add_argument("--quick", action="store_true",
+                    help="certificates with max_iter=100 and the quick convergence levels (n <= 32, K <= 64)")
     args = ap.parse_args()
+    max_iter = 100 if args.quick else 500
     os.makedirs(FIG, exist_ok=True)
     t_all = time.perf_counter()
     print("symplecticity", flush=True)
@@ -170,22 +173,23 @@ def main() -> None:
     print("conservation", flush=True)
     cons = conservation()
     print("certificates", flush=True)
-    certs = certificates()
+    certs = certificates(max_iter)
     certificates_figure(certs, os.path.join(FIG, "certificates.png"))
     print("convergence", flush=True)
     if args.reuse_convergence:
         with open(args.reuse_convergence) as fh:
             conv = json.load(fh)
     else:
-        conv = convergence.run()
+        conv = convergence.run(quick=args.quick)
     convergence.plot(conv, os.path.join(FIG, "convergence.png"))
     total = time.perf_counter() - t_all
     md = f"""# Verification
 
-Produced by `python bench/verification_report.py` (from the repository root; {total:.0f} s on this
+Produced by `python bench/verification_report.py{" --quick" if args.quick else ""}` (from the repository root; {total:.0f} s on this
 machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, pmoc_rs {pm.__version__}).
 Every number below is measured by that script; nothing is copied from the paper. The problems are this
-library's reading of the paper (`PROBLEMS.md`), solved with Ipopt (not SNOPT), `guess="paper"`, `max_iter=500`.
+library's reading of the paper (`PROBLEMS.md`), solved with Ipopt (not SNOPT), `guess="paper"`, `max_iter={max_iter}`.
+{"**Quick run**: Ipopt capped at 100 iterations for the certificates and convergence levels n <= 32, K <= 64; run without `--quick` (about 40 min on this shared 2-core machine) for the full tables." if args.quick else ""}
 
 ## What a certificate is
 
