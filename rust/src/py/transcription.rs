@@ -6,7 +6,7 @@ use super::mechanics::ChainCore;
 use crate::error::Error;
 use crate::mechanics::Design;
 use crate::spectral::{GridKind, MetricKind};
-use crate::transcription::{Method, Nlp, Spec};
+use crate::transcription::{Method, Nlp, NlpEval, Spec};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -34,7 +34,7 @@ fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> 
     })
 }
 
-fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]> {
+pub(super) fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]> {
     a.as_slice().map_err(|_| to_py(Error::InvalidArgument(format!("{what} must be a contiguous float64 array"))))
 }
 
@@ -149,40 +149,64 @@ impl NlpCore {
     }
 
     fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
-        let z = slice(&z, "z")?;
-        detach(py, || self.inner.objective(z))
+        eval_objective(py, &self.inner, &z)
     }
     fn gradient<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.gradient(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::gradient)
     }
     fn constraints<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.constraints(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::constraints)
     }
     fn jacobian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.jacobian(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::jacobian)
     }
     fn hessian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>, obj_factor: f64, lagrange: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        let lam = slice(&lagrange, "lagrange")?;
-        Ok(detach(py, || self.inner.hessian(z, obj_factor, lam))?.into_pyarray(py))
+        eval_hessian(py, &self.inner, &z, obj_factor, &lagrange)
     }
     /// `(rows, cols)` of the Jacobian's non-zeros, as int64 arrays.
-    fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
-        let (r, c) = self.inner.jacobian_structure();
-        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
+        structure(py, self.inner.jacobian_structure())
     }
     /// `(rows, cols)` of the lower triangle of the Lagrangian Hessian.
-    fn hessian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
-        let (r, c) = self.inner.hessian_structure();
-        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    fn hessian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
+        structure(py, self.inner.hessian_structure())
     }
 }
 
-fn to_i64(v: &[usize]) -> Vec<i64> {
-    v.iter().map(|&x| x as i64).collect()
+pub(super) type Idx<'py> = Bound<'py, PyArray1<i64>>;
+
+// One crossing per Ipopt callback for any `NlpEval`, the GIL released around the evaluation.
+
+pub(super) fn eval_objective<N: NlpEval>(py: Python<'_>, nlp: &N, z: &PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+    let z = slice(z, "z")?;
+    detach(py, || nlp.objective(z))
+}
+
+pub(super) fn eval_vector<'py, N: NlpEval>(
+    py: Python<'py>,
+    nlp: &N,
+    z: &PyReadonlyArray1<'py, f64>,
+    f: fn(&N, &[f64]) -> crate::Result<Vec<f64>>,
+) -> PyResult<Arr<'py>> {
+    let z = slice(z, "z")?;
+    Ok(detach(py, || f(nlp, z))?.into_pyarray(py))
+}
+
+pub(super) fn eval_hessian<'py, N: NlpEval>(
+    py: Python<'py>,
+    nlp: &N,
+    z: &PyReadonlyArray1<'py, f64>,
+    obj_factor: f64,
+    lagrange: &PyReadonlyArray1<'py, f64>,
+) -> PyResult<Arr<'py>> {
+    let z = slice(z, "z")?;
+    let lam = slice(lagrange, "lagrange")?;
+    Ok(detach(py, || nlp.hessian(z, obj_factor, lam))?.into_pyarray(py))
+}
+
+pub(super) fn structure<'py>(py: Python<'py>, (rows, cols): (&[usize], &[usize])) -> (Idx<'py>, Idx<'py>) {
+    let to_i64 = |v: &[usize]| v.iter().map(|&x| x as i64).collect::<Vec<i64>>().into_pyarray(py);
+    (to_i64(rows), to_i64(cols))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

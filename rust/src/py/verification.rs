@@ -1,26 +1,20 @@
 //! Bindings of `crate::transcription::dmoc` (the frozen class `DmocCore`, the same interface as
 //! `NlpCore`) and of `crate::transcription::simulate` (`simulate_step`). No mathematics here.
 
-use super::errors::{detach, to_py};
+use super::errors::detach;
 use super::mechanics::ChainCore;
+use super::transcription::{eval_hessian, eval_objective, eval_vector, slice, structure, Idx};
 use crate::error::Error;
 use crate::mechanics::Design;
 use crate::spectral::{GridKind, MetricKind};
 use crate::transcription::dmoc::{DmocNlp, DmocSpec};
 use crate::transcription::simulate::{self, Scheme};
+use crate::transcription::NlpEval;
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 type Arr<'py> = Bound<'py, PyArray1<f64>>;
-
-fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| to_py(Error::InvalidArgument(format!("{what} must be a contiguous float64 array"))))
-}
-
-fn to_i64(v: &[usize]) -> Vec<i64> {
-    v.iter().map(|&x| x as i64).collect()
-}
 
 /// The DMOC NLP (see `pmoc_rs.solve`, method "dmoc"): `n_nodes = K + 1`, one control per step.
 #[pyclass(frozen, name = "DmocCore", module = "pmoc_rs._core")]
@@ -106,33 +100,25 @@ impl DmocCore {
         "dmoc"
     }
     fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
-        let z = slice(&z, "z")?;
-        detach(py, || self.inner.objective(z))
+        eval_objective(py, &self.inner, &z)
     }
     fn gradient<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.gradient(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::gradient)
     }
     fn constraints<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.constraints(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::constraints)
     }
     fn jacobian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.jacobian(z))?.into_pyarray(py))
+        eval_vector(py, &self.inner, &z, NlpEval::jacobian)
     }
     fn hessian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>, obj_factor: f64, lagrange: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        let z = slice(&z, "z")?;
-        let lam = slice(&lagrange, "lagrange")?;
-        Ok(detach(py, || self.inner.hessian(z, obj_factor, lam))?.into_pyarray(py))
+        eval_hessian(py, &self.inner, &z, obj_factor, &lagrange)
     }
-    fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
-        let (r, c) = self.inner.jacobian_structure();
-        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
+        structure(py, self.inner.jacobian_structure())
     }
-    fn hessian_structure<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>) {
-        let (r, c) = self.inner.hessian_structure();
-        (to_i64(r).into_pyarray(py), to_i64(c).into_pyarray(py))
+    fn hessian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
+        structure(py, self.inner.hessian_structure())
     }
 }
 
