@@ -39,9 +39,15 @@ def _n_vars(problem: Problem, method: str, n: int) -> int:
     return int(build_core(problem, method, n, "chebyshev-lobatto", "gauss").n_vars)
 
 
-def run_method(problem: Problem, method: str, levels, max_iter: int) -> List[Dict[str, Any]]:
+def run_method(problem: Problem, method: str, levels, max_iter: int, start: Any = None,
+               chain: bool = True) -> List[Dict[str, Any]]:
+    """Continuation over ``levels``; ``start`` is the first guess (default: the problem's), and
+    with ``chain`` each level is warm-started from the previous converged one, else every level
+    starts from ``start``."""
     rows = []
-    guess: Any = "paper" if problem.name == "acrobot" else "linear"
+    guess: Any = start if start is not None else ("paper" if problem.name == "acrobot" else "linear")
+    first = guess
+    last_ok = None
     for n in levels:
         t0 = time.perf_counter()
         s = pm.solve(problem, method=method, n=n, guess=guess, tol=1e-10, max_iter=max_iter)
@@ -53,7 +59,9 @@ def run_method(problem: Problem, method: str, levels, max_iter: int) -> List[Dic
         print(f"  {problem.name} {method} n={n}: {s.status} ({s.iterations} it., {wall:.1f} s), cost {s.cost:.8g}, "
               f"residual {c.residual_rel:.2e}", file=sys.stderr, flush=True)
         if s.success:
-            guess = s
+            last_ok = s
+            guess = s if chain else first
+    run_method.last_ok = last_ok  # type: ignore[attr-defined]
     return rows
 
 
@@ -139,7 +147,11 @@ def run(quick: bool = False) -> Dict[str, List[Dict[str, Any]]]:
         rows = []
         for m in ("pmoc", "ode"):
             rows += run_method(prob, m, spectral, it)
-        rows += run_method(prob, "dmoc", dmoc, it)
+            if m == "pmoc":
+                finest_pmoc = run_method.last_ok  # type: ignore[attr-defined]
+        # dmoc: every K starts from the finest converged pmoc trajectory (chaining dmoc levels
+        # from the paper guess wandered off to ever worse optima: 5.8, 4.8, 183, 676, 1e8).
+        rows += run_method(prob, "dmoc", dmoc, it, start=finest_pmoc, chain=False)
         analyse(rows)
         results[name] = rows
     return results
