@@ -59,6 +59,11 @@ def test_budget_exhausted_is_reported_not_hidden():
     assert sol.certified is False
     assert len(sol.refinement) == 2
     assert sol.refinement[-1]["stop"].startswith("budget")
+    # Out of budget, the result is the converged round with the smallest residual.
+    converged = [r for r in sol.refinement if r["success"]]
+    best = min(converged, key=lambda r: r["residual_rel"])
+    assert pm.verify(sol, replay=False).residual_rel == pytest.approx(best["residual_rel"], rel=1e-12)
+    assert sol.t.size == best["n_nodes"]
 
 
 def test_refine_discretization_rules():

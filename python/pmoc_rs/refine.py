@@ -20,7 +20,10 @@ Refinement strategies (``strategy``):
 
 A round is certified when Ipopt converged (``Solution.success``) *and* the certificate passed.
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
-seconds of wall time; whichever ends first, the result says plainly that it is not certified.
+seconds of wall time (each round's Ipopt gets the remaining time as ``max_wall_time`` unless the
+caller sets it); whichever ends first, the result says plainly that it is not certified, and it
+is the round with the smallest off-grid residual among those where Ipopt converged (the last
+round if none did), not necessarily the last one.
 """
 
 from __future__ import annotations
@@ -91,9 +94,18 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     start = time.perf_counter()
     bounds = segment_fractions(segments)
     rounds: List[Dict[str, Any]] = []
-    sol = solve(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
-                segments=bounds, **solve_kwargs)
+    own_wall = "max_wall_time" not in solve_kwargs
+
+    def run(n_: int, bounds_: List[float], guess_: Any):
+        kw = dict(solve_kwargs)
+        if own_wall:
+            kw["max_wall_time"] = max(1.0, time_budget - (time.perf_counter() - start))
+        return solve(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
+                     segments=bounds_, **kw)
+
+    sol = run(n, bounds, guess)
     first_guess = sol.guess
+    best: Tuple[float, Any, int] = (math.inf, None, -1)
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
@@ -102,6 +114,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                        "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
                        "status": sol.status, "success": bool(sol.success), "certified": certified,
                        "time_s": float(sol.timings.get("total_s", math.nan))})
+        if sol.success and cert.residual_rel < best[0]:
+            best = (float(cert.residual_rel), sol, r)
         if certified:
             rounds[-1]["stop"] = "certified"
             break
@@ -117,8 +131,10 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break
         n, bounds = new_n, new_bounds
-        sol = solve(problem, method=method, n=n, grid=grid, metric=metric, guess=sol,
-                    segments=bounds, **solve_kwargs)
+        sol = run(n, bounds, sol)
+    if not rounds[-1]["certified"] and best[1] is not None and best[1] is not sol:
+        sol = best[1]
+        rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
     sol.guess = first_guess
     sol.certified = rounds[-1]["certified"]
     sol.refinement = rounds
