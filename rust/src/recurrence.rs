@@ -697,7 +697,7 @@ mod tests {
         // (A&S 22.2.1, 22.4.1), evaluated via `gamma` (k small enough for its range).
         let (a, b) = (0.5, -0.3);
         let j = Jacobi::new(a, b).unwrap();
-        for (x0, (aa, bb)) in [(1.0, (a, b)), (-1.0, (b, a))] {
+        for (x0, (aa, _bb)) in [(1.0, (a, b)), (-1.0, (b, a))] {
             let t = EndTable::new(&j, 30, x0);
             for k in 0..30usize {
                 let kf = k as f64;

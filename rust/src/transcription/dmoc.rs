@@ -281,25 +281,17 @@ impl DmocNlp {
     /// Checks the specification and builds the sparsity structures.
     pub fn new(spec: DmocSpec) -> Result<DmocNlp> {
         let d = spec.chain.n_links();
-        for (name, v) in [("q0", &spec.q0), ("v0", &spec.v0), ("qf", &spec.qf), ("vf", &spec.vf)] {
-            if v.len() != d {
-                return invalid!("{name} has {} entries, expected {d} (one per joint)", v.len());
-            }
-            check_finite(name, v)?;
-        }
+        let n_p = spec.design.len();
+        super::check_problem_data(
+            d,
+            [("q0", &spec.q0), ("v0", &spec.v0), ("qf", &spec.qf), ("vf", &spec.vf)],
+            spec.free_tf,
+            spec.tf,
+            n_p,
+            &spec.equalities,
+        )?;
         if spec.n_steps < 2 {
             return invalid!("n = {} steps is too small: dmoc needs at least 2 steps", spec.n_steps);
-        }
-        if !spec.free_tf && !(spec.tf.is_finite() && spec.tf > 0.0) {
-            return invalid!("fixed tf must be finite and positive, got {}", spec.tf);
-        }
-        let n_p = spec.design.len();
-        for (c, rhs) in &spec.equalities {
-            if c.len() != n_p {
-                return invalid!("design equality has {} coefficients, expected {n_p}", c.len());
-            }
-            check_finite("design equality", c)?;
-            check_finite("design equality rhs", &[*rhs])?;
         }
         let act: Vec<usize> = (0..d).filter(|&k| spec.chain.actuated()[k]).collect();
         let mut act_of = vec![None; d];

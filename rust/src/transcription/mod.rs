@@ -11,7 +11,39 @@ pub mod simulate;
 
 pub use layout::Layout;
 
-use crate::error::Result;
+use crate::error::{check_finite, Result};
+use crate::invalid;
+
+/// The checks every transcription makes of its problem data: one entry per joint in each
+/// boundary vector, finite values, a positive fixed `tf`, and design equalities over the
+/// `n_design` design lengths.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_problem_data(
+    n_links: usize,
+    boundary: [(&str, &[f64]); 4],
+    free_tf: bool,
+    tf: f64,
+    n_design: usize,
+    equalities: &[(Vec<f64>, f64)],
+) -> Result<()> {
+    for (name, v) in boundary {
+        if v.len() != n_links {
+            return invalid!("{name} has {} entries, expected {n_links} (one per joint)", v.len());
+        }
+        check_finite(name, v)?;
+    }
+    if !free_tf && !(tf.is_finite() && tf > 0.0) {
+        return invalid!("fixed tf must be finite and positive, got {tf}");
+    }
+    for (c, rhs) in equalities {
+        if c.len() != n_design {
+            return invalid!("design equality has {} coefficients, expected {n_design}", c.len());
+        }
+        check_finite("design equality", c)?;
+        check_finite("design equality rhs", &[*rhs])?;
+    }
+    Ok(())
+}
 
 /// What Ipopt needs of a transcribed NLP: values, sparse first derivatives, and the lower
 /// triangle of the Lagrangian Hessian `sigma grad^2 J + sum_j lambda_j grad^2 c_j`, in the

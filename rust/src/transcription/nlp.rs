@@ -228,23 +228,15 @@ impl Nlp {
     /// Checks the specification and builds the operators and the sparsity structures.
     pub fn new(spec: Spec) -> Result<Nlp> {
         let d = spec.chain.n_links();
-        for (name, v) in [("q0", &spec.q0), ("v0", &spec.v0), ("qf", &spec.qf), ("vf", &spec.vf)] {
-            if v.len() != d {
-                return invalid!("{name} has {} entries, expected {d} (one per joint)", v.len());
-            }
-            check_finite(name, v)?;
-        }
-        if !spec.free_tf && !(spec.tf.is_finite() && spec.tf > 0.0) {
-            return invalid!("fixed tf must be finite and positive, got {}", spec.tf);
-        }
         let n_p = spec.design.len();
-        for (c, rhs) in &spec.equalities {
-            if c.len() != n_p {
-                return invalid!("design equality has {} coefficients, expected {n_p}", c.len());
-            }
-            check_finite("design equality", c)?;
-            check_finite("design equality rhs", &[*rhs])?;
-        }
+        super::check_problem_data(
+            d,
+            [("q0", &spec.q0), ("v0", &spec.v0), ("qf", &spec.qf), ("vf", &spec.vf)],
+            spec.free_tf,
+            spec.tf,
+            n_p,
+            &spec.equalities,
+        )?;
         let b = &spec.segments;
         check_finite("segment bounds", b)?;
         if b.len() < 2 || b[0] != 0.0 || b[b.len() - 1] != 1.0 || b.windows(2).any(|w| !(w[1] > w[0])) {
