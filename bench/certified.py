@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 import pmoc_rs as pm
@@ -58,10 +59,10 @@ def main() -> None:
     ap.add_argument("--n-seg", type=int, default=24)
     ap.add_argument("--segments", type=int, default=4)
     ap.add_argument("--tol", type=float, default=1e-6)
-    ap.add_argument("--budget", type=float, default=240.0, help="refinement wall time per run, s")
-    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--budget", type=float, default=60.0, help="refinement wall time per run, s")
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--max-nodes", type=int, default=1536)
-    ap.add_argument("--max-iter", type=int, default=1000)
+    ap.add_argument("--max-iter", type=int, default=400)
     ap.add_argument("--quick", action="store_true", help="acrobot only, small budgets")
     args = ap.parse_args()
     problems = ["acrobot", "3crobot", "3crobot-l"]
@@ -84,7 +85,7 @@ def main() -> None:
     lines = [
         "# Certified optima",
         "",
-        f"Produced by `python bench/certified.py{' --quick' if args.quick else ''}` "
+        f"Produced by `python bench/{' '.join([os.path.basename(sys.argv[0])] + sys.argv[1:])}` "
         f"(every run in `{os.path.basename(json_path)}`); {platform.machine()}, {os.cpu_count()} cores, "
         f"total {total / 60:.1f} min.",
         "",
