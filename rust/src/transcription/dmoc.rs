@@ -609,17 +609,7 @@ impl DmocNlp {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-        }
-        fn range(&mut self, a: f64, b: f64) -> f64 {
-            a + (b - a) * self.next()
-        }
-    }
+    use crate::transcription::testutil::{check_derivatives, Lcg};
 
     fn spec(design: bool, free_tf: bool, k: usize) -> DmocSpec {
         let chain = Chain::uniform_rods(vec![1.0, 0.5, 0.5], vec![false, true, true], 1.0, 1.0).unwrap();
@@ -643,67 +633,13 @@ mod tests {
         z
     }
 
-    fn dense(rows: &[usize], cols: &[usize], vals: &[f64], nr: usize, nc: usize) -> Vec<f64> {
-        let mut m = vec![0.0; nr * nc];
-        for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
-            m[r * nc + c] += v;
-        }
-        m
-    }
-
-    fn rel_err(a: &[f64], b: &[f64]) -> f64 {
-        let scale = b.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
-        a.iter().zip(b).fold(0.0_f64, |m, (x, y)| m.max((x - y).abs())) / scale
-    }
-
     fn check(nlp: &DmocNlp, seed: u64) {
         let mut rng = Lcg(seed);
-        let l = nlp.layout().clone();
-        let (nv, nc) = (l.n_vars(), l.n_cons());
+        let nc = nlp.layout().n_cons();
         let z = random_z(nlp, &mut rng);
         let lambda: Vec<f64> = (0..nc).map(|_| rng.range(-1.0, 1.0)).collect();
         let sigma = rng.range(0.5, 2.0);
-        let (jr, jc) = nlp.jacobian_structure();
-        let jac = dense(jr, jc, &nlp.jacobian(&z).unwrap(), nc, nv);
-        let grad_lag = |z: &[f64]| -> Vec<f64> {
-            let mut g = nlp.gradient(z).unwrap();
-            g.iter_mut().for_each(|x| *x *= sigma);
-            let (jr, jc) = nlp.jacobian_structure();
-            for ((&r, &c), v) in jr.iter().zip(jc).zip(nlp.jacobian(z).unwrap()) {
-                g[c] += lambda[r] * v;
-            }
-            g
-        };
-        let h = 1e-6;
-        let (mut fd, mut fdh, mut fdg) = (vec![0.0; nc * nv], vec![0.0; nv * nv], vec![0.0; nv]);
-        for c in 0..nv {
-            let (mut zp, mut zm) = (z.clone(), z.clone());
-            zp[c] += h;
-            zm[c] -= h;
-            let (cp, cm) = (nlp.constraints(&zp).unwrap(), nlp.constraints(&zm).unwrap());
-            for r in 0..nc {
-                fd[r * nv + c] = (cp[r] - cm[r]) / (2.0 * h);
-            }
-            let (gp, gm) = (grad_lag(&zp), grad_lag(&zm));
-            for r in 0..nv {
-                fdh[r * nv + c] = (gp[r] - gm[r]) / (2.0 * h);
-            }
-            fdg[c] = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
-        }
-        let e = rel_err(&jac, &fd);
-        assert!(e < 1e-6, "Jacobian vs FD: {e:e}");
-        let (hr, hc) = nlp.hessian_structure();
-        assert!(hr.iter().zip(hc).all(|(r, c)| r >= c), "Hessian above the diagonal");
-        let lower = dense(hr, hc, &nlp.hessian(&z, sigma, &lambda).unwrap(), nv, nv);
-        let mut full = lower.clone();
-        for r in 0..nv {
-            for c in 0..r {
-                full[c * nv + r] = lower[r * nv + c];
-            }
-        }
-        let e = rel_err(&full, &fdh);
-        assert!(e < 1e-6, "Hessian vs FD: {e:e}");
-        assert!(rel_err(&nlp.gradient(&z).unwrap(), &fdg) < 1e-7, "objective gradient");
+        check_derivatives(nlp, &z, &lambda, sigma, "dmoc");
     }
 
     #[test]

@@ -92,3 +92,5 @@ pub use nlp::{Method, Nlp, Spec};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+pub(crate) mod testutil;

@@ -1,21 +1,10 @@
 //! Derivative checks of every transcription against central finite differences, structure
 //! checks, and the identity `pmoc(gauss) = -G_tau dae` (MATH.md §4).
 
+use super::testutil::{check_derivatives as check_nlp, rel_err, Lcg};
 use super::*;
 use crate::mechanics::chain::{Chain, Design};
 use crate::spectral::{GridKind, MetricKind};
-
-/// A small deterministic generator (tests rebuild their inputs from the seed).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-}
 
 fn acrobot() -> (Chain, Design) {
     (Chain::uniform_rods(vec![1.0, 1.0], vec![false, true], 1.0, 1.0).unwrap(), Design::none())
@@ -61,91 +50,14 @@ fn random_z(nlp: &Nlp, rng: &mut Lcg) -> Vec<f64> {
     z
 }
 
-fn dense(rows: &[usize], cols: &[usize], vals: &[f64], nr: usize, nc: usize) -> Vec<f64> {
-    let mut m = vec![0.0; nr * nc];
-    for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
-        m[r * nc + c] += v;
-    }
-    m
-}
-
-fn assert_unique(rows: &[usize], cols: &[usize], what: &str) {
-    let mut pairs: Vec<(usize, usize)> = rows.iter().copied().zip(cols.iter().copied()).collect();
-    let n = pairs.len();
-    pairs.sort_unstable();
-    pairs.dedup();
-    assert_eq!(pairs.len(), n, "{what}: duplicate entries in the structure");
-}
-
-fn rel_err(a: &[f64], b: &[f64]) -> f64 {
-    let scale = b.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
-    a.iter().zip(b).fold(0.0_f64, |m, (x, y)| m.max((x - y).abs())) / scale
-}
-
 fn check_derivatives(nlp: &Nlp, seed: u64) {
     let mut rng = Lcg(seed);
-    let l = nlp.layout().clone();
-    let (nv, nc) = (l.n_vars(), l.n_cons());
+    let nc = nlp.layout().n_cons();
     let z = random_z(nlp, &mut rng);
     let lambda: Vec<f64> = (0..nc).map(|_| rng.range(-1.0, 1.0)).collect();
     let sigma = rng.range(0.5, 2.0);
-    let (jr, jc) = nlp.jacobian_structure();
-    assert_unique(jr, jc, "jacobian");
-    let jac = dense(jr, jc, &nlp.jacobian(&z).unwrap(), nc, nv);
-    let h = 1e-6;
-    let mut fd = vec![0.0; nc * nv];
-    let mut fd_grad_lag = vec![0.0; nv * nv];
-    let grad_lag = |z: &[f64]| -> Vec<f64> {
-        let mut g = nlp.gradient(z).unwrap();
-        g.iter_mut().for_each(|x| *x *= sigma);
-        let (jr, jc) = nlp.jacobian_structure();
-        for ((&r, &c), v) in jr.iter().zip(jc).zip(nlp.jacobian(z).unwrap()) {
-            g[c] += lambda[r] * v;
-        }
-        g
-    };
-    for c in 0..nv {
-        let (mut zp, mut zm) = (z.clone(), z.clone());
-        zp[c] += h;
-        zm[c] -= h;
-        let (cp, cm) = (nlp.constraints(&zp).unwrap(), nlp.constraints(&zm).unwrap());
-        for r in 0..nc {
-            fd[r * nv + c] = (cp[r] - cm[r]) / (2.0 * h);
-        }
-        let (gp, gm) = (grad_lag(&zp), grad_lag(&zm));
-        for r in 0..nv {
-            fd_grad_lag[r * nv + c] = (gp[r] - gm[r]) / (2.0 * h);
-        }
-    }
-    let name = format!("{:?} free_tf={} grid={:?}", nlp.spec().method, l.free_tf, nlp.spec().grid);
-    let e = rel_err(&jac, &fd);
-    assert!(e < 1e-6, "{name}: Jacobian vs FD rel error {e:e}");
-    // The structure covers every entry FD sees.
-    let (hr, hc) = nlp.hessian_structure();
-    assert!(hr.iter().zip(hc).all(|(r, c)| r >= c), "{name}: Hessian entries above the diagonal");
-    assert_unique(hr, hc, "hessian");
-    let hv = nlp.hessian(&z, sigma, &lambda).unwrap();
-    let lower = dense(hr, hc, &hv, nv, nv);
-    let mut full = lower.clone();
-    for r in 0..nv {
-        for c in 0..r {
-            full[c * nv + r] = lower[r * nv + c];
-        }
-    }
-    // FD of the gradient of the Lagrangian is symmetric up to O(h^2).
-    let e = rel_err(&full, &fd_grad_lag);
-    assert!(e < 1e-6, "{name}: Hessian vs FD rel error {e:e}");
-    // Objective gradient.
-    let g = nlp.gradient(&z).unwrap();
-    let fdg: Vec<f64> = (0..nv)
-        .map(|c| {
-            let (mut zp, mut zm) = (z.clone(), z.clone());
-            zp[c] += h;
-            zm[c] -= h;
-            (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h)
-        })
-        .collect();
-    assert!(rel_err(&g, &fdg) < 1e-7, "{name}: objective gradient");
+    let name = format!("{:?} free_tf={} grid={:?}", nlp.spec().method, nlp.layout().free_tf, nlp.spec().grid);
+    check_nlp(nlp, &z, &lambda, sigma, &name);
 }
 
 const METHODS: [Method; 6] = [
