@@ -64,7 +64,10 @@ def plot_solution(sol, path: Optional[Union[str, "os.PathLike[str]"]] = None):
     ax_q.legend(loc="best", fontsize="small")
     for ax in (ax_u, ax_q):
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"{sol.problem}: {sol.method}, n = {sol.n}, cost = {sol.cost:.4g}, tf = {sol.tf:.4g}"
+    k = 1 if sol.segment_bounds is None else sol.segment_bounds.size - 1
+    res = f"{k} x {sol.n} nodes" if k > 1 else f"n = {sol.n}"
+    cert = {None: "", True: ", certified", False: ", NOT certified"}[sol.certified]
+    fig.suptitle(f"{sol.problem}: {sol.method}, {res}, cost = {sol.cost:.4g}, tf = {sol.tf:.4g}{cert}"
                  + ("" if sol.success else f" [{sol.status}]"))
     if path is not None:
         fig.savefig(os.fspath(path), dpi=120)
