@@ -112,6 +112,12 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     u = _guess_array("u", guess.u(t), (n, d))
     act = list(core.actuated_indices)
     z[lay["u"]:lay["u"] + n * na] = u[:, act].reshape(-1)
+    return _set_tf_and_params(z, lay, problem, tf, guess)
+
+
+def _set_tf_and_params(z: np.ndarray, lay: Dict[str, Any], problem: Problem, tf: float,
+                       guess: Guess) -> np.ndarray:
+    """Writes ``tf`` (when free) and the guess's design lengths, clipped into their bounds."""
     if lay["free_tf"]:
         z[lay["tf"]] = tf
     p = _guess_array("params", guess.params, (lay["n_design"],))
@@ -302,14 +308,7 @@ def _dmoc_initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray
     z[:(k + 1) * d] = _guess_array("q", guess.q(t), (k + 1, d)).reshape(-1)
     u = _guess_array("u", guess.u(tf * (np.arange(k) + 0.5) / k), (k, d))
     z[lay["u"]:lay["u"] + k * na] = u[:, list(core.actuated_indices)].reshape(-1)
-    if lay["free_tf"]:
-        z[lay["tf"]] = tf
-    p = _guess_array("params", guess.params, (lay["n_design"],))
-    if p.size:
-        lower = np.array([b[0] for b in problem.design_bounds])
-        upper = np.array([b[1] for b in problem.design_bounds])
-        z[lay["p"]:lay["p"] + p.size] = np.clip(p, lower, upper)
-    return z
+    return _set_tf_and_params(z, lay, problem, tf, guess)
 
 
 def _dmoc_bounds(core: Any, problem: Problem) -> tuple:
