@@ -10,13 +10,17 @@ core caches its point-wise evaluation per ``z`` instead.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Mapping, Optional
 
 import numpy as np
 
-__all__ = ["IpoptResult", "run_ipopt", "STATUS_NAMES", "SUCCESS_CODES"]
+__all__ = ["IpoptResult", "run_ipopt", "STATUS_NAMES", "SUCCESS_CODES", "INTERRUPTED", "interruptible",
+           "interrupt_requested", "clear_interrupt", "request_interrupt"]
 
 #: Ipopt's ApplicationReturnStatus codes (IpReturnCodes_inc.h).
 STATUS_NAMES = {
@@ -129,12 +133,121 @@ class _Callbacks:
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
                      regularization_size, alpha_du, alpha_pr, ls_trials) -> bool:
         self.iterations = int(iter_count)
+        if _INTERRUPT.is_set():
+            return False  # Ipopt stops with user_requested_stop; run_ipopt reports "interrupted"
         row = {"iter": int(iter_count), "obj": float(obj_value), "inf_pr": float(inf_pr),
                "inf_du": float(inf_du), "mu": float(mu)}
         self.history.append(row)
         if self.progress is not None:
             self.progress(row)
         return True
+
+
+_LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
+
+
+_PROBE = """
+import sys
+import numpy as np
+import cyipopt
+
+class P:  # min (x - 1)^2 subject to x = 1: solvable by any working linear solver
+    def objective(self, x): return float((x[0] - 1.0) ** 2)
+    def gradient(self, x): return np.array([2.0 * (x[0] - 1.0)])
+    def constraints(self, x): return np.array([x[0]])
+    def jacobian(self, x): return np.array([1.0])
+
+nlp = cyipopt.Problem(n=1, m=1, problem_obj=P(), lb=[-10.0], ub=[10.0], cl=[1.0], cu=[1.0])
+for k, v in (("print_level", 0), ("sb", "yes"), ("hessian_approximation", "limited-memory"),
+             ("linear_solver", sys.argv[1])):
+    nlp.add_option(k, v)
+_, info = nlp.solve(np.array([0.0]))
+sys.exit(0 if int(info["status"]) in (0, 1) else 3)
+"""
+
+
+def available_linear_solvers() -> list:
+    """The linear solvers this Python's Ipopt can actually load and use.
+
+    Each candidate is probed on a 1-variable NLP in a child process: a failed option assignment
+    can leave Ipopt's C++ state unusable (a later solve in the same process was seen to crash),
+    so the probe never runs in the caller's process. Only called on the error path."""
+    import subprocess
+    import sys
+
+    found = []
+    for name in _LINEAR_SOLVERS:
+        try:
+            r = subprocess.run([sys.executable, "-c", _PROBE, name], capture_output=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if r.returncode == 0:
+            found.append(name)
+    return found
+
+
+#: Set by the SIGINT handler that :func:`interruptible` installs; read by every Ipopt iteration.
+_INTERRUPT = threading.Event()
+
+
+@contextmanager
+def interruptible():
+    """While inside, SIGINT (Ctrl-C) stops the running Ipopt at its next iteration instead of
+    being swallowed by the C library; outside, the previous handler is back. Only the main
+    thread can own signal handlers: elsewhere this is a no-op (the caller's own handler rules).
+    A second SIGINT while a stop is pending raises KeyboardInterrupt as usual."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):  # noqa: ARG001
+        if _INTERRUPT.is_set():
+            raise KeyboardInterrupt
+        _INTERRUPT.set()
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+_LOCAL = threading.local()
+
+
+@contextmanager
+def job():
+    """One user-level job (a solve, a refinement, a search): entering the outermost one forgets
+    an old interrupt, and SIGINT anywhere inside (in Ipopt or between solves) sets the flag that
+    stops the current Ipopt run and that refinement and search check between runs."""
+    depth = getattr(_LOCAL, "depth", 0)
+    if depth == 0 and threading.current_thread() is threading.main_thread():
+        _INTERRUPT.clear()
+    _LOCAL.depth = depth + 1
+    try:
+        with interruptible():
+            yield
+    finally:
+        _LOCAL.depth = depth
+
+
+def interrupt_requested() -> bool:
+    """Whether a SIGINT arrived since :func:`clear_interrupt` (refinement and search stop on it)."""
+    return _INTERRUPT.is_set()
+
+
+def clear_interrupt() -> None:
+    _INTERRUPT.clear()
+
+
+def request_interrupt() -> None:
+    """Ask the running (and any later) Ipopt solve in this process to stop at its next iteration."""
+    _INTERRUPT.set()
+
+
+#: The status of a solve stopped by SIGINT / :func:`request_interrupt` (Ipopt's user_requested_stop).
+INTERRUPTED = "interrupted"
 
 
 def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
@@ -153,15 +266,29 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                             "honor_original_bounds": "yes"}
     opts.update(options)
     for key, value in opts.items():
-        nlp.add_option(key, _typed_option(key, value))
+        typed = _typed_option(key, value)
+        try:
+            nlp.add_option(key, typed)
+        except (TypeError, ValueError) as exc:  # unknown name or value of the wrong kind
+            raise ValueError(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
     t0 = time.perf_counter()
-    x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
+    with interruptible():
+        x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
     ipopt_s = time.perf_counter() - t0
     code = int(info["status"])
+    status = STATUS_NAMES.get(code, f"status_{code}")
+    if code == 5 and _INTERRUPT.is_set():
+        status = INTERRUPTED
+    if code == -12:  # invalid_option: bad input, not a failed solve
+        given = ", ".join(f"{k}={v!r}" for k, v in options.items()) or "(none)"
+        extra = ""
+        if "linear_solver" in opts:
+            extra = f"; linear solvers available in this Ipopt build: {', '.join(available_linear_solvers())}"
+        raise ValueError(f"Ipopt rejected the options {given} (invalid_option){extra}")
     msg = info.get("status_msg", b"")
     msg = msg.decode() if isinstance(msg, bytes) else str(msg)
     return IpoptResult(
-        x=np.asarray(x, dtype=float), status_code=code, status=STATUS_NAMES.get(code, f"status_{code}"),
+        x=np.asarray(x, dtype=float), status_code=code, status=status,
         message=msg, success=code in SUCCESS_CODES, iterations=cb.iterations, obj=float(info["obj_val"]),
         mult_g=np.asarray(info["mult_g"], dtype=float), mult_x_L=np.asarray(info["mult_x_L"], dtype=float),
         mult_x_U=np.asarray(info["mult_x_U"], dtype=float), ipopt_s=ipopt_s, callbacks_s=cb.seconds,

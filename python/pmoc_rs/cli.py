@@ -18,7 +18,39 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, TextIO
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: What a failed solve's status means, and what to try next.
+_ADVICE = {
+    "maximum_iterations_exceeded": "Ipopt ran out of iterations: raise --max-iter, or start elsewhere "
+                                   "(--guess, or `pmoc search`)",
+    "maximum_walltime_exceeded": "the time budget ran out: raise --time-budget, or use fewer nodes per segment",
+    "maximum_cputime_exceeded": "the CPU-time limit ran out: raise it, or use fewer nodes per segment",
+    "infeasible_problem_detected": "Ipopt found the constraints locally infeasible: try another --guess "
+                                   "or `pmoc search`",
+    "restoration_failed": "Ipopt's feasibility restoration failed: try another --guess, more --segments, "
+                          "or `pmoc search`",
+    "search_direction_becomes_too_small": "Ipopt stalled: try another --guess or `pmoc search`",
+    "diverging_iterates": "the iterates diverged: try another --guess or bounds",
+    "error_in_step_computation": "the linear algebra failed: try more --segments or another --guess",
+    "invalid_number_detected": "a NaN or Inf appeared in an evaluation: try another --guess",
+    "interrupted": "interrupted (SIGINT); the last iterate is reported",
+}
+
+
+def _failure_line(d: Dict[str, Any], refine: bool) -> Optional[str]:
+    """One line saying why a job failed and what to try next (None when it did not fail)."""
+    if d["status"] == "interrupted":
+        return "  why        " + _ADVICE["interrupted"]
+    if not d["success"]:
+        return "  why        " + _ADVICE.get(d["status"], f"Ipopt ended with {d['status']}: try another --guess "
+                                                          "or `pmoc search`")
+    if refine and not d.get("certified"):
+        last = (d.get("refinement") or [{}])[-1]
+        return ("  why        converged, but the trajectory violates the equations of motion between the "
+                f"nodes (residual {last.get('residual_rel', float('nan')):.2e}; {last.get('stop', '')}): raise "
+                "--time-budget or --max-rounds, or try `pmoc search`")
+    return None
 
 
 class BadInput(Exception):
@@ -156,7 +188,16 @@ def _summary(d: Dict[str, Any]) -> str:
     ]
     if params:
         lines.append(f"  params     {params}")
-    lines.append(f"  wall       {g(d['wall_s'], '.3f')} s (callbacks {g(d['eval_s'], '.3f')} s)")
+    if d.get("refinement"):
+        t = d.get("timings") or {}
+        total_it = sum(int(r["iterations"]) for r in d["refinement"])
+        lines[1] = (f"  status     {d['status']} ({'converged' if d['success'] else 'NOT converged'}) after "
+                    f"{d['iterations']} iterations in the returned round, {total_it} in all "
+                    f"{len(d['refinement'])} rounds")
+        lines.append(f"  wall       {g(t.get('refine_total_s'), '.3f')} s for the whole job "
+                     f"(returned round {g(d['wall_s'], '.3f')} s)")
+    else:
+        lines.append(f"  wall       {g(d['wall_s'], '.3f')} s (callbacks {g(d['eval_s'], '.3f')} s)")
     for r in d.get("refinement") or []:
         lines.append(f"  round {r['round']:<4} n = {r['n']}, {r['segments']} segment(s): cost {g(r['cost'], '.10g')}, "
                      f"residual {g(r['residual_rel'], '.2e')}, {r['iterations']} it., {r['status']}"
@@ -180,11 +221,20 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if args.hessian is not None:
         options["hessian"] = args.hessian
     progress = None if args.quiet else _Progress(err)
+
+    def round_line(r: Dict[str, Any]) -> None:
+        if progress is not None:
+            progress.close()
+        err.write(f"round {r['round']}: {r['segments']} x {r['n']} nodes, cost {r['cost']:.10g}, residual "
+                  f"{r['residual_rel']:.2e}, {r['iterations']} it., {r['status']}, "
+                  f"{'certified' if r['certified'] else 'not certified'}, {r['time_s']:.1f} s\n")
+        err.flush()
+
     try:
         refine: Dict[str, Any] = {}
         if args.refine:
             refine = {"refine": True, "certify_tol": args.certify_tol, "max_rounds": args.max_rounds,
-                      "time_budget": args.time_budget}
+                      "time_budget": args.time_budget, "on_round": None if args.quiet else round_line}
         sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
                        guess=args.guess, progress=progress, segments=args.segments, **refine, **options)
     except pm.ConvergenceError as exc:  # a numerical failure without a Solution to report
@@ -204,11 +254,16 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         out.write(json.dumps(summary) + "\n")
     else:
         out.write(_summary(summary) + "\n")
+        why = _failure_line(summary, args.refine)
+        if why:
+            out.write(why + "\n")
         if args.out:
             out.write(f"  saved      {args.out}\n")
         if args.plot:
             out.write(f"  figure     {args.plot}\n")
     out.flush()
+    if sol.status == "interrupted":
+        return EXIT_INTERRUPTED
     if args.refine and not sol.certified:
         return EXIT_NOT_CONVERGED
     return EXIT_OK if sol.success else EXIT_NOT_CONVERGED

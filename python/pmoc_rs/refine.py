@@ -72,13 +72,14 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
 def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, guess: Any,
                   segments: Any, certify_tol: float = 1e-6, strategy: str = "auto",
                   max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
-                  n_check: int = 2000, **solve_kwargs: Any):
+                  n_check: int = 2000, on_round: Any = None, **solve_kwargs: Any):
     """Solve, certify, refine until certified or out of budget (see the module notes).
 
     Returns the last :class:`~pmoc_rs.Solution`, with ``certified`` set and ``refinement``
     listing every round: ``round, n, segments, n_nodes, cost, residual_rel, boundary_error,
     iterations, status, success, certified, time_s``, and ``stop`` on the last round.
     """
+    from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested
     from pmoc_rs.solve import segment_fractions, solve
     from pmoc_rs.verify import verify
 
@@ -114,10 +115,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                        "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
                        "status": sol.status, "success": bool(sol.success), "certified": certified,
                        "time_s": float(sol.timings.get("total_s", math.nan))})
+        if on_round is not None:
+            on_round(dict(rounds[-1]))
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
         if certified:
             rounds[-1]["stop"] = "certified"
+            break
+        if interrupt_requested() or sol.status == INTERRUPTED:
+            rounds[-1]["stop"] = "interrupted"
             break
         if r == max_rounds:
             rounds[-1]["stop"] = f"budget: {max_rounds} refinement rounds"
@@ -132,11 +138,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             break
         n, bounds = new_n, new_bounds
         sol = run(n, bounds, sol)
-    if not rounds[-1]["certified"] and best[1] is not None and best[1] is not sol:
+    interrupted = rounds[-1].get("stop") == "interrupted"
+    if not rounds[-1]["certified"] and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]
         rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
     sol.guess = first_guess
     sol.certified = rounds[-1]["certified"]
     sol.refinement = rounds
     sol.timings["refine_total_s"] = time.perf_counter() - start
+    sol.timings["refine_iterations"] = float(sum(r["iterations"] for r in rounds))
+    if interrupted:
+        sol.status, sol.success = INTERRUPTED, False
     return sol

@@ -19,9 +19,12 @@ last one at ``tf``).
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Union
 
@@ -277,15 +280,51 @@ class Solution:
             data[_MULT_PREFIX + name] = np.asarray(value)
         if self.segment_bounds is not None:
             data["segment_bounds"] = self.segment_bounds
+        if hasattr(path, "write"):  # a binary file object (e.g. io.BytesIO)
+            np.savez(path, **data)
+            return
         with open(os.fspath(path), "wb") as fh:
             np.savez(fh, **data)
+
+    def to_bytes(self) -> bytes:
+        """The ``.npz`` file as bytes (what :meth:`save` writes; :func:`load` reads it back)."""
+        buf = io.BytesIO()
+        self.save(buf)
+        return buf.getvalue()
 
 
 def _str(x: np.ndarray) -> str:
     return str(x[()])
 
 
-def load(path: Union[str, "os.PathLike[str]"]) -> Solution:
+def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
+    """Every array of an ``.npz`` held in ``data``; ValueError naming what is wrong otherwise."""
+    if len(data) == 0:
+        raise ValueError(f"solution file {path!r} is empty")
+    if data[:6] == b"\x93NUMPY":
+        raise ValueError(f"{path!r} is a single .npy array, not a solution .npz")
+    if data[:4] != b"PK\x03\x04":
+        raise ValueError(f"{path!r} is not a solution .npz: it is not a zip archive "
+                         f"(first bytes {data[:8]!r}, expected b'PK\\x03\\x04')")
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            bad = zf.testzip()
+        if bad is not None:
+            raise ValueError(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except zipfile.BadZipFile as exc:
+        raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
+    except (EOFError, zlib.error, OSError) as exc:
+        raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ValueError(f"solution file {path!r} holds object (pickled) arrays; a solution file has "
+                             "only numbers and strings, and pickled data is never loaded") from None
+        raise ValueError(f"solution file {path!r} is damaged: {exc}") from None
+
+
+def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
     """Read a solution ``.npz`` (``PROBLEMS.md`` format) back into a :class:`Solution`.
 
     The chain is rebuilt from the stored fields with ``pm.Chain(lengths, masses, com, inertia,
@@ -300,15 +339,30 @@ def load(path: Union[str, "os.PathLike[str]"]) -> Solution:
     """
     import pmoc_rs as pm
 
-    path = os.fspath(path)
+    if isinstance(path, (bytes, bytearray, memoryview)):
+        data, path = bytes(path), "<bytes>"
+    else:
+        path = os.fspath(path)
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError as exc:
+            raise ValueError(f"cannot read solution file {path!r}: {exc.strerror or exc}") from None
+    f = _read_npz(data, path)
     try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"cannot read solution file {path!r}: {exc}") from None
-    with npz:
-        if not hasattr(npz, "files"):
-            raise ValueError(f"{path!r} is a single .npy array, not a solution .npz")
-        f = {k: npz[k] for k in npz.files}
+        return _from_arrays(f, path)
+    except ValueError as exc:
+        message = str(exc)
+        if path in message:
+            raise
+        raise ValueError(f"solution file {path!r} is not a valid solution: {message}") from None
+    except (TypeError, IndexError, KeyError, AttributeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"solution file {path!r} is not a valid solution: {type(exc).__name__}: {exc}") from None
+
+
+def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
+    import pmoc_rs as pm
+
     missing = [k for k in REQUIRED_KEYS if k not in f]
     if missing:
         raise ValueError(f"solution file {path!r} lacks the keys {', '.join(missing)}")

@@ -77,10 +77,64 @@ def segment_fractions(segments: Union[None, int, Sequence[float]]) -> List[float
     return b
 
 
+def _machine_memory() -> float:
+    """Physical memory in bytes (POSIX sysconf), or 8 GiB where the system does not say."""
+    import os
+
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE")) * float(os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8.0 * 2.0 ** 30
+
+
+#: Largest estimated NLP memory (bytes) a solve may build; default: half the machine's memory.
+#: Set it (bytes) to allow more or less.
+MEMORY_LIMIT: Optional[float] = None
+
+
+def estimate_memory(problem: Problem, method: str, n: int, n_segments: int) -> float:
+    """An upper estimate (bytes) of what the NLP and its factorization need.
+
+    Per segment the spectral operators are dense ``n x n``; the Jacobian and the Lagrangian
+    Hessian couple every pair of nodes of a segment, so the KKT matrix holds dense blocks of
+    side ``n * w`` (``w`` unknowns per node: ``d`` coordinates, ``d`` velocities for ``ode``,
+    the controls), and MUMPS fills them in. We count 8-byte values and 4-byte indices for the
+    Jacobian and Hessian entries (``~2 (n w)^2`` per segment), the factor (``~(n w)^2``), and a
+    safety factor of 2. ``dmoc`` is banded: ``n`` steps of ``w^2`` entries.
+    """
+    d = int(problem.chain.n_links)
+    na = int(np.count_nonzero(np.asarray(problem.chain.actuated, bool)))
+    w = 2 * d + na if method == "ode" else d + na
+    if method == "dmoc":
+        return 2.0 * 40.0 * float(n + 1) * float(w) ** 2 * 8.0 + 1e6
+    block = (float(n) * w) ** 2
+    return 2.0 * float(n_segments) * (3.0 * block * 12.0 + 6.0 * float(n) ** 2 * 8.0) + 1e6
+
+
+def check_memory(problem: Problem, method: str, n: int, n_segments: int,
+                 limit: Optional[float] = None) -> None:
+    """ValueError when :func:`estimate_memory` exceeds ``limit`` (default :data:`MEMORY_LIMIT`,
+    else half the machine's memory), naming the largest ``n`` and segment count that fit."""
+    lim = float(limit if limit is not None else (MEMORY_LIMIT or 0.5 * _machine_memory()))
+    need = estimate_memory(problem, method, n, n_segments)
+    if need <= lim:
+        return
+    n_fit = n
+    while n_fit > 4 and estimate_memory(problem, method, n_fit, n_segments) > lim:
+        n_fit = max(4, int(n_fit * 0.9))
+    k_fit = max(1, int(lim // max(estimate_memory(problem, method, n, 1), 1.0)))
+    hint = f"n <= {n_fit} with {n_segments} segment(s)"
+    if method != "dmoc" and estimate_memory(problem, method, n, 1) <= lim:
+        hint += f", or at most {k_fit} segment(s) of n = {n}"
+    raise ValueError(f"n = {n} with {n_segments} segment(s) needs about {need / 2**30:.3g} GiB for method "
+                     f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (pmoc_rs.solve.MEMORY_LIMIT, default half the machine memory); would fit: {hint}")
+
+
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                quadrature_points: Optional[int] = None,
                segments: Union[None, int, Sequence[float]] = None) -> Any:
-    """The Rust NLP for ``problem`` (validated arguments)."""
+    """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError)."""
+    check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1)
     if method == "dmoc":
         return _dmoc_core(problem, n, segments)
     lo, hi = problem.tf_bounds
@@ -186,6 +240,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
           refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
           max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
+          on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -193,7 +248,8 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     ----------
     problem : Problem or str
         A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
-    method : {"pmoc", "dae", "ode", "galerkin"}
+    method : {"pmoc", "dae", "ode", "galerkin", "dmoc"}
+        ``dmoc`` is the fixed-order midpoint foil; its ``n`` is the number of uniform steps.
     n : int
         Number of grid nodes (>= 4), per segment.
     grid : {"chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss"}
@@ -215,6 +271,9 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
         ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
         ``certified`` and ``refinement`` say how it ended.
+    on_round : callable, optional
+        With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
+        soon as that round is certified or not.
     **ipopt_options
         Passed to Ipopt (e.g. ``max_iter=500, tol=1e-10, print_level=5``).
 
@@ -222,15 +281,34 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     -------
     Solution
         ``success`` is True only when Ipopt reports convergence (``solve_succeeded`` or
-        ``solved_to_acceptable_level``, named in ``status``).
+        ``solved_to_acceptable_level``, named in ``status``). SIGINT (Ctrl-C) stops Ipopt at its
+        next iteration and returns the last iterate with ``status = "interrupted"``.
+
+    Raises
+    ------
+    ValueError
+        On bad input, including Ipopt options Ipopt rejects (``invalid_option``; for
+        ``linear_solver`` the message lists the solvers this build can load) and problems whose
+        NLP would not fit in memory (the message says which ``n`` would).
     """
-    if refine:
-        from pmoc_rs.refine import solve_refined
-        return solve_refined(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
+    from pmoc_rs._ipopt import job
+
+    with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
+        if refine:
+            from pmoc_rs.refine import solve_refined
+            return solve_refined(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
                              segments=segments, certify_tol=certify_tol, strategy=refine_strategy,
                              max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
                              hessian=hessian, quadrature_points=quadrature_points,
-                             progress=progress, **ipopt_options)
+                             progress=progress, on_round=on_round, **ipopt_options)
+        return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
+                           progress, ipopt_options)
+
+
+def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, metric: str, guess: Any,
+                hessian: str, quadrature_points: Optional[int], segments: Any,
+                progress: Optional[Callable[[Dict[str, float]], None]],
+                ipopt_options: Dict[str, Any]) -> Solution:
     t_start = time.perf_counter()
     if isinstance(problem, str):
         from pmoc_rs import problems as _problems
