@@ -32,3 +32,7 @@ __all__ += ["verify", "Certificate", "simulate_step"]
 from pmoc_rs.paper import run_paper  # noqa: E402  (the paper's comparison, `pmoc paper`)
 
 __all__ += ["run_paper"]
+
+from pmoc_rs.search import SearchResult, search  # noqa: E402  (many starts, certified)
+
+__all__ += ["search", "SearchResult"]

@@ -325,7 +325,103 @@ def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return EXIT_OK
 
 
-_SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_paper)
+# --------------------------------------------------------------------------------------------
+# search
+# --------------------------------------------------------------------------------------------
+
+def _add_search(sub) -> None:
+    p = sub.add_parser("search", help="many starts in parallel; the best certified optimum",
+                       description="Solve, refine and certify many starts (paper, linear, random:SEED) on a "
+                                   "local process pool or a Dask cluster; keep every finished run in an SQLite "
+                                   "store; report the cheapest certified run (pmoc_rs.search). Exit 0 when a "
+                                   "certified optimum was found, 1 when none was, 2 on bad input, 130 when "
+                                   "interrupted.")
+    p.add_argument("problem", help="preset name (acrobot, 3crobot, 3crobot-l, ...) or a problem file .toml")
+    p.add_argument("--starts", type=_positive_int, default=12, help="number of runs (default: 12)")
+    p.add_argument("--seed", type=int, default=0, help="offset of the random:SEED guesses (default: 0)")
+    p.add_argument("--methods", default=",".join(_search_default_methods()),
+                   help="comma-separated methods crossed with the guesses (default: %(default)s)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT; TLS from Dask's own config)")
+    p.add_argument("--store", metavar="FILE.sqlite", default=None,
+                   help="SQLite store of finished runs; a rerun resumes from it "
+                        "(default: pmoc-search/PROBLEM.sqlite under the working directory)")
+    p.add_argument("--no-store", action="store_true", help="keep nothing on disk")
+    p.add_argument("--time-budget", type=_positive_float, default=600.0,
+                   help="wall seconds for the whole search (default: 600)")
+    p.add_argument("--run-budget", type=_positive_float, default=60.0, help="wall seconds per run (default: 60)")
+    p.add_argument("--patience", type=_positive_int, default=None,
+                   help="stop once the best certified cost has not improved for this many runs")
+    p.add_argument("-n", type=_positive_int, default=24, help="nodes per segment (default: 24)")
+    p.add_argument("--segments", type=_positive_int, default=4, help="starting segments (default: 4)")
+    p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
+                   help="largest relative off-grid residual (default: 1e-6)")
+    p.add_argument("--replay-tol", type=_positive_float, default=1e-5,
+                   help="largest replay deviation on [0, tf/2] (default: 1e-5)")
+    p.add_argument("--out", metavar="FILE.npz", help="write the best certified solution")
+    p.add_argument("--plot", metavar="FILE.png", help="cost against tf of every run, and the best trajectory")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.add_argument("--ipopt", type=_key_value, nargs="+", action="extend", default=[],
+                   metavar="KEY=VALUE", help="further Ipopt options")
+    p.set_defaults(handler=_cmd_search)
+
+
+def _search_default_methods() -> Sequence[str]:
+    from pmoc_rs.search import DEFAULT_METHODS
+
+    return DEFAULT_METHODS
+
+
+def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    import os
+
+    from pmoc_rs.search import _resolve_problem, search
+
+    problem = _resolve_problem(args.problem)
+    if args.seed < 0:
+        raise BadInput(f"--seed must be non-negative, got {args.seed}")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    store = None
+    if not args.no_store:
+        store = args.store
+        if store is None:
+            os.makedirs("pmoc-search", exist_ok=True)
+            store = os.path.join("pmoc-search", f"{problem.name}.sqlite")
+    result = search(problem, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                    store=store, time_budget=args.time_budget, run_budget=args.run_budget, methods=methods,
+                    patience=args.patience, replay_tol=args.replay_tol, progress=None if args.quiet else err,
+                    n=args.n, segments=args.segments, certify_tol=args.certify_tol, **dict(args.ipopt))
+    if args.out and result.best is not None:
+        result.best.save(args.out)
+    if args.plot:
+        result.plot(args.plot)
+    if args.json:
+        d = result.to_dict()
+        d["wall_s"] = result.wall_s
+        out.write(json.dumps(d) + "\n")
+    else:
+        out.write(result.table() + "\n")
+        if result.best is not None:
+            out.write(f"certified  yes: cost {result.best.cost:.10g}, tf {result.best.tf:.6g} "
+                      f"(run {result.best_index}, {result.best.method}, {result.best.t.size} nodes)\n")
+        else:
+            out.write("certified  NO: no run was certified; try more --starts, a larger --time-budget or "
+                      "--run-budget, or other --methods\n")
+        if store:
+            out.write(f"  store      {store}\n")
+        if args.out:
+            out.write(f"  saved      {args.out}\n" if result.best is not None else "  saved      nothing (no certified run)\n")
+        if args.plot:
+            out.write(f"  figure     {args.plot}\n")
+    out.flush()
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if result.best is not None else EXIT_NOT_CONVERGED
+
+
+_SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_search, _add_paper)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,753 @@
+"""Many starts, in parallel, with nothing lost: the way to certified optima of non-convex problems.
+
+The optimum a user gets from one solve depends on where Ipopt starts, and on the paper's problems
+most starts end at a worse local optimum or at one the grid does not resolve. :func:`search`
+runs many starts (the ``paper`` guess, ``linear``, seeded ``random:SEED`` perturbations, for one or
+more methods), solves and refines each until its certificate passes (:func:`pmoc_rs.solve` with
+``refine=True``), certifies the result once more with the replay (:func:`pmoc_rs.verify`), and
+ranks *certified* runs only.
+
+Notes
+-----
+Runs. Run ``i`` is the ``i``-th pair of the sequence ``(guess, method)`` taken guess-major over
+``guesses = [paper, linear, random:seed+1, random:seed+2, ...]`` and ``methods``; ``starts`` says
+how many runs. A run is *certified* when Ipopt converged in its returned round, the certificate
+passed (relative off-grid residual ``<= certify_tol``, boundary errors ``<= 1e-8``), and the
+replay of its control stays within ``replay_tol`` (default 1e-5) of the trajectory on ``[0, tf/2]``.
+A run whose residual passes but whose replay does not is refined once more with a ten times
+tighter residual target before it is judged.
+
+Determinism. Every run is a pure function of the problem, its spec and the options, so the same
+seeds give the same records and the same best on any engine and any number of workers, as long as
+no run is cut by a wall-time limit (wall time is the one input that depends on the machine; runs
+cut by it say so in their ``status``). Early stopping (``patience``) is decided in run order, on
+the longest prefix of runs that has finished, and runs past the stopping point are dropped from the
+result even if they finished: the answer does not depend on which worker was faster.
+
+Engines. ``workers=1`` runs in this process; otherwise a local process pool (``spawn``; each
+worker imports the library and builds its own Rust core); or any
+:class:`concurrent.futures.Executor` (e.g. ``distributed.Client(...).get_executor()``); or a Dask
+scheduler address, which is opened with ``distributed.Client(address)`` so that Dask's own
+security configuration applies (``tls://`` addresses with the certificates named in the
+``distributed.comm.tls`` section of Dask's config; nothing here handles credentials). Problems and
+solutions travel by pickle; a worker that dies is Dask's to replace (it reruns the task).
+
+Store. With ``store=PATH`` every finished run goes at once into an SQLite file (stdlib
+``sqlite3``, WAL journal): its record and its solution ``.npz``. A search that is killed or
+interrupted and started again with the same store skips every run already there (keyed by a hash
+of the problem, the run's spec and the options).
+
+Interrupts. SIGINT stops the running solves at their next Ipopt iteration (pool workers are sent
+SIGINT too), keeps every finished run, and returns the result with ``stop = "interrupted"``;
+interrupted runs are not stored, so a resumed search reruns them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import signal
+import socket
+import sqlite3
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, TextIO, Tuple, Union
+
+import numpy as np
+
+from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
+from pmoc_rs.problem import Problem
+from pmoc_rs.solution import Solution, load
+
+__all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS", "DEFAULT_SOLVE"]
+
+#: Methods of the default search. Measured on the acrobot (n = 24, 4 segments, refine, 40 s a
+#: run, starts paper, linear, random:1..12): ``ode`` certified 12 of 14, ``pmoc`` 4 of 14 and
+#: never the cheapest optimum; see docs/search.md.
+DEFAULT_METHODS: Tuple[str, ...] = ("ode",)
+
+#: The solve options of every run unless the caller overrides them.
+DEFAULT_SOLVE: Dict[str, Any] = {"n": 24, "segments": 4, "refine": True, "certify_tol": 1e-6,
+                                 "max_rounds": 6, "max_nodes": 1024}
+
+#: Largest replay deviation on [0, tf/2] of a certified run. The replay integrates the true
+#: dynamics under the control, so it amplifies any residual by the motion's sensitivity: on the
+#: acrobot's 2.118611 optimum a residual of 1.6e-8 still replays to 1.3e-6. 1e-5 keeps the
+#: replay a real check (an unresolved optimum replays off by O(1)) without rejecting resolved
+#: optima of sensitive swing-ups; pass ``replay_tol=1e-6`` for the stricter reading.
+DEFAULT_REPLAY_TOL = 1e-5
+
+#: Default seconds per run (each run also gets no more than what is left of ``time_budget``).
+DEFAULT_RUN_BUDGET = 60.0
+#: A run that would start with less than this much of the search's time left is skipped.
+_MIN_RUN_S = 2.0
+#: Relative improvement of the best certified cost that counts as an improvement (patience).
+_IMPROVES = 1e-9
+_SCHEMA = 1
+
+
+# --------------------------------------------------------------------------------------------
+# Run specs
+# --------------------------------------------------------------------------------------------
+
+def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHODS,
+              guesses: Optional[Sequence[str]] = None) -> List[Dict[str, Any]]:
+    """The first ``starts`` runs, in order: ``{"index", "guess", "method", "route"}`` each.
+
+    ``guesses`` default: ``paper``, ``linear``, then ``random:seed+1``, ``random:seed+2``, ...
+    """
+    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+        raise ValueError(f"starts must be a positive integer, got {starts!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    methods = list(methods)
+    if not methods:
+        raise ValueError("methods must name at least one method")
+    from pmoc_rs.solve import METHODS
+
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; valid: {', '.join(METHODS)}")
+    if guesses is not None:
+        from pmoc_rs.problems import parse_guess_spec
+
+        pool = [str(g) for g in guesses]
+        for g in pool:
+            parse_guess_spec(g)
+        if len(pool) * len(methods) < starts:
+            raise ValueError(f"starts = {starts} is more than the {len(pool)} guesses x {len(methods)} methods given")
+    else:
+        per = -(-int(starts) // len(methods))
+        pool = ["paper", "linear"] + [f"random:{int(seed) + k}" for k in range(1, max(per - 1, 0) + 1)]
+    specs = []
+    for g in pool:
+        for m in methods:
+            if len(specs) == starts:
+                break
+            specs.append({"index": len(specs), "guess": g, "method": m, "route": "direct"})
+    return specs
+
+
+# --------------------------------------------------------------------------------------------
+# Keys and the store
+# --------------------------------------------------------------------------------------------
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return [_plain(v) for v in x.tolist()]
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in sorted(x.items())}
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return repr(float(x))  # exact, and nan/inf-safe
+    return str(x)
+
+
+def problem_fingerprint(problem: Problem) -> Dict[str, Any]:
+    """Everything that defines ``problem`` numerically, as plain data (for keys and records)."""
+    c = problem.chain
+    return _plain({
+        "name": problem.name,
+        "chain": {"lengths": c.lengths, "masses": c.masses, "com": c.com, "inertia": c.inertia,
+                  "joint_types": c.joint_types, "actuated": c.actuated, "gravity": c.gravity},
+        "q0": problem.q0, "v0": problem.v0, "qf": problem.qf, "vf": problem.vf,
+        "tf_bounds": problem.tf_bounds, "design": problem.design, "design_bounds": problem.design_bounds,
+        "design_equalities": problem.design_equalities,
+        "q_bounds": problem.q_bounds, "u_bounds": problem.u_bounds,
+    })
+
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+class RunStore:
+    """An SQLite file of finished runs: one row per run, its record (JSON) and solution (.npz bytes).
+
+    Every :meth:`put` commits at once (WAL journal), so a process killed mid-search loses at most
+    the runs still in flight.
+    """
+
+    def __init__(self, path: Union[str, "os.PathLike[str]"]) -> None:
+        self.path = os.fspath(path)
+        parent = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(parent):
+            raise ValueError(f"store {self.path!r}: directory {parent!r} does not exist")
+        try:
+            self._db = sqlite3.connect(self.path, timeout=30.0)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("CREATE TABLE IF NOT EXISTS runs (key TEXT PRIMARY KEY, search TEXT NOT NULL, "
+                             "idx INTEGER NOT NULL, record TEXT NOT NULL, solution BLOB, created REAL NOT NULL)")
+            self._db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+            self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(_SCHEMA),))
+            self._db.commit()
+            (schema,) = self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise ValueError(f"store {self.path!r} is not a usable SQLite file: {exc}") from None
+        if schema != str(_SCHEMA):
+            raise ValueError(f"store {self.path!r} has schema {schema}, this library writes {_SCHEMA}")
+
+    def get(self, key: str) -> Optional[Tuple[Dict[str, Any], Optional[bytes]]]:
+        row = self._db.execute("SELECT record, solution FROM runs WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            return None
+        return json.loads(row[0]), (bytes(row[1]) if row[1] is not None else None)
+
+    def put(self, key: str, search_key: str, record: Dict[str, Any], solution: Optional[bytes]) -> None:
+        self._db.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?)",
+                         (key, search_key, int(record["index"]), json.dumps(record), solution, time.time()))
+        self._db.commit()
+
+    def records(self, search_key: Optional[str] = None) -> List[Dict[str, Any]]:
+        q = "SELECT record FROM runs" + (" WHERE search = ?" if search_key else "") + " ORDER BY idx"
+        return [json.loads(r[0]) for r in self._db.execute(q, (search_key,) if search_key else ())]
+
+    def close(self) -> None:
+        self._db.close()
+
+
+# --------------------------------------------------------------------------------------------
+# One run (executed on a worker)
+# --------------------------------------------------------------------------------------------
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError, AttributeError):
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
+              run_budget: float, replay_tol: float) -> Tuple[Dict[str, Any], Optional[bytes]]:
+    """Solve, refine and certify one start; never raises (a failure is a record that says why).
+
+    ``deadline`` is the search's end as a ``time.time()`` stamp; the run gets
+    ``min(run_budget, deadline - now)`` seconds. Returns the record and the solution's ``.npz``.
+    """
+    from pmoc_rs.solve import solve
+    from pmoc_rs.verify import verify
+
+    t0 = time.perf_counter()
+    rec: Dict[str, Any] = dict(spec)
+    rec.update({"status": "", "success": False, "certified": False, "cost": None, "tf": None,
+                "lengths": None, "params": {}, "residual": None, "replay": None, "n_nodes": None,
+                "segments": None, "iterations": None, "time_s": 0.0, "worker": _worker_name(),
+                "reason": ""})
+    left = deadline - time.time()
+    if left < _MIN_RUN_S:
+        rec.update(status="skipped", reason=f"time budget: {max(left, 0):.1f} s left at start")
+        return rec, None
+    opts = dict(options)
+    opts["time_budget"] = float(min(run_budget, left))
+    certify_tol = float(opts.get("certify_tol", 1e-6))
+    blob = None
+    try:
+        run_end = time.perf_counter() + opts["time_budget"]
+        with job():
+            sol = solve(problem, method=spec["method"], guess=spec["guess"], **opts)
+            cert = verify(sol, tol=certify_tol, replay=True)
+            replay_ok = bool(math.isfinite(cert.replay_half) and cert.replay_half <= replay_tol)
+            # Resolved by the residual but the replay drifts (the replay integrates the error over
+            # [0, tf/2]): refine on, warm-started on the same mesh, with a tighter residual target.
+            tighter = certify_tol
+            while (opts.get("refine") and sol.success and cert.certified and not replay_ok
+                   and tighter > certify_tol * 0.5 and run_end - time.perf_counter() > _MIN_RUN_S):
+                tighter *= 0.1
+                fractions = None
+                if sol.segment_bounds is not None:
+                    fractions = (sol.segment_bounds / sol.tf).tolist()
+                    fractions[0], fractions[-1] = 0.0, 1.0
+                more = dict(opts, certify_tol=tighter, time_budget=run_end - time.perf_counter(), n=sol.n,
+                            segments=fractions)
+                nxt = solve(problem, method=spec["method"], guess=sol, **more)
+                if not nxt.success or nxt.status == INTERRUPTED:
+                    break
+                nxt.refinement = list(sol.refinement or []) + list(nxt.refinement or [])
+                nxt.guess = sol.guess
+                sol = nxt
+                cert = verify(sol, tol=certify_tol, replay=True)
+                replay_ok = bool(math.isfinite(cert.replay_half) and cert.replay_half <= replay_tol)
+        rounds = sol.refinement or []
+        certified = bool(sol.success and cert.certified and replay_ok)
+        reason = "; ".join(cert.reasons)
+        if not sol.success:
+            reason = f"Ipopt: {sol.status}" + (f"; {reason}" if reason else "")
+        if not replay_ok:
+            reason += ("; " if reason else "") + f"replay {cert.replay_half:.2e} > {replay_tol:.0e} on [0, tf/2]"
+        if rounds and "stop" in rounds[-1] and not certified:
+            reason += ("; " if reason else "") + str(rounds[-1]["stop"])
+        rec.update(status=sol.status, success=bool(sol.success), certified=certified,
+                   cost=float(sol.cost), tf=float(sol.tf), lengths=[float(x) for x in sol.chain.lengths],
+                   params=dict(sol.params), residual=float(cert.residual_rel), replay=float(cert.replay_half),
+                   n_nodes=int(sol.t.size),
+                   segments=1 if sol.segment_bounds is None else int(sol.segment_bounds.size - 1),
+                   iterations=int(sum(r["iterations"] for r in rounds)) if rounds else int(sol.iterations),
+                   reason=reason)
+        blob = sol.to_bytes()
+    except ValueError as exc:  # bad options: the same for every run; reported, not raised
+        rec.update(status="bad input", reason=" ".join(str(exc).split()))
+    except Exception as exc:  # noqa: BLE001 - a run never takes the search down
+        rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+    rec["time_s"] = time.perf_counter() - t0
+    return _json_record(rec), blob
+
+
+def _json_record(rec: Dict[str, Any]) -> Dict[str, Any]:
+    def fix(x: Any) -> Any:
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: fix(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [fix(v) for v in x]
+        return x
+
+    return fix(rec)
+
+
+def _run_in_child(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
+                  run_budget: float, replay_tol: float) -> Tuple[Dict[str, Any], Optional[bytes]]:
+    """Pool entry point: as :func:`run_start`, with SIGINT turned into an Ipopt stop."""
+    return run_start(problem, spec, options, deadline, run_budget, replay_tol)
+
+
+# --------------------------------------------------------------------------------------------
+# The result
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class SearchResult:
+    """What :func:`search` found.
+
+    Attributes
+    ----------
+    problem : str
+    runs : list of dict
+        One record per run in run order: ``index, guess, method, route, status, success,
+        certified, cost, tf, lengths, params, residual, replay, n_nodes, segments, iterations,
+        time_s, worker, reason`` (and ``from_store`` when it was read back from the store).
+    best : Solution or None
+        The cheapest certified run's solution (ties: the earlier run), or None.
+    best_index : int or None
+    stop : str
+        Why the search ended: ``"all runs done"``, ``"time budget"``, ``"patience"``, ``"interrupted"``.
+    wall_s : float
+    store : str or None
+    """
+
+    problem: str
+    runs: List[Dict[str, Any]]
+    best: Optional[Solution]
+    best_index: Optional[int]
+    stop: str
+    wall_s: float
+    store: Optional[str] = None
+    options: Dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def certified_runs(self) -> List[Dict[str, Any]]:
+        return [r for r in self.runs if r.get("certified")]
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stop == "interrupted"
+
+    def to_dict(self, runs: bool = True) -> Dict[str, Any]:
+        """A JSON-able summary (``pmoc search --json``)."""
+        b = self.best
+        return {
+            "problem": self.problem, "certified": b is not None,
+            "cost": None if b is None else float(b.cost), "tf": None if b is None else float(b.tf),
+            "params": {} if b is None else dict(b.params), "best_index": self.best_index,
+            "best": None if self.best_index is None else self.runs_by_index()[self.best_index],
+            "runs": list(self.runs) if runs else len(self.runs), "n_runs": len(self.runs),
+            "certified_runs": len(self.certified_runs), "stop": self.stop, "wall_s": self.wall_s,
+            "store": self.store,
+        }
+
+    def runs_by_index(self) -> Dict[int, Dict[str, Any]]:
+        return {int(r["index"]): r for r in self.runs}
+
+    def table(self) -> str:
+        """One line per run (run order), the best marked with ``*``."""
+        def g(x: Any, fmt: str) -> str:
+            width = int("".join(ch for ch in fmt.split(".")[0] if ch.isdigit()) or 0)
+            return "-".rjust(width) if x is None else format(x, fmt)
+
+        head = (f"{'run':>4} {'guess':<12} {'method':<8} {'status':<28} {'cert':<4} {'cost':>12} {'tf':>8} "
+                f"{'residual':>9} {'replay':>9} {'nodes':>6} {'iter':>6} {'time_s':>7}  worker")
+        lines = [head, "-" * len(head)]
+        for r in self.runs:
+            mark = "*" if r["index"] == self.best_index else " "
+            lines.append(f"{r['index']:>3}{mark} {r['guess']:<12} {r['method']:<8} {str(r['status'])[:28]:<28} "
+                         f"{'yes' if r['certified'] else 'no':<4} {g(r['cost'], '12.7g')} {g(r['tf'], '8.4g')} "
+                         f"{g(r['residual'], '9.2e')} {g(r['replay'], '9.2e')} {g(r['n_nodes'], '6d')} "
+                         f"{g(r['iterations'], '6d')} {g(r['time_s'], '7.1f')}  {r['worker']}")
+        best = "none certified" if self.best is None else (
+            f"best certified: run {self.best_index}, cost {self.best.cost:.10g}, tf {self.best.tf:.6g}")
+        lines.append(f"{len(self.certified_runs)} of {len(self.runs)} runs certified; {best}; "
+                     f"stop: {self.stop}; {self.wall_s:.1f} s")
+        return "\n".join(lines)
+
+    def plot(self, path: Union[str, "os.PathLike[str]"]) -> None:
+        """Cost against tf of every run (certified filled, others hollow, the best starred),
+        beside the best run's trajectory and control."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        ax = axes[0]
+        done = [r for r in self.runs if r.get("cost") is not None and r.get("tf") is not None]
+        cert = [r for r in done if r["certified"]]
+        unc = [r for r in done if not r["certified"]]
+        if unc:
+            ax.scatter([r["tf"] for r in unc], [max(r["cost"], 1e-12) for r in unc], facecolors="none",
+                       edgecolors="tab:gray", label=f"not certified ({len(unc)})")
+        if cert:
+            ax.scatter([r["tf"] for r in cert], [max(r["cost"], 1e-12) for r in cert], color="tab:blue",
+                       label=f"certified ({len(cert)})")
+        if self.best is not None:
+            ax.scatter([self.best.tf], [self.best.cost], marker="*", s=220, color="tab:red", zorder=5,
+                       label=f"best {self.best.cost:.6g}")
+        if done:
+            ax.set_yscale("log")
+        ax.set_xlabel("tf")
+        ax.set_ylabel("cost")
+        ax.set_title(f"{self.problem}: {len(self.runs)} runs, {len(cert)} certified")
+        ax.legend(fontsize=8)
+        ax = axes[1]
+        if self.best is not None:
+            t = np.linspace(0.0, self.best.tf, 600)
+            q = self.best.q_at(t)
+            u = self.best.u_at(t)
+            for k in range(q.shape[1]):
+                ax.plot(t, q[:, k], label=f"q{k + 1}")
+            act = np.flatnonzero(np.asarray(self.best.chain.actuated, bool))
+            for k in act:
+                ax.plot(t, u[:, k], "--", label=f"u{k + 1}")
+            ax.set_xlabel("t")
+            ax.set_title(f"best certified (run {self.best_index}): {self.best.method}, cost {self.best.cost:.6g}")
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, "no certified run", ha="center", va="center", transform=ax.transAxes)
+            ax.set_axis_off()
+        fig.tight_layout()
+        fig.savefig(os.fspath(path), dpi=110)
+        plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------------
+# Progress
+# --------------------------------------------------------------------------------------------
+
+class _ProgressLine:
+    def __init__(self, stream: Optional[TextIO], total: int) -> None:
+        self.stream = stream
+        self.total = total
+        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+
+    def __call__(self, done: int, certified: int, best: Optional[float], last: Dict[str, Any]) -> None:
+        if self.stream is None:
+            return
+        b = "none" if best is None else f"{best:.10g}"
+        line = (f"search: {done}/{self.total} runs done, {certified} certified, best certified cost {b} "
+                f"(last: run {last['index']} {last['guess']} {last['method']}: "
+                f"{'certified' if last['certified'] else last['status'] or 'not certified'})")
+        if self.tty:
+            self.stream.write("\r" + line + "\x1b[K")
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.stream is not None and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------------
+# The search
+# --------------------------------------------------------------------------------------------
+
+def _resolve_problem(problem: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
+    if isinstance(problem, Problem):
+        return problem
+    from pmoc_rs import problems
+
+    if isinstance(problem, (str, os.PathLike)):
+        text = os.fspath(problem)
+        if text.endswith(".toml"):
+            load_file = getattr(problems, "load", None)
+            if load_file is None:
+                raise ValueError(f"problem file {text!r}: problem files are not supported by this version")
+            return load_file(text)
+        return problems.get(text)
+    raise ValueError(f"problem must be a Problem, a preset name or a problem file, got {problem!r}")
+
+
+def _check_positive(name: str, value: Any, integer: bool = False) -> None:
+    ok = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.number))
+    if isinstance(value, bool) or not ok or not (value > 0) or not math.isfinite(float(value)):
+        kind = "a positive integer" if integer else "a positive number"
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
+
+
+def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional[int] = None, seed: int = 0,
+           workers: Optional[int] = None, executor: Optional[cf.Executor] = None,
+           scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
+           time_budget: float = 600.0, run_budget: float = DEFAULT_RUN_BUDGET,
+           methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
+           patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
+           progress: Optional[TextIO] = None, on_record: Optional[Callable[[Dict[str, Any]], None]] = None,
+           **solve_options: Any) -> SearchResult:
+    """Many starts, each solved, refined and certified; the best certified run wins.
+
+    Parameters
+    ----------
+    problem : Problem, preset name, or problem file path
+    starts : int, optional
+        Number of runs (default 12); the sequence is described in the module notes.
+    seed : int
+        Offset of the ``random:SEED`` guesses (``random:seed+1``, ...).
+    workers : int, optional
+        Local processes (default: all cores; 1 runs in this process).
+    executor : concurrent.futures.Executor, optional
+        Where to run (e.g. ``distributed.Client(...).get_executor()``); overrides ``workers``.
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://HOST:PORT`` or ``tls://HOST:PORT``), opened with Dask's
+        own security configuration.
+    store : path, optional
+        SQLite file that keeps every finished run; an existing store resumes the search.
+    time_budget : float
+        Wall seconds for the whole search; each run gets ``min(run_budget, what is left)``.
+    run_budget : float
+        Wall seconds per run (its refinement's ``time_budget``).
+    methods : sequence of str
+        Methods to cross with the guesses (default :data:`DEFAULT_METHODS`).
+    guesses : sequence of str, optional
+        Explicit guess specs instead of the default sequence.
+    patience : int, optional
+        Stop once the best certified cost has not improved for this many runs (in run order).
+    replay_tol : float
+        Largest replay deviation on ``[0, tf/2]`` of a certified run.
+    progress : text stream, optional
+        Where the live progress line goes (``None``: nowhere).
+    on_record : callable, optional
+        Called in this process with each run's record as it finishes.
+    **solve_options
+        Passed to :func:`pmoc_rs.solve` for every run, over :data:`DEFAULT_SOLVE` (e.g. ``n``,
+        ``segments``, ``grid``, ``metric``, Ipopt options).
+
+    Returns
+    -------
+    SearchResult
+    """
+    t_start = time.perf_counter()
+    prob = _resolve_problem(problem)
+    starts = 12 if starts is None else starts
+    specs = run_specs(starts, seed, methods, guesses)
+    for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
+        _check_positive(name, value)
+    if patience is not None:
+        _check_positive("patience", patience, integer=True)
+    if workers is not None:
+        _check_positive("workers", workers, integer=True)
+    for key in ("method", "guess", "progress", "on_round", "time_budget"):
+        if key in solve_options:
+            raise ValueError(f"solve option {key!r} is set by the search itself; "
+                             f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
+    if executor is not None and scheduler is not None:
+        raise ValueError("give executor or scheduler, not both")
+    options = dict(DEFAULT_SOLVE)
+    options.update(solve_options)
+    if not options.get("refine", True):
+        options = {k: v for k, v in options.items() if k not in ("certify_tol", "max_rounds", "max_nodes")}
+    # One cheap check of the options before any work: a bad option is bad input, not N failed runs.
+    from pmoc_rs.solve import check_memory, segment_fractions
+
+    n = options.get("n", 64)
+    check_memory(prob, specs[0]["method"], int(n) if isinstance(n, (int, np.integer)) else 64,
+                 len(segment_fractions(options.get("segments"))) - 1)
+
+    fp = problem_fingerprint(prob)
+    search_key = _digest({"problem": fp, "options": _plain(options), "replay_tol": repr(float(replay_tol))})
+    keys = [_digest({"search": search_key, "guess": s["guess"], "method": s["method"], "route": s["route"]})
+            for s in specs]
+    db = RunStore(store) if store is not None else None
+
+    records: Dict[int, Dict[str, Any]] = {}
+    blobs: Dict[int, Optional[bytes]] = {}
+    show = _ProgressLine(progress, len(specs))
+    cutoff = [len(specs)]  # runs with index >= cutoff are not part of the result (patience)
+    stop = ["all runs done"]
+
+    def best_so_far() -> Tuple[Optional[int], Optional[float]]:
+        cands = [(r["cost"], i) for i, r in records.items() if i < cutoff[0] and r["certified"]]
+        if not cands:
+            return None, None
+        c, i = min(cands)
+        return i, c
+
+    def settle_patience() -> None:
+        if patience is None:
+            return
+        best_c, last_improve = None, None
+        i = 0
+        while i < cutoff[0] and i in records:
+            r = records[i]
+            if r["certified"] and (best_c is None or r["cost"] < best_c * (1 - _IMPROVES)):
+                best_c, last_improve = r["cost"], i
+            if last_improve is not None and i - last_improve >= patience:
+                cutoff[0] = i + 1
+                stop[0] = "patience"
+                return
+            i += 1
+
+    def accept(i: int, rec: Dict[str, Any], blob: Optional[bytes], from_store: bool = False) -> None:
+        if from_store:
+            rec = dict(rec, from_store=True)
+        records[i], blobs[i] = rec, blob
+        if db is not None and not from_store and rec["status"] not in (INTERRUPTED, "skipped"):
+            db.put(keys[i], search_key, rec, blob)
+        settle_patience()
+        if on_record is not None:
+            on_record(dict(rec))
+        done = [r for j, r in records.items() if j < cutoff[0]]
+        show(len(done), sum(r["certified"] for r in done), best_so_far()[1], rec)
+
+    for i in range(len(specs)):
+        if db is not None:
+            got = db.get(keys[i])
+            if got is not None:
+                accept(i, got[0], got[1], from_store=True)
+    deadline = time.time() + float(time_budget) - (time.perf_counter() - t_start)
+    todo = [i for i in range(len(specs)) if i not in records and i < cutoff[0]]
+
+    own_executor: Optional[cf.Executor] = None
+    client = None
+    if scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ValueError("scheduler= needs the 'distributed' package (pip install 'pmoc-rs[cluster]')") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, ValueError, TimeoutError) as exc:
+            raise ValueError(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
+        executor = client.get_executor()
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    inline = executor is None and (n_workers == 1 or len(todo) <= 1)
+
+    with job():
+        try:
+            if inline:
+                for i in todo:
+                    if i >= cutoff[0]:
+                        break
+                    if interrupt_requested():
+                        stop[0] = "interrupted"
+                        break
+                    rec, blob = run_start(prob, specs[i], options, deadline, run_budget, replay_tol)
+                    accept(i, rec, blob)
+            elif todo:
+                if executor is None:
+                    own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo)),
+                                                          mp_context=_pool_context(),
+                                                          initializer=_pool_worker_init)
+                    executor = own_executor
+                futures = {executor.submit(_run_in_child, prob, specs[i], options, deadline, run_budget,
+                                           replay_tol): i for i in todo}
+                pending = set(futures)
+                while pending:
+                    done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+                    for fut in done:
+                        i = futures[fut]
+                        try:
+                            rec, blob = fut.result()
+                        except cf.CancelledError:
+                            continue
+                        except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
+                            rec = _json_record(dict(specs[i], status="error", success=False, certified=False,
+                                                    cost=None, tf=None, lengths=None, params={}, residual=None,
+                                                    replay=None, n_nodes=None, segments=None, iterations=None,
+                                                    time_s=None, worker="?",
+                                                    reason=f"{type(exc).__name__}: {exc}"))
+                            blob = None
+                        accept(i, rec, blob)
+                    for fut in list(pending):
+                        if futures[fut] >= cutoff[0] and fut.cancel():
+                            pending.discard(fut)
+                    if interrupt_requested() and stop[0] != "interrupted":
+                        stop[0] = "interrupted"
+                        for fut in list(pending):
+                            if fut.cancel():
+                                pending.discard(fut)
+                        if own_executor is not None:
+                            _interrupt_children()
+                    if time.time() > deadline + max(30.0, 0.1 * float(time_budget)):
+                        stop[0] = "time budget"
+                        for fut in list(pending):
+                            fut.cancel()
+                        break
+        finally:
+            if own_executor is not None:
+                own_executor.shutdown(wait=True, cancel_futures=True)
+            if client is not None:
+                client.close()
+    if interrupt_requested() or any(r["status"] == INTERRUPTED for r in records.values()):
+        stop[0] = "interrupted"
+    elif stop[0] == "all runs done" and any(r["status"] == "skipped" for r in records.values()):
+        stop[0] = "time budget"
+
+    runs = [records[i] for i in sorted(records) if i < cutoff[0]]
+    best_index, _ = best_so_far()
+    best = None
+    if best_index is not None and blobs.get(best_index) is not None:
+        best = load(blobs[best_index])
+        best.certified = True
+    if db is not None:
+        db.close()
+    show.close()
+    return SearchResult(problem=prob.name, runs=runs, best=best, best_index=best_index, stop=stop[0],
+                        wall_s=time.perf_counter() - t_start, store=None if store is None else os.fspath(store),
+                        options={k: _plain(v) for k, v in options.items()})
+
+
+def _pool_context() -> Any:
+    """``fork`` where it is safe (POSIX, this process has one thread): workers start in
+    milliseconds and scripts need no ``if __name__ == "__main__"`` guard; otherwise ``spawn``."""
+    import threading
+
+    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
+
+
+def _pool_worker_init() -> None:
+    """Pool workers ignore SIGINT between runs (a run installs its own handler that stops Ipopt),
+    so a Ctrl-C never kills a worker and breaks the pool."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _interrupt_children() -> None:
+    """Forward SIGINT to this process's pool workers (a terminal's Ctrl-C reaches them anyway;
+    ``kill -INT`` of the parent alone does not), so their Ipopt stops at the next iteration."""
+    for child in multiprocessing.active_children():
+        try:
+            os.kill(child.pid, signal.SIGINT)
+        except (OSError, TypeError):
+            pass
