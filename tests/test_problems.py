@@ -378,7 +378,7 @@ def test_bad_file_spec(tmp_path):
         problems.initial_guess(problems.get("acrobot"), str(bad))
     junk = tmp_path / "junk.txt"
     junk.write_text("not a zip")
-    with pytest.raises(ValueError, match="cannot read"):
+    with pytest.raises(ValueError, match="not a solution .npz"):
         problems.initial_guess(problems.get("acrobot"), str(junk))
 
 

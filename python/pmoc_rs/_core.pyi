@@ -147,6 +147,8 @@ class NlpCore:
         equalities: list[tuple[list[float], float]],
         quadrature_points: int | None = None,
         segments: list[float] | None = None,
+        effort_weights: list[float] | None = None,
+        time_weight: float = 0.0,
     ) -> NlpCore: ...
     @property
     def n_vars(self) -> int: ...

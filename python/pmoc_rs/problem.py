@@ -52,7 +52,15 @@ class Problem:
     design_equalities : tuple of (coefficients, rhs)
         Linear equalities ``coefficients . p = rhs`` on the design lengths (e.g. ``l2 + l3 = 1``).
     q_bounds, u_bounds : optional (lower, upper) arrays of shape (d,)
-        Box bounds on the coordinates and on the generalized forces of actuated joints.
+        Box bounds on the coordinates and on the generalized forces, both over *all* joints
+        (``u_bounds`` entries of passive joints are ignored: their force is 0). ``inf`` allowed.
+    effort_weights : optional array, one weight ``R_a >= 0`` per actuated joint
+        (or one per joint, the passive entries ignored). Default: 1 on every actuated joint.
+    time_weight : float
+        ``>= 0``. The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf``.
+
+    Conventions: joint 1's angle is measured from the downward vertical at the fixed pivot (0 =
+    hanging down), later revolute angles relative to the previous link; see :class:`pmoc_rs.Chain`.
     """
 
     name: str
@@ -68,6 +76,11 @@ class Problem:
     q_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
     u_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
     description: str = field(default="", compare=False)
+    effort_weights: Optional[np.ndarray] = None
+    time_weight: float = 0.0
+    #: The preset this problem was built from (``pm.problems.get``), which keys its ``paper``
+    #: guess; ``None`` for problems of one's own, whatever their name.
+    preset: Optional[str] = None
 
     def __post_init__(self) -> None:
         d = int(self.chain.n_links)
@@ -113,6 +126,88 @@ class Problem:
             if np.any(lower > upper):
                 raise ValueError(f"{key} are inverted: lower {lower.tolist()} > upper {upper.tolist()}")
             object.__setattr__(self, key, (lower, upper))
+        na = int(np.count_nonzero(self.actuated))
+        if self.effort_weights is None:
+            r = np.ones(na)
+        else:
+            r = np.asarray(self.effort_weights, dtype=float).reshape(-1)
+            if r.shape == (d,) and na != d:
+                r = r[self.actuated]
+            if r.shape != (na,):
+                raise ValueError(f"effort_weights needs one weight per actuated joint ({na}) or per joint ({d}), "
+                                 f"got {np.asarray(self.effort_weights).tolist()}")
+            if not np.all(np.isfinite(r)) or np.any(r < 0):
+                raise ValueError(f"effort_weights must be finite and >= 0, got {r.tolist()}")
+        r.setflags(write=False)
+        object.__setattr__(self, "effort_weights", r)
+        tw = float(self.time_weight)
+        if not (np.isfinite(tw) and tw >= 0):
+            raise ValueError(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
+        object.__setattr__(self, "time_weight", tw)
+        if na == 0 or (not np.any(r > 0)):
+            if tw == 0.0 and na > 0:
+                raise ValueError("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
+
+    @property
+    def minimum_effort(self) -> bool:
+        """Whether the cost is the default ``integral |u_act|^2 dt``."""
+        return self.time_weight == 0.0 and bool(np.all(self.effort_weights == 1.0))
+
+    def to_dict(self) -> dict:
+        """Plain JSON-able data that defines the problem (stored in solution files; non-finite
+        numbers as the strings ``"nan"``, ``"inf"``, ``"-inf"``). :meth:`from_dict` inverts it."""
+        def num(x):
+            x = float(x)
+            return x if np.isfinite(x) else repr(x)
+
+        def vec(a):
+            return None if a is None else [num(x) for x in np.asarray(a, dtype=float).reshape(-1)]
+
+        c = self.chain
+        return {
+            "name": self.name, "description": self.description,
+            "chain": {"lengths": vec(c.lengths), "masses": vec(c.masses), "com": vec(c.com),
+                      "inertia": vec(c.inertia), "joint_types": str(c.joint_types),
+                      "actuated": [bool(a) for a in c.actuated], "gravity": num(c.gravity),
+                      "density": None if c._core.rod_density is None else num(c._core.rod_density)},
+            "q0": vec(self.q0), "v0": vec(self.v0), "qf": vec(self.qf), "vf": vec(self.vf),
+            "tf_bounds": vec(self.tf_bounds), "design": [int(i) for i in self.design],
+            "design_bounds": [vec(b) for b in self.design_bounds],
+            "design_equalities": [[vec(cf), num(r)] for cf, r in self.design_equalities],
+            "q_bounds": None if self.q_bounds is None else [vec(b) for b in self.q_bounds],
+            "u_bounds": None if self.u_bounds is None else [vec(b) for b in self.u_bounds],
+            "effort_weights": vec(self.effort_weights), "time_weight": num(self.time_weight),
+            "preset": self.preset,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Problem":
+        """Inverse of :meth:`to_dict` (ValueError naming the key on malformed data)."""
+        from pmoc_rs.chain import Chain
+
+        def arr(x):
+            return None if x is None else np.array([float(v) for v in x], dtype=float)
+
+        try:
+            ch = data["chain"]
+            fields = {"lengths": arr(ch["lengths"]), "masses": arr(ch["masses"]), "com": arr(ch["com"]),
+                      "inertia": arr(ch["inertia"]), "joint_types": ch["joint_types"],
+                      "actuated": ch["actuated"], "gravity": float(ch["gravity"]), "density": ch.get("density")}
+            chain = Chain.from_dict(fields)
+            return cls(name=str(data["name"]), chain=chain, q0=arr(data["q0"]), v0=arr(data["v0"]),
+                       qf=arr(data["qf"]), vf=arr(data["vf"]), tf_bounds=tuple(arr(data["tf_bounds"])),
+                       design=tuple(int(i) for i in data.get("design", ())),
+                       design_bounds=tuple(tuple(arr(b)) for b in data.get("design_bounds", ())),
+                       design_equalities=tuple((tuple(arr(cf)), float(r)) for cf, r in data.get("design_equalities", ())),
+                       q_bounds=None if data.get("q_bounds") is None else tuple(arr(b) for b in data["q_bounds"]),
+                       u_bounds=None if data.get("u_bounds") is None else tuple(arr(b) for b in data["u_bounds"]),
+                       description=str(data.get("description", "")),
+                       effort_weights=arr(data.get("effort_weights")), time_weight=float(data.get("time_weight", 0.0)),
+                       preset=data.get("preset"))
+        except KeyError as exc:
+            raise ValueError(f"problem data lacks the key {exc.args[0]!r}") from None
+        except (TypeError, AttributeError) as exc:
+            raise ValueError(f"problem data is malformed: {exc}") from None
 
     @property
     def n_links(self) -> int:

@@ -132,7 +132,7 @@ def _swing_up(name: str, chain, description: str, **kw) -> Problem:
     qf = np.zeros(d)
     qf[0] = math.pi
     return Problem(name=name, chain=chain, q0=np.zeros(d), v0=np.zeros(d), qf=qf, vf=np.zeros(d),
-                   tf_bounds=(1.0, 10.0), description=description, **kw)
+                   tf_bounds=(1.0, 10.0), description=description, preset=name, **kw)
 
 
 def _acrobot() -> Problem:
@@ -162,7 +162,7 @@ def _cart_double_pendulum() -> Problem:
                         joint_types="PRR", actuated=[False, True, True], gravity=1.0)
     qf = np.array([0.0, math.pi, 0.0])
     return Problem(name="cart-double-pendulum", chain=chain, q0=np.zeros(3), v0=np.zeros(3), qf=qf,
-                   vf=np.zeros(3), tf_bounds=(1.0, 10.0),
+                   vf=np.zeros(3), tf_bounds=(1.0, 10.0), preset="cart-double-pendulum",
                    description="Passive cart (mass 1) on a horizontal rail carrying an actuated "
                                "double pendulum of unit rods; swing-up, cart back at x = 0.")
 
@@ -488,10 +488,10 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
     if kind == "random":
         return _random(problem, int(value))  # type: ignore[arg-type]
     if kind == "paper":
-        builder = _PAPER.get(problem.name)
+        builder = _PAPER.get(problem.preset or "")
         if builder is not None:
             return builder(problem)
         g = _linear(problem)
         return Guess(tf=g.tf, params=g.params, q=g.q, u=g.u, v=g.v,
-                     source=f"linear (no paper guess for {problem.name!r})")
+                     source=f"linear (no paper guess for {problem.name!r}: not built from a preset with one)")
     return _linear(problem)

@@ -115,6 +115,9 @@ class Solution:
     certified: Optional[bool] = None
     #: The refinement rounds of ``solve(refine=True)``: resolution, cost, residual, time each.
     refinement: List[Dict[str, Any]] = field(default_factory=list)
+    #: The whole problem that was solved (:meth:`pmoc_rs.Problem.to_dict`): boundary values, bounds,
+    #: cost weights. ``pmoc_rs.verify`` judges the solution by it; ``None`` in files written before it.
+    problem_data: Optional[Dict[str, Any]] = None
 
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float)
@@ -276,6 +279,8 @@ class Solution:
             "refinement_json": np.array(json.dumps(self.refinement), dtype=str),
             "certified": np.array("" if self.certified is None else str(bool(self.certified)), dtype=str),
         }
+        if self.problem_data is not None:
+            data["problem_json"] = np.array(json.dumps(self.problem_data), dtype=str)
         for name, value in self.multipliers.items():
             data[_MULT_PREFIX + name] = np.asarray(value)
         if self.segment_bounds is not None:
@@ -383,6 +388,9 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
     history = json.loads(_str(f["history_json"])) if "history_json" in f else []
     multipliers = {k[len(_MULT_PREFIX):]: v for k, v in f.items() if k.startswith(_MULT_PREFIX)}
     refinement = json.loads(_str(f["refinement_json"])) if "refinement_json" in f else []
+    problem_data = json.loads(_str(f["problem_json"])) if "problem_json" in f else None
+    if problem_data is not None and not isinstance(problem_data, dict):
+        raise ValueError("problem_json is not an object")
     cert_text = _str(f["certified"]) if "certified" in f else ""
     certified = None if cert_text == "" else cert_text == "True"
     return Solution(problem=_str(f["problem"]), method=_str(f["method"]), grid=_str(f["grid"]),
@@ -391,4 +399,4 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
                     iterations=int(f["iterations"]), status=_str(f["status"]),
                     success=bool(f["success"]), timings=timings, multipliers=multipliers,
                     guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
-                    history=history, certified=certified, refinement=refinement)
+                    history=history, certified=certified, refinement=refinement, problem_data=problem_data)

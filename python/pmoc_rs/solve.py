@@ -127,22 +127,28 @@ def check_memory(problem: Problem, method: str, n: int, n_segments: int,
     if method != "dmoc" and estimate_memory(problem, method, n, 1) <= lim:
         hint += f", or at most {k_fit} segment(s) of n = {n}"
     raise ValueError(f"n = {n} with {n_segments} segment(s) needs about {need / 2**30:.3g} GiB for method "
-                     f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (pmoc_rs.solve.MEMORY_LIMIT, default half the machine memory); would fit: {hint}")
+                     f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (solve's memory_limit, default half the machine's memory); would fit: {hint}")
 
 
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                quadrature_points: Optional[int] = None,
-               segments: Union[None, int, Sequence[float]] = None) -> Any:
+               segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError)."""
-    check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1)
+    if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
+        raise ValueError(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
+    check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1, memory_limit)
     if method == "dmoc":
+        if not problem.minimum_effort:
+            raise ValueError("method 'dmoc' implements only the minimum-effort cost; effort_weights "
+                             f"{problem.effort_weights.tolist()} / time_weight {problem.time_weight} need another method")
         return _dmoc_core(problem, n, segments)
     lo, hi = problem.tf_bounds
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
                          problem.q0.tolist(), problem.v0.tolist(), problem.qf.tolist(),
                          problem.vf.tolist(), problem.free_tf, float(lo),
                          [(list(c), float(r)) for c, r in problem.design_equalities],
-                         quadrature_points, segment_fractions(segments))
+                         quadrature_points, segment_fractions(segments),
+                         [float(x) for x in problem.effort_weights], float(problem.time_weight))
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
@@ -241,6 +247,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
           max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
+          memory_limit: Optional[float] = None,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -271,6 +278,9 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
         ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
         ``certified`` and ``refinement`` say how it ended.
+    memory_limit : float, optional
+        Largest estimated memory (bytes) of the NLP and its factorization (default: half the
+        machine's memory); above it the solve is refused with a ValueError naming what fits.
     on_round : callable, optional
         With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
         soon as that round is certified or not.
@@ -300,15 +310,16 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
                              segments=segments, certify_tol=certify_tol, strategy=refine_strategy,
                              max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
                              hessian=hessian, quadrature_points=quadrature_points,
-                             progress=progress, on_round=on_round, **ipopt_options)
+                             progress=progress, on_round=on_round, memory_limit=memory_limit,
+                             **ipopt_options)
         return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
-                           progress, ipopt_options)
+                           progress, ipopt_options, memory_limit)
 
 
 def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, metric: str, guess: Any,
                 hessian: str, quadrature_points: Optional[int], segments: Any,
                 progress: Optional[Callable[[Dict[str, float]], None]],
-                ipopt_options: Dict[str, Any]) -> Solution:
+                ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None) -> Solution:
     t_start = time.perf_counter()
     if isinstance(problem, str):
         from pmoc_rs import problems as _problems
@@ -333,7 +344,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
     core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points,
-                      segments)
+                      segments, memory_limit)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -356,7 +367,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         success=res.success,
         timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
         multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
-        history=res.history)
+        history=res.history, problem_data=problem.to_dict())
 
 
 # --------------------------------------------------------------------------------------------

@@ -250,13 +250,31 @@ class Certificate:
 
 
 def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Boundary targets: the problem stored in the solution, else (older files) the preset of that
+    name, else the solution's own end nodes (a check that cannot fail, said as ``"nodes"``)."""
     from pmoc_rs import problems
 
+    data = getattr(sol, "problem_data", None)
+    if data is not None:
+        vals = [np.array([float(x) for x in data[k]], dtype=float) for k in ("q0", "v0", "qf", "vf")]
+        if all(v.shape == (sol.n_links,) for v in vals):
+            return ("problem", *vals)
+        raise ValueError(f"the solution's stored problem has {vals[0].size} joints, its trajectory {sol.n_links}")
     if sol.problem in problems.names():
         p = problems.get(sol.problem)
         if p.n_links == sol.n_links:
             return "preset", p.q0, p.v0, p.qf, p.vf
     return "nodes", sol.q[0], sol.v[0], sol.q[-1], sol.v[-1]
+
+
+def _cost_weights(sol, n_act: int) -> Tuple[np.ndarray, float]:
+    data = getattr(sol, "problem_data", None)
+    if data is None or data.get("effort_weights") is None:
+        return np.ones(n_act), 0.0
+    r = np.array([float(x) for x in data["effort_weights"]], dtype=float)
+    if r.shape != (n_act,):
+        raise ValueError(f"the stored effort_weights {r.tolist()} do not match {n_act} actuated joints")
+    return r, float(data.get("time_weight", 0.0))
 
 
 def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: np.ndarray
@@ -343,13 +361,14 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     worst_t = float(tc[np.argmax(np.max(np.abs(r_off), axis=1))])
     abs_nodes = float(np.max(np.abs(r_nodes)))
 
-    # Cost by dense Gauss–Legendre quadrature of the u interpolant.
-    cost = 0.0
+    # Cost by dense Gauss–Legendre quadrature of the u interpolant (weights of the stored problem).
+    weights, time_weight = _cost_weights(sol, int(np.count_nonzero(act)))
+    cost = time_weight * float(sol.tf)
     for p in pieces:
         m = max(2 * p.tau.size + 8, 32)
         x, w = _gauss(m)
         uu = p.matrix(p.a + (p.b - p.a) * (x + 1.0) / 2.0) @ p.u
-        cost += 0.5 * (p.b - p.a) * float(w @ np.sum(uu[:, act] ** 2, axis=1))
+        cost += 0.5 * (p.b - p.a) * float(w @ (uu[:, act] ** 2 @ weights))
 
     # Replay.
     rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan}

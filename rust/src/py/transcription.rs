@@ -41,7 +41,7 @@ pub(super) fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResul
 #[pymethods]
 impl NlpCore {
     #[new]
-    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None))]
+    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None, effort_weights=None, time_weight=0.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -60,6 +60,8 @@ impl NlpCore {
         equalities: Vec<(Vec<f64>, f64)>,
         quadrature_points: Option<usize>,
         segments: Option<Vec<f64>>,
+        effort_weights: Option<Vec<f64>>,
+        time_weight: f64,
     ) -> PyResult<NlpCore> {
         let chain = chain.inner.clone();
         let inner = detach(py, move || {
@@ -67,7 +69,8 @@ impl NlpCore {
             let grid = GridKind::parse(&grid)?;
             let design = Design::new(&chain, design)?;
             let segments = segments.unwrap_or_else(|| vec![0.0, 1.0]);
-            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments })
+            let effort_weights = effort_weights.unwrap_or_default();
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight })
         })?;
         Ok(NlpCore { inner })
     }

@@ -80,6 +80,11 @@ pub struct Spec {
     pub equalities: Vec<(Vec<f64>, f64)>,
     /// Segment bounds as fractions of `tf`: `[0, ..., 1]` (`[0, 1]` for one polynomial).
     pub segments: Vec<f64>,
+    /// Cost weights `R_a >= 0`, one per actuated joint (empty: all 1):
+    /// `J = integral sum_a R_a u_a^2 dt + time_weight * tf`.
+    pub effort_weights: Vec<f64>,
+    /// Weight of `tf` in the cost (`>= 0`; 0 for minimum effort).
+    pub time_weight: f64,
 }
 
 /// A linear operator that is the identity, zero, or dense.
@@ -205,6 +210,8 @@ pub struct Nlp {
     w: Vec<f64>,
     /// Cost weight of every node: `f_seg w_i` (so `J = (s/2) sum_g wn_g |U_g|^2`).
     wn: Vec<f64>,
+    /// Effort weights per actuated joint.
+    r: Vec<f64>,
     /// Segment fractions `f_seg` and starts `b_seg` (fractions of `tf`).
     frac: Vec<f64>,
     l0: Vec<f64>,
@@ -257,6 +264,16 @@ impl Nlp {
         let l0d = dtau.matvec_t(&l0);
         let lfd = dtau.matvec_t(&lf);
         let act: Vec<usize> = (0..d).filter(|&k| spec.chain.actuated()[k]).collect();
+        let r: Vec<f64> = if spec.effort_weights.is_empty() { vec![1.0; act.len()] } else { spec.effort_weights.clone() };
+        if r.len() != act.len() {
+            return invalid!("effort_weights needs one weight per actuated joint ({}), got {}", act.len(), r.len());
+        }
+        if r.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            return invalid!("effort_weights must be finite and >= 0, got {r:?}");
+        }
+        if !(spec.time_weight.is_finite() && spec.time_weight >= 0.0) {
+            return invalid!("time_weight must be finite and >= 0, got {}", spec.time_weight);
+        }
         let layout = Layout {
             n_nodes: n * n_seg,
             n_segments: n_seg,
@@ -347,6 +364,7 @@ impl Nlp {
             spec,
             layout,
             act,
+            r,
             grid,
             dtau,
             w,
@@ -562,7 +580,7 @@ impl Nlp {
         Ok(local)
     }
 
-    /// `J = (s/2) sum_g wn_g sum_a U_ga^2`.
+    /// `J = (s/2) sum_g wn_g sum_a R_a U_ga^2 + time_weight * s`.
     pub fn objective(&self, z: &[f64]) -> Result<f64> {
         self.check_z(z)?;
         let s = self.s(z);
@@ -570,10 +588,10 @@ impl Nlp {
         for g in 0..self.layout.n_nodes {
             for a in 0..self.act.len() {
                 let u = z[self.layout.ui(g, a)];
-                j += self.wn[g] * u * u;
+                j += self.wn[g] * self.r[a] * u * u;
             }
         }
-        Ok(0.5 * s * j)
+        Ok(0.5 * s * j + self.spec.time_weight * s)
     }
 
     pub fn gradient(&self, z: &[f64]) -> Result<Vec<f64>> {
@@ -584,12 +602,12 @@ impl Nlp {
         for g in 0..self.layout.n_nodes {
             for a in 0..self.act.len() {
                 let k = self.layout.ui(g, a);
-                grad[k] = s * self.wn[g] * z[k];
-                sum += self.wn[g] * z[k] * z[k];
+                grad[k] = s * self.wn[g] * self.r[a] * z[k];
+                sum += self.wn[g] * self.r[a] * z[k] * z[k];
             }
         }
         if self.layout.free_tf {
-            grad[self.layout.tf()] = 0.5 * sum;
+            grad[self.layout.tf()] = 0.5 * sum + self.spec.time_weight;
         }
         Ok(grad)
     }
@@ -1074,7 +1092,7 @@ impl Nlp {
                     for b in 0..=a {
                         let mut v = -hf(g) * hv(g, a, b);
                         if a == b && a >= 2 * d {
-                            v += sigma * s * self.wn[g];
+                            v += sigma * s * self.wn[g] * self.r[a - 2 * d];
                         }
                         push(zidx(g, a), zidx(g, b), v);
                     }
@@ -1094,7 +1112,7 @@ impl Nlp {
                                 t -= 0.5 * f * lambda[g * d + (x - d)];
                             }
                             if x >= 2 * d {
-                                t += sigma * self.wn[g] * z[zidx(g, x)];
+                                t += sigma * self.wn[g] * self.r[x - 2 * d] * z[zidx(g, x)];
                             }
                             t
                         } else {
@@ -1143,7 +1161,7 @@ impl Nlp {
             }
             for g in 0..nn {
                 for a_ in 0..na {
-                    push(l.ui(g, a_), l.ui(g, a_), sigma * s * self.wn[g]);
+                    push(l.ui(g, a_), l.ui(g, a_), sigma * s * self.wn[g] * self.r[a_]);
                 }
             }
             // U-s: d/ds of alpha(s) Op_u U, and the cost.
@@ -1162,7 +1180,7 @@ impl Nlp {
                 }
                 for g in 0..nn {
                     for a_ in 0..na {
-                        let t = m.get(g, a_) + sigma * self.wn[g] * z[l.ui(g, a_)];
+                        let t = m.get(g, a_) + sigma * self.wn[g] * self.r[a_] * z[l.ui(g, a_)];
                         m.set(g, a_, t);
                     }
                 }

@@ -35,6 +35,8 @@ fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, 
         tf: 2.5,
         equalities: eq,
         segments: vec![0.0, 1.0],
+        effort_weights: vec![],
+        time_weight: 0.0,
     }
 }
 
@@ -86,6 +88,45 @@ fn derivatives_match_finite_differences_design_and_gauss_grid() {
         let (c, d) = three_link_design();
         let nlp = Nlp::new(spec(c, d, method, GridKind::LegendreGauss, 5, true)).unwrap();
         check_derivatives(&nlp, 101 + m as u64);
+    }
+}
+
+#[test]
+fn derivatives_with_effort_and_time_weights() {
+    // A fully actuated 3-link chain with unequal effort weights (one of them 0) and a time
+    // weight: the cost's gradient and Hessian terms (also the tf-U cross terms) against FD.
+    for (m, &method) in METHODS.iter().enumerate() {
+        for &free in &[true, false] {
+            let c = Chain::uniform_rods(vec![1.0, 0.5, 0.5], vec![true, true, true], 1.0, 1.0).unwrap();
+            let mut sp = spec(c, Design::none(), method, GridKind::ChebyshevLobatto, 5, free);
+            sp.effort_weights = vec![7.5, 0.0, 1.3];
+            sp.time_weight = 0.45;
+            sp.segments = vec![0.0, 0.4, 1.0];
+            let nlp = Nlp::new(sp).unwrap();
+            check_derivatives(&nlp, 301 + m as u64);
+        }
+    }
+}
+
+#[test]
+fn weighted_objective_is_the_weighted_sum() {
+    let c = Chain::uniform_rods(vec![1.0, 1.0], vec![true, true], 1.0, 1.0).unwrap();
+    let mk = |r: Vec<f64>, tw: f64| {
+        let mut sp = spec(c.clone(), Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 7, true);
+        sp.effort_weights = r;
+        sp.time_weight = tw;
+        Nlp::new(sp).unwrap()
+    };
+    let (a, b, both) = (mk(vec![1.0, 0.0], 0.0), mk(vec![0.0, 1.0], 0.0), mk(vec![2.0, 3.0], 0.7));
+    let z = random_z(&both, &mut Lcg(5));
+    let tf = z[both.layout().tf()];
+    let want = 2.0 * a.objective(&z).unwrap() + 3.0 * b.objective(&z).unwrap() + 0.7 * tf;
+    let got = both.objective(&z).unwrap();
+    assert!((got - want).abs() <= 1e-13 * want.abs(), "{got} vs {want}");
+    for bad in [vec![1.0], vec![-1.0, 1.0], vec![f64::NAN, 1.0]] {
+        let mut sp = spec(c.clone(), Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 7, true);
+        sp.effort_weights = bad;
+        assert!(Nlp::new(sp).is_err());
     }
 }
 

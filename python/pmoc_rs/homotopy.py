@@ -1,0 +1,182 @@
+"""Homotopy routes to certified optima of underactuated problems.
+
+A route solves a sequence of easier problems, each warm-started from the last and each certified
+(:func:`pmoc_rs.solve` with ``refine=True``) before the next, ending at the true problem.
+
+Notes
+-----
+``actuation`` (the default route). The passive joints get motors whose effort is penalized:
+the chain is copied with every joint actuated and the cost becomes
+``integral (sum_active u_a^2 + w sum_passive u_p^2) dt``. At ``w = w0`` (small) the problem is
+fully actuated and easy; as ``w`` grows the optimal passive torques shrink (like ``1/w``, since
+the first-order condition gives ``u_p = lambda_p / w``), and at the end the true, underactuated
+problem is solved from the last step, whose passive torques are then dropped. A penalty changes
+the problem smoothly, where a bound ``|u_p| <= eps`` switches constraints on and off along the
+way (measured: bounds alone run off at eps ~ 0.3 on 3crobot, ``docs/routes.md``).
+
+Step control: ``log10 w`` advances by ``step``; a step that fails to converge or to certify is
+retried from the last certified step with half the step; a step that passes lets the next one
+grow by half. The route stops when the step falls below ``min_step`` or the budget ends.
+
+``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+
+import numpy as np
+
+from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
+from pmoc_rs.problem import Problem
+from pmoc_rs.solution import Solution
+
+__all__ = ["route", "RouteResult", "ROUTES", "actuated_copy"]
+
+ROUTES = ("direct", "actuation")
+
+
+@dataclass
+class RouteResult:
+    """A route's end and its path.
+
+    ``solution``: the last step's solution on the true problem (or None when the route did not
+    reach it); ``certified``: whether that one is certified; ``path``: one record per step
+    (``step, parameter, cost, tf, residual, certified, success, n_nodes, iterations, time_s,
+    accepted``)."""
+
+    route: str
+    solution: Optional[Solution]
+    certified: bool
+    path: List[Dict[str, Any]] = field(default_factory=list)
+    stop: str = ""
+    wall_s: float = 0.0
+
+
+def actuated_copy(problem: Problem, passive_weight: float) -> Problem:
+    """``problem`` with every joint actuated and the formerly passive joints' effort weighted by
+    ``passive_weight`` (the active joints keep their weights)."""
+    from pmoc_rs.chain import Chain
+
+    act = np.asarray(problem.chain.actuated, bool)
+    d = act.size
+    fields = problem.chain.to_dict()
+    fields["actuated"] = np.ones(d, dtype=bool)
+    chain = Chain.from_dict(fields)
+    r = np.full(d, float(passive_weight))
+    r[act] = problem.effort_weights
+    return replace(problem, name=f"{problem.name}+motors(w={passive_weight:.3g})", chain=chain,
+                   effort_weights=r)
+
+
+def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
+          segments: Any = 8, guess: Any = "paper", w_start: float = 1e-2, w_end: float = 1e4,
+          step: float = 1.0, min_step: float = 0.1, time_budget: float = 600.0,
+          step_budget: float = 200.0, certify_tol: float = 1e-6,
+          on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
+    """Follow the route ``kind`` to ``problem`` (see the module notes).
+
+    ``w_start``, ``w_end``: first and last passive weights; ``step``: the first step in
+    ``log10 w``; ``step_budget``: seconds per step; ``time_budget``: seconds for the route.
+    Other options go to every :func:`pmoc_rs.solve` (``max_nodes``, Ipopt options...).
+    """
+    from pmoc_rs import problems
+    from pmoc_rs.solve import solve
+    from pmoc_rs.verify import verify
+
+    t0 = time.perf_counter()
+    prob = problems.get(problem) if isinstance(problem, str) else problem
+    if not isinstance(prob, Problem):
+        raise ValueError(f"problem must be a Problem or a preset name, got {problem!r}")
+    if kind not in ROUTES:
+        raise ValueError(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
+    for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
+                        ("time_budget", time_budget), ("step_budget", step_budget)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive number, got {value!r}")
+    if w_end < w_start:
+        raise ValueError(f"w_end = {w_end} is below w_start = {w_start}")
+    opts = dict(solve_options)
+    opts.setdefault("max_nodes", 2048)
+    path: List[Dict[str, Any]] = []
+
+    def left() -> float:
+        return time_budget - (time.perf_counter() - t0)
+
+    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: float) -> Solution:
+        sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
+                    time_budget=max(1.0, min(step_budget, left())), **opts)
+        cert = verify(sol, tol=certify_tol, replay=False)
+        ok = bool(sol.success and cert.certified)
+        rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
+               "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
+               "n_nodes": int(sol.t.size), "iterations": int(sum(r["iterations"] for r in sol.refinement or [])),
+               "time_s": float(sol.timings.get("refine_total_s", math.nan)), "status": sol.status}
+        path.append(rec)
+        if on_step is not None:
+            on_step(dict(rec))
+        sol.certified = ok
+        return sol
+
+    def mesh(sol: Solution) -> Any:
+        if sol.segment_bounds is None:
+            return None
+        f = (sol.segment_bounds / sol.tf).tolist()
+        f[0], f[-1] = 0.0, 1.0
+        return f
+
+    with job():
+        if kind == "direct" or not np.any(~np.asarray(prob.chain.actuated, bool)):
+            sol = run(prob, guess, n, segments, math.inf)
+            return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
+        lw, lw_end = math.log10(w_start), math.log10(w_end)
+        last: Optional[Solution] = None
+        stop = ""
+        h = float(step)
+        target = lw
+        while True:
+            if interrupt_requested():
+                stop = "interrupted"
+                break
+            if left() < 2.0:
+                stop = f"budget: {time_budget:g} s"
+                break
+            w = 10.0 ** target
+            g = guess if last is None else last
+            sol = run(actuated_copy(prob, w), g, n if last is None else last.n,
+                      segments if last is None else mesh(last), w)
+            if sol.status == INTERRUPTED:
+                stop = "interrupted"
+                break
+            if sol.certified:
+                path[-1]["accepted"] = True
+                last, lw = sol, target
+                if lw >= lw_end:
+                    break
+                h = min(1.5 * h, 2.0)
+                target = min(lw + h, lw_end)
+            else:
+                path[-1]["accepted"] = False
+                if last is None:
+                    stop = "the first (fully actuated) step did not certify"
+                    break
+                h *= 0.5
+                if h < min_step:
+                    stop = f"step below {min_step} at w = {10 ** lw:.3g}"
+                    break
+                target = lw + h
+        final: Optional[Solution] = None
+        if last is not None and not stop:
+            final = run(prob, last, last.n, mesh(last), math.inf)
+            path[-1]["accepted"] = bool(final.certified)
+            stop = "reached the true problem" + ("" if final.certified else " (not certified)")
+        elif last is not None:
+            # Out of budget or stuck: still try the true problem from the last certified step.
+            if left() > 2.0 and stop != "interrupted":
+                final = run(prob, last, last.n, mesh(last), math.inf)
+                path[-1]["accepted"] = bool(final.certified)
+    return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
+                       time.perf_counter() - t0)
