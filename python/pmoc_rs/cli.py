@@ -339,6 +339,9 @@ def _add_search(sub) -> None:
     p.add_argument("problem", help="preset name (acrobot, 3crobot, 3crobot-l, ...) or a problem file .toml")
     p.add_argument("--starts", type=_positive_int, default=12, help="number of runs (default: 12)")
     p.add_argument("--seed", type=int, default=0, help="offset of the random:SEED guesses (default: 0)")
+    p.add_argument("--guesses", default=None, metavar="LIST",
+                   help="comma-separated guesses instead of the default sequence; random:A..B expands "
+                        "to random:A, ..., random:B (e.g. random:1..20)")
     p.add_argument("--methods", default=",".join(_search_default_methods()),
                    help="comma-separated methods crossed with the guesses (default: %(default)s)")
     p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
@@ -368,6 +371,28 @@ def _add_search(sub) -> None:
     p.set_defaults(handler=_cmd_search)
 
 
+def _expand_guesses(text: str) -> List[str]:
+    """``"paper,random:1..3"`` -> ``["paper", "random:1", "random:2", "random:3"]``."""
+    out: List[str] = []
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        if item.startswith("random:") and ".." in item:
+            a, _, b = item[len("random:"):].partition("..")
+            try:
+                lo, hi = int(a), int(b)
+            except ValueError:
+                raise BadInput(f"--guesses: bad range {item!r} (expected random:A..B with integers A <= B)") from None
+            if lo < 0 or hi < lo:
+                raise BadInput(f"--guesses: bad range {item!r} (expected random:A..B with 0 <= A <= B)")
+            out.extend(f"random:{k}" for k in range(lo, hi + 1))
+        else:
+            out.append(item)
+    if not out:
+        raise BadInput(f"--guesses {text!r} names no guess")
+    return out
+
+
 def _search_default_methods() -> Sequence[str]:
     from pmoc_rs.search import DEFAULT_METHODS
 
@@ -383,13 +408,17 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if args.seed < 0:
         raise BadInput(f"--seed must be non-negative, got {args.seed}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    guesses = None if args.guesses is None else _expand_guesses(args.guesses)
+    starts = args.starts
+    if guesses is not None and "--starts" not in (args.argv or []):
+        starts = len(guesses) * len(methods)
     store = None
     if not args.no_store:
         store = args.store
         if store is None:
             os.makedirs("pmoc-search", exist_ok=True)
             store = os.path.join("pmoc-search", f"{problem.name}.sqlite")
-    result = search(problem, starts=args.starts, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+    result = search(problem, starts=starts, seed=args.seed, guesses=guesses, workers=args.workers, scheduler=args.scheduler,
                     store=store, time_budget=args.time_budget, run_budget=args.run_budget, methods=methods,
                     patience=args.patience, replay_tol=args.replay_tol, progress=None if args.quiet else err,
                     n=args.n, segments=args.segments, certify_tol=args.certify_tol, **dict(args.ipopt))
@@ -449,6 +478,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
     except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2, message printed)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     out, err = sys.stdout, sys.stderr
