@@ -12,15 +12,11 @@ import pytest
 
 import pmoc_rs as pm
 from pmoc_rs import cli, paper
+from pmoc_rs._ipopt import INTERRUPTED, STATUS_NAMES
 from pmoc_rs.animate import animate_solution, joint_positions
 
-IPOPT_STATUSES = {"solve_succeeded", "solved_to_acceptable_level", "infeasible_problem_detected",
-                  "search_direction_becomes_too_small", "diverging_iterates", "user_requested_stop",
-                  "feasible_point_found", "maximum_iterations_exceeded", "restoration_failed",
-                  "error_in_step_computation", "maximum_cpu_time_exceeded", "maximum_walltime_exceeded",
-                  "not_enough_degrees_of_freedom", "invalid_problem_definition", "invalid_option",
-                  "invalid_number_detected", "unrecoverable_exception", "nonipopt_exception_thrown",
-                  "insufficient_memory", "internal_error"}
+#: Every status a solve can report: Ipopt's, from the one table the library keeps, and ours.
+IPOPT_STATUSES = set(STATUS_NAMES.values()) | {INTERRUPTED}
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +39,19 @@ def test_quick_writes_every_file(quick):
         assert data["best"][p]["figure"] == f"fig-{p}.png"
     assert (out / "fig-acrobot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "anim-acrobot.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_quick_has_the_search_column(quick):
+    _, out, data = quick
+    assert set(data["search"]) == set(paper.PAPER_PROBLEMS)
+    for p, s in data["search"].items():
+        assert s["n_runs"] == 1 and s["runs"][0]["method"] == "ode"
+        assert s["certified"] == (s["certified_runs"] > 0)
+        if s["certified"]:
+            assert (out / f"search-best-{p}.npz").exists()
+            assert pm.verify(out / f"search-best-{p}.npz").certified
+    md = (out / "results.md").read_text()
+    assert "certified (pmoc search)" in md and "## Certified (pmoc search)" in md
 
 
 def test_every_run_has_a_status_and_a_consistent_certificate(quick):
@@ -128,7 +137,7 @@ def test_a_failing_run_is_recorded_and_the_others_continue(tmp_path, monkeypatch
     cfg = paper.PaperConfig(problems=("acrobot",), configs=("pmoc-gauss", "dae"), n=8, seeds=(3,), max_iter=15,
                             max_wall_time=5.0, multistart_max_iter=15, multistart_max_wall_time=5.0,
                             refine_ns=(), refine_chain_budget_s=1.0, refine_budget_s=1.0, n_check=100,
-                            gif=False, name="test")
+                            gif=False, name="test", search_starts=0)
     data = paper.run_paper(str(tmp_path), config=cfg, log=None)
     by = {(r["config"], r["guess"]): r for r in data["runs"]}
     assert len(by) == 4
@@ -141,7 +150,7 @@ def test_a_failing_run_is_recorded_and_the_others_continue(tmp_path, monkeypatch
 def test_budget_exhaustion_skips_runs_with_a_status(tmp_path):
     cfg = paper.PaperConfig(problems=("acrobot",), configs=("pmoc-gauss",), n=8, seeds=(1, 2), max_iter=10,
                             max_wall_time=5.0, multistart_budget_s=0.0, refine_ns=(), refine_budget_s=0.0,
-                            n_check=100, gif=False, name="test")
+                            n_check=100, gif=False, name="test", search_starts=0)
     data = paper.run_paper(str(tmp_path), config=cfg, log=None)
     ms = [r for r in data["runs"] if r["phase"] == "multistart"]
     assert len(ms) == 2 and all(r["status"].startswith("skipped: multi-start budget") for r in ms)

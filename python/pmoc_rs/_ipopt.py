@@ -252,16 +252,19 @@ INTERRUPTED = "interrupted"
 
 def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
               options: Mapping[str, Any], hessian: str = "exact",
-              progress: Optional[Callable[[Dict[str, float]], None]] = None) -> IpoptResult:
-    """Solves ``min f(z) s.t. c(z) = 0, lb <= z <= ub`` with Ipopt (MUMPS)."""
+              progress: Optional[Callable[[Dict[str, float]], None]] = None,
+              cl: Optional[np.ndarray] = None, cu: Optional[np.ndarray] = None) -> IpoptResult:
+    """Solves ``min f(z) s.t. cl <= c(z) <= cu, lb <= z <= ub`` with Ipopt (MUMPS); ``cl = cu = 0``
+    (equalities) unless given."""
     import cyipopt
 
     if hessian not in ("exact", "limited-memory"):
         raise ValueError(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
     cb = _Callbacks(core, progress)
     n, m = int(core.n_vars), int(core.n_cons)
-    zeros = np.zeros(m)
-    nlp = cyipopt.Problem(n=n, m=m, problem_obj=cb, lb=lb, ub=ub, cl=zeros, cu=zeros)
+    cl = np.zeros(m) if cl is None else np.asarray(cl, dtype=float)
+    cu = np.zeros(m) if cu is None else np.asarray(cu, dtype=float)
+    nlp = cyipopt.Problem(n=n, m=m, problem_obj=cb, lb=lb, ub=ub, cl=cl, cu=cu)
     opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian,
                             "honor_original_bounds": "yes"}
     opts.update(options)

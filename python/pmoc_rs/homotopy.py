@@ -106,9 +106,11 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     def left() -> float:
         return time_budget - (time.perf_counter() - t0)
 
-    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: float) -> Solution:
+    last_ok_s = [step_budget]
+
+    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: float, budget: Optional[float] = None) -> Solution:
         sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
-                    time_budget=max(1.0, min(step_budget, left())), **opts)
+                    time_budget=max(1.0, min(budget or step_budget, left())), **opts)
         cert = verify(sol, tol=certify_tol, replay=False)
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
@@ -146,14 +148,18 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
                 break
             w = 10.0 ** target
             g = guess if last is None else last
+            # A warm-started step that will pass usually passes fast (tens of iterations); give a
+            # step a few times what the last passing one took, so failures fail fast.
+            budget = step_budget if last is None else min(step_budget, max(20.0, 5.0 * last_ok_s[0]))
             sol = run(actuated_copy(prob, w), g, n if last is None else last.n,
-                      segments if last is None else mesh(last), w)
+                      segments if last is None else mesh(last), w, budget)
             if sol.status == INTERRUPTED:
                 stop = "interrupted"
                 break
             if sol.certified:
                 path[-1]["accepted"] = True
                 last, lw = sol, target
+                last_ok_s[0] = path[-1]["time_s"]
                 if lw >= lw_end:
                     break
                 h = min(1.5 * h, 2.0)

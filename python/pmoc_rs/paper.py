@@ -97,6 +97,11 @@ class PaperConfig:
     gif_dpi: int = 80
     gif: bool = True
     name: str = "full"
+    #: The certified column: ``pm.search`` per problem over these methods (``search_starts = 0``: none).
+    search_methods: Tuple[str, ...] = ("ode", "pmoc")
+    search_starts: int = 16
+    search_budget_s: float = 900.0
+    search_run_budget_s: float = 60.0
 
     @classmethod
     def quick(cls) -> "PaperConfig":
@@ -105,7 +110,8 @@ class PaperConfig:
         return cls(configs=("pmoc-gauss", "dae", "ode"), n=16, seeds=(1,), max_iter=60, max_wall_time=5.0,
                    multistart_max_iter=60, multistart_max_wall_time=5.0, multistart_budget_s=20.0,
                    refine_ns=(24,), refine_chain_budget_s=3.0, refine_budget_s=7.0, n_check=400,
-                   gif_frames=6, gif_dpi=30, name="quick")
+                   gif_frames=6, gif_dpi=30, name="quick", search_methods=("ode",), search_starts=1,
+                   search_budget_s=20.0, search_run_budget_s=8.0)
 
 
 _CONFIG = {c[0]: c for c in CONFIGS}
@@ -491,7 +497,21 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
                 entry["replay_error"] = f"{type(exc).__name__}: {exc}"
     phase_s["replays"] = time.perf_counter() - t0
 
-    # 5. Best run per problem, figures, animations, solution files.
+    # 5. The certified column: a search per problem (pm.search: starts x methods, each refined
+    #    and certified with the replay; ranked among certified runs only).
+    t0 = time.perf_counter()
+    searches: Dict[str, Any] = {}
+    for p in cfg.problems if cfg.search_starts > 0 else ():
+        res = pm.search(p, starts=cfg.search_starts, methods=cfg.search_methods,
+                        time_budget=cfg.search_budget_s, run_budget=cfg.search_run_budget_s)
+        searches[p] = res.to_dict()
+        say(f"search     {p:<10} {len(res.certified_runs)} of {len(res.runs)} runs certified; best "
+            + ("none" if res.best is None else f"{res.best.cost:.10g} ({res.best.method})") + f"; {res.wall_s:.0f} s")
+        if res.best is not None:
+            res.best.save(os.path.join(out_dir, f"search-best-{p}.npz"))
+    phase_s["search"] = time.perf_counter() - t0
+
+    # 6. Best run per problem, figures, animations, solution files.
     t0 = time.perf_counter()
     best = _figures(out_dir, cfg, runs, sols, refinement, refined_sols, say)
     phase_s["figures and GIFs"] = time.perf_counter() - t0
@@ -502,7 +522,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
             "cpus": os.cpu_count(), "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - total)),
             "command": "pmoc paper" + (" --quick" if cfg.name == "quick" else "") + f" --out {out_dir}"}
     result = {"meta": meta, "runs": _num(runs), "refinement": _num(refinement), "best": _num(best),
-              "paper_snopt": PAPER_SNOPT}
+              "paper_snopt": PAPER_SNOPT, "search": _num(searches)}
     with open(os.path.join(out_dir, "results.json"), "w") as fh:
         json.dump(result, fh, indent=1)
     with open(os.path.join(out_dir, "results.md"), "w") as fh:
@@ -722,7 +742,7 @@ def headline_table(result: Dict[str, Any]) -> List[str]:
     """One row per problem and method: the paper's number, ours from the paper guess, the
     multi-start best certified cost and the certified (refined) cost."""
     head = ["problem", "method", "paper (SNOPT)", "ours from paper guess (Ipopt)", "multi-start best certified",
-            "certified (refined)"]
+            "certified (refined)", "certified (pmoc search)"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for p in result["meta"]["config"]["problems"]:
         for key in result["meta"]["config"]["configs"]:
@@ -743,8 +763,44 @@ def headline_table(result: Dict[str, Any]) -> List[str]:
                 e = ref[0]
                 ref_cell = (f"{_g(e['certified_cost'])} at {e['certified_n']}" if e["certified_cost"] is not None
                             else "not certified within budget")
-            out.append("| " + " | ".join([p, r["label"], _paper_cell(p, r["method"]), ours, ms_cell, ref_cell]) + " |")
+            out.append("| " + " | ".join([p, r["label"], _paper_cell(p, r["method"]), ours, ms_cell, ref_cell,
+                                          _search_cell(result, p, key)]) + " |")
     return out
+
+
+def _search_section(result: Dict[str, Any]) -> List[str]:
+    """The certified column's source: one search per problem (pm.search), its runs summarized."""
+    cfg = result["meta"]["config"]
+    if not result.get("search"):
+        return []
+    L = ["## Certified (pmoc search)", "",
+         f"Per problem, `pm.search` with {cfg['search_starts']} runs over the guesses `paper`, `linear`, "
+         f"`random:1...` crossed with the methods {', '.join(cfg['search_methods'])} (n = 24 per segment, 4 "
+         f"segments to start, `refine=True`, {cfg['search_run_budget_s']:.0f} s per run, "
+         f"{cfg['search_budget_s']:.0f} s per search); a run is certified when Ipopt converged, the "
+         "certificate passed and the replay stays within 1e-5 on [0, tf/2]. Ranked among certified runs only.",
+         "", "| problem | runs | certified | best certified | from | tf | nodes | stop |", "|---|---|---|---|---|---|---|---|"]
+    for p, s in result["search"].items():
+        b = s.get("best")
+        L.append(f"| {p} | {s['n_runs']} | {s['certified_runs']} | "
+                 + (f"{_g(s['cost'], '.10g')} | {b['guess']} ({b['method']}) | {_g(s['tf'])} | {b['n_nodes']}"
+                    if b else "none | — | — | —") + f" | {s['stop']} |")
+    return L
+
+
+def _search_cell(result: Dict[str, Any], p: str, key: str) -> str:
+    """The best certified cost of the search runs of this method (pmoc searches use metric gauss)."""
+    s = (result.get("search") or {}).get(p)
+    method, metric = _CONFIG[key][1], _CONFIG[key][2]
+    if s is None or method not in result["meta"]["config"].get("search_methods", ()) or (
+            method == "pmoc" and metric != "gauss"):
+        return "not searched"
+    runs = [r for r in s["runs"] if r["method"] == method]
+    cert = [r for r in runs if r["certified"]]
+    if not cert:
+        return f"none of {len(runs)} runs certified"
+    b = min(cert, key=lambda r: (r["cost"], r["index"]))
+    return f"{_g(b['cost'], '.7g')} ({len(cert)} of {len(runs)} runs certified; best from {b['guess']})"
 
 
 def _differences(result: Dict[str, Any]) -> List[str]:
@@ -900,6 +956,8 @@ def render_markdown(result: Dict[str, Any]) -> str:
         L.append(f"### {p}")
         L.append("")
         L += _table_refine(result, p)
+    L.append("")
+    L += _search_section(result)
     L.append("")
     L.append("## Figures")
     L.append("")

@@ -8,7 +8,8 @@ Notes
 Symbols (see ``MATH.md``): ``d`` joints, ``q, v`` (d,) joint coordinates and velocities,
 ``tf`` the final time, ``p`` the design parameters: the lengths of the links listed in
 ``design`` (0-based link indices); for uniform-rod chains masses and inertias follow them.
-The cost is ``J = integral_0^tf |u_act|^2 dt`` over the actuated joints.
+The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf`` over the actuated joints
+(``R_a = 1``, ``time_weight = 0`` by default: minimum effort).
 """
 
 from __future__ import annotations
@@ -21,12 +22,17 @@ import numpy as np
 __all__ = ["Problem", "Guess"]
 
 
-def _vector(name: str, value: object, size: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+def _vector(name: str, value: object, size: int, free_ok: bool = False) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {size} numbers, got {value!r}") from None
     if arr.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    bad = np.isinf(arr) if free_ok else ~np.isfinite(arr)
+    if np.any(bad):
+        what = "finite or nan (free)" if free_ok else "finite"
+        raise ValueError(f"{name} must be {what}, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
 
@@ -42,7 +48,8 @@ class Problem:
     chain : pmoc_rs.Chain
         The mechanical system; ``chain.actuated`` says which joints carry a control.
     q0, v0, qf, vf : array_like, shape (d,)
-        Boundary conditions at ``t = 0`` and ``t = tf``.
+        Boundary conditions at ``t = 0`` and ``t = tf``; a ``nan`` entry leaves that coordinate
+        free (e.g. a cart's final position, or a free final velocity).
     tf_bounds : (float, float)
         Bounds on the final time; equal bounds fix it.
     design : tuple of int
@@ -54,6 +61,8 @@ class Problem:
     q_bounds, u_bounds : optional (lower, upper) arrays of shape (d,)
         Box bounds on the coordinates and on the generalized forces, both over *all* joints
         (``u_bounds`` entries of passive joints are ignored: their force is 0). ``inf`` allowed.
+    v_bounds : optional (lower, upper) arrays of shape (d,)
+        Box bounds on the joint velocities (method ``ode`` only, whose velocities are unknowns).
     effort_weights : optional array, one weight ``R_a >= 0`` per actuated joint
         (or one per joint, the passive entries ignored). Default: 1 on every actuated joint.
     time_weight : float
@@ -76,6 +85,7 @@ class Problem:
     q_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
     u_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
     description: str = field(default="", compare=False)
+    v_bounds: Optional[Tuple[np.ndarray, np.ndarray]] = None
     effort_weights: Optional[np.ndarray] = None
     time_weight: float = 0.0
     #: The preset this problem was built from (``pm.problems.get``), which keys its ``paper``
@@ -85,7 +95,7 @@ class Problem:
     def __post_init__(self) -> None:
         d = int(self.chain.n_links)
         for key in ("q0", "v0", "qf", "vf"):
-            object.__setattr__(self, key, _vector(key, getattr(self, key), d))
+            object.__setattr__(self, key, _vector(key, getattr(self, key), d, free_ok=True))
         lo, hi = (float(x) for x in self.tf_bounds)
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0:
             raise ValueError(f"tf_bounds must be finite and positive, got {self.tf_bounds!r}")
@@ -115,7 +125,7 @@ class Problem:
                 raise ValueError(f"design equality needs {len(design)} finite coefficients, got {coeffs!r} = {rhs!r}")
             eqs.append((c, float(rhs)))
         object.__setattr__(self, "design_equalities", tuple(eqs))
-        for key in ("q_bounds", "u_bounds"):
+        for key in ("q_bounds", "u_bounds", "v_bounds"):
             b = getattr(self, key)
             if b is None:
                 continue
@@ -148,6 +158,10 @@ class Problem:
             if tw == 0.0 and na > 0:
                 raise ValueError("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
 
+    def free_mask(self) -> dict:
+        """``{"q0", "v0", "qf", "vf"}`` -> bool arrays (d,): True where the coordinate is free."""
+        return {k: np.isnan(getattr(self, k)) for k in ("q0", "v0", "qf", "vf")}
+
     @property
     def minimum_effort(self) -> bool:
         """Whether the cost is the default ``integral |u_act|^2 dt``."""
@@ -176,6 +190,7 @@ class Problem:
             "design_equalities": [[vec(cf), num(r)] for cf, r in self.design_equalities],
             "q_bounds": None if self.q_bounds is None else [vec(b) for b in self.q_bounds],
             "u_bounds": None if self.u_bounds is None else [vec(b) for b in self.u_bounds],
+            "v_bounds": None if self.v_bounds is None else [vec(b) for b in self.v_bounds],
             "effort_weights": vec(self.effort_weights), "time_weight": num(self.time_weight),
             "preset": self.preset,
         }
@@ -201,6 +216,7 @@ class Problem:
                        design_equalities=tuple((tuple(arr(cf)), float(r)) for cf, r in data.get("design_equalities", ())),
                        q_bounds=None if data.get("q_bounds") is None else tuple(arr(b) for b in data["q_bounds"]),
                        u_bounds=None if data.get("u_bounds") is None else tuple(arr(b) for b in data["u_bounds"]),
+                       v_bounds=None if data.get("v_bounds") is None else tuple(arr(b) for b in data["v_bounds"]),
                        description=str(data.get("description", "")),
                        effort_weights=arr(data.get("effort_weights")), time_weight=float(data.get("time_weight", 0.0)),
                        preset=data.get("preset"))

@@ -274,11 +274,20 @@ def _linear_tf(problem: Problem) -> float:
     return float(min(max(_LINEAR_TF, lo), hi))
 
 
+def _ends(problem: Problem) -> Tuple[np.ndarray, np.ndarray]:
+    """Start and goal for the straight-line guesses; a free end takes the other end's value (0 if
+    both are free)."""
+    q0 = np.where(np.isnan(problem.q0), np.where(np.isnan(problem.qf), 0.0, problem.qf), problem.q0)
+    qf = np.where(np.isnan(problem.qf), q0, problem.qf)
+    return q0, qf
+
+
 def _linear(problem: Problem) -> Guess:
     tf = _linear_tf(problem)
-    slope = (problem.qf - problem.q0) / tf
+    q0, qf = _ends(problem)
+    slope = (qf - q0) / tf
     d = problem.n_links
-    return Guess(tf=tf, params=problem.design_values(), q=_Affine(problem.q0, slope),
+    return Guess(tf=tf, params=problem.design_values(), q=_Affine(q0, slope),
                  v=_Affine(slope, np.zeros(d)), u=_Affine(np.zeros(d), np.zeros(d)), source="linear")
 
 
@@ -314,8 +323,9 @@ def _random(problem: Problem, seed: int) -> Guess:
     if problem.design:
         span = np.array([b - a for a, b in problem.design_bounds])
         p = _project_design(problem, base + rng.uniform(-0.25, 0.25, size=base.shape) * span, base)
-    slope = (problem.qf - problem.q0) / tf
-    q_lin = _Affine(problem.q0, slope)
+    q0, qf = _ends(problem)
+    slope = (qf - q0) / tf
+    q_lin = _Affine(q0, slope)
     v_lin = _Affine(slope, np.zeros(d))
     return Guess(tf=tf, params=p, q=_SineSeries(q_lin, cq, tf), v=_SineSeries(v_lin, cq, tf, derivative=True),
                  u=_SineSeries(None, cu, tf, cosine=True), source=f"random:{seed}")

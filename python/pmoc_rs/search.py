@@ -154,17 +154,9 @@ def _plain(x: Any) -> Any:
 
 
 def problem_fingerprint(problem: Problem) -> Dict[str, Any]:
-    """Everything that defines ``problem`` numerically, as plain data (for keys and records)."""
-    c = problem.chain
-    return _plain({
-        "name": problem.name,
-        "chain": {"lengths": c.lengths, "masses": c.masses, "com": c.com, "inertia": c.inertia,
-                  "joint_types": c.joint_types, "actuated": c.actuated, "gravity": c.gravity},
-        "q0": problem.q0, "v0": problem.v0, "qf": problem.qf, "vf": problem.vf,
-        "tf_bounds": problem.tf_bounds, "design": problem.design, "design_bounds": problem.design_bounds,
-        "design_equalities": problem.design_equalities,
-        "q_bounds": problem.q_bounds, "u_bounds": problem.u_bounds,
-    })
+    """Everything that defines ``problem`` (:meth:`Problem.to_dict`: chain, boundary values,
+    bounds, cost weights, the preset that keys its ``paper`` guess), as plain data for keys."""
+    return _plain(problem.to_dict())
 
 
 def _digest(obj: Any) -> str:
@@ -257,7 +249,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         run_end = time.perf_counter() + opts["time_budget"]
         with job():
             sol = solve(problem, method=spec["method"], guess=spec["guess"], **opts)
-            cert = verify(sol, tol=certify_tol, replay=True)
+            cert = _certify(sol, certify_tol)
             replay_ok = bool(math.isfinite(cert.replay_half) and cert.replay_half <= replay_tol)
             # Resolved by the residual but the replay drifts (the replay integrates the error over
             # [0, tf/2]): refine on, warm-started on the same mesh, with a tighter residual target.
@@ -277,7 +269,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                 nxt.refinement = list(sol.refinement or []) + list(nxt.refinement or [])
                 nxt.guess = sol.guess
                 sol = nxt
-                cert = verify(sol, tol=certify_tol, replay=True)
+                cert = _certify(sol, certify_tol)
                 replay_ok = bool(math.isfinite(cert.replay_half) and cert.replay_half <= replay_tol)
         rounds = sol.refinement or []
         certified = bool(sol.success and cert.certified and replay_ok)
@@ -302,6 +294,18 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
     rec["time_s"] = time.perf_counter() - t0
     return _json_record(rec), blob
+
+
+def _certify(sol: Solution, tol: float) -> Any:
+    """The certificate, with the replay only where the residual passed: replaying an unresolved
+    trajectory of a 3-link chain can take DOP853 minutes and tells nothing new (its replay is
+    then reported as not run, ``nan``)."""
+    from pmoc_rs.verify import verify
+
+    cert = verify(sol, tol=tol, replay=False)
+    if sol.success and cert.certified:
+        cert = verify(sol, tol=tol, replay=True)
+    return cert
 
 
 def _json_record(rec: Dict[str, Any]) -> Dict[str, Any]:

@@ -70,7 +70,8 @@ class Solution:
     chain : pmoc_rs.Chain
         The chain as solved (design lengths applied).
     cost : float
-        ``integral_0^tf |u_act|^2 dt``, as the solver computed it.
+        The problem's cost ``integral sum_a R_a u_a^2 dt + time_weight * tf`` (default
+        ``integral |u_act|^2 dt``), as the solver computed it.
     iterations : int
     status : str
     success : bool
@@ -246,8 +247,9 @@ class Solution:
         """Write the ``.npz`` of ``PROBLEMS.md`` to exactly ``path`` (no suffix is added).
 
         Extra keys beyond the required ones: ``n``, ``params_names``, ``params_values``, ``guess``,
-        ``timings_json``, ``history_json``, ``multipliers__NAME`` per multiplier group and, for hp
-        solutions, ``segment_bounds``.
+        ``timings_json``, ``history_json``, ``refinement_json``, ``certified``, ``problem_json``
+        (the whole problem), ``multipliers__NAME`` per multiplier group and, for hp solutions,
+        ``segment_bounds``. The format: ``docs/format.md``. ``path`` may be a binary file object.
         """
         chain = self.chain
         types = chain.joint_types
@@ -314,8 +316,13 @@ def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as zf:
             bad = zf.testzip()
-        if bad is not None:
-            raise ValueError(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
+    except zipfile.BadZipFile as exc:
+        raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
+    except (EOFError, zlib.error, OSError) as exc:
+        raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
+    if bad is not None:
+        raise ValueError(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
+    try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             return {k: npz[k] for k in npz.files}
     except zipfile.BadZipFile as exc:

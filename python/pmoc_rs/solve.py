@@ -137,18 +137,39 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise ValueError(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
     check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1, memory_limit)
+    if any(m.any() for m in problem.free_mask().values()) and method == "dmoc":
+        raise ValueError("method 'dmoc' needs every boundary value fixed (its discrete Legendre transforms "
+                         f"use them); free (nan) entries: {_free_names(problem)}")
+    if problem.v_bounds is not None and method != "ode":
+        raise ValueError(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
     if method == "dmoc":
         if not problem.minimum_effort:
             raise ValueError("method 'dmoc' implements only the minimum-effort cost; effort_weights "
                              f"{problem.effort_weights.tolist()} / time_weight {problem.time_weight} need another method")
         return _dmoc_core(problem, n, segments)
     lo, hi = problem.tf_bounds
+    fixed = {k: np.nan_to_num(getattr(problem, k), nan=0.0).tolist() for k in ("q0", "v0", "qf", "vf")}
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
-                         problem.q0.tolist(), problem.v0.tolist(), problem.qf.tolist(),
-                         problem.vf.tolist(), problem.free_tf, float(lo),
+                         fixed["q0"], fixed["v0"], fixed["qf"], fixed["vf"], problem.free_tf, float(lo),
                          [(list(c), float(r)) for c, r in problem.design_equalities],
                          quadrature_points, segment_fractions(segments),
                          [float(x) for x in problem.effort_weights], float(problem.time_weight))
+
+
+def _free_names(problem: Problem) -> str:
+    return ", ".join(f"{k}[{i}]" for k, m in problem.free_mask().items() for i in np.flatnonzero(m)) or "none"
+
+
+def constraint_bounds(core: Any, problem: Problem) -> tuple:
+    """``cl, cu`` of the rows: 0 for the equalities; ``-inf, inf`` (Ipopt's 1e20) on the boundary
+    rows of free (nan) boundary values, which then constrain nothing (their target, 0, is moot)."""
+    m = int(core.n_cons)
+    cl, cu = np.zeros(m), np.zeros(m)
+    b, d = int(core.layout["boundary"]), problem.n_links
+    for j, key in enumerate(("q0", "v0", "qf", "vf")):
+        free = np.flatnonzero(np.isnan(getattr(problem, key)))
+        cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
+    return cl, cu
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
@@ -213,6 +234,10 @@ def variable_bounds(core: Any, problem: Problem) -> tuple:
         ulo, uhi = problem.u_bounds
         lb[lay["u"]:lay["u"] + n * na] = np.tile(np.maximum(ulo[act], -_INF), n)
         ub[lay["u"]:lay["u"] + n * na] = np.tile(np.minimum(uhi[act], _INF), n)
+    if problem.v_bounds is not None and lay["has_velocity"]:
+        vlo, vhi = problem.v_bounds
+        lb[lay["v"]:lay["v"] + n * d] = np.tile(np.maximum(vlo, -_INF), n)
+        ub[lay["v"]:lay["v"] + n * d] = np.tile(np.minimum(vhi, _INF), n)
     if lay["free_tf"]:
         lb[lay["tf"]], ub[lay["tf"]] = problem.tf_bounds
     for r, (a, b) in enumerate(problem.design_bounds):
@@ -348,7 +373,8 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
-    res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress)
+    cl, cu = constraint_bounds(core, problem)
+    res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
     lengths = np.asarray(problem.chain.lengths, dtype=float).copy()
     lengths[list(problem.design)] = out["p"]

@@ -17,19 +17,22 @@ exactly. The stored ``v`` is *not* used (an ``ode`` solution is judged on its ``
 Certificate fields (all maxima are over joints and times; angles in radians):
 
 ``boundary``
-    ``|q(0) - q0|, |q'(0) - v0|, |q(tf) - qf|, |q'(tf) - vf|`` with the targets of the preset
-    ``pm.problems.get(problem)`` when the file names one, else the stored end-node values
-    ``q[0], v[0], q[-1], v[-1]`` (``boundary_source`` says which).
+    ``|q(0) - q0|, |q'(0) - v0|, |q(tf) - qf|, |q'(tf) - vf|`` with the targets of the problem
+    stored in the solution (``problem_data``, ``boundary_source = "problem"``); for older files
+    without it, those of the preset ``pm.problems.get(problem)`` when the file names one
+    (``"preset"``), else the stored end-node values ``q[0], v[0], q[-1], v[-1]`` (``"nodes"``: a
+    check that cannot fail, said as such).
 ``residual``
     ``r(t) = M(q) (q'' - forward_dynamics(q, q', u)) = M q'' + c(q, q') + g(q) - u`` at the nodes
     and at ``n_check`` off-grid times (Gauss–Legendre points of every segment); absolute, and
     relative to ``scale = max|u| + max|g(q)|`` (``g(q) = -dL/dq(q, 0)``, over the check times).
 ``cost``
-    ``integral_0^tf |u_act(t)|^2 dt`` of the ``u`` interpolant by Gauss–Legendre quadrature with
+    ``integral_0^tf sum_a R_a u_a(t)^2 dt + time_weight * tf`` (the stored problem's weights;
+    1 and 0 for older files) of the ``u`` interpolant by Gauss–Legendre quadrature with
     ``max(2 n + 8, 32)`` points per segment (exact for the polynomial), against the stored cost.
 ``replay``
     The true equations of motion integrated by SciPy's DOP853 (``rtol = atol = 1e-12``, restarted
-    at every segment bound) from the preset's ``(q0, v0)`` (else ``(q(0), q'(0))``) under the
+    at every segment bound) from the targets' ``(q0, v0)`` (for ``"nodes"``: ``(q(0), q'(0))``) under the
     interpolated control; the largest ``|q_sim(t) - q(t)|`` over the check times in ``[0, tf/2]``
     and in ``[0, tf]``, and the final-state errors ``|q_sim(tf) - qf|``, ``|v_sim(tf) - vf|``.
 
@@ -53,6 +56,8 @@ __all__ = ["verify", "Certificate", "BOUNDARY_TOL", "momentum_drift", "dmoc_mome
 
 #: Largest boundary-condition error a certified solution may have.
 BOUNDARY_TOL = 1e-8
+#: Largest violation of a box bound (on q, v = q', u) between the nodes of a certified solution.
+BOUND_TOL = 1e-6
 _RTOL = 1e-12
 _ATOL = 1e-12
 
@@ -220,6 +225,7 @@ class Certificate:
     replay_full: float
     replay_final_q: float
     replay_final_v: float
+    bound_violation: float
     certified: bool
     reasons: List[str] = field(default_factory=list)
 
@@ -239,11 +245,12 @@ class Certificate:
             f"worst at t = {self.residual_worst_time:.4g}); nodes {g(self.residual_nodes_rel)} rel",
             f"  boundary   {g(self.boundary_error)} ({self.boundary_source}: "
             + ", ".join(f"{k} {g(v)}" for k, v in self.boundary.items()) + ")",
+            f"  bounds     worst violation {g(self.bound_violation)} (q, q', u at the check times)",
             f"  cost       stored {self.cost_stored:.10g}, recomputed {self.cost_recomputed:.10g} (diff {g(self.cost_error)})",
         ]
         if self.replay:
             lines.append(f"  replay     max |dq| {g(self.replay_half)} on [0, tf/2], {g(self.replay_full)} on [0, tf]; "
-                         f"final |q - qf| {g(self.replay_final_q)}, |v - vf| {g(self.replay_final_v)} ({self.replay_status})")
+                         f"final |q - qf| {g(self.replay_final_q)}, |v - vf| {g(self.replay_final_v)} (integration: {self.replay_status}; the replay is reported, not required)")
         if self.reasons:
             lines.append("  fails      " + "; ".join(self.reasons))
         return "\n".join(lines)
@@ -265,6 +272,33 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if p.n_links == sol.n_links:
             return "preset", p.q0, p.v0, p.qf, p.vf
     return "nodes", sol.q[0], sol.v[0], sol.q[-1], sol.v[-1]
+
+
+def _target_error(value: np.ndarray, target: np.ndarray) -> float:
+    """Largest ``|value - target|`` over the fixed entries (``nan`` targets are free: skipped)."""
+    fixed = ~np.isnan(target)
+    return float(np.max(np.abs(value[fixed] - target[fixed]))) if np.any(fixed) else 0.0
+
+
+def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
+    """The worst violation of the stored problem's box bounds on q, u (and v = q') over the
+    check times, between the nodes too; ``(0, "")`` without a stored problem or bounds."""
+    data = getattr(sol, "problem_data", None)
+    worst, where = 0.0, ""
+    if not data:
+        return worst, where
+    act = np.asarray(sol.chain.actuated, bool)
+    for key, values in (("q_bounds", ev["q"]), ("v_bounds", ev["qd"]), ("u_bounds", ev["u"])):
+        b = data.get(key)
+        if b is None:
+            continue
+        lo = np.array([float(x) for x in b[0]])
+        hi = np.array([float(x) for x in b[1]])
+        cols = act if key == "u_bounds" else np.ones(lo.size, bool)
+        over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
+        if over.size and float(np.max(over)) > worst:
+            worst, where = float(np.max(over)), key[0]
+    return worst, where
 
 
 def _cost_weights(sol, n_act: int) -> Tuple[np.ndarray, float]:
@@ -344,8 +378,8 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     first, last = pieces[0], pieces[-1]
     row0 = first.matrix(np.array([first.a]))[0]
     rowf = last.matrix(np.array([last.b]))[0]
-    bnd = {"q0": float(np.max(np.abs(row0 @ first.q - q0))), "v0": float(np.max(np.abs(row0 @ first.qd - v0))),
-           "qf": float(np.max(np.abs(rowf @ last.q - qf))), "vf": float(np.max(np.abs(rowf @ last.qd - vf)))}
+    bnd = {"q0": _target_error(row0 @ first.q, q0), "v0": _target_error(row0 @ first.qd, v0),
+           "qf": _target_error(rowf @ last.q, qf), "vf": _target_error(rowf @ last.qd, vf)}
     bnd_err = max(bnd.values())
 
     # Dynamics residual at the nodes and off the grid.
@@ -374,8 +408,11 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan}
     start = "-"
     if replay:
-        if source == "preset":
-            y0q, y0v, start = np.asarray(q0, float), np.asarray(v0, float), "preset (q0, v0)"
+        if source in ("preset", "problem"):
+            # Free (nan) start values: the trajectory's own.
+            y0q = np.where(np.isnan(q0), row0 @ first.q, q0)
+            y0v = np.where(np.isnan(v0), row0 @ first.qd, v0)
+            start = f"{source} (q0, v0)"
         else:
             y0q, y0v, start = row0 @ first.q, row0 @ first.qd, "interpolant (q(0), q'(0))"
         status, q_sim, q_end, v_end = _replay(sol, pieces, y0q, y0v, tc)
@@ -383,13 +420,15 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         dev = np.where(np.isnan(dev), np.inf, dev)
         half = tc <= 0.5 * sol.tf
         rep = {"status": status, "half": float(np.max(dev[half])) if np.any(half) else math.nan,
-               "full": float(np.max(dev)), "fq": float(np.max(np.abs(q_end - qf))),
-               "fv": float(np.max(np.abs(v_end - vf)))}
+               "full": float(np.max(dev)), "fq": _target_error(q_end, qf), "fv": _target_error(v_end, vf)}
         if status != "ok":
             rep["fq"] = rep["fv"] = math.inf
 
     rel_off = abs_off / denom
+    viol, viol_what = _bound_violation(sol, ev)
     reasons = []
+    if viol > BOUND_TOL:
+        reasons.append(f"{viol_what} bound violated by {viol:.2e} between the nodes (> {BOUND_TOL:.0e})")
     if not rel_off <= tol:
         reasons.append(f"off-grid relative residual {rel_off:.2e} > tol {tol:.0e}")
     if not bnd_err <= BOUNDARY_TOL:
@@ -403,7 +442,8 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         residual_worst_time=worst_t, n_check=int(tc.size), cost_stored=float(sol.cost),
         cost_recomputed=cost, cost_error=abs(cost - float(sol.cost)), replay=bool(replay),
         replay_start=start, replay_status=rep["status"], replay_half=rep["half"], replay_full=rep["full"],
-        replay_final_q=rep["fq"], replay_final_v=rep["fv"], certified=not reasons, reasons=reasons)
+        replay_final_q=rep["fq"], replay_final_v=rep["fv"], bound_violation=viol, certified=not reasons,
+        reasons=reasons)
 
 
 # --------------------------------------------------------------------------------------------
