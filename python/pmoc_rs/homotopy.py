@@ -18,6 +18,13 @@ Step control: ``log10 w`` advances by ``step``; a step that fails to converge or
 retried from the last certified step with half the step; a step that passes lets the next one
 grow by half. The route stops when the step falls below ``min_step`` or the budget ends.
 
+``goal``. The control of the guess is replayed through the *true* (underactuated) dynamics from
+the start state; the simulated motion is dynamically feasible and ends somewhere, at
+``(q_s, v_s)``. The route then moves the goal from ``(q_s, v_s)`` (where the simulation is a
+feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam qf``, likewise
+``vf``, ``lam`` from 0 to 1 with the same step control (on ``lam``, first step ``goal_step``).
+Every step is the true underactuated problem with another goal, so nothing is dropped at the end.
+
 ``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem.
 """
 
@@ -36,7 +43,7 @@ from pmoc_rs.solution import Solution
 
 __all__ = ["route", "RouteResult", "ROUTES", "actuated_copy"]
 
-ROUTES = ("direct", "actuation")
+ROUTES = ("direct", "actuation", "goal")
 
 
 @dataclass
@@ -75,7 +82,7 @@ def actuated_copy(problem: Problem, passive_weight: float) -> Problem:
 def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
           segments: Any = 8, guess: Any = "paper", w_start: float = 1e-2, w_end: float = 1e4,
           step: float = 1.0, min_step: float = 0.1, time_budget: float = 600.0,
-          step_budget: float = 200.0, certify_tol: float = 1e-6,
+          step_budget: float = 200.0, certify_tol: float = 1e-6, goal_step: float = 0.25,
           on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
     """Follow the route ``kind`` to ``problem`` (see the module notes).
 
@@ -131,6 +138,8 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         return f
 
     with job():
+        if kind == "goal":
+            return _goal_route(prob, run, mesh, left, guess, n, segments, goal_step, min_step * 0.1, path, t0)
         if kind == "direct" or not np.any(~np.asarray(prob.chain.actuated, bool)):
             sol = run(prob, guess, n, segments, math.inf)
             return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
@@ -186,3 +195,94 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
                 path[-1]["accepted"] = bool(final.certified)
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
                        time.perf_counter() - t0)
+
+
+def _feasible_start(prob: Problem, guess: Any) -> Any:
+    """The guess's control replayed through the true dynamics from ``(q0, v0)``: a Guess that
+    satisfies the equations of motion exactly, and the state it ends in."""
+    from scipy.integrate import solve_ivp
+
+    from pmoc_rs import problems
+    from pmoc_rs.problem import Guess
+
+    g = problems.initial_guess(prob, guess)
+    chain, d = prob.chain, prob.n_links
+    act = np.asarray(chain.actuated, bool)
+    lo, hi = prob.tf_bounds
+    tf = float(np.clip(g.tf, lo, hi))
+
+    def u_of(t: float) -> np.ndarray:
+        u = np.asarray(g.u(np.array([t])), float).reshape(-1)
+        return np.where(act, u, 0.0)
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        return np.concatenate([y[d:], np.asarray(chain.forward_dynamics(y[:d], y[d:], u_of(t)), float)])
+
+    y0 = np.concatenate([np.nan_to_num(prob.q0), np.nan_to_num(prob.v0)])
+    sim = solve_ivp(rhs, (0.0, tf), y0, method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)
+    if sim.status < 0 or not np.all(np.isfinite(sim.y[:, -1])):
+        raise ValueError(f"the replay of guess {guess!r} through the true dynamics failed: {sim.message}")
+
+    def rows(a: int, b: int):
+        def f(t):
+            x = np.asarray(t, float)
+            return np.asarray(sim.sol(x.reshape(-1)))[a:b].T.reshape(x.shape + (b - a,))
+        return f
+
+    def uu(t):
+        x = np.asarray(t, float).reshape(-1)
+        return np.array([u_of(float(ti)) for ti in x]).reshape(np.shape(t) + (d,))
+
+    start = Guess(tf=tf, params=g.params, q=rows(0, d), v=rows(d, 2 * d), u=uu, source=f"replay of {g.source}")
+    return start, sim.y[:d, -1].copy(), sim.y[d:, -1].copy()
+
+
+def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
+                segments: Any, first_step: float, min_step: float, path: List[Dict[str, Any]],
+                t0: float) -> RouteResult:
+    start, q_s, v_s = _feasible_start(prob, guess)
+    qf = np.where(np.isnan(prob.qf), q_s, prob.qf)
+    vf = np.where(np.isnan(prob.vf), v_s, prob.vf)
+
+    def at(lam: float) -> Problem:
+        q = (1.0 - lam) * q_s + lam * qf
+        v = (1.0 - lam) * v_s + lam * vf
+        q = np.where(np.isnan(prob.qf), np.nan, q)
+        v = np.where(np.isnan(prob.vf), np.nan, v)
+        name = prob.name if lam >= 1.0 else f"{prob.name}@goal{lam:.4g}"
+        return replace(prob, name=name, qf=q, vf=v)
+
+    last: Optional[Solution] = None
+    lam, h, target = 0.0, float(first_step), 0.0
+    stop = ""
+    while True:
+        if interrupt_requested():
+            stop = "interrupted"
+            break
+        if left() < 2.0:
+            stop = "budget"
+            break
+        sol = run(at(target), start if last is None else last, n if last is None else last.n,
+                  segments if last is None else mesh(last), target)
+        if sol.status == INTERRUPTED:
+            stop = "interrupted"
+            break
+        path[-1]["accepted"] = bool(sol.certified)
+        if sol.certified:
+            last, lam = sol, target
+            if lam >= 1.0:
+                stop = "reached the true problem"
+                break
+            h = min(1.5 * h, 0.5)
+            target = min(lam + h, 1.0)
+        else:
+            if last is None:
+                stop = "the first step (the simulated goal) did not certify"
+                break
+            h *= 0.5
+            if h < min_step:
+                stop = f"step below {min_step:g} at lam = {lam:.4g}"
+                break
+            target = lam + h
+    done = last is not None and lam >= 1.0
+    return RouteResult("goal", last if done else None, bool(done), path, stop, time.perf_counter() - t0)
