@@ -398,7 +398,10 @@ from hypothesis.extra import numpy as hnp  # noqa: E402
 
 PROFILE = os.environ.get("PMOC_FUZZ_PROFILE", "ci")
 _OVERRIDE = os.environ.get("PMOC_FUZZ_EXAMPLES")
-TIMEOUT = float(os.environ.get("PMOC_FUZZ_TIMEOUT", "20"))
+#: raise: fail at the first violation (hypothesis shrinks it in the long profile); collect: run all
+#: examples, record every distinct violation, fail at the end of the property with all of them.
+MODE = os.environ.get("PMOC_FUZZ_MODE", "raise" if PROFILE == "ci" else "collect")
+TIMEOUT = float(os.environ.get("PMOC_FUZZ_TIMEOUT", "10" if PROFILE == "ci" else "20"))
 MEMORY = int(float(os.environ.get("PMOC_FUZZ_MEMORY_MB", "3072")) * 2**20)
 
 # ci: no shrinking (a failure is reported as found, at once: known bugs must not make CI slow);
@@ -413,6 +416,8 @@ settings.register_profile(
     phases=(Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink))
 if PROFILE not in ("ci", "long"):
     raise ValueError(f"PMOC_FUZZ_PROFILE={PROFILE!r}: use 'ci' or 'long'")
+if MODE not in ("raise", "collect"):
+    raise ValueError(f"PMOC_FUZZ_MODE={MODE!r}: use 'raise' or 'collect'")
 
 
 def fuzz(weight: float = 1.0):
@@ -510,7 +515,10 @@ def _short(x, limit: int = 1500) -> str:
 
 
 def _signature(case: str, out: tuple) -> str:
-    norm = lambda s: re.sub(r"0x[0-9a-f]+|\d+(\.\d+)?(e[+-]?\d+)?", "N", s)[:90]  # noqa: E731
+    def norm(s: str) -> str:
+        s = re.sub(r"'[^']*'|\"[^\"]*\"", "'.'", s)
+        return re.sub(r"0x[0-9a-f]+|\d+(\.\d+)?(e[+-]?\d+)?", "N", s)[:90]
+
     if out[0] == "error":
         return f"{case}: {out[1]}: {norm(out[2].splitlines()[0] if out[2] else '')} @ {out[3]}"
     if out[0] == "crash":
@@ -521,17 +529,29 @@ def _signature(case: str, out: tuple) -> str:
     return f"{case}: HANG > {out[1]:.0f} s"
 
 
+_REPLAYS: dict = {}  # (test, case, pickled args) -> a violating outcome: replays cost no second hang
+
+
 def check(case: str, *args, label=None, timeout: float | None = None):
-    """Runs ``case(*args)`` in the worker; a result or a ValueError passes, anything else fails."""
+    """Runs ``case(*args)`` in the worker; a result or a ValueError passes, anything else breaks
+    the contract: raised at once (mode ``raise``) or recorded for the end of the test (``collect``)."""
     test = _current_test()
     rec = _STATS.setdefault(test, {"examples": 0, "value_errors": 0, "violations": {}})
     rec["examples"] += 1
-    out = _WORKER.call(case, args, TIMEOUT if timeout is None else timeout)
+    try:
+        key = (test, case, pickle.dumps(args, protocol=4))
+    except Exception:  # noqa: BLE001
+        key = None
+    out = _REPLAYS.get(key) if key is not None else None
+    if out is None:
+        out = _WORKER.call(case, args, TIMEOUT if timeout is None else timeout)
     if out[0] == "ok":
         return out
     if out[0] == "value_error":
         rec["value_errors"] += 1
         return out
+    if key is not None:
+        _REPLAYS[key] = out
     shown = _short(args) if label is None else _short(label)
     sig = _signature(case, out)
     if out[0] == "error":
@@ -544,7 +564,24 @@ def check(case: str, *args, label=None, timeout: float | None = None):
     v["count"] += 1
     if len(shown) < len(v["input"]):
         v["input"], v["detail"] = shown, detail[:3000]
-    raise AssertionError(f"contract broken (result or ValueError expected) by {case}{shown}:\n{detail}")
+    if MODE == "raise":
+        raise AssertionError(f"contract broken (result or ValueError expected) by {case}{shown}:\n{detail}")
+    return out
+
+
+@pytest.fixture(autouse=True)
+def _collected_violations(request):
+    """Mode ``collect``: the property ran all its examples; now fail with every distinct violation."""
+    yield
+    if MODE != "collect":
+        return
+    rec = _STATS.get(request.node.name)
+    if rec and rec["violations"]:
+        lines = [f"{len(rec['violations'])} distinct contract violation(s) in {rec['examples']} examples:"]
+        for sig, v in rec["violations"].items():
+            lines.append(f"- {sig}  [{v['count']}x]\n    shortest input: {v['input']}\n    "
+                         + "\n    ".join(v["detail"].splitlines()[:6]))
+        pytest.fail("\n".join(lines), pytrace=False)
 
 
 def _write_stats() -> None:

@@ -344,6 +344,8 @@ def _add_search(sub) -> None:
                         "to random:A, ..., random:B (e.g. random:1..20)")
     p.add_argument("--methods", default=",".join(_search_default_methods()),
                    help="comma-separated methods crossed with the guesses (default: %(default)s)")
+    p.add_argument("--routes", default="direct",
+                   help="comma-separated: direct and/or homotopy routes goal, actuation (default: direct)")
     p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT; TLS from Dask's own config)")
@@ -409,16 +411,17 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         raise BadInput(f"--seed must be non-negative, got {args.seed}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     guesses = None if args.guesses is None else _expand_guesses(args.guesses)
+    routes = [r.strip() for r in args.routes.split(",") if r.strip()]
     starts = args.starts
     if guesses is not None and "--starts" not in (args.argv or []):
-        starts = len(guesses) * len(methods)
+        starts = len(guesses) * len(methods) * len(routes)
     store = None
     if not args.no_store:
         store = args.store
         if store is None:
             os.makedirs("pmoc-search", exist_ok=True)
             store = os.path.join("pmoc-search", f"{problem.name}.sqlite")
-    result = search(problem, starts=starts, seed=args.seed, guesses=guesses, workers=args.workers, scheduler=args.scheduler,
+    result = search(problem, starts=starts, seed=args.seed, guesses=guesses, routes=routes, workers=args.workers, scheduler=args.scheduler,
                     store=store, time_budget=args.time_budget, run_budget=args.run_budget, methods=methods,
                     patience=args.patience, replay_tol=args.replay_tol, progress=None if args.quiet else err,
                     n=args.n, segments=args.segments, certify_tol=args.certify_tol, **dict(args.ipopt))

@@ -96,8 +96,10 @@ _SCHEMA = 1
 # --------------------------------------------------------------------------------------------
 
 def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHODS,
-              guesses: Optional[Sequence[str]] = None) -> List[Dict[str, Any]]:
-    """The first ``starts`` runs, in order: ``{"index", "guess", "method", "route"}`` each.
+              guesses: Optional[Sequence[str]] = None,
+              routes: Sequence[str] = ("direct",)) -> List[Dict[str, Any]]:
+    """The first ``starts`` runs, in order: ``{"index", "guess", "method", "route"}`` each
+    (guess-major, then method, then route).
 
     ``guesses`` default: ``paper``, ``linear``, then ``random:seed+1``, ``random:seed+2``, ...
     """
@@ -108,6 +110,11 @@ def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHO
     methods = list(methods)
     if not methods:
         raise ValueError("methods must name at least one method")
+    from pmoc_rs.homotopy import ROUTES
+
+    routes = list(routes)
+    if not routes or any(r not in ROUTES for r in routes):
+        raise ValueError(f"routes must be among {', '.join(ROUTES)}, got {routes!r}")
     from pmoc_rs.solve import METHODS
 
     for m in methods:
@@ -119,17 +126,18 @@ def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHO
         pool = [str(g) for g in guesses]
         for g in pool:
             parse_guess_spec(g)
-        if len(pool) * len(methods) < starts:
-            raise ValueError(f"starts = {starts} is more than the {len(pool)} guesses x {len(methods)} methods given")
+        if len(pool) * len(methods) * len(routes) < starts:
+            raise ValueError(f"starts = {starts} is more than the {len(pool)} guesses x {len(methods)} methods "
+                             f"x {len(routes)} routes given")
     else:
-        per = -(-int(starts) // len(methods))
+        per = -(-int(starts) // (len(methods) * len(routes)))
         pool = ["paper", "linear"] + [f"random:{int(seed) + k}" for k in range(1, max(per - 1, 0) + 1)]
     specs = []
     for g in pool:
         for m in methods:
-            if len(specs) == starts:
-                break
-            specs.append({"index": len(specs), "guess": g, "method": m, "route": "direct"})
+            for r in routes:
+                if len(specs) < starts:
+                    specs.append({"index": len(specs), "guess": g, "method": m, "route": r})
     return specs
 
 
@@ -248,7 +256,10 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     try:
         run_end = time.perf_counter() + opts["time_budget"]
         with job():
-            sol = solve(problem, method=spec["method"], guess=spec["guess"], **opts)
+            if spec.get("route", "direct") == "direct":
+                sol = solve(problem, method=spec["method"], guess=spec["guess"], **opts)
+            else:
+                sol = _via_route(problem, spec, opts)
             cert = _certify(sol, certify_tol)
             replay_ok = bool(math.isfinite(cert.replay_half) and cert.replay_half <= replay_tol)
             # Resolved by the residual but the replay drifts (the replay integrates the error over
@@ -294,6 +305,22 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
     rec["time_s"] = time.perf_counter() - t0
     return _json_record(rec), blob
+
+
+def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> Solution:
+    """One run along a homotopy route (:mod:`pmoc_rs.homotopy`) within the run's budget; the
+    route's last certified step on the true problem, or its last step when it did not get there
+    (which then fails the certificate and says so)."""
+    from pmoc_rs.homotopy import route
+
+    kw = {k: v for k, v in opts.items() if k not in ("refine", "certify_tol", "time_budget", "n", "segments")}
+    res = route(problem, spec["route"], method=spec["method"], guess=spec["guess"], n=opts.get("n", 24),
+                segments=opts.get("segments", 4), certify_tol=opts.get("certify_tol", 1e-6),
+                time_budget=opts["time_budget"], step_budget=opts["time_budget"], **kw)
+    if res.solution is None:
+        raise RuntimeError(f"route {spec['route']!r} did not reach the problem: {res.stop} "
+                           f"({len(res.path)} steps)")
+    return res.solution
 
 
 def _certify(sol: Solution, tol: float) -> Any:
@@ -390,12 +417,13 @@ class SearchResult:
             width = int("".join(ch for ch in fmt.split(".")[0] if ch.isdigit()) or 0)
             return "-".rjust(width) if x is None else format(x, fmt)
 
-        head = (f"{'run':>4} {'guess':<12} {'method':<8} {'status':<28} {'cert':<4} {'cost':>12} {'tf':>8} "
+        head = (f"{'run':>4} {'guess':<12} {'method':<8} {'route':<9} {'status':<28} {'cert':<4} {'cost':>12} {'tf':>8} "
                 f"{'residual':>9} {'replay':>9} {'nodes':>6} {'iter':>6} {'time_s':>7}  worker")
         lines = [head, "-" * len(head)]
         for r in self.runs:
             mark = "*" if r["index"] == self.best_index else " "
-            lines.append(f"{r['index']:>3}{mark} {r['guess']:<12} {r['method']:<8} {str(r['status'])[:28]:<28} "
+            lines.append(f"{r['index']:>3}{mark} {r['guess']:<12} {r['method']:<8} {r.get('route', 'direct'):<9} "
+                         f"{str(r['status'])[:28]:<28} "
                          f"{'yes' if r['certified'] else 'no':<4} {g(r['cost'], '12.7g')} {g(r['tf'], '8.4g')} "
                          f"{g(r['residual'], '9.2e')} {g(r['replay'], '9.2e')} {g(r['n_nodes'], '6d')} "
                          f"{g(r['iterations'], '6d')} {g(r['time_s'], '7.1f')}  {r['worker']}")
@@ -515,6 +543,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
            scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
            time_budget: float = 600.0, run_budget: float = DEFAULT_RUN_BUDGET,
            methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
+           routes: Sequence[str] = ("direct",),
            patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
            progress: Optional[TextIO] = None, on_record: Optional[Callable[[Dict[str, Any]], None]] = None,
            **solve_options: Any) -> SearchResult:
@@ -544,6 +573,9 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         Methods to cross with the guesses (default :data:`DEFAULT_METHODS`).
     guesses : sequence of str, optional
         Explicit guess specs instead of the default sequence.
+    routes : sequence of str
+        ``"direct"`` (solve and refine) and/or homotopy routes of :mod:`pmoc_rs.homotopy`
+        (``"goal"``, ``"actuation"``), crossed with guesses and methods.
     patience : int, optional
         Stop once the best certified cost has not improved for this many runs (in run order).
     replay_tol : float
@@ -563,7 +595,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     t_start = time.perf_counter()
     prob = _resolve_problem(problem)
     starts = 12 if starts is None else starts
-    specs = run_specs(starts, seed, methods, guesses)
+    specs = run_specs(starts, seed, methods, guesses, routes)
     for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
         _check_positive(name, value)
     if patience is not None:
