@@ -145,7 +145,7 @@ def _add_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve a preset problem",
                        description="Solve a preset problem and print a summary (or JSON).")
     p.add_argument("problem", help="problem name (acrobot, 3crobot, 3crobot-l, pendulum, "
-                                   "cart-double-pendulum, chain-N)")
+                                   "cart-double-pendulum, chain-N) or a problem file FILE.toml")
     p.add_argument("--method", default="pmoc", help="transcription (default: pmoc)")
     p.add_argument("-n", type=_positive_int, default=64, help="number of nodes (default: 64)")
     p.add_argument("--grid", default="chebyshev-lobatto", help="node grid (default: chebyshev-lobatto)")
@@ -211,7 +211,7 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     import pmoc_rs as pm
     from pmoc_rs import problems
 
-    problem = problems.get(args.problem)
+    problem = problems.resolve(args.problem)
     problems.parse_guess_spec(args.guess)  # bad spec: ValueError (exit 2) before any work
     options: Dict[str, Any] = dict(args.ipopt)
     if args.max_iter is not None:

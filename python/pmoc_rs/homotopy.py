@@ -95,7 +95,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     from pmoc_rs.verify import verify
 
     t0 = time.perf_counter()
-    prob = problems.get(problem) if isinstance(problem, str) else problem
+    prob = problems.resolve(problem)
     if not isinstance(prob, Problem):
         raise ValueError(f"problem must be a Problem or a preset name, got {problem!r}")
     if kind not in ROUTES:

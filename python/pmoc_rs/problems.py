@@ -183,6 +183,31 @@ for _n in _CHAIN_N:
     _BUILDERS[f"chain-{_n}"] = (lambda n: (lambda: _chain_n(n)))(_n)
 
 
+def load(path: Union[str, "os.PathLike[str]"]) -> Problem:
+    """A problem file (TOML; schema in :mod:`pmoc_rs.problem_file`) as a :class:`Problem`."""
+    from pmoc_rs.problem_file import load as _load
+
+    return _load(path)
+
+
+def dump(problem: Problem, path: Union[str, "os.PathLike[str]"]) -> None:
+    """Write ``problem`` as a problem file (TOML) that :func:`load` reads back."""
+    from pmoc_rs.problem_file import dump as _dump
+
+    _dump(problem, path)
+
+
+def resolve(spec: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
+    """A Problem, a preset name, or the path of a problem file (``.toml``) as a Problem."""
+    if isinstance(spec, Problem):
+        return spec
+    if isinstance(spec, os.PathLike) or (isinstance(spec, str) and spec.endswith(".toml")):
+        return load(spec)
+    if isinstance(spec, str):
+        return get(spec)
+    raise ValueError(f"problem must be a Problem, a preset name or a problem file (.toml), got {spec!r}")
+
+
 def names() -> List[str]:
     """The names :func:`get` accepts, the paper's three first."""
     return list(_BUILDERS)

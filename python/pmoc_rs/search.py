@@ -516,19 +516,9 @@ class _ProgressLine:
 # --------------------------------------------------------------------------------------------
 
 def _resolve_problem(problem: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
-    if isinstance(problem, Problem):
-        return problem
     from pmoc_rs import problems
 
-    if isinstance(problem, (str, os.PathLike)):
-        text = os.fspath(problem)
-        if text.endswith(".toml"):
-            load_file = getattr(problems, "load", None)
-            if load_file is None:
-                raise ValueError(f"problem file {text!r}: problem files are not supported by this version")
-            return load_file(text)
-        return problems.get(text)
-    raise ValueError(f"problem must be a Problem, a preset name or a problem file, got {problem!r}")
+    return problems.resolve(problem)
 
 
 def _check_positive(name: str, value: Any, integer: bool = False) -> None:

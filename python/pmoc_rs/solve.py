@@ -346,11 +346,9 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                 progress: Optional[Callable[[Dict[str, float]], None]],
                 ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None) -> Solution:
     t_start = time.perf_counter()
-    if isinstance(problem, str):
-        from pmoc_rs import problems as _problems
-        problem = _problems.get(problem)
     if not isinstance(problem, Problem):
-        raise ValueError(f"problem must be a Problem or a preset name, got {problem!r}")
+        from pmoc_rs import problems as _problems
+        problem = _problems.resolve(problem)
     method = _check_choice("method", method, METHODS)
     grid = _check_choice("grid", grid, GRIDS)
     if method == "pmoc":
