@@ -23,7 +23,7 @@ import pmoc_rs as pm
 
 
 def sympy_kernels(n: int, design: list[int]):
-    """Lambdified ``(q, v, p, w) -> (L, grad, hess, third)`` for uniform rods (PROBLEMS.md formulas)."""
+    """Lambdified ``(q, v, p, w) -> (L, grad, hess, third)`` for uniform rods (docs/problems.md formulas)."""
     q = sp.symbols(f"q0:{n}")
     v = sp.symbols(f"v0:{n}")
     p = sp.symbols(f"p0:{len(design)}")

@@ -6,7 +6,7 @@ pmoc, the certificate's off-grid relative residual (``pm.verify``, no replay), a
 orders ``-d log(err) / d log(n_vars)`` between consecutive levels.
 
 Problems: the paper's ``acrobot`` (tf free in [1, 10]: its optimum may be unresolved and move with
-n, MATH.md §7) and ``pendulum-tf3`` (the pendulum swing-up with tf fixed at 3: smooth and well
+n, docs/theory.md §7) and ``pendulum-tf3`` (the pendulum swing-up with tf fixed at 3: smooth and well
 resolved), where spectral (pmoc, ode) and algebraic (dmoc, order 2) convergence can be told apart.
 """
 

@@ -115,7 +115,8 @@ def main(argv=None) -> int:
             for sig, v in stats.get(name, {}).get("violations", {}).items():
                 print(f"\n[{name}] {sig}  [{v['count']}x]")
                 print(f"  input: {v['input']}")
-                for line in v["detail"].splitlines()[:8]:
+                lines = v["detail"].splitlines()
+                for line in lines[:1] + (["  ..."] if len(lines) > 9 else []) + lines[1:][-8:]:
                     print(f"  | {line}")
     if args.json:
         with open(args.json, "w") as fh:

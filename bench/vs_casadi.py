@@ -15,7 +15,7 @@ What is compared (one run prints everything):
   ``dae``: ``D_tau L_v - (s/2)(L_q + u)``; boundary rows ``l(-1) q - q0``,
   ``l(-1) D_tau q - (s/2) v0``, ``l(1) q - qf``, ``l(1) D_tau q - (s/2) vf``; design equalities),
   cost ``(s/2) sum_i w_i |U_i|^2``. ``D_tau, G_tau, B, w, l(+-1)`` are taken from ``pm.Grid``; the
-  Lagrangian is the uniform-rod chain of ``PROBLEMS.md`` written symbolically from the centre-of-mass
+  Lagrangian is the uniform-rod chain of ``docs/problems.md`` written symbolically from the centre-of-mass
   positions (velocities by symbolic differentiation), design lengths (masses and inertias
   following them) included. CasADi's own AD gives the exact Hessian; ``casadi.nlpsol('ipopt')``.
 - Same start point (our ``initial_point`` for guess ``"paper"``), same bounds, same Ipopt options
@@ -60,7 +60,7 @@ from _common import provenance  # noqa: E402  (bench/ is on sys.path when run as
 
 def rod_lagrangian(ca: Any, q: Any, v: Any, lengths: Sequence[Any], gravity: float = 1.0,
                    density: float = 1.0) -> Any:
-    """``L = T - V`` of a chain of uniform slender rods (PROBLEMS.md), symbolically.
+    """``L = T - V`` of a chain of uniform slender rods (docs/problems.md), symbolically.
 
     ``phi_i = q_1 + ... + q_i``; centre of mass of link ``i``:
     ``x_i = sum_{j<i} l_j sin phi_j + (l_i/2) sin phi_i``, ``y_i = -sum_{j<i} l_j cos phi_j - (l_i/2) cos phi_i``;

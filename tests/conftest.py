@@ -12,7 +12,7 @@ import pmoc_rs as pm
 
 
 def chebyshev_lobatto(n: int) -> np.ndarray:
-    """``tau_i = -cos(pi i / (n - 1))``, ascending on [-1, 1] (MATH.md section 1)."""
+    """``tau_i = -cos(pi i / (n - 1))``, ascending on [-1, 1] (docs/theory.md section 1)."""
     return -np.cos(np.pi * np.arange(n) / (n - 1))
 
 

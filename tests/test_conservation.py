@@ -1,4 +1,4 @@
-"""Noether (MATH.md §6) on the cart-double-pendulum preset: the cart coordinate is cyclic and
+"""Noether (docs/theory.md §6) on the cart-double-pendulum preset: the cart coordinate is cyclic and
 unforced, so the horizontal momentum ``L_v[0]`` is conserved by every pmoc metric and dae at all
 nodes, by galerkin between the two ends (its weak form with the constant test function), and by
 dmoc as its discrete (midpoint) momentum. ode is measured, not required."""

@@ -1,4 +1,4 @@
-"""DMOC (MATH.md §4): derivatives against finite differences through the Python binding, the
+"""DMOC (docs/theory.md §4): derivatives against finite differences through the Python binding, the
 solution format, and second-order convergence of the cost on a fixed-tf swing-up."""
 
 from __future__ import annotations

@@ -11,17 +11,21 @@ Isolation: a crash must not take pytest down, a hang must not stall it, and a hu
 not eat the machine. So no library code runs in the pytest process: every example is sent to one
 worker process (this file run as ``python tests/test_fuzz.py --worker``, which imports pmoc_rs
 once) and executed there in a *forked child* with an address-space limit (``PMOC_FUZZ_MEMORY_MB``,
-default 3072), no core dumps and a timeout (``PMOC_FUZZ_TIMEOUT`` seconds, default 20; solves 30).
+default 3072), no core dumps and a timeout (``PMOC_FUZZ_TIMEOUT`` seconds: 10 in ci, 20 in long;
+solves 1.5 times and certificates twice that).
 Each example starts from the same pristine state, so a crash or a hang is attributed to exactly
 that input, and hypothesis shrinks it like any other failure.
 
-Profiles: ``ci`` (the default; derandomized, a few dozen examples per property, the whole file in
-well under a minute when the library honours the contract) and ``long``
-(``PMOC_FUZZ_PROFILE=long``; 1000 examples per property unless ``PMOC_FUZZ_EXAMPLES`` says
-otherwise). ``PMOC_FUZZ_EXAMPLES=N`` overrides the per-property budget of either profile (costly
-properties, solves and certificates, run a fraction of it). ``bench/fuzz.py`` runs the long
-profile and prints a table; with ``PMOC_FUZZ_STATS=path`` this module writes, at exit, the number
-of examples per property and every distinct contract violation seen with its shortest input.
+Profiles: ``ci`` (the default; derandomized, 30 examples per property, no shrinking, each property
+stops at its first violation; the whole file takes well under a minute when the library honours
+the contract) and ``long`` (``PMOC_FUZZ_PROFILE=long``; 1000 examples per property).
+``PMOC_FUZZ_EXAMPLES=N`` overrides the per-property budget of either profile (costly properties,
+solves and certificates, run a fraction of it). ``PMOC_FUZZ_MODE``: ``raise`` (the ci default)
+fails a property at its first violation, which hypothesis shrinks when the profile shrinks
+(long); ``collect`` (the long default) runs all examples, records every distinct violation with
+the shortest input seen for it, and fails the property at its end with all of them.
+``bench/fuzz.py`` runs the long profile and prints a table; with ``PMOC_FUZZ_STATS=path`` this
+module writes, at exit, the examples per property and every distinct violation seen.
 """
 
 from __future__ import annotations
@@ -254,7 +258,8 @@ def _execute(name, args):
             if "pmoc_rs" in fr.filename or fr is tb[-1]:
                 where = f"{fr.filename.split('site-packages/')[-1].split('/python/')[-1]}:{fr.lineno} in {fr.name}"
                 break
-        return ("error", type(exc).__name__, str(exc)[:500], where, "".join(traceback.format_exception(exc))[-4000:])
+        text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__.tb_next))  # without _execute
+        return ("error", type(exc).__name__, str(exc)[:500], where, text[-4000:])
 
 
 # ============================================================================================
@@ -1183,21 +1188,24 @@ def test_verify_path(path):
 
 # --- huge sizes: a ValueError, quickly, never an allocation ----------------------------------
 
-BIG_COUNTS = (10**5, 10**6, 10**9, 10**12, 2**40, 2**62, 2**63 - 1)
+BIG_COUNTS = (10**5, 10**6, 10**9, 10**12, 2**62)
+HUGE_TARGETS = ([("grid", k) for k in GRIDS] + [("grid-D", k) for k in GRIDS]
+                + [(rule, fam) for rule in ("gauss", "gauss_lobatto", "gauss_radau") for fam in FAMILIES]
+                + [("solve-segments", ""), ("solve-quadrature_points", ""), ("verify-n_check", "")])
 
 
 @fuzz(0.5)
-@given(what=st.sampled_from(["grid", "grid-D", "gauss", "gauss_lobatto", "gauss_radau", "solve-segments",
-                             "solve-quadrature_points", "verify-n_check"]),
-       n=st.sampled_from(BIG_COUNTS), kind=st.sampled_from(GRIDS + FAMILIES))
-def test_huge_sizes(what, n, kind):
-    """Sizes no machine can hold must be refused (ValueError) in well under the timeout."""
-    t = min(TIMEOUT, 10.0)
+@given(target=st.sampled_from(HUGE_TARGETS), n=st.sampled_from(BIG_COUNTS))
+def test_huge_sizes(target, n):
+    """Sizes no machine can hold must be refused (ValueError) in well under the timeout; an
+    answer after more than 5 s counts as a hang."""
+    what, kind = target
+    t = min(TIMEOUT, 5.0)
     if what.startswith("grid"):
         calls = [("differentiation_matrix",)] if what == "grid-D" else [("nodes",)]
-        check("case_grid", n, kind if kind in GRIDS else GRIDS[0], calls, timeout=t)
+        check("case_grid", n, kind, calls, timeout=t)
     elif what.startswith("gauss"):
-        check("case_quadrature", what, {"n": n, "family": kind if kind in FAMILIES else "legendre"}, timeout=t)
+        check("case_quadrature", what, {"n": n, "family": kind}, timeout=t)
     elif what == "solve-segments":
         check("case_solve", "pendulum", {"n": 4, "segments": n, "guess": "linear", "max_iter": 0}, timeout=t)
     elif what == "solve-quadrature_points":

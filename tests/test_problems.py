@@ -1,4 +1,4 @@
-"""Presets pinned against PROBLEMS.md, and the initial guesses."""
+"""Presets pinned against docs/problems.md, and the initial guesses."""
 
 from __future__ import annotations
 

@@ -138,7 +138,7 @@ def test_a_failing_run_does_not_take_the_search_down():
 
 
 def test_acrobot_finds_the_cheapest_known_optimum():
-    # random:4 reaches 1.658479 (MATH.md's cheapest certified acrobot optimum).
+    # random:4 reaches 1.658479 (docs/theory.md's cheapest certified acrobot optimum).
     r = pm.search("acrobot", guesses=["random:2", "random:4"], starts=2, workers=2, time_budget=300)
     assert r.best is not None, r.table()
     assert abs(r.best.cost - 1.658479) < 1e-5 and r.best.tf == pytest.approx(10.0)

@@ -189,7 +189,7 @@ def test_save_writes_exactly_the_path(tmp_path):
 
 
 def test_load_minimal_foreign_file(tmp_path):
-    """A file with only the PROBLEMS.md keys (another writer) loads; n and params get defaults."""
+    """A file with only the docs/format.md keys (another writer) loads; n and params get defaults."""
     sol = make_poly_solution(n=8, problem="acrobot").sol
     full = tmp_path / "full.npz"
     sol.save(full)

@@ -1,5 +1,5 @@
 """The NLP and the solve (issue 4): derivatives against finite differences and Ipopt's own
-checker, the pmoc/dae identity of MATH.md §4, end-to-end solves, and bad input."""
+checker, the pmoc/dae identity of docs/theory.md §4, end-to-end solves, and bad input."""
 
 from __future__ import annotations
 
@@ -186,7 +186,7 @@ def test_warm_start_on_a_finer_grid_converges_fast(acrobot32):
     assert finer.success
     assert finer.iterations < acrobot32.iterations
     # The cost itself moves with n (12% from n = 32 to 40 here): these optima are not resolved
-    # (MATH.md §7), which is what the certificates are for.
+    # (docs/theory.md §7), which is what the certificates are for.
     problem = pm.problems.get("acrobot")
     core = build_core(problem, "pmoc", 40, "chebyshev-lobatto", "gauss")
     z0 = initial_point(core, problem, pm.problems.initial_guess(problem, acrobot32))

@@ -1,4 +1,4 @@
-"""Simulation mode (MATH.md §6): the flow map of one step and its Jacobian. quadrature and
+"""Simulation mode (docs/theory.md §6): the flow map of one step and its Jacobian. quadrature and
 galerkin are exactly symplectic; gauss and lobatto are not (their defect is measured, and it
 shrinks as the step is resolved). The Jacobian is checked against finite differences and a
 resolved step against the true flow (SciPy DOP853)."""

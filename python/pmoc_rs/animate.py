@@ -6,7 +6,7 @@ by ``matplotlib.animation.PillowWriter`` (Pillow comes with matplotlib).
 
 Notes
 -----
-Joint positions follow the chain conventions of ``PROBLEMS.md``: a revolute joint ``k`` adds
+Joint positions follow the chain conventions of ``docs/problems.md``: a revolute joint ``k`` adds
 ``q_k`` to the absolute angle ``phi`` (measured from the downward vertical), and link ``k`` runs
 from its joint to ``joint + l_k (sin phi, -cos phi)``; a prismatic joint (the carriage of
 ``cart-double-pendulum``) slides its joint along ``+x`` by ``q_k`` and leaves ``phi`` unchanged.

@@ -2,7 +2,7 @@
 
 Notes
 -----
-Conventions (the library's reading of the paper; see ``PROBLEMS.md``):
+Conventions (the library's reading of the paper; see ``docs/problems.md``):
 
 - ``q`` are joint coordinates. A revolute joint ``"R"`` contributes an angle: ``theta_1`` is link
   1's absolute angle from the downward vertical at the fixed pivot, later angles are relative, and
@@ -128,7 +128,7 @@ class Chain:
     def uniform_rods(
         cls, lengths: ArrayLike, actuated: Any = None, density: float = 1.0, gravity: float = 1.0
     ) -> "Chain":
-        """The paper's chain of uniform slender rods, all joints revolute (PROBLEMS.md):
+        """The paper's chain of uniform slender rods, all joints revolute (docs/problems.md):
         ``m_i = density l_i``, ``com_i = l_i / 2``, ``I_i = m_i l_i^2 / 12``, following the lengths.
         ``actuated`` as in :class:`Chain` (default: all)."""
         lengths_l = _vector(lengths, "lengths")
@@ -159,7 +159,7 @@ class Chain:
         )
 
     def to_dict(self) -> Dict[str, Any]:
-        """The fields of a solution file (PROBLEMS.md): ``lengths, masses, com, inertia`` (n,),
+        """The fields of a solution file (docs/problems.md): ``lengths, masses, com, inertia`` (n,),
         ``gravity`` (), ``joint_types`` (n,) of ``"R"``/``"P"``, ``actuated`` (n,) bool; plus
         ``density`` (float for uniform rods, else None)."""
         return {

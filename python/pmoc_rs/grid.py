@@ -1,4 +1,4 @@
-"""Spectral grids on ``[-1, 1]`` and their operators (MATH.md §1–3), computed in Rust.
+"""Spectral grids on ``[-1, 1]`` and their operators (docs/theory.md §1–3), computed in Rust.
 
 ``Grid(n, kind="chebyshev-lobatto")`` holds ``n`` ascending nodes of one of the kinds
 
@@ -102,7 +102,7 @@ class Grid:
         return self._core.evaluation_row(float(tau))
 
     def metric(self, kind: str = "gauss") -> NDArray[np.float64]:
-        """The metric ``G_tau`` on ``[-1, 1]`` (``"gauss"``, ``"lobatto"`` or ``"quadrature"``; MATH.md §3)."""
+        """The metric ``G_tau`` on ``[-1, 1]`` (``"gauss"``, ``"lobatto"`` or ``"quadrature"``; docs/theory.md §3)."""
         if not isinstance(kind, str) or kind not in METRIC_KINDS:
             raise ValueError(f"unknown metric kind {kind!r}; valid metric kinds are {list(METRIC_KINDS)}")
         return self._core.metric(kind)

@@ -108,6 +108,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         raise ValueError(f"w_end = {w_end} is below w_start = {w_start}")
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
+    opts.setdefault("max_rounds", 12)
     path: List[Dict[str, Any]] = []
 
     def left() -> float:
@@ -264,6 +265,10 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
             break
         sol = run(at(target), start if last is None else last, n if last is None else last.n,
                   segments if last is None else mesh(last), target)
+        if last is None and not sol.certified and sol.success and left() > 2.0:
+            # The first step is feasible by construction: refine on from where it stopped.
+            path[-1]["accepted"] = False
+            sol = run(at(target), sol, sol.n, mesh(sol), target)
         if sol.status == INTERRUPTED:
             stop = "interrupted"
             break

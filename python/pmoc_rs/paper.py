@@ -1,7 +1,7 @@
 """Reproducing the paper's comparison honestly: every method, certified (``pmoc paper``).
 
 :func:`run_paper` solves the paper's three problems (``acrobot``, ``3crobot``, ``3crobot-l``; this
-library's pinned reading of them, ``PROBLEMS.md``) with every transcription at ``n = 64`` on the
+library's pinned reading of them, ``docs/problems.md``) with every transcription at ``n = 64`` on the
 default grid, from the ``paper`` guesses and from seeded random multi-starts, certifies every
 solution with :func:`pmoc_rs.verify`, refines until certified within a time budget, and writes
 
@@ -14,7 +14,7 @@ solution with :func:`pmoc_rs.verify`, refines until certified within a time budg
     Per problem: the paper-style figure (control on top, trajectory below) of the best run, an
     animation of it, and its solution file (``pmoc verify`` reads it).
 
-Honesty rules (``MATH.md`` §7)
+Honesty rules (``docs/theory.md`` §7)
 ------------------------------
 Optimizers exploit discretization error on exactly these problems, so a cost is a result only
 together with its certificate. Here a run is a *certified result* when Ipopt converged
@@ -66,7 +66,7 @@ CONFIGS: Tuple[Tuple[str, str, str, str], ...] = (
     ("galerkin", "galerkin", "gauss", "Galerkin (ours, extra; not in the paper)"),
 )
 
-#: What the paper reports (SNOPT, N = 64, "major iterations"; PROBLEMS.md), by problem and method.
+#: What the paper reports (SNOPT, N = 64, "major iterations"; docs/problems.md), by problem and method.
 PAPER_SNOPT: Dict[str, Dict[str, str]] = {
     "acrobot": {"pmoc": "218 it., cost 0.63", "dae": "no feasible solution", "ode": "688 it., cost 0.80"},
     "3crobot": {"pmoc": "498 it., cost 0.61", "dae": "singular basis", "ode": "> 1758 it., not converged"},
@@ -862,13 +862,13 @@ def _differences(result: Dict[str, Any]) -> List[str]:
 
 _REASONS = """Likely reasons, in the order we would check them:
 
-1. **Unresolved optima (MATH.md §7).** At n = 64 the optimizer exploits the aliasing between the
+1. **Unresolved optima (docs/theory.md §7).** At n = 64 the optimizer exploits the aliasing between the
    collocated equations and the true dynamics: the certificate measures the true residual
    `M(q) q'' + c + g - u` between the nodes, and where it is of the order of the torques the cost
    is an artefact of the grid, not a cost of the swing-up. Such costs are typically *lower* than
    the resolved ones, and nothing suggests that the paper's costs were checked this way, so
    uncertified numbers (ours or the paper's) are not comparable.
-2. **Our pinned model is a reading of the paper, not its data** (PROBLEMS.md: uniform slender rods
+2. **Our pinned model is a reading of the paper, not its data** (docs/problems.md: uniform slender rods
    of density 1, centres of mass at mid-link, `g = 1`, `tf` in `[1, 10]`). The paper does not
    give every parameter; different masses or inertias give different optimal costs and lengths.
 3. **Ipopt versus SNOPT.** An interior-point method with the exact Hessian and an SQP method with
@@ -893,7 +893,7 @@ def render_markdown(result: Dict[str, Any]) -> str:
     L.append("")
     L.append(f"Made by `{meta['command']}` (pmoc-rs {meta['version']}, Python {meta['python']}, "
              f"{meta['cpus']} CPUs, started {meta['started']}, total {_clock(meta['total_s'])}). "
-             "Problems: this library's pinned reading of the paper (`PROBLEMS.md`), not the paper's "
+             "Problems: this library's pinned reading of the paper (`docs/problems.md`), not the paper's "
              "own data. Solver: Ipopt (MUMPS, exact Hessian); the paper used SNOPT, whose numbers are "
              "shown beside ours, labelled as such.")
     L.append("")

@@ -5,7 +5,7 @@ solved is :func:`pmoc_rs.solve`'s business, and what came back is a :class:`pmoc
 
 Notes
 -----
-Symbols (see ``MATH.md``): ``d`` joints, ``q, v`` (d,) joint coordinates and velocities,
+Symbols (see ``docs/theory.md``): ``d`` joints, ``q, v`` (d,) joint coordinates and velocities,
 ``tf`` the final time, ``p`` the design parameters: the lengths of the links listed in
 ``design`` (0-based link indices); for uniform-rod chains masses and inertias follow them.
 The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf`` over the actuated joints

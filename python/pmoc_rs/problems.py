@@ -2,7 +2,7 @@
 
 ``get(name)`` builds a :class:`~pmoc_rs.problem.Problem`; ``initial_guess(problem, spec)`` builds
 a grid-free :class:`~pmoc_rs.problem.Guess` for it. The paper's three problems (``acrobot``,
-``3crobot``, ``3crobot-l``) are pinned in ``PROBLEMS.md``: they are this library's reading of the
+``3crobot``, ``3crobot-l``) are pinned in ``docs/problems.md``: they are this library's reading of the
 paper (which does not give every parameter), not the paper's own data.
 
 Presets
@@ -214,7 +214,7 @@ def names() -> List[str]:
 
 
 def get(name: str) -> Problem:
-    """The preset problem called ``name`` (see the module docstring and ``PROBLEMS.md``).
+    """The preset problem called ``name`` (see the module docstring and ``docs/problems.md``).
 
     A new :class:`Problem` (with a new chain) is built on every call.
 

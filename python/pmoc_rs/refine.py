@@ -1,4 +1,4 @@
-"""Refinement until the certificate passes (issue 7, ``MATH.md`` §7).
+"""Refinement until the certificate passes (issue 7, ``docs/theory.md`` §7).
 
 Optimizers on these problems happily return optima that the grid does not resolve. This module
 wraps :func:`pmoc_rs.solve`: solve, certify with :func:`pmoc_rs.verify`, and while the
@@ -131,8 +131,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if time.perf_counter() - start > time_budget:
             rounds[-1]["stop"] = f"budget: {time_budget:g} s"
             break
-        new_n, new_bounds = refine_discretization(n, bounds, segment_residuals(sol, n_check),
-                                                  certify_tol, strategy)
+        from pmoc_rs.verify import BOUND_TOL, bound_violation_profile
+
+        # Split where the residual or a bound violation between the nodes is worst (both in
+        # units of their tolerance).
+        viol = bound_violation_profile(sol, n_check)
+        worst = np.maximum(segment_residuals(sol, n_check) / certify_tol, viol / BOUND_TOL)
+        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, strategy)
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break

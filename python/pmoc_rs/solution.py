@@ -2,7 +2,7 @@
 
 A :class:`Solution` stores the trajectory by its values at the node times ``t``; the polynomial
 through them is rebuilt by barycentric interpolation from the times alone (no grid kind needed),
-which is also how any reader of the ``.npz`` file (``PROBLEMS.md``, "The solution file") can
+which is also how any reader of the ``.npz`` file (``docs/format.md``, "The solution file") can
 rebuild it.
 
 Notes
@@ -34,7 +34,7 @@ from pmoc_rs.problem import Guess
 
 __all__ = ["Solution", "load", "REQUIRED_KEYS"]
 
-#: The keys every solution file has (``PROBLEMS.md``); :func:`load` requires them.
+#: The keys every solution file has (``docs/format.md``); :func:`load` requires them.
 REQUIRED_KEYS = ("t", "q", "v", "u", "tf", "lengths", "masses", "com", "inertia", "gravity",
                  "joint_types", "actuated", "problem", "method", "grid", "metric", "status",
                  "success", "cost", "iterations")
@@ -244,7 +244,7 @@ class Solution:
     # File format
     # ----------------------------------------------------------------------------------------
     def save(self, path: Union[str, "os.PathLike[str]"]) -> None:
-        """Write the ``.npz`` of ``PROBLEMS.md`` to exactly ``path`` (no suffix is added).
+        """Write the ``.npz`` of ``docs/format.md`` to exactly ``path`` (no suffix is added).
 
         Extra keys beyond the required ones: ``n``, ``params_names``, ``params_values``, ``guess``,
         ``timings_json``, ``history_json``, ``refinement_json``, ``certified``, ``problem_json``
@@ -337,7 +337,7 @@ def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
 
 
 def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
-    """Read a solution ``.npz`` (``PROBLEMS.md`` format) back into a :class:`Solution`.
+    """Read a solution ``.npz`` (``docs/format.md`` format) back into a :class:`Solution`.
 
     The chain is rebuilt from the stored fields with ``pm.Chain(lengths, masses, com, inertia,
     joint_types=..., actuated=..., gravity=...)``. Arrays come back bitwise equal. Files from

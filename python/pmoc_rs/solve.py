@@ -8,7 +8,7 @@ bounds, runs Ipopt (:mod:`pmoc_rs._ipopt`) and packs the result into a
 :class:`~pmoc_rs.Solution`. Decision vector (node-major blocks; offsets from ``core.layout``):
 ``z = [Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (if free) | p (design lengths)]``.
 
-Methods (``MATH.md`` §4, §7): ``pmoc`` with ``metric`` in ``gauss``, ``lobatto``, ``quadrature``;
+Methods (``docs/theory.md`` §4, §7): ``pmoc`` with ``metric`` in ``gauss``, ``lobatto``, ``quadrature``;
 ``dae``; ``ode``; ``galerkin`` (de-aliased, exactly variational PMOC at ``quadrature_points``
 Gauss–Legendre points, default ``ceil(3n/2)``). ``metric`` is ignored by the other methods and
 recorded as ``"-"``.
@@ -286,7 +286,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         Number of grid nodes (>= 4), per segment.
     grid : {"chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss"}
     metric : {"gauss", "lobatto", "quadrature"}
-        The metric of ``pmoc`` (``MATH.md`` §3); ignored (recorded as ``"-"``) by other methods.
+        The metric of ``pmoc`` (``docs/theory.md`` §3); ignored (recorded as ``"-"``) by other methods.
     guess : "paper", "linear", "random:SEED", a Solution, a solution ``.npz`` path, or a Guess
         The initial guess; solutions are interpolated onto the new grid (warm start).
     hessian : {"exact", "limited-memory"}
@@ -395,7 +395,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
 
 
 # --------------------------------------------------------------------------------------------
-# dmoc (MATH.md §4): K uniform steps, midpoint discrete Lagrangian, one force per step.
+# dmoc (docs/theory.md §4): K uniform steps, midpoint discrete Lagrangian, one force per step.
 # ``n`` is the number of steps K. The Solution is the piecewise-linear trajectory as a segmented
 # solution: segment_bounds = the K+1 step times, t = each step's two end times (2K entries),
 # q at them, v = (q_{k+1} - q_k)/h on both, u = u_k on both, grid "uniform".

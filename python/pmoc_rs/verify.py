@@ -1,6 +1,6 @@
 """Verification: solution certificates, momentum drift and the simulation-mode flow map.
 
-A cost is a result only together with its certificate (``MATH.md`` §7): optimizers exploit
+A cost is a result only together with its certificate (``docs/theory.md`` §7): optimizers exploit
 discretization error, so :func:`verify` judges a :class:`~pmoc_rs.Solution` by the *true*
 equations of motion, independently of the transcription that produced it.
 
@@ -447,7 +447,7 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
 
 
 # --------------------------------------------------------------------------------------------
-# Conservation (MATH.md §6)
+# Conservation (docs/theory.md §6)
 # --------------------------------------------------------------------------------------------
 
 def momentum_drift(solution, coordinate: int = 0) -> Dict[str, float]:
@@ -482,7 +482,7 @@ def dmoc_momentum_drift(solution, coordinate: int = 0) -> Dict[str, float]:
 
 
 # --------------------------------------------------------------------------------------------
-# Simulation mode (MATH.md §6)
+# Simulation mode (docs/theory.md §6)
 # --------------------------------------------------------------------------------------------
 
 def simulate_step(chain, q0: Sequence[float], p0: Sequence[float], u: Any, h: float, *, n: int = 8,
@@ -536,6 +536,20 @@ def symplectic_defect(jacobian: np.ndarray) -> float:
 # --------------------------------------------------------------------------------------------
 # Residual profile (for refinement)
 # --------------------------------------------------------------------------------------------
+
+def bound_violation_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, np.ndarray]:
+    """Per segment, the worst violation of the stored problem's box bounds at the check times
+    (``(K,)``; zeros without bounds). Used by :mod:`pmoc_rs.refine` to split where it is."""
+    pieces = _pieces(solution)
+    tc, which = _check_times(pieces, n_check)
+    ev = _evaluate(pieces, tc, which)
+    out = np.zeros(len(pieces))
+    for s in range(len(pieces)):
+        pick = which == s
+        if np.any(pick):
+            out[s] = _bound_violation(solution, {k: v[pick] for k, v in ev.items()})[0]
+    return out
+
 
 def residual_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The certificate's off-grid residual as a profile: ``(times, segment, rel)``.

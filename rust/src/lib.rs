@@ -1,7 +1,7 @@
 //! # pmoc_rs — the numerical core of PMOC
 //!
 //! Polynomial mechanics and optimal control: a pseudo-spectral discretization of the
-//! Lagrange–d'Alembert principle (see `../shared/MATH.md` in the project, and the paper).
+//! Lagrange–d'Alembert principle (see `docs/theory.md` in the project, and the paper).
 //!
 //! Conventions used throughout:
 //! - Reference time `tau` in `[-1, 1]`; physical time `t = tf (tau + 1) / 2`.

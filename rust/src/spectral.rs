@@ -1,4 +1,4 @@
-//! Spectral grids on `[-1, 1]` and their operators (MATH.md §1–3): nodes, barycentric weights,
+//! Spectral grids on `[-1, 1]` and their operators (docs/theory.md §1–3): nodes, barycentric weights,
 //! the differentiation matrix `D_tau`, interpolation rows `l(tau)`, the metric
 //! `G_tau = A^T diag(w) A` (pullback of the Legendre inner product), the grid's interpolatory
 //! quadrature weights and the boundary matrix `B = l(1)^T l(1) - l(-1)^T l(-1)`.
@@ -22,7 +22,7 @@ use crate::linalg::Mat;
 use crate::quadrature::{gauss, gauss_lobatto, Rule};
 use crate::recurrence::{Chebyshev, Legendre};
 
-/// The node families of MATH.md §1.
+/// The node families of docs/theory.md §1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum GridKind {
     ChebyshevLobatto,
@@ -62,7 +62,7 @@ impl GridKind {
     }
 }
 
-/// The metric variants of MATH.md §3.
+/// The metric variants of docs/theory.md §3.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum MetricKind {
     /// `N`-point Legendre–Gauss: exact for all `p, r` of degree `< N`.
@@ -182,7 +182,7 @@ impl Grid {
 
     /// `G_tau = A^T diag(w) A` with `(x, w)` the `n`-point Legendre–Gauss (`gauss`) or
     /// Legendre–Gauss–Lobatto (`lobatto`) rule and `A = A(x)`; `quadrature` is
-    /// `diag(quadrature_weights())` (MATH.md §3). Symmetric by construction.
+    /// `diag(quadrature_weights())` (docs/theory.md §3). Symmetric by construction.
     pub fn metric(&self, kind: MetricKind) -> Mat {
         let n = self.n_nodes();
         match kind {

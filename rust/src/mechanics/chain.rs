@@ -1,6 +1,6 @@
 //! Planar serial chains of rigid links with revolute (R) and prismatic (P) joints.
 //!
-//! # Conventions (see `PROBLEMS.md` of the project)
+//! # Conventions (see `docs/problems.md` of the project)
 //! Every link carries a frame whose absolute angle `phi_i` is the sum of the revolute joint
 //! angles up to and including joint `i` (prismatic joints add no angle). In a frame of angle
 //! `phi` the *link direction* is `e(phi) = (sin phi, -cos phi)` (straight down at `phi = 0`)

@@ -173,7 +173,7 @@ pub fn second_order(
 /// For directions `w_i` (`n_y` per node, node-major): the Hessian over `y` of
 /// `y -> grad L(y) . w_i`, i.e. `H_ab = sum_c L_abc(y_i) w_ic`, `n_y x n_y` per node
 /// (`out_hess`: `N n_y^2`). This is the per-node block of the NLP Lagrangian's Hessian
-/// (MATH.md §5) with `w_i = (mu_i, nu_i, ...)`.
+/// (docs/theory.md §5) with `w_i = (mu_i, nu_i, ...)`.
 pub fn third_contracted(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64], w: &[f64], out_hess: &mut [f64]) -> Result<()> {
     let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
     let ny = 2 * d + n_p;

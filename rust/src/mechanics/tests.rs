@@ -63,7 +63,7 @@ fn chains() -> Vec<(Chain, Vec<usize>)> {
     ]
 }
 
-/// Energies of a uniform-rod chain from the explicit formulas of PROBLEMS.md (O(n^2), independent).
+/// Energies of a uniform-rod chain from the explicit formulas of docs/problems.md (O(n^2), independent).
 fn rods_reference(l: &[f64], rho: f64, g: f64, q: &[f64], v: &[f64]) -> f64 {
     let n = l.len();
     let phi: Vec<f64> = (0..n).map(|i| q[..=i].iter().sum()).collect();

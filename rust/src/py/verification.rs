@@ -122,7 +122,7 @@ impl DmocCore {
     }
 }
 
-/// One simulation step (MATH.md §6): returns `(nodes (N*d), q_h, p_h, jacobian (4 d^2), iterations, residual)`.
+/// One simulation step (docs/theory.md §6): returns `(nodes (N*d), q_h, p_h, jacobian (4 d^2), iterations, residual)`.
 #[pyfunction]
 #[pyo3(signature = (chain, q0, p0, u, h, n, grid, metric, method, quadrature_points=None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]

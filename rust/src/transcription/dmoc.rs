@@ -1,4 +1,4 @@
-//! DMOC, the paper's fixed-order foil (MATH.md §4; Ober-Blöbaum, Junge & Marsden, *Discrete
+//! DMOC, the paper's fixed-order foil (docs/theory.md §4; Ober-Blöbaum, Junge & Marsden, *Discrete
 //! mechanics and optimal control: an analysis*, ESAIM: COCV 17 (2011) 322–352).
 //!
 //! `K` uniform steps of length `h = s / K` (`s = tf`), nodes `q_0 .. q_K`, one generalized force
@@ -22,7 +22,7 @@
 //! functions `L_d(q_k, q_{k+1}, s, p)` plus linear forcing, so the Jacobian is the step
 //! Hessians (`HyperDual64` sweeps through [`Chain::lagrangian_t`]) and the Lagrangian Hessian
 //! is `sum_k` the third derivatives of `L_d` contracted with the step's multipliers
-//! (`HyperHyperDual64`), exactly as for the collocation methods (MATH.md §5).
+//! (`HyperHyperDual64`), exactly as for the collocation methods (docs/theory.md §5).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};

@@ -10,7 +10,7 @@
 //! velocity is `v = 2 X / (f s)`.
 //! [`Collocation::jacobian`] returns `F` and `dF/dx`; [`Collocation::hessian`] returns the Hessian
 //! over `x` of `mu . F_q + nu . F_v = d/de L(q + e alpha(s) mu, v + e nu, p) |_{e=0}`, i.e. third
-//! derivatives of `L` contracted with the multiplier direction (MATH.md §5).
+//! derivatives of `L` contracted with the multiplier direction (docs/theory.md §5).
 //!
 //! **ODE nodes** (`ode`). Local variables `x = (q (d), v (d), u_act (n_act), p)`; the function is
 //! the forward dynamics `a(x) = M(q)^{-1} (u + L_q - L_vq v)`. `M`, `L_q` and `L_vq v` are

@@ -1,4 +1,4 @@
-//! Transcriptions of the optimal control problem into a nonlinear program (MATH.md §4–5, §7).
+//! Transcriptions of the optimal control problem into a nonlinear program (docs/theory.md §4–5, §7).
 //!
 //! [`nlp::Nlp`] owns one NLP: its [`layout::Layout`], residuals, sparse Jacobian and exact
 //! Lagrangian Hessian, evaluated by the point-wise AD kernels of [`local`].

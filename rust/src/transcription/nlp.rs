@@ -3,26 +3,26 @@
 //!
 //! Reference time `tau in [-1, 1]`, `s = tf`, `D = (2/s) D_tau`, `G = (s/2) G_tau`. Rows:
 //! - `pmoc` (metric `G_tau`, `E = D_tau^T G_tau - B`): `(s/2) G_tau (L_q + u) + E L_v = 0`
-//!   (MATH.md §4, eq. fopt; unchanged).
-//! - `dae`: `D_tau L_v - (s/2)(L_q + u) = 0`, MATH.md's `D L_v - L_q - u = 0` scaled by `s/2`
+//!   (docs/theory.md §4, eq. fopt; unchanged).
+//! - `dae`: `D_tau L_v - (s/2)(L_q + u) = 0`, docs/theory.md's `D L_v - L_q - u = 0` scaled by `s/2`
 //!   (same feasible set; with `gauss`/`lobatto`, `pmoc = -G_tau dae`).
-//! - `galerkin` (MATH.md §7): `(s/2) A^T W L_q(Aq, ADq) + D_tau^T A^T W L_v(Aq, ADq)
+//! - `galerkin` (docs/theory.md §7): `(s/2) A^T W L_q(Aq, ADq) + D_tau^T A^T W L_v(Aq, ADq)
 //!   + (s/2) G_tau u - [l(1)^T L_v(end) - l(-1)^T L_v(start)] = 0`, `A` the interpolation
 //!   matrix to `M` Gauss–Legendre points with weights `W`.
-//! - `ode`: `D_tau q - (s/2) V = 0`, `D_tau V - (s/2) a(q, V, u, p) = 0`, MATH.md's rows scaled by
+//! - `ode`: `D_tau q - (s/2) V = 0`, `D_tau V - (s/2) a(q, V, u, p) = 0`, docs/theory.md's rows scaled by
 //!   `s/2`.
 //! - Boundary: `l(-1) q = q0`, `l(-1) D_tau q = (s/2) v0`, `l(1) q = qf`, `l(1) D_tau q = (s/2) vf`
 //!   (`ode`: `l V = v`), so every boundary row is linear in `(q, s)`.
 //! - Design equalities `c . p = rhs`.
 //! Cost `J = (s/2) sum_i w_i sum_a U_ia^2`, `w` the grid's quadrature weights.
 //!
-//! Segments (hp, MATH.md §7): `K` segments of `n` nodes each, segment `k` covering the fraction
+//! Segments (hp, docs/theory.md §7): `K` segments of `n` nodes each, segment `k` covering the fraction
 //! `f_k` of `[0, tf]`; every row of a segment is the single-polynomial row with `s` replaced by
 //! `f_k s`. Junction rows: continuity of `q`, and momentum matching
 //! `L_v(end of k) - L_v(start of k+1) = 0` (`ode`: continuity of `V`). Jacobian and Hessian
 //! blocks are per segment, so their size grows linearly in `K`.
 //!
-//! All collocation-type methods share one engine (MATH.md §5): rows are sums over *point sets*
+//! All collocation-type methods share one engine (docs/theory.md §5): rows are sums over *point sets*
 //! of `Op_q F_q + Op_v F_v`, `F = (alpha(s) L_q, L_v)` evaluated at points whose `(q, X)` are
 //! linear images `(R_q Q, R_x Q)` of the nodal values, plus `alpha(s) Op_u U`.
 

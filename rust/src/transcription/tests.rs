@@ -1,5 +1,5 @@
 //! Derivative checks of every transcription against central finite differences, structure
-//! checks, and the identity `pmoc(gauss) = -G_tau dae` (MATH.md §4).
+//! checks, and the identity `pmoc(gauss) = -G_tau dae` (docs/theory.md §4).
 
 use super::testutil::{check_derivatives as check_nlp, rel_err, Lcg};
 use super::*;

@@ -1,0 +1,29 @@
+"""Near-minimum-time cart-pole swing-up: J = tf + 0.1 * integral u^2, |u| <= 5 on the cart, the
+cart's final position free (nan). The small effort term keeps the control continuous: with no
+effort term at all the optimum is bang-bang, and a polynomial through a jump overshoots the
+torque limit between the nodes, which the certificate rejects (measured: 0.1 over the bound).
+
+    python examples/cartpole_min_time.py [OUT_DIR]
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import pmoc_rs as pm
+from pmoc_rs.plotting import plot_solution
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+# A cart (prismatic joint, carriage of mass 1) carrying a unit rod; only the cart is pushed.
+chain = pm.Chain([0.0, 1.0], [1.0, 1.0], [0.0, 0.5], [0.0, 1.0 / 12.0], joint_types="PR", actuated=[True, False])
+problem = pm.Problem(name="cartpole-min-time", chain=chain, q0=[0.0, 0.0], v0=[0.0, 0.0],
+                     qf=[np.nan, np.pi], vf=[0.0, 0.0], tf_bounds=(0.5, 10.0),
+                     u_bounds=([-5.0, -5.0], [5.0, 5.0]), effort_weights=[0.1], time_weight=1.0)
+sol = pm.solve(problem, method="ode", n=16, segments=8, guess="linear", refine=True, time_budget=120)
+cert = pm.verify(sol)
+print(cert.summary())
+assert cert.certified and cert.bound_violation <= 1e-6
+sol.save(out / "cartpole-min-time.npz")
+plot_solution(sol, out / "cartpole-min-time.png")
+print(f"certified yes: cost {sol.cost:.10g}, tf {sol.tf:.6g}, cart ends at x = {sol.q[-1, 0]:.4f}, {sol.t.size} nodes")

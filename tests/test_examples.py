@@ -1,0 +1,44 @@
+"""Every example runs to a certified solution and a figure; every Python block of the README runs."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+
+
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_runs_certified(script, tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=900,
+                       env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "certified yes" in r.stdout
+    pngs = list(tmp_path.glob("*.png"))
+    npzs = list(tmp_path.glob("*.npz"))
+    assert pngs and npzs and all(p.stat().st_size > 5000 for p in pngs)
+    # The file alone certifies: pmoc verify judges it by the problem it carries.
+    v = subprocess.run([sys.executable, "-m", "pmoc_rs.cli", "verify", str(npzs[0])], capture_output=True,
+                       text=True, timeout=300)
+    assert v.returncode == 0 and "CERTIFIED" in v.stdout and "(problem: q0" in v.stdout
+
+
+def _python_blocks(text: str):
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_python_blocks_run(tmp_path):
+    blocks = _python_blocks((ROOT / "README.md").read_text())
+    assert blocks
+    code = "\n".join(blocks)
+    # The README's search block uses the default 12 starts; keep it, but on a small problem budget.
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1500, cwd=tmp_path,
+                       env=dict(os.environ, MPLBACKEND="Agg"))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
