@@ -115,6 +115,9 @@ def main(argv=None) -> int:
             for sig, v in stats.get(name, {}).get("violations", {}).items():
                 print(f"\n[{name}] {sig}  [{v['count']}x]")
                 print(f"  input: {v['input']}")
+                for msg, m in v.get("messages", {}).items():
+                    if msg and len(v.get("messages", {})) > 1:
+                        print(f"  message variant [{m['count']}x]: {msg}\n      e.g. {m['input'][:300]}")
                 lines = v["detail"].splitlines()
                 for line in lines[:1] + (["  ..."] if len(lines) > 9 else []) + lines[1:][-8:]:
                     print(f"  | {line}")

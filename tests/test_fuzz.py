@@ -320,7 +320,12 @@ def _run_forked(name, args, timeout: float, memory: int, log_path: str):
             os.dup2(fd, 2)
             resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
             resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+            import faulthandler
+
+            faulthandler.enable(file=sys.stderr)  # crashes: the Python stack goes to the log
+            faulthandler.dump_traceback_later(max(0.5, 0.9 * timeout), exit=False, file=sys.stderr)  # hangs too
             outcome = _execute(name, args)
+            faulthandler.cancel_dump_traceback_later()
             try:
                 data = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
             except Exception:  # noqa: BLE001
@@ -519,19 +524,29 @@ def _short(x, limit: int = 1500) -> str:
     return s
 
 
-def _signature(case: str, out: tuple) -> str:
-    def norm(s: str) -> str:
-        s = re.sub(r"'[^']*'|\"[^\"]*\"", "'.'", s)
-        return re.sub(r"0x[0-9a-f]+|\d+(\.\d+)?(e[+-]?\d+)?", "N", s)[:90]
+def _norm(s: str) -> str:
+    s = re.sub(r"'[^']*'|\"[^\"]*\"", "'.'", s)
+    return re.sub(r"0x[0-9a-f]+|-?\d+(\.\d+)?(e[+-]?\d+)?", "N", s)[:100]
 
+
+def _stack_frame(text: str) -> str:
+    """The innermost pmoc_rs frame of a faulthandler dump (most recent call first)."""
+    for m in re.finditer(r'File "([^"]+)", line (\d+) in (\S+)', text):
+        if "pmoc_rs" in m.group(1):
+            return f"{m.group(1).split('/python/')[-1]}:{m.group(2)} in {m.group(3)}"
+    return "?"
+
+
+def _signature(case: str, out: tuple) -> tuple:
+    """``(signature, message)``: violations are grouped by kind and place; the message varies."""
     if out[0] == "error":
-        return f"{case}: {out[1]}: {norm(out[2].splitlines()[0] if out[2] else '')} @ {out[3]}"
+        return f"{case}: {out[1]} @ {out[3]}", _norm(out[2].splitlines()[0] if out[2] else "")
+    lines = [ln.strip() for ln in out[2].splitlines() if ln.strip()]
     if out[0] == "crash":
-        lines = [ln.strip() for ln in out[2].splitlines() if ln.strip()]
         keys = ("memory allocation of", "panicked at", "Fatal Python error", "error", "Error")
         first = next((ln for k in keys for ln in lines if k in ln), lines[0] if lines else "")
-        return f"{case}: CRASH {out[1]}: {norm(first)}"
-    return f"{case}: HANG > {out[1]:.0f} s"
+        return f"{case}: CRASH {out[1]} @ {_stack_frame(out[2])}", _norm(first)
+    return f"{case}: HANG > {out[1]:.0f} s @ {_stack_frame(out[2])}", ""
 
 
 _REPLAYS: dict = {}  # (test, case, pickled args) -> a violating outcome: replays cost no second hang
@@ -558,17 +573,22 @@ def check(case: str, *args, label=None, timeout: float | None = None):
     if key is not None:
         _REPLAYS[key] = out
     shown = _short(args) if label is None else _short(label)
-    sig = _signature(case, out)
+    sig, message = _signature(case, out)
     if out[0] == "error":
         detail = f"{out[1]}: {out[2]}\n--- traceback (child) ---\n{out[4]}"
     elif out[0] == "crash":
         detail = f"CRASH ({out[1]}); last output of the child:\n{out[2]}"
     else:
-        detail = f"HANG: no answer within {out[1]} s; last output of the child:\n{out[2]}"
-    v = rec["violations"].setdefault(sig, {"count": 0, "input": shown, "detail": detail[:3000]})
+        detail = f"HANG: no answer within {out[1]} s; where the child was (faulthandler):\n{out[2]}"
+    v = rec["violations"].setdefault(sig, {"count": 0, "input": shown, "detail": detail[:3000], "messages": {}})
     v["count"] += 1
     if len(shown) < len(v["input"]):
         v["input"], v["detail"] = shown, detail[:3000]
+    if message in v["messages"] or len(v["messages"]) < 6:
+        m = v["messages"].setdefault(message, {"count": 0, "input": shown})
+        m["count"] += 1
+        if len(shown) < len(m["input"]):
+            m["input"] = shown
     if MODE == "raise":
         raise AssertionError(f"contract broken (result or ValueError expected) by {case}{shown}:\n{detail}")
     return out

@@ -19,9 +19,14 @@ Refinement strategies (``strategy``):
     in the number of segments), where a single polynomial would grow as ``n^2``.
 
 A round is certified when Ipopt converged (``Solution.success``) *and* the certificate passed.
+Rounds that stay resolved: a round that fails to converge (also: cut by its time cap) or whose
+residual jumps above 10 times the best round's is *rejected*; the next round restarts from the
+best round's solution and mesh with the degree raised (``p``), and after a second rejection from
+it, that mesh split (``h``). The rounds record ``rejected``.
+
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
-seconds of wall time (each round's Ipopt gets the remaining time as ``max_wall_time`` unless the
-caller sets it); whichever ends first, the result says plainly that it is not certified, and it
+seconds of wall time (each warm-started round's Ipopt gets ``max_wall_time`` = the remaining time,
+but at most 3 times what all earlier rounds took (at least 20 s), unless the caller sets it); whichever ends first, the result says plainly that it is not certified, and it
 is the round with the smallest off-grid residual among those where Ipopt converged (the last
 round if none did), not necessarily the last one.
 """
@@ -37,6 +42,12 @@ import numpy as np
 __all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRATEGIES"]
 
 STRATEGIES = ("auto", "h", "p")
+#: A converged round whose residual exceeds this many times the best round's is rejected.
+_JUMP = 10.0
+#: A warm-started round gets at most this many times the time of all rounds before it (and at
+#: least _ROUND_FLOOR_S seconds), within the budget.
+_ROUND_FACTOR = 3.0
+_ROUND_FLOOR_S = 20.0
 
 
 def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
@@ -100,13 +111,20 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     def run(n_: int, bounds_: List[float], guess_: Any):
         kw = dict(solve_kwargs)
         if own_wall:
-            kw["max_wall_time"] = max(1.0, time_budget - (time.perf_counter() - start))
+            left = time_budget - (time.perf_counter() - start)
+            # A warm-started round that will converge does so in a fraction of the time the
+            # rounds so far took; one that wanders off is cut early, rejected and retried.
+            spent = sum(r["time_s"] for r in rounds)
+            cap = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
+            kw["max_wall_time"] = max(1.0, cap)
         return solve(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
                      segments=bounds_, **kw)
 
     sol = run(n, bounds, guess)
     first_guess = sol.guess
     best: Tuple[float, Any, int] = (math.inf, None, -1)
+    best_mesh: Tuple[int, List[float]] = (n, list(bounds))
+    retried = False
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
@@ -117,8 +135,16 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                        "time_s": float(sol.timings.get("total_s", math.nan))})
         if on_round is not None:
             on_round(dict(rounds[-1]))
+        # A round that did not converge, or whose residual jumped far above the best so far,
+        # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
+        # from the best round's mesh, raising the degree there instead of splitting (once per
+        # best round; after a second rejection the best round is split as usual).
+        rejected = best[1] is not None and (not sol.success or cert.residual_rel > _JUMP * best[0])
+        rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
+            best_mesh = (n, list(bounds))
+            retried = False
         if certified:
             rounds[-1]["stop"] = "certified"
             break
@@ -135,14 +161,18 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
 
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
-        viol = bound_violation_profile(sol, n_check)
-        worst = np.maximum(segment_residuals(sol, n_check) / certify_tol, viol / BOUND_TOL)
-        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, strategy)
+        base, how = sol, strategy
+        if rejected:
+            base, (n, bounds) = best[1], best_mesh
+            how, retried = ("h" if retried else "p"), True
+        viol = bound_violation_profile(base, n_check)
+        worst = np.maximum(segment_residuals(base, n_check) / certify_tol, viol / BOUND_TOL)
+        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, how)
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break
         n, bounds = new_n, new_bounds
-        sol = run(n, bounds, sol)
+        sol = run(n, bounds, base)
     interrupted = rounds[-1].get("stop") == "interrupted"
     if not rounds[-1]["certified"] and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]

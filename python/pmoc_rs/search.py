@@ -73,7 +73,7 @@ DEFAULT_METHODS: Tuple[str, ...] = ("ode",)
 
 #: The solve options of every run unless the caller overrides them.
 DEFAULT_SOLVE: Dict[str, Any] = {"n": 24, "segments": 4, "refine": True, "certify_tol": 1e-6,
-                                 "max_rounds": 6, "max_nodes": 1024}
+                                 "max_rounds": 10, "max_nodes": 1536}
 
 #: Largest replay deviation on [0, tf/2] of a certified run. The replay integrates the true
 #: dynamics under the control, so it amplifies any residual by the motion's sensitivity: on the
@@ -287,7 +287,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         reason = "; ".join(cert.reasons)
         if not sol.success:
             reason = f"Ipopt: {sol.status}" + (f"; {reason}" if reason else "")
-        if not replay_ok:
+        if cert.replay and cert.replay_status != "not run" and not replay_ok:
             reason += ("; " if reason else "") + f"replay {cert.replay_half:.2e} > {replay_tol:.0e} on [0, tf/2]"
         if rounds and "stop" in rounds[-1] and not certified:
             reason += ("; " if reason else "") + str(rounds[-1]["stop"])
