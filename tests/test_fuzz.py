@@ -38,6 +38,7 @@ import os
 import pickle
 import re
 import select
+import shutil
 import signal
 import struct
 import subprocess
@@ -377,7 +378,9 @@ def _worker_main() -> None:
     import cyipopt  # noqa: F401
     import scipy.integrate  # noqa: F401
 
-    log_path = os.path.join(tempfile.mkdtemp(prefix="pmoc-fuzz-"), "child.log")
+    log_dir = tempfile.mkdtemp(prefix="pmoc-fuzz-")
+    atexit.register(shutil.rmtree, log_dir, True)
+    log_path = os.path.join(log_dir, "child.log")
     stdin = sys.stdin.buffer
     _write_frame(proto, ("ready", os.getpid()))
     while True:
@@ -491,8 +494,14 @@ class _Worker:
 
 
 _WORKER = _Worker()
-atexit.register(_WORKER.stop)
 _TMP: list = []
+
+
+@atexit.register
+def _cleanup() -> None:
+    _WORKER.stop()
+    for d in _TMP:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def _tmpdir() -> str:

@@ -225,3 +225,19 @@ def test_refine_summary_has_totals_and_round_lines(capsys):
     assert err.count("round 0:") == 1 and "round 1:" in err
     if code == 1:
         assert "why" in out
+
+
+def test_rust_refuses_allocations_it_cannot_make():
+    """Sizes that come from users are checked by a fallible reservation in Rust before any
+    dense matrix is built: a ValueError, never an abort (which would kill the interpreter)."""
+    from pmoc_rs import _core
+
+    g = pm.Grid(200000)
+    with pytest.raises(ValueError, match="differentiation matrix of n = 200000"):
+        g.differentiation_matrix()
+    with pytest.raises(ValueError, match="metric of n = 200000"):
+        g.metric("gauss")
+    p = pm.problems.get("acrobot")
+    with pytest.raises(ValueError, match="NLP of n = 200000"):
+        _core.NlpCore(p.chain._core, [], "pmoc", "gauss", "chebyshev-lobatto", 200000, [0, 0], [0, 0],
+                      [3.14, 0], [0, 0], True, 1.0, [])

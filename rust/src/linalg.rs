@@ -7,6 +7,23 @@
 
 use crate::error::{Error, Result};
 
+/// Fails (instead of aborting the process) when `count` values of `f64` for `what` cannot be
+/// allocated: a fallible `try_reserve_exact` of that size, released at once. Entry points whose
+/// sizes come from users call it before building, so no input size takes the process down.
+pub fn check_alloc(what: &str, count: Option<usize>) -> Result<()> {
+    let bytes = count.and_then(|c| c.checked_mul(std::mem::size_of::<f64>()));
+    let gib = |c: Option<usize>| c.map_or(f64::INFINITY, |c| c as f64 * 8.0 / (1u64 << 30) as f64);
+    match bytes {
+        Some(_) => {
+            let mut probe: Vec<f64> = Vec::new();
+            probe.try_reserve_exact(count.unwrap_or(0)).map_err(|_| {
+                Error::InvalidArgument(format!("{what} needs {:.3} GiB, which cannot be allocated", gib(count)))
+            })
+        }
+        None => Err(Error::InvalidArgument(format!("{what} is too large to address ({:.3e} GiB)", gib(count)))),
+    }
+}
+
 /// A dense row-major matrix of `f64`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mat {
@@ -256,6 +273,18 @@ pub fn lu_solve(a: &Mat, b: &[f64]) -> Result<Vec<f64>> {
         x[i] = s / m[i * n + i];
     }
     Ok(x)
+}
+
+#[cfg(test)]
+mod alloc_tests {
+    #[test]
+    fn check_alloc_refuses_what_cannot_be_allocated() {
+        assert!(super::check_alloc("small", Some(1000)).is_ok());
+        let e = super::check_alloc("the test matrix", Some(usize::MAX / 16)).unwrap_err();
+        assert!(format!("{e}").contains("the test matrix"), "{e}");
+        assert!(super::check_alloc("overflow", None).is_err());
+        assert!(super::check_alloc("huge", Some(1usize << 45)).is_err()); // 256 TiB
+    }
 }
 
 #[cfg(test)]

@@ -73,7 +73,10 @@ fn interpolation_matrix<'py>(
     x: PyReadonlyArray1<'py, f64>,
 ) -> PyResult<Arr2<'py>> {
     let (nodes, weights, x) = (nodes.as_slice()?, weights.as_slice()?, x.as_slice()?);
-    let m = detach(py, || basis::interpolation_matrix(nodes, weights, x))?;
+    let m = detach(py, || {
+        crate::linalg::check_alloc(&format!("the interpolation matrix of {} nodes at {} points", nodes.len(), x.len()), nodes.len().checked_mul(x.len()))?;
+        basis::interpolation_matrix(nodes, weights, x)
+    })?;
     mat_to_py(py, m)
 }
 
@@ -121,13 +124,21 @@ impl GridCore {
     }
 
     fn differentiation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Arr2<'py>> {
-        let m = detach(py, || Ok(self.inner.differentiation_matrix()))?;
+        let n = self.inner.n_nodes();
+        let m = detach(py, || {
+            crate::linalg::check_alloc(&format!("the differentiation matrix of n = {n}"), n.checked_mul(n))?;
+            Ok(self.inner.differentiation_matrix())
+        })?;
         mat_to_py(py, m)
     }
 
     fn interpolation_matrix<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'py, f64>) -> PyResult<Arr2<'py>> {
         let x = x.as_slice()?;
-        let m = detach(py, || self.inner.interpolation_matrix(x))?;
+        let n = self.inner.n_nodes();
+        let m = detach(py, || {
+            crate::linalg::check_alloc(&format!("the interpolation matrix of n = {n} at {} points", x.len()), n.checked_mul(x.len()))?;
+            self.inner.interpolation_matrix(x)
+        })?;
         mat_to_py(py, m)
     }
 
@@ -137,7 +148,11 @@ impl GridCore {
     }
 
     fn metric<'py>(&self, py: Python<'py>, kind: String) -> PyResult<Arr2<'py>> {
-        let m = detach(py, || Ok(self.inner.metric(MetricKind::parse(&kind)?)))?;
+        let n = self.inner.n_nodes();
+        let m = detach(py, || {
+            crate::linalg::check_alloc(&format!("the metric of n = {n}"), n.checked_mul(n).and_then(|x| x.checked_mul(3)))?;
+            Ok(self.inner.metric(MetricKind::parse(&kind)?))
+        })?;
         mat_to_py(py, m)
     }
 
@@ -147,7 +162,11 @@ impl GridCore {
     }
 
     fn boundary_matrix<'py>(&self, py: Python<'py>) -> PyResult<Arr2<'py>> {
-        let m = detach(py, || Ok(self.inner.boundary_matrix()))?;
+        let n = self.inner.n_nodes();
+        let m = detach(py, || {
+            crate::linalg::check_alloc(&format!("the boundary matrix of n = {n}"), n.checked_mul(n))?;
+            Ok(self.inner.boundary_matrix())
+        })?;
         mat_to_py(py, m)
     }
 

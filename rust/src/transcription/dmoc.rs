@@ -290,6 +290,10 @@ impl DmocNlp {
             n_p,
             &spec.equalities,
         )?;
+        crate::linalg::check_alloc(
+            &format!("the dmoc NLP of {} steps ({d} joints)", spec.n_steps),
+            spec.n_steps.checked_mul(40 * (2 * d + 1) * (2 * d + 1)),
+        )?;
         if spec.n_steps < 2 {
             return invalid!("n = {} steps is too small: dmoc needs at least 2 steps", spec.n_steps);
         }

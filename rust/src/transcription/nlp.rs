@@ -256,6 +256,12 @@ impl Nlp {
         if n < min_nodes {
             return invalid!("n = {n} is too small: a transcription needs at least {min_nodes} nodes (4 boundary conditions per joint)");
         }
+        // Dense per-segment operators and Jacobian/Hessian blocks: ~ K n^2 (3 d^2 + 8) values.
+        let per = 3 * d * d + 8;
+        crate::linalg::check_alloc(
+            &format!("the NLP of n = {n} nodes x {n_seg} segment(s) ({d} joints)"),
+            n.checked_mul(n).and_then(|x| x.checked_mul(n_seg)).and_then(|x| x.checked_mul(per)),
+        )?;
         let grid = Grid::new(n, spec.grid)?;
         let dtau = grid.differentiation_matrix();
         let w = grid.quadrature_weights();
