@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -33,6 +34,22 @@ import xml.etree.ElementTree as ET
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TESTS = os.path.join(ROOT, "tests", "test_fuzz.py")
+
+
+def _provenance() -> str:
+    """Git HEAD (``+dirty`` if python/ or rust/ differ from it) and the extension's build time."""
+    so = [f for f in os.listdir(os.path.join(ROOT, "python", "pmoc_rs"))
+          if f.startswith("_core") and f.endswith((".so", ".pyd"))]
+    built = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(os.path.getmtime(
+        os.path.join(ROOT, "python", "pmoc_rs", so[0])))) if so else "?"
+    try:
+        head = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no", "python", "rust"],
+                               capture_output=True, text=True).stdout.strip()
+    except OSError:
+        head, dirty = "?", ""
+    return f"git {head}{'+dirty' if dirty else ''}, _core built {built}"
 
 
 def _junit(path: str) -> dict:
@@ -64,6 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-mb", type=float, default=None, help="address-space limit of each example")
     ap.add_argument("--json", default=None, help="also write the results here")
     ap.add_argument("--quiet", action="store_true", help="do not echo pytest's output")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary directory (JUnit XML, stats, snapshot)")
+    ap.add_argument("--snapshot", action="store_true",
+                    help="fuzz a copy of python/pmoc_rs taken at the start (safe against rebuilds during the run)")
     args = ap.parse_args(argv)
 
     tmp = tempfile.mkdtemp(prefix="pmoc-fuzz-bench-")
@@ -75,12 +95,20 @@ def main(argv=None) -> int:
         env["PMOC_FUZZ_TIMEOUT"] = str(args.timeout)
     if args.memory_mb is not None:
         env["PMOC_FUZZ_MEMORY_MB"] = str(args.memory_mb)
-    paths = [os.path.join(ROOT, "python")] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    lib = os.path.join(ROOT, "python")
+    if args.snapshot:  # fuzz a private copy: the extension may be rebuilt while a long run goes on
+        lib = os.path.join(tmp, "lib")
+        shutil.copytree(os.path.join(ROOT, "python", "pmoc_rs"), os.path.join(lib, "pmoc_rs"),
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        print(f"fuzzing a snapshot of python/pmoc_rs in {lib} ({_provenance()})", flush=True)
+    paths = ([lib] if args.snapshot else []) + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p] + [lib]
     env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
     cmd = [sys.executable, "-m", "pytest", TESTS, "-q", "-p", "no:cacheprovider", "--junitxml", xml_path,
            "-W", "ignore::DeprecationWarning", "--tb=line", "-rN"]
     if args.select:
         cmd += ["-k", args.select]
+    if not args.snapshot:
+        print(f"fuzzing {lib} ({_provenance()})", flush=True)
     print(f"$ PMOC_FUZZ_PROFILE={args.profile} PMOC_FUZZ_EXAMPLES={args.examples} PMOC_FUZZ_MODE={args.mode} "
           + " ".join(cmd[1:]), flush=True)
     t0 = time.perf_counter()
@@ -109,6 +137,8 @@ def main(argv=None) -> int:
     print(f"{'total':<{w}}  {sum(r[1] for r in rows):>8}  {sum(r[2] for r in rows):>10}  {wall:>8.1f}  "
           f"{total_viol:>10}")
 
+    if stats_rebuilds := (json.load(open(stats_path)).get("rebuilds", 0) if os.path.exists(stats_path) else 0):
+        print(f"note: the extension was rebuilt {stats_rebuilds} time(s) during the run (use --snapshot)")
     if total_viol:
         print("\nViolations (signature [times seen]; shortest input; first lines of the report):")
         for name in names:
@@ -126,6 +156,10 @@ def main(argv=None) -> int:
             json.dump({"profile": args.profile, "examples": args.examples, "mode": args.mode, "wall_s": wall,
                        "pytest_exit": proc.returncode, "junit": junit, "stats": stats}, fh, indent=1)
         print(f"\nwrote {args.json}")
+    if args.keep:
+        print(f"kept {tmp}")
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     return 0 if proc.returncode == 0 else 1
 
 

@@ -246,6 +246,14 @@ def case_verify_path(path):
 CASES = {name: f for name, f in dict(globals()).items() if name.startswith("case_")}
 
 
+def _short_path(path: str) -> str:
+    """``pmoc_rs/chain.py`` (wherever the package lives), ``numpy/...``, or the path."""
+    for key in ("pmoc_rs/", "site-packages/"):
+        if key in path:
+            return (key if key == "pmoc_rs/" else "") + path.rsplit(key, 1)[1]
+    return path
+
+
 def _execute(name, args):
     """Run one case; the outcome tuple: ok / value_error / error (with the innermost frame)."""
     try:
@@ -257,7 +265,7 @@ def _execute(name, args):
         where = ""
         for fr in reversed(tb):
             if "pmoc_rs" in fr.filename or fr is tb[-1]:
-                where = f"{fr.filename.split('site-packages/')[-1].split('/python/')[-1]}:{fr.lineno} in {fr.name}"
+                where = f"{_short_path(fr.filename)}:{fr.lineno} in {fr.name}"
                 break
         text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__.tb_next))  # without _execute
         return ("error", type(exc).__name__, str(exc)[:500], where, text[-4000:])
@@ -378,6 +386,10 @@ def _worker_main() -> None:
     import cyipopt  # noqa: F401
     import scipy.integrate  # noqa: F401
 
+    from pmoc_rs import _core
+
+    so_path = _core.__file__
+    so_stamp = os.stat(so_path).st_mtime_ns  # a rebuilt extension makes forked children crash
     log_dir = tempfile.mkdtemp(prefix="pmoc-fuzz-")
     atexit.register(shutil.rmtree, log_dir, True)
     log_path = os.path.join(log_dir, "child.log")
@@ -389,6 +401,13 @@ def _worker_main() -> None:
             return
         req = pickle.loads(stdin.read(_FRAME.unpack(head)[0]))
         name, args, timeout, memory = req
+        try:
+            stale = os.stat(so_path).st_mtime_ns != so_stamp
+        except OSError:
+            stale = True
+        if stale:  # the parent restarts the worker on the new build and sends the example again
+            _write_frame(proto, ("stale", so_path))
+            return
         try:
             out = _run_forked(name, args, timeout, memory, log_path)
         except Exception as exc:  # noqa: BLE001
@@ -447,6 +466,7 @@ class _Worker:
     def __init__(self) -> None:
         self.proc = None
         self.errlog = None
+        self.rebuilds = 0  # how often the extension changed under a running worker
 
     def start(self) -> None:
         env = dict(os.environ)
@@ -474,10 +494,15 @@ class _Worker:
             self.start()
         try:
             _write_frame(self.proc.stdin, (name, args, timeout, MEMORY))
-            return self._recv(time.monotonic() + timeout + 120)
+            out = self._recv(time.monotonic() + timeout + 120)
         except (EOFError, TimeoutError, BrokenPipeError, OSError) as exc:
             self.stop()
             return ("crash", f"the worker itself failed ({type(exc).__name__})", "")
+        if out[0] == "stale":  # pmoc_rs/_core was rebuilt meanwhile: continue on the new build
+            self.stop()
+            self.rebuilds += 1
+            return self.call(name, args, timeout)
+        return out
 
     def stop(self) -> None:
         if self.proc is not None:
@@ -542,7 +567,7 @@ def _stack_frame(text: str) -> str:
     """The innermost pmoc_rs frame of a faulthandler dump (most recent call first)."""
     for m in re.finditer(r'File "([^"]+)", line (\d+) in (\S+)', text):
         if "pmoc_rs" in m.group(1):
-            return f"{m.group(1).split('/python/')[-1]}:{m.group(2)} in {m.group(3)}"
+            return f"{_short_path(m.group(1))}:{m.group(2)} in {m.group(3)}"
     return "?"
 
 
@@ -622,7 +647,7 @@ def _write_stats() -> None:
     path = os.environ.get("PMOC_FUZZ_STATS")
     if path and _STATS:
         with open(path, "w") as fh:
-            json.dump({"profile": PROFILE, "tests": _STATS}, fh, indent=1)
+            json.dump({"profile": PROFILE, "mode": MODE, "rebuilds": _WORKER.rebuilds, "tests": _STATS}, fh, indent=1)
 
 
 atexit.register(_write_stats)
