@@ -65,6 +65,12 @@ def _actuated_mask(actuated: Any, n: int) -> list:
     raise ValueError(f"actuated = {actuated!r} must be a sequence of bools or of 0-based joint indices")
 
 
+def _scalar(x: Any, name: str) -> float:
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} = {x!r} must be a number")
+    return float(x)
+
+
 def _vector(x: ArrayLike, name: str) -> list:
     try:
         arr = np.asarray(x, dtype=np.float64)
@@ -120,7 +126,7 @@ class Chain:
             _vector(inertia, "inertia"),
             joint_types,
             _actuated_mask(actuated, n),
-            float(gravity),
+            _scalar(gravity, "gravity"),
         )
         object.__setattr__(self, "_core", core)
 
@@ -133,7 +139,7 @@ class Chain:
         ``actuated`` as in :class:`Chain` (default: all)."""
         lengths_l = _vector(lengths, "lengths")
         core = _core.ChainCore.uniform_rods(
-            lengths_l, _actuated_mask(actuated, len(lengths_l)), float(density), float(gravity)
+            lengths_l, _actuated_mask(actuated, len(lengths_l)), _scalar(density, "density"), _scalar(gravity, "gravity")
         )
         return cls._wrap(core)
 

@@ -93,6 +93,12 @@ class Problem:
     preset: Optional[str] = None
 
     def __post_init__(self) -> None:
+        from pmoc_rs.chain import Chain
+
+        if not isinstance(self.chain, Chain):
+            raise ValueError(f"chain must be a pmoc_rs.Chain, got {self.chain!r}")
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a string, got {self.name!r}")
         d = int(self.chain.n_links)
         for key in ("q0", "v0", "qf", "vf"):
             object.__setattr__(self, key, _vector(key, getattr(self, key), d, free_ok=True))

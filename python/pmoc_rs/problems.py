@@ -515,6 +515,8 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
     """
     from pmoc_rs.solution import load
 
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a Problem, got {problem!r}")
     kind, value = parse_guess_spec(spec)
     if kind == "solution":
         return _from_solution(problem, value)

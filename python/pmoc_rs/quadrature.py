@@ -57,7 +57,14 @@ def check_count(n: object, minimum: int, what: str) -> int:
         value = int(f)
     if value < minimum:
         raise ValueError(f"n = {value}: {what} needs n >= {minimum} nodes")
+    if value > MAX_NODES:
+        raise ValueError(f"n = {value}: {what} takes at most {MAX_NODES} nodes (O(n) memory, O(n^2) work "
+                         "beyond the fast Legendre path)")
     return value
+
+
+#: Largest node count of a rule or grid (a rule of 10^7 nodes already takes seconds and 100+ MB).
+MAX_NODES = 10_000_000
 
 
 def _family(family: object) -> str:

@@ -318,7 +318,7 @@ def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
             bad = zf.testzip()
     except zipfile.BadZipFile as exc:
         raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
-    except (EOFError, zlib.error, OSError) as exc:
+    except (EOFError, zlib.error, OSError, NotImplementedError, RuntimeError) as exc:
         raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
     if bad is not None:
         raise ValueError(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
@@ -327,8 +327,10 @@ def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
             return {k: npz[k] for k in npz.files}
     except zipfile.BadZipFile as exc:
         raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
-    except (EOFError, zlib.error, OSError) as exc:
+    except (EOFError, zlib.error, OSError, NotImplementedError, RuntimeError) as exc:
         raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
+    except MemoryError:
+        raise ValueError(f"solution file {path!r} declares arrays too large to load: not a solution file") from None
     except ValueError as exc:
         if "pickle" in str(exc):
             raise ValueError(f"solution file {path!r} holds object (pickled) arrays; a solution file has "
@@ -353,6 +355,8 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
 
     if isinstance(path, (bytes, bytearray, memoryview)):
         data, path = bytes(path), "<bytes>"
+    elif not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"a solution file is a path or bytes, got {type(path).__name__} {path!r}")
     else:
         path = os.fspath(path)
         try:

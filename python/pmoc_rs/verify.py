@@ -364,6 +364,8 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     """
     from pmoc_rs.solution import Solution, load
 
+    if not isinstance(solution, (Solution, str, os.PathLike, bytes)):
+        raise ValueError(f"verify needs a Solution or the path of a solution file, got {type(solution).__name__}")
     sol = solution if isinstance(solution, Solution) else load(solution)
     if int(n_check) < 1:
         raise ValueError(f"n_check must be >= 1, got {n_check!r}")
