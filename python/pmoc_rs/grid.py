@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pmoc_rs import _core
-from pmoc_rs.quadrature import check_count
+from pmoc_rs.quadrature import MAX_NODES_GENERAL, check_count
 
 __all__ = ["Grid", "GRID_KINDS", "METRIC_KINDS", "barycentric_weights", "interpolation_matrix"]
 
@@ -59,6 +59,10 @@ class Grid:
         if not isinstance(kind, str) or kind not in GRID_KINDS:
             raise ValueError(f"unknown grid kind {kind!r}; valid grid kinds are {list(GRID_KINDS)}")
         n = check_count(n, 2, f"a {kind} grid")
+        # Legendre grids: barycentric weights in O(n^2) time (Lobatto also O(n^2) memory).
+        limit = {"legendre-lobatto": MAX_NODES_GENERAL, "legendre-gauss": 20_000}.get(kind, 1_000_000)
+        if n > limit:
+            raise ValueError(f"n = {n}: a {kind} grid takes at most {limit} nodes")
         self._core = _core.GridCore(n, kind)
         self._nodes = _readonly(self._core.nodes())
         self._weights = _readonly(self._core.barycentric_weights())

@@ -106,6 +106,9 @@ PAPER_3CROBOT_KD = 2.0
 _LINEAR_TF = 5.0
 _SIM_RTOL = 1e-10
 _SIM_ATOL = 1e-12
+#: Right-hand-side evaluations after which a guess simulation gives up (a preset's own guess
+#: needs ~2e4; a custom chain under the preset's guess can be stiff enough to never finish).
+_SIM_MAX_CALLS = 200_000
 _CHAIN_N = range(2, 11)
 
 #: The accepted forms of ``spec`` (for error messages and ``--help``).
@@ -367,7 +370,13 @@ def _simulate(chain, force: Callable[[float, np.ndarray, np.ndarray], np.ndarray
 
     d = int(chain.n_links)
 
+    calls = [0]
+
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        if calls[0] > _SIM_MAX_CALLS:
+            raise ValueError(f"the paper guess's simulation did not finish within {_SIM_MAX_CALLS} evaluations "
+                             f"(stiff or violent dynamics at t = {t:.4g}); use guess='linear' or 'random:SEED'")
         q, v = y[:d], y[d:]
         a = np.asarray(chain.forward_dynamics(q, v, force(t, q, v)), dtype=float)
         return np.concatenate([v, a])
@@ -526,6 +535,8 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
         return _random(problem, int(value))  # type: ignore[arg-type]
     if kind == "paper":
         builder = _PAPER.get(problem.preset or "")
+        if builder is not None and problem.n_links != get(problem.preset).n_links:
+            builder = None  # the preset's guess is for its own chain
         if builder is not None:
             return builder(problem)
         g = _linear(problem)

@@ -63,6 +63,14 @@ def check_count(n: object, minimum: int, what: str) -> int:
     return value
 
 
+def _check_general(n: int, what: str) -> None:
+    if n > MAX_NODES_GENERAL:
+        raise ValueError(f"n = {n}: {what} takes at most {MAX_NODES_GENERAL} nodes (the general path is "
+                         "O(n^2) in memory; only Gauss-Legendre has an O(n) path)")
+
+
+#: Largest node count of the general (Golub-Welsch / Golub 1973, O(n^2) memory) rules.
+MAX_NODES_GENERAL = 10_000
 #: Largest node count of a rule or grid (a rule of 10^7 nodes already takes seconds and 100+ MB).
 MAX_NODES = 10_000_000
 
@@ -85,6 +93,8 @@ def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.
     ``alpha``, ``beta`` are the Jacobi exponents (``family="jacobi"`` only; > -1).
     """
     n = check_count(n, 1, "a Gauss rule")
+    if family != "legendre":
+        _check_general(n, "a non-Legendre Gauss rule")
     return _core.gauss(n, _family(family), _param("alpha", alpha), _param("beta", beta))
 
 
@@ -92,6 +102,7 @@ def gauss_lobatto(n: int, family: str = "legendre", alpha: float = 0.0, beta: fl
     """``n``-point Gauss–Lobatto rule (nodes include ``-1`` and ``1``; ``n >= 2``), exact for
     degree ``<= 2n - 3``."""
     n = check_count(n, 2, "a Gauss-Lobatto rule")
+    _check_general(n, "a Gauss-Lobatto rule")
     return _core.gauss_lobatto(n, _family(family), _param("alpha", alpha), _param("beta", beta))
 
 
@@ -99,4 +110,5 @@ def gauss_radau(n: int, family: str = "legendre", alpha: float = 0.0, beta: floa
     """``n``-point Gauss–Radau rule containing the left endpoint ``-1``, exact for degree
     ``<= 2n - 2``."""
     n = check_count(n, 1, "a Gauss-Radau rule")
+    _check_general(n, "a Gauss-Radau rule")
     return _core.gauss_radau(n, _family(family), _param("alpha", alpha), _param("beta", beta))

@@ -41,6 +41,8 @@ REQUIRED_KEYS = ("t", "q", "v", "u", "tf", "lengths", "masses", "com", "inertia"
 
 _TIMING_KEYS = ("total_s", "setup_s", "ipopt_s", "callbacks_s")
 _MULT_PREFIX = "multipliers__"
+#: Largest solution file read (bytes).
+MAX_FILE_BYTES = 4 << 30
 # Relative tolerance on t outside [0, tf] that is still accepted (rounding of t = tf (tau+1)/2).
 _T_SLACK = 1e-13
 
@@ -359,7 +361,12 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
         raise ValueError(f"a solution file is a path or bytes, got {type(path).__name__} {path!r}")
     else:
         path = os.fspath(path)
+        if os.path.exists(path) and not os.path.isfile(path):
+            raise ValueError(f"{path!r} is not a regular file")
         try:
+            if os.path.getsize(path) > MAX_FILE_BYTES:
+                raise ValueError(f"solution file {path!r} has {os.path.getsize(path)} bytes, more than "
+                                 f"{MAX_FILE_BYTES} (not a solution file)")
             with open(path, "rb") as fh:
                 data = fh.read()
         except OSError as exc:

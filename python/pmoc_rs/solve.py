@@ -33,6 +33,8 @@ METHODS = ("pmoc", "dae", "ode", "galerkin", "dmoc")
 METRICS = ("gauss", "lobatto", "quadrature")
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
 _INF = 1e20
+#: Most segments of an hp discretization.
+MAX_SEGMENTS = 100_000
 
 
 def _check_choice(name: str, value: object, valid: tuple) -> str:
@@ -68,10 +70,17 @@ def segment_fractions(segments: Union[None, int, Sequence[float]]) -> List[float
         k = int(segments)
         if k < 1:
             raise ValueError(f"segments must be >= 1, got {k}")
+        if k > MAX_SEGMENTS:
+            raise ValueError(f"segments = {k} is more than {MAX_SEGMENTS}")
         return [i / k for i in range(k)] + [1.0]
     if isinstance(segments, (bool, str)):
         raise ValueError(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}")
-    b = [float(x) for x in segments]
+    try:
+        if len(segments) > MAX_SEGMENTS + 1:
+            raise ValueError(f"{len(segments) - 1} segments is more than {MAX_SEGMENTS}")
+        b = [float(x) for x in segments]
+    except TypeError:
+        raise ValueError(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}") from None
     if len(b) < 2 or b[0] != 0.0 or b[-1] != 1.0 or any(not (y > x) for x, y in zip(b, b[1:])):
         raise ValueError(f"segment bounds must ascend strictly from 0 to 1, got {b}")
     return b
@@ -357,6 +366,10 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     if quadrature_points is not None:
         if method != "galerkin":
             raise ValueError(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
+        if isinstance(quadrature_points, bool) or not isinstance(quadrature_points, numbers.Integral):
+            raise ValueError(f"quadrature_points must be an integer, got {quadrature_points!r}")
+        if quadrature_points > 10_000:
+            raise ValueError(f"quadrature_points = {quadrature_points} is more than 10000")
         quadrature_points = _check_n(quadrature_points) if quadrature_points >= 4 else int(quadrature_points)
         if quadrature_points < 1:
             raise ValueError(f"quadrature_points must be >= 1, got {quadrature_points}")
