@@ -275,8 +275,17 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         except (TypeError, ValueError) as exc:  # unknown name or value of the wrong kind
             raise ValueError(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
     t0 = time.perf_counter()
+    from pmoc_rs import _core
+
     with interruptible():
-        x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
+        try:
+            x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
+        except _core.ConvergenceError as exc:
+            if "singular" not in str(exc):
+                raise
+            # Physical chains have an SPD mass matrix at every q: singular means degenerate data.
+            raise ValueError(f"the chain's mass matrix became singular during the solve ({exc}): degenerate "
+                             "chain data (lengths, masses, inertias, gravity)") from None
     ipopt_s = time.perf_counter() - t0
     code = int(info["status"])
     status = STATUS_NAMES.get(code, f"status_{code}")
