@@ -384,6 +384,15 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
+    if not np.all(np.isfinite(z0)):
+        raise ValueError("the initial point is not finite (the guess or the problem data overflow); "
+                         "check the problem's numbers or try guess='linear'")
+    c0 = np.asarray(core.constraints(z0), dtype=float)
+    if not (np.all(np.isfinite(c0)) and np.isfinite(float(core.objective(z0)))):
+        # Ipopt's MUMPS was seen to crash (SIGSEGV) on NaN constraints at the starting point.
+        raise ValueError(f"the constraints are not finite at the initial point (first bad row "
+                         f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
+                         "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
