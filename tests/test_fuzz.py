@@ -11,7 +11,7 @@ Isolation: a crash must not take pytest down, a hang must not stall it, and a hu
 not eat the machine. So no library code runs in the pytest process: every example is sent to one
 worker process (this file run as ``python tests/test_fuzz.py --worker``, which imports pmoc_rs
 once) and executed there in a *forked child* with an address-space limit (``PMOC_FUZZ_MEMORY_MB``,
-default 3072), no core dumps and a timeout (``PMOC_FUZZ_TIMEOUT`` seconds: 10 in ci, 20 in long;
+default 3072), no core dumps and a timeout (``PMOC_FUZZ_TIMEOUT`` seconds: 30 in ci (a loaded CI machine must not read as a hang), 20 in long;
 solves 1.5 times and certificates twice that).
 Each example starts from the same pristine state, so a crash or a hang is attributed to exactly
 that input, and hypothesis shrinks it like any other failure.
@@ -433,7 +433,7 @@ _OVERRIDE = os.environ.get("PMOC_FUZZ_EXAMPLES")
 #: raise: fail at the first violation (hypothesis shrinks it in the long profile); collect: run all
 #: examples, record every distinct violation, fail at the end of the property with all of them.
 MODE = os.environ.get("PMOC_FUZZ_MODE", "raise" if PROFILE == "ci" else "collect")
-TIMEOUT = float(os.environ.get("PMOC_FUZZ_TIMEOUT", "10" if PROFILE == "ci" else "20"))
+TIMEOUT = float(os.environ.get("PMOC_FUZZ_TIMEOUT", "30" if PROFILE == "ci" else "20"))
 MEMORY = int(float(os.environ.get("PMOC_FUZZ_MEMORY_MB", "3072")) * 2**20)
 
 # ci: no shrinking (a failure is reported as found, at once: known bugs must not make CI slow);

@@ -74,7 +74,7 @@ def _scalar(x: Any, name: str) -> float:
 def _vector(x: ArrayLike, name: str) -> list:
     try:
         arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as e:
+    except (TypeError, ValueError, OverflowError) as e:
         raise ValueError(f"{name} = {x!r} is not a sequence of numbers") from e
     if arr.ndim != 1:
         raise ValueError(f"{name} = {x!r} must be one-dimensional")

@@ -93,6 +93,13 @@ class Problem:
     preset: Optional[str] = None
 
     def __post_init__(self) -> None:
+        try:
+            self._validate()
+        except (TypeError, IndexError, KeyError, OverflowError, AttributeError) as exc:
+            # A field of the wrong kind (a number where a pair belongs, a dict for bounds...).
+            raise ValueError(f"Problem {self.name!r}: malformed field ({type(exc).__name__}: {exc})") from None
+
+    def _validate(self) -> None:
         from pmoc_rs.chain import Chain
 
         if not isinstance(self.chain, Chain):

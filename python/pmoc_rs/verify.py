@@ -367,10 +367,10 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     if not isinstance(solution, (Solution, str, os.PathLike, bytes)):
         raise ValueError(f"verify needs a Solution or the path of a solution file, got {type(solution).__name__}")
     sol = solution if isinstance(solution, Solution) else load(solution)
-    if int(n_check) < 1:
-        raise ValueError(f"n_check must be >= 1, got {n_check!r}")
-    if not (float(tol) > 0):
-        raise ValueError(f"tol must be positive, got {tol!r}")
+    if isinstance(n_check, bool) or not isinstance(n_check, (int, np.integer)) or not 1 <= n_check <= 100_000:
+        raise ValueError(f"n_check must be an integer in 1..100000, got {n_check!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not (float(tol) > 0):
+        raise ValueError(f"tol must be a positive number, got {tol!r}")
     chain = sol.chain
     act = np.asarray(chain.actuated, bool)
     pieces = _pieces(sol)
