@@ -387,7 +387,11 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     if not np.all(np.isfinite(z0)):
         raise ValueError("the initial point is not finite (the guess or the problem data overflow); "
                          "check the problem's numbers or try guess='linear'")
-    c0 = np.asarray(core.constraints(z0), dtype=float)
+    try:
+        c0 = np.asarray(core.constraints(z0), dtype=float)
+    except _core.ConvergenceError as exc:
+        raise ValueError(f"the problem cannot be evaluated at the initial point ({exc}): degenerate chain "
+                         "data (lengths, masses, inertias, gravity)") from None
     if not (np.all(np.isfinite(c0)) and np.isfinite(float(core.objective(z0)))):
         # Ipopt's MUMPS was seen to crash (SIGSEGV) on NaN constraints at the starting point.
         raise ValueError(f"the constraints are not finite at the initial point (first bad row "
