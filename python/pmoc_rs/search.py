@@ -229,6 +229,16 @@ def _worker_name() -> str:
         return f"{socket.gethostname()}:{os.getpid()}"
 
 
+def _blank_record(spec: Dict[str, Any], **fields: Any) -> Dict[str, Any]:
+    """A run's record before (or without) a result: the spec, every field empty, then ``fields``."""
+    rec: Dict[str, Any] = dict(spec)
+    rec.update({"status": "", "success": False, "certified": False, "cost": None, "tf": None,
+                "lengths": None, "params": {}, "residual": None, "replay": None, "n_nodes": None,
+                "segments": None, "iterations": None, "time_s": 0.0, "worker": "", "reason": ""})
+    rec.update(fields)
+    return rec
+
+
 def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
               run_budget: float, replay_tol: float) -> Tuple[Dict[str, Any], Optional[bytes]]:
     """Solve, refine and certify one start; never raises (a failure is a record that says why).
@@ -240,11 +250,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     from pmoc_rs.verify import verify
 
     t0 = time.perf_counter()
-    rec: Dict[str, Any] = dict(spec)
-    rec.update({"status": "", "success": False, "certified": False, "cost": None, "tf": None,
-                "lengths": None, "params": {}, "residual": None, "replay": None, "n_nodes": None,
-                "segments": None, "iterations": None, "time_s": 0.0, "worker": _worker_name(),
-                "reason": ""})
+    rec = _blank_record(spec, worker=_worker_name())
     left = deadline - time.time()
     if left < _MIN_RUN_S:
         rec.update(status="skipped", reason=f"time budget: {max(left, 0):.1f} s left at start")
@@ -346,12 +352,6 @@ def _json_record(rec: Dict[str, Any]) -> Dict[str, Any]:
         return x
 
     return fix(rec)
-
-
-def _run_in_child(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
-                  run_budget: float, replay_tol: float) -> Tuple[Dict[str, Any], Optional[bytes]]:
-    """Pool entry point: as :func:`run_start`, with SIGINT turned into an Ipopt stop."""
-    return run_start(problem, spec, options, deadline, run_budget, replay_tol)
 
 
 # --------------------------------------------------------------------------------------------
@@ -695,7 +695,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                                                           mp_context=_pool_context(),
                                                           initializer=_pool_worker_init)
                     executor = own_executor
-                futures = {executor.submit(_run_in_child, prob, specs[i], options, deadline, run_budget,
+                futures = {executor.submit(run_start, prob, specs[i], options, deadline, run_budget,
                                            replay_tol): i for i in todo}
                 pending = set(futures)
                 while pending:
@@ -707,11 +707,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                         except cf.CancelledError:
                             continue
                         except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
-                            rec = _json_record(dict(specs[i], status="error", success=False, certified=False,
-                                                    cost=None, tf=None, lengths=None, params={}, residual=None,
-                                                    replay=None, n_nodes=None, segments=None, iterations=None,
-                                                    time_s=None, worker="?",
-                                                    reason=f"{type(exc).__name__}: {exc}"))
+                            rec = _json_record(_blank_record(specs[i], status="error", worker="?",
+                                                             reason=f"{type(exc).__name__}: {exc}", time_s=None))
                             blob = None
                         accept(i, rec, blob)
                     for fut in list(pending):
