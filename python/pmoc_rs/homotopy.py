@@ -25,6 +25,16 @@ feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam q
 ``vf``, ``lam`` from 0 to 1 with the same step control (on ``lam``, first step ``goal_step``).
 Every step is the true underactuated problem with another goal, so nothing is dropped at the end.
 
+``soft-goal``. The final state is made a penalty, ``rho/2 |x(tf) - x^f|^2`` added to the cost
+(:func:`soft_goal_copy`), and ``rho`` grows from ``rho_start`` to ``rho_end`` in ``log10 rho``
+with the step control above; then the true problem (the hard goal) from the last step. The first
+step starts from rest (guess ``"rest"``): with a small ``rho`` the problem has no hard terminal
+condition, so Ipopt starts feasible and only moves along the dynamics, and every later step is a
+small change of the weight. Unlike ``goal`` (one fixed interpolation of the targets) the
+optimizer chooses how close to come at each ``rho``; unlike ``actuation`` nothing unphysical
+is added: every step is the true underactuated dynamics. The final-state miss of a step is about
+``-lambda / rho`` (``lambda``: the hard problem's terminal multipliers), so it falls like ``1/rho``.
+
 ``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem.
 """
 
@@ -41,9 +51,9 @@ from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["route", "RouteResult", "ROUTES", "actuated_copy"]
+__all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy"]
 
-ROUTES = ("direct", "actuation", "goal")
+ROUTES = ("direct", "actuation", "goal", "soft-goal")
 
 
 @dataclass
@@ -79,16 +89,29 @@ def actuated_copy(problem: Problem, passive_weight: float) -> Problem:
                    effort_weights=r)
 
 
+def soft_goal_copy(problem: Problem, weight: float) -> Problem:
+    """``problem`` with every fixed final value (``qf``, ``vf``) made soft with the weight
+    ``weight``: the cost gains ``weight/2 |x(tf) - x^f|^2`` (``Problem.goal_weights``)."""
+    target = np.concatenate([problem.qf, problem.vf])
+    w = np.where(np.isnan(target), 0.0, float(weight))
+    return replace(problem, name=f"{problem.name}+soft-goal(rho={weight:.3g})", goal_weights=w)
+
+
 def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
-          segments: Any = 8, guess: Any = "paper", w_start: float = 1e-2, w_end: float = 1e4,
+          segments: Any = 8, guess: Any = None, w_start: float = 1e-2, w_end: float = 1e4,
           step: float = 1.0, min_step: float = 0.1, time_budget: float = 600.0,
           step_budget: float = 200.0, certify_tol: float = 1e-6, goal_step: float = 0.25,
+          rho_start: float = 1.0, rho_end: float = 1e6,
           on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
     """Follow the route ``kind`` to ``problem`` (see the module notes).
 
-    ``w_start``, ``w_end``: first and last passive weights; ``step``: the first step in
-    ``log10 w``; ``step_budget``: seconds per step; ``time_budget``: seconds for the route.
-    Other options go to every :func:`pmoc_rs.solve` (``max_nodes``, Ipopt options...).
+    ``w_start``, ``w_end``: first and last passive weights (``actuation``); ``rho_start``,
+    ``rho_end``: first and last goal weights (``soft-goal``); ``step``: the first step in
+    ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
+    ``step_budget``: seconds per step; ``time_budget``: seconds for the route. ``guess``:
+    default ``"rest"`` for ``soft-goal`` (a motion that satisfies the dynamics when the start is
+    an equilibrium), else ``"paper"``. Other options go to every :func:`pmoc_rs.solve`
+    (``max_nodes``, Ipopt options...).
     """
     from pmoc_rs import problems
     from pmoc_rs.solve import solve
@@ -101,11 +124,15 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     if kind not in ROUTES:
         raise ValueError(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
     for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
-                        ("time_budget", time_budget), ("step_budget", step_budget)):
+                        ("time_budget", time_budget), ("step_budget", step_budget),
+                        ("rho_start", rho_start), ("rho_end", rho_end), ("goal_step", goal_step)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a positive number, got {value!r}")
     if w_end < w_start:
         raise ValueError(f"w_end = {w_end} is below w_start = {w_start}")
+    if rho_end < rho_start:
+        raise ValueError(f"rho_end = {rho_end} is below rho_start = {rho_start}")
+    g0 = guess if guess is not None else ("rest" if kind == "soft-goal" else "paper")
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
     opts.setdefault("max_rounds", 12)
@@ -113,8 +140,6 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
 
     def left() -> float:
         return time_budget - (time.perf_counter() - t0)
-
-    last_ok_s = [step_budget]
 
     def run(p: Problem, g: Any, n_: int, seg: Any, parameter: float, budget: Optional[float] = None) -> Solution:
         sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
@@ -140,60 +165,77 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
 
     with job():
         if kind == "goal":
-            return _goal_route(prob, run, mesh, left, guess, n, segments, goal_step, min_step * 0.1, path, t0)
-        if kind == "direct" or not np.any(~np.asarray(prob.chain.actuated, bool)):
-            sol = run(prob, guess, n, segments, math.inf)
+            return _goal_route(prob, run, mesh, left, g0, n, segments, goal_step, min_step * 0.1, path, t0)
+        if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
+            sol = run(prob, g0, n, segments, math.inf)
             return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
-        lw, lw_end = math.log10(w_start), math.log10(w_end)
-        last: Optional[Solution] = None
-        stop = ""
-        h = float(step)
-        target = lw
-        while True:
-            if interrupt_requested():
-                stop = "interrupted"
+        if kind == "soft-goal":
+            def make(r: float) -> Problem:
+                return soft_goal_copy(prob, r)
+            lo, hi, first = rho_start, rho_end, "the first (softest) step did not certify"
+        else:
+            def make(w: float) -> Problem:
+                return actuated_copy(prob, w)
+            lo, hi, first = w_start, w_end, "the first (fully actuated) step did not certify"
+        return _log_route(kind, prob, make, run, mesh, left, g0, n, segments, lo, hi, step, min_step,
+                          step_budget, time_budget, path, t0, first)
+
+
+def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: Callable, mesh: Callable,
+               left: Callable, guess: Any, n: int, segments: Any, w_start: float, w_end: float,
+               step: float, min_step: float, step_budget: float, time_budget: float,
+               path: List[Dict[str, Any]], t0: float, first_failed: str) -> RouteResult:
+    """A homotopy in ``log10 w`` from ``w_start`` to ``w_end`` over the problems ``make(w)``, then
+    the true problem from the last certified step (the step control of the module notes)."""
+    lw, lw_end = math.log10(w_start), math.log10(w_end)
+    last: Optional[Solution] = None
+    stop = ""
+    h = float(step)
+    target = lw
+    last_ok_s = step_budget
+    while True:
+        if interrupt_requested():
+            stop = "interrupted"
+            break
+        if left() < 2.0:
+            stop = f"budget: {time_budget:g} s"
+            break
+        w = 10.0 ** target
+        g = guess if last is None else last
+        # A warm-started step that will pass usually passes fast (tens of iterations); give a
+        # step a few times what the last passing one took, so failures fail fast.
+        budget = step_budget if last is None else min(step_budget, max(20.0, 5.0 * last_ok_s))
+        sol = run(make(w), g, n if last is None else last.n, segments if last is None else mesh(last), w, budget)
+        if sol.status == INTERRUPTED:
+            stop = "interrupted"
+            break
+        if sol.certified:
+            path[-1]["accepted"] = True
+            last, lw = sol, target
+            last_ok_s = path[-1]["time_s"]
+            if lw >= lw_end:
                 break
-            if left() < 2.0:
-                stop = f"budget: {time_budget:g} s"
+            h = min(1.5 * h, 2.0)
+            target = min(lw + h, lw_end)
+        else:
+            path[-1]["accepted"] = False
+            if last is None:
+                stop = first_failed
                 break
-            w = 10.0 ** target
-            g = guess if last is None else last
-            # A warm-started step that will pass usually passes fast (tens of iterations); give a
-            # step a few times what the last passing one took, so failures fail fast.
-            budget = step_budget if last is None else min(step_budget, max(20.0, 5.0 * last_ok_s[0]))
-            sol = run(actuated_copy(prob, w), g, n if last is None else last.n,
-                      segments if last is None else mesh(last), w, budget)
-            if sol.status == INTERRUPTED:
-                stop = "interrupted"
+            h *= 0.5
+            if h < min_step:
+                stop = f"step below {min_step} at w = {10 ** lw:.3g}"
                 break
-            if sol.certified:
-                path[-1]["accepted"] = True
-                last, lw = sol, target
-                last_ok_s[0] = path[-1]["time_s"]
-                if lw >= lw_end:
-                    break
-                h = min(1.5 * h, 2.0)
-                target = min(lw + h, lw_end)
-            else:
-                path[-1]["accepted"] = False
-                if last is None:
-                    stop = "the first (fully actuated) step did not certify"
-                    break
-                h *= 0.5
-                if h < min_step:
-                    stop = f"step below {min_step} at w = {10 ** lw:.3g}"
-                    break
-                target = lw + h
-        final: Optional[Solution] = None
-        if last is not None and not stop:
-            final = run(prob, last, last.n, mesh(last), math.inf)
-            path[-1]["accepted"] = bool(final.certified)
-            stop = "reached the true problem" + ("" if final.certified else " (not certified)")
-        elif last is not None:
-            # Out of budget or stuck: still try the true problem from the last certified step.
-            if left() > 2.0 and stop != "interrupted":
-                final = run(prob, last, last.n, mesh(last), math.inf)
-                path[-1]["accepted"] = bool(final.certified)
+            target = lw + h
+    final: Optional[Solution] = None
+    if last is not None and not stop:
+        final = run(prob, last, last.n, mesh(last), math.inf)
+        path[-1]["accepted"] = bool(final.certified)
+        stop = "reached the true problem" + ("" if final.certified else " (not certified)")
+    elif last is not None and left() > 2.0 and stop != "interrupted":
+        # Out of budget or stuck: still try the true problem from the last certified step.
+        final = run(prob, last, last.n, mesh(last), math.inf)
+        path[-1]["accepted"] = bool(final.certified)
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
                        time.perf_counter() - t0)
 

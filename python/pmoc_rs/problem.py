@@ -9,7 +9,8 @@ Symbols (see ``docs/theory.md``): ``d`` joints, ``q, v`` (d,) joint coordinates 
 ``tf`` the final time, ``p`` the design parameters: the lengths of the links listed in
 ``design`` (0-based link indices); for uniform-rod chains masses and inertias follow them.
 The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf`` over the actuated joints
-(``R_a = 1``, ``time_weight = 0`` by default: minimum effort).
+(``R_a = 1``, ``time_weight = 0`` by default: minimum effort), plus, for a *soft goal*
+(``goal_weights``), ``1/2 sum_i w_i (x_i(tf) - x_i^f)^2`` over ``x = (q, v)``.
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ class Problem:
         (or one per joint, the passive entries ignored). Default: 1 on every actuated joint.
     time_weight : float
         ``>= 0``. The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf``.
+    goal_weights : optional array of shape (2 d,) (``qf`` entries, then ``vf``) or a number
+        ``>= 0``. An entry ``w_i > 0`` makes that final value *soft*: it is no longer a
+        constraint, and the cost gains ``w_i/2 (x_i(tf) - x_i^f)^2`` (a terminal penalty, the
+        route ``soft-goal`` of :func:`pmoc_rs.homotopy.route`). ``0`` (the default) keeps it hard.
 
     Conventions: joint 1's angle is measured from the downward vertical at the fixed pivot (0 =
     hanging down), later revolute angles relative to the previous link; see :class:`pmoc_rs.Chain`.
@@ -91,6 +96,7 @@ class Problem:
     #: The preset this problem was built from (``pm.problems.get``), which keys its ``paper``
     #: guess; ``None`` for problems of one's own, whatever their name.
     preset: Optional[str] = None
+    goal_weights: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
         try:
@@ -167,6 +173,25 @@ class Problem:
         if not (np.isfinite(tw) and tw >= 0):
             raise ValueError(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
         object.__setattr__(self, "time_weight", tw)
+        if self.goal_weights is None:
+            gw = np.zeros(2 * d)
+        else:
+            gw = np.asarray(self.goal_weights, dtype=float).reshape(-1)
+            if gw.size == 1:
+                gw = np.full(2 * d, float(gw[0]))
+            if gw.shape != (2 * d,):
+                raise ValueError(f"goal_weights needs 2 d = {2 * d} weights (qf entries, then vf) or one "
+                                 f"number, got {np.asarray(self.goal_weights).tolist()}")
+            if not np.all(np.isfinite(gw)) or np.any(gw < 0):
+                raise ValueError(f"goal_weights must be finite and >= 0, got {gw.tolist()}")
+            target = np.concatenate([self.qf, self.vf])
+            bad = np.flatnonzero((gw > 0) & np.isnan(target))
+            if bad.size:
+                names = [("qf" if i < d else "vf") + f"[{i % d}]" for i in bad]
+                raise ValueError(f"goal_weights > 0 on free (nan) final values {', '.join(names)}: "
+                                 "a soft goal needs a target")
+        gw.setflags(write=False)
+        object.__setattr__(self, "goal_weights", gw)
         if na == 0 or (not np.any(r > 0)):
             if tw == 0.0 and na > 0:
                 raise ValueError("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
@@ -178,7 +203,20 @@ class Problem:
     @property
     def minimum_effort(self) -> bool:
         """Whether the cost is the default ``integral |u_act|^2 dt``."""
-        return self.time_weight == 0.0 and bool(np.all(self.effort_weights == 1.0))
+        return self.time_weight == 0.0 and bool(np.all(self.effort_weights == 1.0)) and not self.soft_goal
+
+    @property
+    def soft_goal(self) -> bool:
+        """Whether some final value is a penalty rather than a constraint (``goal_weights > 0``)."""
+        return bool(np.any(self.goal_weights > 0))
+
+    def goal_penalty(self, q_end: np.ndarray, v_end: np.ndarray) -> float:
+        """The soft goal's cost term ``1/2 sum_i w_i (x_i(tf) - x_i^f)^2`` (0 for a hard goal)."""
+        if not self.soft_goal:
+            return 0.0
+        x = np.concatenate([np.asarray(q_end, float).reshape(-1), np.asarray(v_end, float).reshape(-1)])
+        e = np.nan_to_num(x - np.concatenate([self.qf, self.vf]))
+        return float(0.5 * np.sum(self.goal_weights * e * e))
 
     def to_dict(self) -> dict:
         """Plain JSON-able data that defines the problem (stored in solution files; non-finite
@@ -205,7 +243,7 @@ class Problem:
             "u_bounds": None if self.u_bounds is None else [vec(b) for b in self.u_bounds],
             "v_bounds": None if self.v_bounds is None else [vec(b) for b in self.v_bounds],
             "effort_weights": vec(self.effort_weights), "time_weight": num(self.time_weight),
-            "preset": self.preset,
+            "preset": self.preset, "goal_weights": vec(self.goal_weights),
         }
 
     @classmethod
@@ -232,7 +270,7 @@ class Problem:
                        v_bounds=None if data.get("v_bounds") is None else tuple(arr(b) for b in data["v_bounds"]),
                        description=str(data.get("description", "")),
                        effort_weights=arr(data.get("effort_weights")), time_weight=float(data.get("time_weight", 0.0)),
-                       preset=data.get("preset"))
+                       preset=data.get("preset"), goal_weights=arr(data.get("goal_weights")))
         except KeyError as exc:
             raise ValueError(f"problem data lacks the key {exc.args[0]!r}") from None
         except (TypeError, AttributeError) as exc:

@@ -26,6 +26,7 @@ typo never silently falls back to a default)::
     [cost]
     effort_weights = [1.0, 1.0]         # one per actuated joint (or per joint); default 1
     time_weight = 0.0
+    goal_weights = [0, 0, 0, 0]         # qf entries, then vf (or one number); > 0: a penalty, not a condition
     [design]                            # link lengths as decision variables (1-based links)
     links = [2, 3]
     bounds = [[0.05, 0.95], [0.05, 0.95]]
@@ -58,7 +59,7 @@ _TABLES = {
     "boundary": {"q0", "v0", "qf", "vf"},
     "time": {"tf"},
     "bounds": {"q", "v", "u"},
-    "cost": {"effort_weights", "time_weight"},
+    "cost": {"effort_weights", "time_weight", "goal_weights"},
     "design": {"links", "bounds", "equalities"},
 }
 
@@ -160,6 +161,10 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
     cost = data.get("cost", {})
     weights = _numbers("cost.effort_weights", cost["effort_weights"]) if "effort_weights" in cost else None
     time_weight = _number("cost.time_weight", cost.get("time_weight", 0.0))
+    goal_weights = None
+    if "goal_weights" in cost:
+        gw = cost["goal_weights"]
+        goal_weights = _number("cost.goal_weights", gw) if not isinstance(gw, list) else _numbers("cost.goal_weights", gw)
     des = data.get("design", {})
     links: Sequence[int] = ()
     dbounds: tuple = ()
@@ -184,7 +189,7 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
     return Problem(name=name, chain=chain, tf_bounds=tf_bounds, design=tuple(links), design_bounds=dbounds,
                    design_equalities=eqs, q_bounds=q_b, u_bounds=u_b, v_bounds=v_b,
                    description=str(data.get("description", "")), effort_weights=weights,
-                   time_weight=time_weight, **bc)
+                   time_weight=time_weight, goal_weights=goal_weights, **bc)
 
 
 def loads(text: str, source: str = "<string>") -> Problem:
@@ -250,6 +255,8 @@ def dumps(problem: Problem) -> str:
     if bounds:
         data["bounds"] = bounds
     data["cost"] = {"effort_weights": _vec(problem.effort_weights), "time_weight": float(problem.time_weight)}
+    if problem.soft_goal:
+        data["cost"]["goal_weights"] = _vec(problem.goal_weights)
     if problem.design:
         data["design"] = {"links": [i + 1 for i in problem.design], "bounds": [list(b) for b in problem.design_bounds],
                           "equalities": [{"coefficients": list(cf), "rhs": r} for cf, r in problem.design_equalities]}

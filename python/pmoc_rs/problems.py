@@ -56,6 +56,10 @@ Initial guesses (``spec``)
     ``source`` says so).
     Simulations use ``scipy.integrate.solve_ivp`` (DOP853, ``rtol = 1e-10``, ``atol = 1e-12``)
     on ``pm.Chain.forward_dynamics``; ``Guess.q, v, u`` are evaluated from its dense output.
+``"rest"``
+    ``q = q0`` (free entries as for ``linear``), ``v = 0``, ``u = 0``, ``tf`` the upper bound:
+    staying at the start. It satisfies the equations of motion when the start is an equilibrium
+    at rest (hanging down): the first step of the ``soft-goal`` route.
 ``"linear"``
     ``q`` linear from ``q0`` to ``qf``, ``v`` its constant slope, ``u = 0``, ``tf = 5`` clipped
     into ``tf_bounds``, ``params`` the chain's lengths of the design links.
@@ -112,7 +116,7 @@ _SIM_MAX_CALLS = 200_000
 _CHAIN_N = range(2, 11)
 
 #: The accepted forms of ``spec`` (for error messages and ``--help``).
-GUESS_FORMS = "'paper', 'linear', 'random:SEED' (SEED a non-negative integer), a Solution, or the path of a solution .npz"
+GUESS_FORMS = "'paper', 'linear', 'rest', 'random:SEED' (SEED a non-negative integer), a Solution, or the path of a solution .npz"
 
 
 # --------------------------------------------------------------------------------------------
@@ -319,6 +323,13 @@ def _linear(problem: Problem) -> Guess:
                  v=_Affine(slope, np.zeros(d)), u=_Affine(np.zeros(d), np.zeros(d)), source="linear")
 
 
+def _rest(problem: Problem) -> Guess:
+    q0, _ = _ends(problem)
+    zero = np.zeros(problem.n_links)
+    return Guess(tf=float(problem.tf_bounds[1]), params=problem.design_values(), q=_Affine(q0, zero),
+                 v=_Affine(zero, zero), u=_Affine(zero, zero), source="rest")
+
+
 def _project_design(problem: Problem, p: np.ndarray, base: np.ndarray) -> np.ndarray:
     """``p`` projected onto ``{C p = r}`` then pulled toward ``base`` until inside the bounds."""
     if problem.design_equalities:
@@ -478,7 +489,7 @@ def _from_solution(problem: Problem, sol) -> Guess:
 def parse_guess_spec(spec: Union[str, "os.PathLike[str]", object]) -> Tuple[str, object]:
     """Check a guess spec without building the guess: ``(kind, value)``.
 
-    ``kind`` is ``"paper"``, ``"linear"``, ``"random"`` (value: the seed), ``"file"`` (value: the
+    ``kind`` is ``"paper"``, ``"linear"``, ``"rest"``, ``"random"`` (value: the seed), ``"file"`` (value: the
     path; the file must exist) or ``"solution"`` (value: the :class:`~pmoc_rs.Solution`).
     Raises ``ValueError`` naming the bad spec (or seed) and listing the valid forms.
     """
@@ -490,7 +501,7 @@ def parse_guess_spec(spec: Union[str, "os.PathLike[str]", object]) -> Tuple[str,
         spec = os.fspath(spec)
     if not isinstance(spec, str):
         raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
-    if spec in ("paper", "linear"):
+    if spec in ("paper", "linear", "rest"):
         return spec, None
     m = _RANDOM.match(spec)
     if m:
@@ -513,7 +524,7 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
     ----------
     problem : Problem
     spec : str, path or Solution
-        ``"paper"``, ``"linear"``, ``"random:SEED"``, a :class:`~pmoc_rs.Solution`, or the path of a
+        ``"paper"``, ``"linear"``, ``"rest"``, ``"random:SEED"``, a :class:`~pmoc_rs.Solution`, or the path of a
         solution ``.npz`` written by :meth:`Solution.save`.
 
     Raises
@@ -542,4 +553,6 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
         g = _linear(problem)
         return Guess(tf=g.tf, params=g.params, q=g.q, u=g.u, v=g.v,
                      source=f"linear (no paper guess for {problem.name!r}: not built from a preset with one)")
+    if kind == "rest":
+        return _rest(problem)
     return _linear(problem)

@@ -17,6 +17,7 @@ recorded as ``"-"``.
 from __future__ import annotations
 
 import numbers
+import os
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
@@ -153,9 +154,16 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
         raise ValueError(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
     if method == "dmoc":
         if not problem.minimum_effort:
-            raise ValueError("method 'dmoc' implements only the minimum-effort cost; effort_weights "
-                             f"{problem.effort_weights.tolist()} / time_weight {problem.time_weight} need another method")
+            raise ValueError("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
+                             f"effort_weights {problem.effort_weights.tolist()} / time_weight "
+                             f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
         return _dmoc_core(problem, n, segments)
+    core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments)
+    return SoftGoalCore(core, problem) if problem.soft_goal else core
+
+
+def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
+              quadrature_points: Optional[int], segments: Any) -> Any:
     lo, hi = problem.tf_bounds
     fixed = {k: np.nan_to_num(getattr(problem, k), nan=0.0).tolist() for k in ("q0", "v0", "qf", "vf")}
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
@@ -178,7 +186,137 @@ def constraint_bounds(core: Any, problem: Problem) -> tuple:
     for j, key in enumerate(("q0", "v0", "qf", "vf")):
         free = np.flatnonzero(np.isnan(getattr(problem, key)))
         cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
+    soft = b + 2 * d + np.flatnonzero(problem.goal_weights > 0)
+    cl[soft], cu[soft] = -_INF, _INF
     return cl, cu
+
+
+class SoftGoalCore:
+    """A core whose objective carries a soft goal (``docs/theory.md`` §4, soft goals).
+
+    The penalty is built from the wrapped core's own final-value rows (exact derivatives, whatever
+    the transcription). A ``qf`` row is ``r = x(tf) - x^f``; a ``vf`` row of a transcription
+    without velocity unknowns is ``r = sigma (v(tf) - v^f)`` with ``sigma = alpha tf`` (the last
+    segment's half length in reference time, ``alpha = (b_K - b_{K-1}) / 2``), so the miss is
+    ``e = r / sigma``. ``P(z) = 1/2 sum_i w_i e_i^2``; ``grad P = sum_i w_i e_i grad e_i`` with
+    ``grad e = grad r / sigma - (r alpha / sigma^2) grad tf``; ``hess P = sum_i w_i (grad e grad e^T
+    + e hess e)`` and ``hess e = hess r / sigma - alpha (grad r grad tf^T + grad tf grad r^T) /
+    sigma^2 + 2 alpha^2 r / sigma^3 grad tf grad tf^T`` (``tf`` enters linearly); ``hess r`` comes
+    from the wrapped Hessian with the row's multiplier raised by ``w e / sigma``. Those rows stay in
+    the NLP with infinite bounds (:func:`constraint_bounds`). Everything else is delegated."""
+
+    def __init__(self, core: Any, problem: Problem) -> None:
+        self._core = core
+        lay = core.layout
+        d = problem.n_links
+        soft = np.flatnonzero(problem.goal_weights > 0)
+        self._rows = int(lay["boundary"]) + 2 * d + soft
+        self._w = problem.goal_weights[soft].astype(float)
+        bounds = np.asarray(core.segment_bounds, dtype=float)
+        half = 0.5 * float(bounds[-1] - bounds[-2])
+        scaled = (soft >= d) & (not lay["has_velocity"])
+        self._alpha = np.where(scaled, half, 0.0)  # 0: a plain row (sigma = 1)
+        self._tf_col = int(lay["tf"]) if lay["free_tf"] else -1
+        self._tf_fixed = float(problem.tf_bounds[0])
+        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
+        # The Jacobian entries of each soft row: (positions in the value array, columns, where tf is).
+        self._jac = []
+        for r in self._rows:
+            pos = np.flatnonzero(jr == r)
+            cols = jc[pos]
+            k_tf = np.flatnonzero(cols == self._tf_col)
+            self._jac.append((pos, cols, int(k_tf[0]) if k_tf.size else -1))
+        hr, hc = (np.asarray(a, dtype=np.int64) for a in core.hessian_structure())
+        where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
+        extra_r: List[int] = []
+        extra_c: List[int] = []
+        self._outer = []  # per soft row: Hessian positions and the index pairs (a, b) of its entries
+        for _, cols, _ in self._jac:
+            hpos, ia, ib = [], [], []
+            for a in range(cols.size):
+                for b in range(cols.size):
+                    ra, cb = int(cols[a]), int(cols[b])
+                    if ra < cb:
+                        continue
+                    if (ra, cb) not in where:
+                        where[(ra, cb)] = hr.size + len(extra_r)
+                        extra_r.append(ra)
+                        extra_c.append(cb)
+                    hpos.append(where[(ra, cb)])
+                    ia.append(a)
+                    ib.append(b)
+            self._outer.append((np.asarray(hpos, dtype=np.int64), np.asarray(ia, dtype=np.int64),
+                                np.asarray(ib, dtype=np.int64)))
+        self._n_hess = hr.size
+        self._hs = (np.concatenate([hr, np.asarray(extra_r, dtype=np.int64)]),
+                    np.concatenate([hc, np.asarray(extra_c, dtype=np.int64)]))
+        self._last: Dict[str, Any] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._core, name)
+
+    def _cached(self, what: str, z: np.ndarray) -> np.ndarray:
+        hit = self._last.get(what)
+        if hit is not None and hit[0].shape == z.shape and np.array_equal(hit[0], z):
+            return hit[1]
+        value = np.asarray(getattr(self._core, what)(z), dtype=float)
+        self._last[what] = (np.array(z, copy=True), value)
+        return value
+
+    def _terms(self, z: np.ndarray, with_jacobian: bool = True):
+        """Per soft row: ``(w, e, sigma, alpha, r, jr, ge, k_tf)``."""
+        c = self._cached("constraints", z)
+        jv = self._cached("jacobian", z) if with_jacobian else None
+        tf = float(z[self._tf_col]) if self._tf_col >= 0 else self._tf_fixed
+        out = []
+        for wi, row, alpha, (pos, _, k_tf) in zip(self._w, self._rows, self._alpha, self._jac):
+            r = float(c[row])
+            sigma = alpha * tf if alpha > 0 else 1.0
+            e = r / sigma
+            jr = ge = None
+            if with_jacobian:
+                jr = jv[pos]
+                ge = jr / sigma
+                if alpha > 0 and k_tf >= 0:
+                    ge = ge.copy()
+                    ge[k_tf] -= alpha * r / sigma ** 2
+            out.append((wi, e, sigma, alpha, r, jr, ge, k_tf))
+        return out
+
+    def constraints(self, z: np.ndarray) -> np.ndarray:
+        return self._cached("constraints", z)
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return self._cached("jacobian", z)
+
+    def objective(self, z: np.ndarray) -> float:
+        return float(self._core.objective(z)) + sum(0.5 * t[0] * t[1] ** 2 for t in self._terms(z, False))
+
+    def gradient(self, z: np.ndarray) -> np.ndarray:
+        g = np.array(self._core.gradient(z), dtype=float)
+        for (wi, e, _, _, _, _, ge, _), (_, cols, _) in zip(self._terms(z), self._jac):
+            np.add.at(g, cols, wi * e * ge)
+        return g
+
+    def hessian_structure(self) -> tuple:
+        return self._hs
+
+    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
+        of = float(obj_factor)
+        lam = np.array(lagrange, dtype=float)
+        terms = self._terms(z)
+        for row, (wi, e, sigma, _, _, _, _, _) in zip(self._rows, terms):
+            lam[row] += of * wi * e / sigma
+        h = np.zeros(self._hs[0].size)
+        h[:self._n_hess] = self._core.hessian(z, of, np.ascontiguousarray(lam))
+        for (wi, e, sigma, alpha, r, jr, ge, k_tf), (hpos, ia, ib) in zip(terms, self._outer):
+            m = ge[ia] * ge[ib]
+            if alpha > 0 and k_tf >= 0:
+                da, db = (ia == k_tf), (ib == k_tf)
+                m = m + e * (-alpha / sigma ** 2 * (jr[ia] * db + da * jr[ib])
+                             + 2.0 * alpha ** 2 * r / sigma ** 3 * (da & db))
+            np.add.at(h, hpos, of * wi * m)
+        return h
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
@@ -398,6 +536,13 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                          f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
                          "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
+    warm = isinstance(guess, Solution) or (isinstance(guess, str) and guess.endswith(".npz"))
+    if warm and not any(k.startswith("mu_") for k in ipopt_options) \
+            and os.environ.get("PMOC_WARM_MU", "adaptive") == "adaptive":
+        # A warm start sits near a solution: the default monotone barrier restarts at mu = 0.1
+        # and its first full steps throw the warm start away (measured on 3crobot: primal
+        # infeasibility 0.03 -> 100 in one step); the adaptive rule keeps mu small from the start.
+        ipopt_options = dict(ipopt_options, mu_strategy="adaptive")
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
     lengths = np.asarray(problem.chain.lengths, dtype=float).copy()

@@ -21,7 +21,8 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     stored in the solution (``problem_data``, ``boundary_source = "problem"``); for older files
     without it, those of the preset ``pm.problems.get(problem)`` when the file names one
     (``"preset"``), else the stored end-node values ``q[0], v[0], q[-1], v[-1]`` (``"nodes"``: a
-    check that cannot fail, said as such).
+    check that cannot fail, said as such). Soft final values (``goal_weights > 0``) are cost
+    terms, not conditions: they are skipped here and their penalty is part of ``cost``.
 ``residual``
     ``r(t) = M(q) (q'' - forward_dynamics(q, q', u)) = M q'' + c(q, q') + g(q) - u`` at the nodes
     and at ``n_check`` off-grid times (Gauss–Legendre points of every segment); absolute, and
@@ -29,7 +30,8 @@ Certificate fields (all maxima are over joints and times; angles in radians):
 ``cost``
     ``integral_0^tf sum_a R_a u_a(t)^2 dt + time_weight * tf`` (the stored problem's weights;
     1 and 0 for older files) of the ``u`` interpolant by Gauss–Legendre quadrature with
-    ``max(2 n + 8, 32)`` points per segment (exact for the polynomial), against the stored cost.
+    ``max(2 n + 8, 32)`` points per segment (exact for the polynomial), plus a soft goal's
+    ``1/2 sum_i w_i (x_i(tf) - x_i^f)^2`` from the interpolant's end, against the stored cost.
 ``replay``
     The true equations of motion integrated by SciPy's DOP853 (``rtol = atol = 1e-12``, restarted
     at every segment bound) from the targets' ``(q0, v0)`` (for ``"nodes"``: ``(q(0), q'(0))``) under the
@@ -265,6 +267,11 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     if data is not None:
         vals = [np.array([float(x) for x in data[k]], dtype=float) for k in ("q0", "v0", "qf", "vf")]
         if all(v.shape == (sol.n_links,) for v in vals):
+            soft = _soft_goal(sol)
+            if soft is not None:  # soft final values are a cost term, not a boundary condition
+                d = sol.n_links
+                vals[2] = np.where(soft[0][:d] > 0, np.nan, vals[2])
+                vals[3] = np.where(soft[0][d:] > 0, np.nan, vals[3])
             return ("problem", *vals)
         raise ValueError(f"the solution's stored problem has {vals[0].size} joints, its trajectory {sol.n_links}")
     if sol.problem in problems.names():
@@ -272,6 +279,19 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if p.n_links == sol.n_links:
             return "preset", p.q0, p.v0, p.qf, p.vf
     return "nodes", sol.q[0], sol.v[0], sol.q[-1], sol.v[-1]
+
+
+def _soft_goal(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """``(weights, targets)`` (2 d,) of the stored problem's soft goal, or None for a hard goal."""
+    data = getattr(sol, "problem_data", None)
+    if data is None or data.get("goal_weights") is None:
+        return None
+    w = np.array([float(x) for x in data["goal_weights"]], dtype=float)
+    if w.shape != (2 * sol.n_links,):
+        raise ValueError(f"the stored goal_weights {w.tolist()} do not match {sol.n_links} joints")
+    if not np.any(w > 0):
+        return None
+    return w, np.array([float(x) for x in list(data["qf"]) + list(data["vf"])], dtype=float)
 
 
 def _target_error(value: np.ndarray, target: np.ndarray) -> float:
@@ -405,6 +425,10 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         x, w = _gauss(m)
         uu = p.matrix(p.a + (p.b - p.a) * (x + 1.0) / 2.0) @ p.u
         cost += 0.5 * (p.b - p.a) * float(w @ (uu[:, act] ** 2 @ weights))
+    soft = _soft_goal(sol)
+    if soft is not None:
+        miss = np.nan_to_num(np.concatenate([rowf @ last.q, rowf @ last.qd]) - soft[1])
+        cost += 0.5 * float(np.sum(soft[0] * miss * miss))
 
     # Replay.
     rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan}
