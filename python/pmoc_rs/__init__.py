@@ -20,10 +20,10 @@ __all__ = ["Chain", "ConvergenceError", "__version__"]
 __all__ += ["quadrature", "Grid"]
 __all__ += ["problems", "Solution", "load"]
 
-from pmoc_rs.problem import Guess, Problem  # noqa: E402  (what to solve)
+from pmoc_rs.problem import Guess, PathConstraint, Problem, keep_out, tip_bound  # noqa: E402  (what to solve)
 from pmoc_rs.solve import solve  # noqa: E402  (how)
 
-__all__ += ["Guess", "Problem", "solve"]
+__all__ += ["Guess", "Problem", "PathConstraint", "tip_bound", "keep_out", "solve"]
 
 from pmoc_rs.verify import Certificate, simulate_step, verify  # noqa: E402  (certificates)
 

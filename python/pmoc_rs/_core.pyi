@@ -54,6 +54,9 @@ class ChainCore:
     def second_order(
         self, q: NDArray[np.float64], v: NDArray[np.float64], design: list[int], p: list[float] | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
+    def tip_second_order(
+        self, q: NDArray[np.float64], link: int, design: list[int], p: list[float] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
     def third_contracted(
         self, q: NDArray[np.float64], v: NDArray[np.float64], w: NDArray[np.float64],
         design: list[int], p: list[float] | None = None,

@@ -136,6 +136,14 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
     opts.setdefault("max_rounds", 12)
+    if not any(k.startswith("mu_") for k in opts):
+        # Every step is a warm start of a changed problem. Ipopt's default monotone barrier
+        # restarts at mu = 0.1 and its first full steps can throw the warm start away (measured,
+        # 3crobot soft goal rho 3 -> 10: primal infeasibility 0.03 -> 105 in one iteration and no
+        # progress in 60); the adaptive rule descended smoothly from the same start. On plain
+        # acrobot cold starts it did not help (search random:1..20: 18/20 against 19/20), so it is
+        # the routes' default only.
+        opts["mu_strategy"] = "adaptive"
     path: List[Dict[str, Any]] = []
 
     def left() -> float:
@@ -206,6 +214,10 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
         # step a few times what the last passing one took, so failures fail fast.
         budget = step_budget if last is None else min(step_budget, max(20.0, 5.0 * last_ok_s))
         sol = run(make(w), g, n if last is None else last.n, segments if last is None else mesh(last), w, budget)
+        if last is None and not sol.certified and sol.success and sol.status != INTERRUPTED and left() > 2.0:
+            # The first step converged but its refinement ran out of time: go on refining from it.
+            path[-1]["accepted"] = False
+            sol = run(make(w), sol, sol.n, mesh(sol), w, budget)
         if sol.status == INTERRUPTED:
             stop = "interrupted"
             break

@@ -20,7 +20,7 @@ from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ["Problem", "Guess"]
+__all__ = ["Problem", "Guess", "PathConstraint", "tip_bound", "keep_out"]
 
 
 def _vector(name: str, value: object, size: int, free_ok: bool = False) -> np.ndarray:
@@ -36,6 +36,103 @@ def _vector(name: str, value: object, size: int, free_ok: bool = False) -> np.nd
         raise ValueError(f"{name} must be {what}, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
+
+
+PATH_KINDS = ("tip", "keep_out")
+
+
+@dataclass(frozen=True)
+class PathConstraint:
+    """A path inequality on the end point of a link (``docs/theory.md`` §4, path constraints).
+
+    ``kind = "tip"``: ``lower <= x_k(t) <= upper`` for the tip's coordinate ``axis`` (``"x"`` or
+    ``"y"``; ``y`` up, the pivot at the origin), e.g. a floor ``tip_bound(2, "y", lower=-0.5)``.
+    ``kind = "keep_out"``: ``|p_k(t) - center| >= radius``, a circular zone the tip stays out of.
+    ``link`` is 0-based (as ``Problem.design``); the end point of link ``k`` is where link
+    ``k + 1`` is attached (the chain's tip for the last link). Imposed at every node and checked
+    between the nodes by :func:`pmoc_rs.verify`. Build them with :func:`tip_bound` and
+    :func:`keep_out`.
+    """
+
+    kind: str
+    link: int
+    axis: str = "y"
+    lower: float = -np.inf
+    upper: float = np.inf
+    center: Tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in PATH_KINDS:
+            raise ValueError(f"path constraint kind {self.kind!r}; valid: {', '.join(PATH_KINDS)}")
+        if isinstance(self.link, bool) or not isinstance(self.link, (int, np.integer)) or self.link < 0:
+            raise ValueError(f"path constraint link must be a non-negative integer (0-based), got {self.link!r}")
+        object.__setattr__(self, "link", int(self.link))
+        if self.kind == "tip":
+            if self.axis not in ("x", "y"):
+                raise ValueError(f"tip bound axis must be 'x' or 'y', got {self.axis!r}")
+            lo, hi = float(self.lower), float(self.upper)
+            if np.isnan(lo) or np.isnan(hi) or lo > hi or (np.isinf(lo) and np.isinf(hi)):
+                raise ValueError(f"tip bound on link {self.link} needs lower <= upper, not both infinite; "
+                                 f"got lower={self.lower!r}, upper={self.upper!r}")
+            object.__setattr__(self, "lower", lo)
+            object.__setattr__(self, "upper", hi)
+        else:
+            c = tuple(float(x) for x in self.center)
+            r = float(self.radius)
+            if len(c) != 2 or not all(np.isfinite(c)) or not (np.isfinite(r) and r > 0):
+                raise ValueError(f"keep-out zone needs a finite center (x, y) and a radius > 0, got "
+                                 f"center={self.center!r}, radius={self.radius!r}")
+            object.__setattr__(self, "center", c)
+            object.__setattr__(self, "radius", r)
+
+    def bounds(self) -> Tuple[float, float]:
+        """Bounds of the row :meth:`value` (the NLP's ``cl, cu``)."""
+        return (self.lower, self.upper) if self.kind == "tip" else (0.0, np.inf)
+
+    def value(self, xy: np.ndarray) -> np.ndarray:
+        """The row at end points ``xy`` (..., 2): the coordinate, or ``|p - c|^2 - r^2``."""
+        xy = np.asarray(xy, dtype=float)
+        if self.kind == "tip":
+            return xy[..., 0 if self.axis == "x" else 1]
+        e = xy - np.asarray(self.center)
+        return np.sum(e * e, axis=-1) - self.radius ** 2
+
+    def violation(self, xy: np.ndarray) -> np.ndarray:
+        """How far (in length units) end points ``xy`` (..., 2) are outside the allowed set."""
+        xy = np.asarray(xy, dtype=float)
+        if self.kind == "tip":
+            h = self.value(xy)
+            return np.maximum(np.maximum(self.lower - h, h - self.upper), 0.0)
+        dist = np.linalg.norm(xy - np.asarray(self.center), axis=-1)
+        return np.maximum(self.radius - dist, 0.0)
+
+    def to_dict(self) -> dict:
+        if self.kind == "tip":
+            return {"kind": "tip", "link": self.link, "axis": self.axis, "lower": repr(self.lower)
+                    if not np.isfinite(self.lower) else self.lower,
+                    "upper": repr(self.upper) if not np.isfinite(self.upper) else self.upper}
+        return {"kind": "keep_out", "link": self.link, "center": list(self.center), "radius": self.radius}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "PathConstraint":
+        if not isinstance(data, dict) or "kind" not in data or "link" not in data:
+            raise ValueError(f"a path constraint needs 'kind' and 'link', got {data!r}")
+        if data["kind"] == "tip":
+            return cls("tip", data["link"], str(data.get("axis", "y")), float(data.get("lower", -np.inf)),
+                       float(data.get("upper", np.inf)))
+        return cls(str(data["kind"]), data["link"], center=tuple(data.get("center", (np.nan, np.nan))),
+                   radius=float(data.get("radius", np.nan)))
+
+
+def tip_bound(link: int, axis: str = "y", lower: float = -np.inf, upper: float = np.inf) -> PathConstraint:
+    """``lower <= (tip of link)[axis] <= upper`` along the whole motion (link 0-based)."""
+    return PathConstraint("tip", link, axis, lower, upper)
+
+
+def keep_out(link: int, center: Sequence[float], radius: float) -> PathConstraint:
+    """The tip of ``link`` (0-based) stays at least ``radius`` away from ``center``."""
+    return PathConstraint("keep_out", link, center=tuple(center), radius=radius)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +165,9 @@ class Problem:
         (or one per joint, the passive entries ignored). Default: 1 on every actuated joint.
     time_weight : float
         ``>= 0``. The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf``.
+    path_constraints : tuple of :class:`PathConstraint`
+        Inequalities on link end points (:func:`tip_bound`, :func:`keep_out`), at every node;
+        the certificate checks them between the nodes.
     goal_weights : optional array of shape (2 d,) (``qf`` entries, then ``vf``) or a number
         ``>= 0``. An entry ``w_i > 0`` makes that final value *soft*: it is no longer a
         constraint, and the cost gains ``w_i/2 (x_i(tf) - x_i^f)^2`` (a terminal penalty, the
@@ -97,6 +197,7 @@ class Problem:
     #: guess; ``None`` for problems of one's own, whatever their name.
     preset: Optional[str] = None
     goal_weights: Optional[np.ndarray] = None
+    path_constraints: Tuple[PathConstraint, ...] = ()
 
     def __post_init__(self) -> None:
         try:
@@ -192,6 +293,11 @@ class Problem:
                                  "a soft goal needs a target")
         gw.setflags(write=False)
         object.__setattr__(self, "goal_weights", gw)
+        paths = tuple(c if isinstance(c, PathConstraint) else PathConstraint.from_dict(c) for c in self.path_constraints)
+        for c in paths:
+            if c.link >= d:
+                raise ValueError(f"path constraint on link {c.link} (0-based) is out of range for a {d}-link chain")
+        object.__setattr__(self, "path_constraints", paths)
         if na == 0 or (not np.any(r > 0)):
             if tw == 0.0 and na > 0:
                 raise ValueError("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
@@ -244,6 +350,7 @@ class Problem:
             "v_bounds": None if self.v_bounds is None else [vec(b) for b in self.v_bounds],
             "effort_weights": vec(self.effort_weights), "time_weight": num(self.time_weight),
             "preset": self.preset, "goal_weights": vec(self.goal_weights),
+            "path_constraints": [c.to_dict() for c in self.path_constraints],
         }
 
     @classmethod
@@ -270,7 +377,8 @@ class Problem:
                        v_bounds=None if data.get("v_bounds") is None else tuple(arr(b) for b in data["v_bounds"]),
                        description=str(data.get("description", "")),
                        effort_weights=arr(data.get("effort_weights")), time_weight=float(data.get("time_weight", 0.0)),
-                       preset=data.get("preset"), goal_weights=arr(data.get("goal_weights")))
+                       preset=data.get("preset"), goal_weights=arr(data.get("goal_weights")),
+                       path_constraints=tuple(PathConstraint.from_dict(c) for c in data.get("path_constraints") or ()))
         except KeyError as exc:
             raise ValueError(f"problem data lacks the key {exc.args[0]!r}") from None
         except (TypeError, AttributeError) as exc:

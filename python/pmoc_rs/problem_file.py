@@ -31,6 +31,16 @@ typo never silently falls back to a default)::
     links = [2, 3]
     bounds = [[0.05, 0.95], [0.05, 0.95]]
     equalities = [{ coefficients = [1.0, 1.0], rhs = 1.0 }]
+    [[path]]                            # path constraints on link end points (1-based links)
+    kind = "tip"                        # lower <= tip coordinate <= upper
+    link = 2
+    axis = "y"
+    lower = -1.5
+    [[path]]
+    kind = "keep_out"                   # the tip stays outside a circle
+    link = 2
+    center = [1.0, -1.0]
+    radius = 0.3
 
 Every error is one line naming the key and the bad value (``ValueError``; ``pmoc`` exits 2).
 Sizes are checked before anything is built (at most :data:`MAX_LINKS` links).
@@ -53,7 +63,8 @@ MAX_LINKS = 64
 #: Largest problem file read (bytes).
 MAX_FILE_BYTES = 1 << 20
 
-_TOP = {"name", "description", "chain", "boundary", "time", "bounds", "cost", "design"}
+_TOP = {"name", "description", "chain", "boundary", "time", "bounds", "cost", "design", "path"}
+_PATH_KEYS = {"tip": {"kind", "link", "axis", "lower", "upper"}, "keep_out": {"kind", "link", "center", "radius"}}
 _TABLES = {
     "chain": {"lengths", "actuated", "joint_types", "gravity", "density", "masses", "com", "inertia"},
     "boundary": {"q0", "v0", "qf", "vf"},
@@ -76,7 +87,7 @@ def _numbers(where: str, value: Any, size: Optional[int] = None) -> List[float]:
     if not isinstance(value, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
         raise ValueError(f"{where} must be an array of numbers, got {value!r}")
     if size is not None and len(value) != size:
-        raise ValueError(f"{where} must have {size} entries (one per joint), got {len(value)}: {value!r}")
+        raise ValueError(f"{where} must have {size} entries, got {len(value)}: {value!r}")
     return [float(x) for x in value]
 
 
@@ -186,10 +197,45 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
             out.append((tuple(_numbers(f"design.equalities[{i}].coefficients", e["coefficients"], len(links))),
                         _number(f"design.equalities[{i}].rhs", e["rhs"])))
         eqs = tuple(out)
+    paths = _paths(data.get("path", []), d)
     return Problem(name=name, chain=chain, tf_bounds=tf_bounds, design=tuple(links), design_bounds=dbounds,
                    design_equalities=eqs, q_bounds=q_b, u_bounds=u_b, v_bounds=v_b,
                    description=str(data.get("description", "")), effort_weights=weights,
-                   time_weight=time_weight, goal_weights=goal_weights, **bc)
+                   time_weight=time_weight, goal_weights=goal_weights, path_constraints=paths, **bc)
+
+
+def _paths(raw: Any, d: int) -> tuple:
+    from pmoc_rs.problem import PathConstraint
+
+    if not isinstance(raw, list):
+        raise ValueError(f"path must be an array of tables [[path]], got {raw!r}")
+    out = []
+    for i, e in enumerate(raw):
+        where = f"path[{i}]"
+        if not isinstance(e, dict) or e.get("kind") not in _PATH_KEYS:
+            raise ValueError(f"{where}.kind must be one of {', '.join(_PATH_KEYS)}, got "
+                             f"{e.get('kind') if isinstance(e, dict) else e!r}")
+        extra = set(e) - _PATH_KEYS[e["kind"]]
+        if extra:
+            raise ValueError(f"{where}: unknown key {sorted(extra)[0]!r} for kind {e['kind']!r}; valid: "
+                             f"{', '.join(sorted(_PATH_KEYS[e['kind']]))}")
+        link = e.get("link")
+        if isinstance(link, bool) or not isinstance(link, int) or not 1 <= link <= d:
+            raise ValueError(f"{where}.link must be a 1-based link number in 1..{d}, got {link!r}")
+        try:
+            if e["kind"] == "tip":
+                out.append(PathConstraint("tip", link - 1, e.get("axis", "y"),
+                                          _number(f"{where}.lower", e.get("lower", -np.inf)),
+                                          _number(f"{where}.upper", e.get("upper", np.inf))))
+            else:
+                if "center" not in e or "radius" not in e:
+                    raise ValueError("a keep_out zone needs center = [x, y] and radius")
+                out.append(PathConstraint("keep_out", link - 1, center=tuple(_numbers(f"{where}.center", e["center"], 2)),
+                                          radius=_number(f"{where}.radius", e["radius"])))
+        except ValueError as exc:
+            msg = str(exc)
+            raise ValueError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+    return tuple(out)
 
 
 def loads(text: str, source: str = "<string>") -> Problem:
@@ -260,6 +306,18 @@ def dumps(problem: Problem) -> str:
     if problem.design:
         data["design"] = {"links": [i + 1 for i in problem.design], "bounds": [list(b) for b in problem.design_bounds],
                           "equalities": [{"coefficients": list(cf), "rhs": r} for cf, r in problem.design_equalities]}
+    if problem.path_constraints:
+        data["path"] = []
+        for c in problem.path_constraints:
+            if c.kind == "tip":
+                e: Dict[str, Any] = {"kind": "tip", "link": c.link + 1, "axis": c.axis}
+                if np.isfinite(c.lower):
+                    e["lower"] = c.lower
+                if np.isfinite(c.upper):
+                    e["upper"] = c.upper
+            else:
+                e = {"kind": "keep_out", "link": c.link + 1, "center": list(c.center), "radius": c.radius}
+            data["path"].append(e)
     assert d == len(chain["lengths"])
     return tomli_w.dumps(data)
 

@@ -17,7 +17,6 @@ recorded as ``"-"``.
 from __future__ import annotations
 
 import numbers
-import os
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
@@ -153,13 +152,18 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
     if problem.v_bounds is not None and method != "ode":
         raise ValueError(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
     if method == "dmoc":
+        if problem.path_constraints:
+            raise ValueError(f"method 'dmoc' has no path constraints; {len(problem.path_constraints)} given "
+                             "need another method")
         if not problem.minimum_effort:
             raise ValueError("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
                              f"effort_weights {problem.effort_weights.tolist()} / time_weight "
                              f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
         return _dmoc_core(problem, n, segments)
     core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments)
-    return SoftGoalCore(core, problem) if problem.soft_goal else core
+    if problem.soft_goal:
+        core = SoftGoalCore(core, problem)
+    return PathCore(core, problem) if problem.path_constraints else core
 
 
 def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
@@ -188,7 +192,117 @@ def constraint_bounds(core: Any, problem: Problem) -> tuple:
         cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
     soft = b + 2 * d + np.flatnonzero(problem.goal_weights > 0)
     cl[soft], cu[soft] = -_INF, _INF
+    if isinstance(core, PathCore):
+        lo, hi = core.row_bounds()
+        cl[core.first_row:], cu[core.first_row:] = np.maximum(lo, -_INF), np.minimum(hi, _INF)
     return cl, cu
+
+
+class PathCore:
+    """A core with the problem's path constraints as extra inequality rows (``docs/theory.md`` §4).
+
+    Row ``first_row + j G + g`` is constraint ``j`` at node ``g`` (``G`` nodes): ``h_j(q_g, p)``
+    of the end point of its link, whose value, gradient and Hessian over ``(q_g, p)`` come exactly
+    from Rust (``ChainCore.tip_second_order``, num-dual). A tip bound's row is the coordinate; a
+    keep-out row is ``|x - c|^2 - r^2 >= 0`` with gradient ``2 (x - c)^T grad x`` and Hessian
+    ``2 (grad x^T grad x + sum_c (x - c)_c hess x_c)``. The rows' multipliers add
+    ``sum lambda hess h`` to the wrapped Lagrangian Hessian; everything else is delegated."""
+
+    def __init__(self, core: Any, problem: Problem) -> None:
+        self._core = core
+        self._cons = problem.path_constraints
+        self._chain = problem.chain._core
+        self._design = list(problem.design)
+        lay = core.layout
+        self._d, self._g = int(lay["n_links"]), int(lay["n_nodes"])
+        d, g = self._d, self._g
+        self.first_row = int(core.n_cons)
+        self.n_cons = self.first_row + len(self._cons) * g
+        self._q_idx = int(lay["q"]) + np.arange(g * d).reshape(g, d)
+        self._p_idx = int(lay["p"]) + np.arange(len(self._design))
+        cols = np.concatenate([self._q_idx, np.broadcast_to(self._p_idx, (g, self._p_idx.size))], axis=1)
+        self._cols = cols  # (G, m), ascending within a row
+        m = cols.shape[1]
+        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
+        rows = self.first_row + np.arange(len(self._cons) * g).repeat(m)
+        self._js = (np.concatenate([jr, rows]), np.concatenate([jc, np.tile(cols.reshape(-1), len(self._cons))]))
+        ia, ib = np.tril_indices(m)
+        self._ia, self._ib = ia, ib
+        hr, hc = (np.asarray(a, dtype=np.int64) for a in core.hessian_structure())
+        where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
+        extra_r: List[int] = []
+        extra_c: List[int] = []
+        pos = np.empty((g, ia.size), dtype=np.int64)
+        for node in range(g):
+            for k, (a, b) in enumerate(zip(cols[node, ia], cols[node, ib])):
+                key = (int(a), int(b))
+                if key not in where:
+                    where[key] = hr.size + len(extra_r)
+                    extra_r.append(key[0])
+                    extra_c.append(key[1])
+                pos[node, k] = where[key]
+        self._hpos = pos
+        self._n_hess = hr.size
+        self._hs = (np.concatenate([hr, np.asarray(extra_r, dtype=np.int64)]),
+                    np.concatenate([hc, np.asarray(extra_c, dtype=np.int64)]))
+        self._last: Optional[tuple] = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._core, name)
+
+    def row_bounds(self) -> tuple:
+        lo = np.repeat([c.bounds()[0] for c in self._cons], self._g)
+        hi = np.repeat([c.bounds()[1] for c in self._cons], self._g)
+        return lo.astype(float), hi.astype(float)
+
+    def _rows(self, z: np.ndarray):
+        """Per constraint: ``(h (G,), grad (G, m), hess (G, m, m))``, cached for the last ``z``."""
+        if self._last is not None and np.array_equal(self._last[0], z):
+            return self._last[1]
+        q = np.ascontiguousarray(z[self._q_idx].reshape(-1))
+        p = [float(x) for x in z[self._p_idx]]
+        g, m = self._g, self._cols.shape[1]
+        tips = {}
+        for link in sorted({c.link for c in self._cons}):
+            x, gr, he = self._chain.tip_second_order(q, link, self._design, p if p else None)
+            tips[link] = (np.asarray(x).reshape(g, 2), np.asarray(gr).reshape(g, 2, m),
+                          np.asarray(he).reshape(g, 2, m, m))
+        out = []
+        for c in self._cons:
+            x, gr, he = tips[c.link]
+            if c.kind == "tip":
+                k = 0 if c.axis == "x" else 1
+                out.append((x[:, k], gr[:, k], he[:, k]))
+            else:
+                e = x - np.asarray(c.center)
+                h = np.sum(e * e, axis=1) - c.radius ** 2
+                grad = 2.0 * np.einsum("gc,gca->ga", e, gr)
+                hess = 2.0 * (np.einsum("gca,gcb->gab", gr, gr) + np.einsum("gc,gcab->gab", e, he))
+                out.append((h, grad, hess))
+        self._last = (np.array(z, copy=True), out)
+        return out
+
+    def constraints(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(self._core.constraints(z), dtype=float)] + [r[0] for r in self._rows(z)])
+
+    def jacobian_structure(self) -> tuple:
+        return self._js
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(self._core.jacobian(z), dtype=float)]
+                              + [r[1].reshape(-1) for r in self._rows(z)])
+
+    def hessian_structure(self) -> tuple:
+        return self._hs
+
+    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
+        lam = np.asarray(lagrange, dtype=float)
+        h = np.zeros(self._hs[0].size)
+        h[:self._n_hess] = self._core.hessian(z, float(obj_factor), np.ascontiguousarray(lam[:self.first_row]))
+        for j, (_, _, hess) in enumerate(self._rows(z)):
+            lj = lam[self.first_row + j * self._g:self.first_row + (j + 1) * self._g]
+            np.add.at(h, self._hpos, lj[:, None] * hess[:, self._ia, self._ib])
+        return h
 
 
 class SoftGoalCore:
@@ -536,13 +650,6 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                          f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
                          "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
-    warm = isinstance(guess, Solution) or (isinstance(guess, str) and guess.endswith(".npz"))
-    if warm and not any(k.startswith("mu_") for k in ipopt_options) \
-            and os.environ.get("PMOC_WARM_MU", "adaptive") == "adaptive":
-        # A warm start sits near a solution: the default monotone barrier restarts at mu = 0.1
-        # and its first full steps throw the warm start away (measured on 3crobot: primal
-        # infeasibility 0.03 -> 100 in one step); the adaptive rule keeps mu small from the start.
-        ipopt_options = dict(ipopt_options, mu_strategy="adaptive")
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
     lengths = np.asarray(problem.chain.lengths, dtype=float).copy()
@@ -552,7 +659,8 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     nd = lay["n_dynamics"]
     mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay["boundary"]],
             "boundary": res.mult_g[lay["boundary"]:lay["equalities"]],
-            "equalities": res.mult_g[lay["equalities"]:], "lower": res.mult_x_L, "upper": res.mult_x_U}
+            "equalities": res.mult_g[lay["equalities"]:lay["n_cons"]], "path": res.mult_g[lay["n_cons"]:],
+            "lower": res.mult_x_L, "upper": res.mult_x_U}
     total = time.perf_counter() - t_start
     return Solution(
         problem=problem.name, method=method, grid=out.get("grid", grid), metric=metric if method == "pmoc" else "-",

@@ -38,8 +38,14 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     interpolated control; the largest ``|q_sim(t) - q(t)|`` over the check times in ``[0, tf/2]``
     and in ``[0, tf]``, and the final-state errors ``|q_sim(tf) - qf|``, ``|v_sim(tf) - vf|``.
 
-``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``) and
-every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`). The replay and the cost check are
+``bounds``
+    The worst violation of the stored problem's box bounds on ``q``, ``q'``, ``u`` and of its
+    path constraints (a tip coordinate outside its bounds, a tip inside a keep-out circle, in
+    length units; end points by :func:`link_ends`) at the check times, between the nodes too.
+
+``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``),
+every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`) and no bound or path constraint is
+violated by more than ``1e-6`` (:data:`BOUND_TOL`). The replay and the cost check are
 reported, not required: a chaotic system can amplify a certified residual of ``1e-7`` into a
 visible replay drift, and that is information, not a contradiction.
 """
@@ -53,12 +59,13 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
+__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix"]
 
 #: Largest boundary-condition error a certified solution may have.
 BOUNDARY_TOL = 1e-8
-#: Largest violation of a box bound (on q, v = q', u) between the nodes of a certified solution.
+#: Largest violation of a box bound (on q, v = q', u) or a path constraint between the nodes of a
+#: certified solution.
 BOUND_TOL = 1e-6
 _RTOL = 1e-12
 _ATOL = 1e-12
@@ -247,7 +254,7 @@ class Certificate:
             f"worst at t = {self.residual_worst_time:.4g}); nodes {g(self.residual_nodes_rel)} rel",
             f"  boundary   {g(self.boundary_error)} ({self.boundary_source}: "
             + ", ".join(f"{k} {g(v)}" for k, v in self.boundary.items()) + ")",
-            f"  bounds     worst violation {g(self.bound_violation)} (q, q', u at the check times)",
+            f"  bounds     worst violation {g(self.bound_violation)} (q, q', u and path constraints at the check times)",
             f"  cost       stored {self.cost_stored:.10g}, recomputed {self.cost_recomputed:.10g} (diff {g(self.cost_error)})",
         ]
         if self.replay:
@@ -300,9 +307,32 @@ def _target_error(value: np.ndarray, target: np.ndarray) -> float:
     return float(np.max(np.abs(value[fixed] - target[fixed]))) if np.any(fixed) else 0.0
 
 
+def link_ends(chain, q: np.ndarray) -> np.ndarray:
+    """End points of every link, ``(m, d, 2)`` for ``q`` of shape ``(m, d)``, by the chain
+    convention (``docs/problems.md``): revolute joints add their angle to ``phi``; a prismatic joint
+    slides its link by ``q_i`` along ``(cos phi, sin phi)``; link ``i`` then extends by
+    ``l_i (sin phi, -cos phi)``. A plain NumPy loop, independent of the Rust kinematics the NLP
+    differentiates (``ChainCore.tip_second_order``)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    lengths = np.asarray(chain.lengths, dtype=float)
+    m, d = q.shape
+    out = np.zeros((m, d, 2))
+    phi = np.zeros(m)
+    pos = np.zeros((m, 2))
+    for i, kind in enumerate(str(chain.joint_types)):
+        if kind.upper() == "P":
+            pos = pos + q[:, i, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        else:
+            phi = phi + q[:, i]
+        pos = pos + lengths[i] * np.stack([np.sin(phi), -np.cos(phi)], axis=1)
+        out[:, i] = pos
+    return out
+
+
 def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
-    """The worst violation of the stored problem's box bounds on q, u (and v = q') over the
-    check times, between the nodes too; ``(0, "")`` without a stored problem or bounds."""
+    """The worst violation of the stored problem's box bounds on q, u (and v = q') and of its path
+    constraints (in length units) over the check times, between the nodes too; ``(0, "")``
+    without a stored problem, bounds or path constraints."""
     data = getattr(sol, "problem_data", None)
     worst, where = 0.0, ""
     if not data:
@@ -318,6 +348,15 @@ def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
         over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
         if over.size and float(np.max(over)) > worst:
             worst, where = float(np.max(over)), key[0]
+    paths = data.get("path_constraints") or ()
+    if paths:
+        from pmoc_rs.problem import PathConstraint
+
+        ends = link_ends(sol.chain, ev["q"])
+        for c in (PathConstraint.from_dict(x) for x in paths):
+            over = c.violation(ends[:, c.link])
+            if over.size and float(np.max(over)) > worst:
+                worst, where = float(np.max(over)), f"path ({c.kind}, link {c.link})"
     return worst, where
 
 

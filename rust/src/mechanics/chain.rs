@@ -377,6 +377,27 @@ impl Chain {
         self.lagrangian_t(q, v, &self.lengths)
     }
 
+    /// The end point `(x, y)` of link `link` (0-based; the next joint, or the chain's tip for the
+    /// last link) at `q`, with the link lengths `lengths` (design lengths in place), generic over
+    /// dual numbers (path constraints on link tips, `docs/theory.md` §4).
+    pub fn tip_t<T: DualNum<Primitive = f64> + Copy>(&self, q: &[T], lengths: &[T], link: usize) -> (T, T) {
+        let (mut phi, mut x, mut y) = (T::from(0.0), T::from(0.0), T::from(0.0));
+        for i in 0..=link {
+            match self.joints[i] {
+                Joint::Revolute => phi += q[i],
+                Joint::Prismatic => {
+                    let (s, c) = phi.sin_cos();
+                    x += q[i] * c;
+                    y += q[i] * s;
+                }
+            }
+            let (s, c) = phi.sin_cos();
+            x += lengths[i] * s;
+            y -= lengths[i] * c;
+        }
+        (x, y)
+    }
+
     /// Positions of the joints and the end point, `(n + 1)` points `(x, y)` (for plotting and tests).
     pub fn joint_positions(&self, q: &[f64]) -> Vec<(f64, f64)> {
         let mut pts = vec![(0.0, 0.0)];

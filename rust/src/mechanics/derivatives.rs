@@ -12,6 +12,9 @@
 //! - [`third_contracted`]: `HyperHyperDual64` with `eps1 = e_a`, `eps2 = e_b`, `eps3 = w`: its
 //!   `eps1eps2eps3` part is `sum_c L_abc w_c`, the Hessian of `y -> grad L(y) . w`.
 //!
+//! - [`tip_second_order`]: a link's end point and its exact first and second derivatives over
+//!   `(q, p)`, for path constraints on link tips.
+//!
 //! The only allocations are one workspace per call (not per node).
 
 use super::chain::{Chain, Design};
@@ -262,6 +265,74 @@ pub fn second_and_third(
         }
         for c in 2 * d..ny {
             wk.slot(c).eps3 = 0.0;
+        }
+    }
+    Ok(())
+}
+
+/// Link `link`'s end point `(x, y)`, its gradient and Hessian over `y = (q (d), p (n_p))` at every
+/// node (`m = d + n_p`; `out_x`: `2 N` as `(x, y)` per node, `out_grad`: `2 N m`, `out_hess`:
+/// `2 N m^2`, row-major per coordinate), exact by `HyperDual64` sweeps over the pairs `a <= b`
+/// through [`Chain::tip_t`]. The tip does not depend on `v`.
+pub fn tip_second_order(
+    chain: &Chain,
+    design: &Design,
+    link: usize,
+    q: &[f64],
+    p: &[f64],
+    out_x: &mut [f64],
+    out_grad: &mut [f64],
+    out_hess: &mut [f64],
+) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, q, p)?;
+    if link >= d {
+        return invalid!("link {link} is out of range for a chain of {d} links");
+    }
+    let m = d + n_p;
+    check_out("out_x", out_x.len(), 2 * n)?;
+    check_out("out_grad", out_grad.len(), 2 * n * m)?;
+    check_out("out_hess", out_hess.len(), 2 * n * m * m)?;
+    let mut l: Vec<HyperDual64> = chain.lengths().iter().map(|&x| HyperDual64::from(x)).collect();
+    for (j, &i) in design.links().iter().enumerate() {
+        l[i] = HyperDual64::from(p[j]);
+    }
+    let links = design.links();
+    let mut qq = vec![HyperDual64::from(0.0); d];
+    // Variable `a` of `y` seeded in its one slot (`eps1` or `eps2`).
+    fn seed(qq: &mut [HyperDual64], l: &mut [HyperDual64], links: &[usize], d: usize, a: usize, first: bool, on: f64) {
+        let slot = if a < d { &mut qq[a] } else { &mut l[links[a - d]] };
+        if first {
+            slot.eps1 = on;
+        } else {
+            slot.eps2 = on;
+        }
+    }
+    for i in 0..n {
+        for k in 0..d {
+            qq[k] = HyperDual64::from(q[i * d + k]);
+        }
+        for a in 0..m {
+            seed(&mut qq, &mut l, links, d, a, true, 1.0);
+            for b in a..m {
+                seed(&mut qq, &mut l, links, d, b, false, 1.0);
+                let (x, y) = chain.tip_t(&qq, &l, link);
+                seed(&mut qq, &mut l, links, d, b, false, 0.0);
+                for (c, r) in [x, y].iter().enumerate() {
+                    let h = &mut out_hess[(2 * i + c) * m * m..(2 * i + c + 1) * m * m];
+                    h[a * m + b] = r.eps1eps2;
+                    h[b * m + a] = r.eps1eps2;
+                    if b == a {
+                        out_grad[(2 * i + c) * m + a] = r.eps1;
+                        out_x[2 * i + c] = r.re;
+                    }
+                }
+            }
+            seed(&mut qq, &mut l, links, d, a, true, 0.0);
+        }
+        if m == 0 {
+            let (x, y) = chain.tip_t(&qq, &l, link);
+            out_x[2 * i] = x.re;
+            out_x[2 * i + 1] = y.re;
         }
     }
     Ok(())

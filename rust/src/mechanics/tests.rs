@@ -380,3 +380,61 @@ fn kernel_timing() {
         eprintln!("d={d} n_p={np}: second_order {:.2} us/node, third_contracted {:.2} us/node", best[0] / n as f64 * 1e6, best[1] / n as f64 * 1e6);
     }
 }
+
+#[test]
+fn tip_positions_and_derivatives_match_joint_positions_and_finite_differences() {
+    let mut rng = Rng(0x9e3779b97f4a7c15);
+    for (chain, links) in chains() {
+        let d = chain.n_links();
+        let design = Design::new(&chain, links.clone()).unwrap();
+        let p0 = design.values(&chain);
+        let m = d + p0.len();
+        let n = 3;
+        let q = rng.vec(n * d, -2.0, 2.0);
+        for link in 0..d {
+            let (mut x, mut g, mut h) = (vec![0.0; 2 * n], vec![0.0; 2 * n * m], vec![0.0; 2 * n * m * m]);
+            tip_second_order(&chain, &design, link, &q, &p0, &mut x, &mut g, &mut h).unwrap();
+            // Values: the (link + 1)-th point of joint_positions (an independent f64 loop).
+            for i in 0..n {
+                let qi = &q[i * d..(i + 1) * d];
+                let mut pts = chain.joint_positions(qi);
+                if link + 1 < d && chain.joints()[link + 1] == Joint::Prismatic {
+                    // joint_positions lists where joint link + 1 sits: slid by s along a(phi_link).
+                    let phi: f64 = (0..=link).filter(|&j| chain.joints()[j] == Joint::Revolute).map(|j| qi[j]).sum();
+                    pts[link + 1].0 -= qi[link + 1] * phi.cos();
+                    pts[link + 1].1 -= qi[link + 1] * phi.sin();
+                }
+                assert!((x[2 * i] - pts[link + 1].0).abs() < 1e-12 && (x[2 * i + 1] - pts[link + 1].1).abs() < 1e-12, "{:?} {:?} link {link} {:?} {:?} {:?}", &x[2 * i..2 * i + 2], pts[link + 1], chain.lengths(), &q[i * d..(i + 1) * d], p0);
+            }
+            // Gradient and Hessian: central differences of the f64 value and of the gradient.
+            let f = |y: &[f64], i: usize| -> (Vec<f64>, Vec<f64>) {
+                let mut qi = q.clone();
+                qi[i * d..(i + 1) * d].copy_from_slice(&y[..d]);
+                let (mut xx, mut gg, mut hh) = (vec![0.0; 2 * n], vec![0.0; 2 * n * m], vec![0.0; 2 * n * m * m]);
+                tip_second_order(&chain, &design, link, &qi, &y[d..], &mut xx, &mut gg, &mut hh).unwrap();
+                (xx[2 * i..2 * i + 2].to_vec(), gg[2 * i * m..(2 * i + 2) * m].to_vec())
+            };
+            let eps = 1e-6;
+            for i in 0..n {
+                let mut y: Vec<f64> = q[i * d..(i + 1) * d].to_vec();
+                y.extend_from_slice(&p0);
+                for a in 0..m {
+                    let (mut yp, mut ym) = (y.clone(), y.clone());
+                    yp[a] += eps;
+                    ym[a] -= eps;
+                    let ((xp, gp), (xm, gm)) = (f(&yp, i), f(&ym, i));
+                    for c in 0..2 {
+                        let fd = (xp[c] - xm[c]) / (2.0 * eps);
+                        assert!((g[(2 * i + c) * m + a] - fd).abs() < 1e-8, "grad link {link} c {c} a {a}");
+                        for b in 0..m {
+                            let fd2 = (gp[c * m + b] - gm[c * m + b]) / (2.0 * eps);
+                            assert!((h[(2 * i + c) * m * m + a * m + b] - fd2).abs() < 1e-7, "hess link {link} c {c} a {a} b {b}");
+                        }
+                    }
+                }
+            }
+        }
+        let (mut x, mut g, mut h) = (vec![0.0; 2], vec![0.0; 2 * m], vec![0.0; 2 * m * m]);
+        assert!(tip_second_order(&chain, &design, d, &q[..d], &p0, &mut x, &mut g, &mut h).is_err());
+    }
+}

@@ -181,6 +181,30 @@ impl ChainCore {
         Ok((l.into_pyarray(py), g.into_pyarray(py), h.into_pyarray(py)))
     }
 
+    /// Link `link`'s end point, `(x (2N,), grad (2N m,), hess (2N m^2,))` flat, over `y = (q, p)`.
+    #[pyo3(signature = (q, link, design, p=None))]
+    fn tip_second_order<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+        link: usize,
+        design: Vec<usize>,
+        p: Option<Vec<f64>>,
+    ) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
+        let q = q.as_slice()?;
+        let d = self.inner.n_links();
+        let (x, g, h) = detach(py, || {
+            let (design, p) = self.design(design, p)?;
+            let n = q.len() / d;
+            let m = d + design.len();
+            crate::linalg::check_alloc("the tip Hessians", (2 * n).checked_mul(m * m))?;
+            let (mut x, mut g, mut h) = (vec![0.0; 2 * n], vec![0.0; 2 * n * m], vec![0.0; 2 * n * m * m]);
+            mechanics::tip_second_order(&self.inner, &design, link, q, &p, &mut x, &mut g, &mut h)?;
+            Ok((x, g, h))
+        })?;
+        Ok((x.into_pyarray(py), g.into_pyarray(py), h.into_pyarray(py)))
+    }
+
     /// Flat `(N n_y^2,)`: Hessians of `y -> grad L(y) . w_i`.
     #[pyo3(signature = (q, v, w, design, p=None))]
     fn third_contracted<'py>(

@@ -1,0 +1,125 @@
+"""Path constraints on link end points: exact derivatives, the certificate's between-node check,
+files, bad input, and a constrained swing-up that certifies."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import pmoc_rs as pm
+from pmoc_rs.solve import PathCore, build_core
+from pmoc_rs.verify import link_ends
+
+
+def _lagrangian_gradient(core, z, of, lam):
+    r, c = (np.asarray(a) for a in core.jacobian_structure())
+    out = of * np.asarray(core.gradient(z), dtype=float)
+    np.add.at(out, c, lam[r] * np.asarray(core.jacobian(z)))
+    return out
+
+
+@pytest.mark.parametrize("name,method", [("acrobot", "ode"), ("3crobot-l", "pmoc"),
+                                         ("cart-double-pendulum", "dae"), ("acrobot", "galerkin")])
+def test_path_rows_have_exact_derivatives(name, method):
+    rng = np.random.default_rng(5)
+    p = pm.problems.get(name)
+    d = p.n_links
+    cons = (pm.tip_bound(d - 1, "y", lower=-0.5), pm.keep_out(1, (0.5, 0.3), 0.2), pm.tip_bound(0, "x", -1, 1))
+    p = replace(p, path_constraints=cons, goal_weights=1.5 if name == "acrobot" else None)
+    core = build_core(p, method, 5, "chebyshev-lobatto", "gauss", None, 2, None)
+    assert isinstance(core, PathCore)
+    assert core.n_cons == core.first_row + 3 * core.layout["n_nodes"]
+    z = 0.5 * rng.normal(size=core.n_vars)
+    z[core.layout["tf"]] = 4.0
+    if core.layout["n_design"]:
+        z[core.layout["p"]:core.layout["p"] + 2] = [0.4, 0.6]
+    h, eye = 1e-6, np.eye(z.size)
+    J = np.array([(np.asarray(core.constraints(z + h * e)) - np.asarray(core.constraints(z - h * e))) / (2 * h)
+                  for e in eye]).T
+    r, c = (np.asarray(a) for a in core.jacobian_structure())
+    Js = np.zeros_like(J)
+    np.add.at(Js, (r, c), np.asarray(core.jacobian(z)))
+    assert np.max(np.abs(J - Js)) <= 1e-7 * np.max(np.abs(J))
+    of, lam = 0.7, rng.normal(size=core.n_cons)
+    H = np.array([(_lagrangian_gradient(core, z + h * e, of, lam) - _lagrangian_gradient(core, z - h * e, of, lam))
+                  / (2 * h) for e in eye])
+    hr, hc = (np.asarray(a) for a in core.hessian_structure())
+    Hs = np.zeros_like(H)
+    np.add.at(Hs, (hr, hc), np.asarray(core.hessian(z, of, lam)))
+    assert np.max(np.abs(Hs - np.tril(H))) <= 1e-6 * np.max(np.abs(H))
+
+
+@settings(max_examples=40, deadline=None)
+@given(q=st.lists(st.floats(-6, 6), min_size=4, max_size=4), s=st.floats(-2, 2))
+def test_rust_tips_match_the_numpy_kinematics(q, s):
+    """The NLP's tips (Rust, num-dual) against the certificate's (a NumPy loop), on a chain with
+    a prismatic base and a prismatic joint in the middle (general data)."""
+    chain = pm.Chain([0.0, 0.8, 0.3, 0.5], [1.0, 0.5, 0.2, 0.4], [0.0, 0.4, 0.1, 0.25], [0.1, 0.03, 0.01, 0.02],
+                     joint_types="PRPR", actuated=[True, False, True, True])
+    qq = np.array([s, q[1], q[2] / 3, q[3]])
+    ends = link_ends(chain, qq[None, :])[0]
+    for link in range(4):
+        x, _, _ = chain._core.tip_second_order(qq, link, [], None)
+        assert np.allclose(np.asarray(x), ends[link], atol=1e-13)
+
+
+def test_certificate_checks_path_constraints_between_the_nodes():
+    """A keep-out circle that a certified free optimum crosses: its file judged against the same
+    problem with the circle fails, naming the constraint; without it, passes."""
+    p = pm.problems.get("pendulum")
+    sol = pm.solve(p, method="ode", n=20, segments=4, guess="paper", refine=True, time_budget=60)
+    assert sol.certified
+    ends = link_ends(sol.chain, sol.q_at(np.linspace(0, sol.tf, 2001)))[:, 0]
+    mid = ends[len(ends) // 2]
+    bad = replace(p, path_constraints=(pm.keep_out(0, tuple(mid), 0.1),))
+    judged = replace(sol, problem_data=bad.to_dict())
+    cert = pm.verify(judged)
+    assert not cert.certified and cert.bound_violation > 0.05
+    assert any("path (keep_out, link 0)" in r for r in cert.reasons)
+    assert pm.verify(sol).certified
+
+
+def test_constrained_acrobot_certifies_and_respects_the_bound():
+    """The acrobot's tip may not swing out beyond |x| <= 1.55 (the free optimum from the paper
+    guess reaches x = -1.91): warm-started from it, certified, the bound active, and respected
+    between the nodes."""
+    free = pm.solve("acrobot", method="ode", n=24, segments=4, guess="paper", refine=True, time_budget=60)
+    assert free.certified
+    p = replace(pm.problems.get("acrobot"), path_constraints=(pm.tip_bound(1, "x", -1.55, 1.55),))
+    sol = pm.solve(p, method="ode", n=24, segments=4, guess=free, refine=True, time_budget=300,
+                   max_rounds=24, max_nodes=3000)
+    cert = pm.verify(sol)
+    assert sol.certified and cert.certified, cert.reasons
+    x = link_ends(sol.chain, sol.q_at(np.linspace(0, sol.tf, 20001)))[:, 1, 0]
+    assert np.max(np.abs(x)) <= 1.55 + 1e-6
+    assert np.max(np.abs(x)) >= 1.55 - 1e-6  # active: the bound shapes the optimum
+    assert np.any(np.abs(sol.multipliers["path"]) > 1e-6)
+
+
+def test_path_constraints_in_files_and_bad_input(tmp_path):
+    from pmoc_rs import problem_file
+
+    cons = (pm.tip_bound(1, "y", lower=-1.5), pm.keep_out(1, (1.0, -1.0), 0.3))
+    p = replace(pm.problems.get("acrobot"), path_constraints=cons)
+    f = tmp_path / "p.toml"
+    problem_file.dump(p, f)
+    back = problem_file.load(f)
+    assert back.path_constraints == cons
+    assert pm.Problem.from_dict(p.to_dict()).path_constraints == cons
+    text = f.read_text()
+    for old, new, msg in [("link = 2", "link = 3", r"path\[0\].link must be a 1-based link number in 1..2"),
+                          ('kind = "keep_out"', 'kind = "wall"', r"path\[1\].kind must be one of"),
+                          ("radius = 0.3", "radius = -0.3", r"path\[1\]: keep-out zone needs .* radius > 0"),
+                          ('axis = "y"', 'axis = "z"', r"path\[0\]: tip bound axis must be 'x' or 'y'")]:
+        f.write_text(text.replace(old, new, 1))
+        with pytest.raises(ValueError, match=msg):
+            problem_file.load(f)
+    with pytest.raises(ValueError, match="out of range for a 2-link chain"):
+        replace(pm.problems.get("acrobot"), path_constraints=(pm.tip_bound(2, "y", lower=0),))
+    with pytest.raises(ValueError, match="not both infinite"):
+        pm.tip_bound(0, "y")
+    with pytest.raises(ValueError, match="lower <= upper"):
+        pm.tip_bound(0, "x", 1.0, 0.0)
+    with pytest.raises(ValueError, match="dmoc"):
+        pm.solve(p, method="dmoc", n=16)
