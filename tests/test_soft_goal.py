@@ -134,7 +134,7 @@ def test_soft_goal_route_certifies_the_pendulum():
     assert res.solution.problem == "pendulum" and not res.solution.problem_data.get("goal_weights", [0])[0]
     cert = pm.verify(res.solution)
     assert cert.certified and cert.boundary_error < 1e-8
-    assert res.solution.cost == pytest.approx(0.169862, abs=2e-6) or res.solution.cost == pytest.approx(0.237935, abs=2e-6)
+    assert res.solution.cost == pytest.approx(0.169862, abs=2e-6)
 
 
 def test_soft_goal_copy_keeps_free_entries_hard():
@@ -142,3 +142,15 @@ def test_soft_goal_copy_keeps_free_entries_hard():
     s = soft_goal_copy(p, 10.0)
     target = np.concatenate([p.qf, p.vf])
     assert np.all(s.goal_weights[np.isnan(target)] == 0) and np.all(s.goal_weights[~np.isnan(target)] == 10.0)
+
+
+def test_search_runs_the_soft_goal_route(tmp_path):
+    """``pm.search(..., routes=["soft-goal"])`` (``pmoc search --routes soft-goal``): the route is
+    one start among others; its run is certified, stored, and beats or ties the direct run."""
+    res = pm.search("pendulum", guesses=["rest", "linear"], routes=["direct", "soft-goal"], workers=1,
+                    store=tmp_path / "s.sqlite", time_budget=120, run_budget=60, n=16, segments=4)
+    by = {(r["guess"], r["route"]): r for r in res.runs}
+    soft = by[("rest", "soft-goal")]
+    assert soft["certified"], soft
+    assert res.best is not None and res.best.cost <= soft["cost"] + 1e-9
+    assert res.best.cost == pytest.approx(0.169862, abs=2e-6)

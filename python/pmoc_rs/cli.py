@@ -345,7 +345,7 @@ def _add_search(sub) -> None:
     p.add_argument("--methods", default=",".join(_search_default_methods()),
                    help="comma-separated methods crossed with the guesses (default: %(default)s)")
     p.add_argument("--routes", default="direct",
-                   help="comma-separated: direct and/or homotopy routes goal, actuation (default: direct)")
+                   help="comma-separated: direct and/or homotopy routes goal, actuation, soft-goal (default: direct)")
     p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT; TLS from Dask's own config)")

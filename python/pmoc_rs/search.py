@@ -543,7 +543,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     ----------
     problem : Problem, preset name, or problem file path
     starts : int, optional
-        Number of runs (default 12); the sequence is described in the module notes.
+        Number of runs (default 12, or every given guess x method x route when ``guesses`` are
+        given); the sequence is described in the module notes.
     seed : int
         Offset of the ``random:SEED`` guesses (``random:seed+1``, ...).
     workers : int, optional
@@ -584,7 +585,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     """
     t_start = time.perf_counter()
     prob = _resolve_problem(problem)
-    starts = 12 if starts is None else starts
+    if starts is None:  # every given guess x method x route, else 12 runs
+        starts = 12 if guesses is None else max(1, len(list(guesses)) * len(list(methods)) * len(list(routes)))
     specs = run_specs(starts, seed, methods, guesses, routes)
     for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
         _check_positive(name, value)
@@ -693,7 +695,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                 if executor is None:
                     own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo)),
                                                           mp_context=_pool_context(),
-                                                          initializer=_pool_worker_init)
+                                                          initializer=_pool_worker_init,
+                                                          initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
                     executor = own_executor
                 futures = {executor.submit(run_start, prob, specs[i], options, deadline, run_budget,
                                            replay_tol): i for i in todo}
@@ -760,10 +763,12 @@ def _pool_context() -> Any:
     return multiprocessing.get_context("spawn")
 
 
-def _pool_worker_init() -> None:
+def _pool_worker_init(threads: int = 1) -> None:
     """Pool workers ignore SIGINT between runs (a run installs its own handler that stops Ipopt),
-    so a Ctrl-C never kills a worker and breaks the pool."""
+    so a Ctrl-C never kills a worker and breaks the pool; and share the cores: each gets
+    ``PMOC_THREADS = cores // workers`` for the Rust kernels unless the environment sets it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("PMOC_THREADS", str(int(threads)))
 
 
 def _interrupt_children() -> None:

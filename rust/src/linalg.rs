@@ -322,3 +322,14 @@ mod tests {
         assert!(lu_solve(&Mat::zeros(2, 2), &[1.0, 1.0]).is_err());
     }
 }
+
+/// Worker threads for `n` independent items of which each thread should get at least `min_per`:
+/// `min(available cores, n / min_per)`, at most 8, and 1 when the environment variable
+/// `PMOC_THREADS` says so (or any other cap it gives; the process pools of `pmoc search` set it
+/// to 1 so that parallel runs do not oversubscribe the cores).
+pub fn threads_for(n: usize, min_per: usize) -> usize {
+    let cap = std::env::var("PMOC_THREADS").ok().and_then(|v| v.trim().parse::<usize>().ok()).filter(|&t| t >= 1);
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let by_work = (n / min_per.max(1)).max(1);
+    cap.unwrap_or(8).min(cores).min(by_work).min(8).max(1)
+}

@@ -1080,15 +1080,35 @@ impl Nlp {
             let mut hs: Vec<Vec<f64>> = Vec::new();
             if let Some((_, _, lambda, loc)) = data {
                 let (xs, _, _) = loc.ode.as_ref().expect("ode data");
-                for g in 0..nn {
-                    let mut hl = vec![0.0; nx * nx];
+                hs = vec![vec![0.0; nx * nx]; nn];
+                // One node's block: the Hessian of lambda . a(x) by hyper-dual sweeps through the
+                // forward dynamics, ~10x a collocation node's cost; nodes are independent, so
+                // they are spread over threads (each writes only its own blocks: deterministic).
+                let block = |g: usize, hl: &mut Vec<f64>| {
                     let lam = &lambda[nn * d + g * d..nn * d + (g + 1) * d];
                     // An Err would mean a singular mass matrix where the Jacobian succeeded;
                     // never panic on it: Ipopt sees NaN and reports an invalid number.
-                    if node.hessian(&xs[g * nx..(g + 1) * nx], lam, &mut hl).is_err() {
+                    if node.hessian(&xs[g * nx..(g + 1) * nx], lam, hl).is_err() {
                         hl.iter_mut().for_each(|x| *x = f64::NAN);
                     }
-                    hs.push(hl);
+                };
+                let threads = crate::linalg::threads_for(nn, 64);
+                if threads <= 1 {
+                    for (g, hl) in hs.iter_mut().enumerate() {
+                        block(g, hl);
+                    }
+                } else {
+                    let chunk = nn.div_ceil(threads);
+                    std::thread::scope(|scope| {
+                        for (c, part) in hs.chunks_mut(chunk).enumerate() {
+                            let block = &block;
+                            scope.spawn(move || {
+                                for (i, hl) in part.iter_mut().enumerate() {
+                                    block(c * chunk + i, hl);
+                                }
+                            });
+                        }
+                    });
                 }
             }
             let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
