@@ -136,14 +136,6 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
     opts.setdefault("max_rounds", 12)
-    if not any(k.startswith("mu_") for k in opts):
-        # Every step is a warm start of a changed problem. Ipopt's default monotone barrier
-        # restarts at mu = 0.1 and its first full steps can throw the warm start away (measured,
-        # 3crobot soft goal rho 3 -> 10: primal infeasibility 0.03 -> 105 in one iteration and no
-        # progress in 60); the adaptive rule descended smoothly from the same start. On plain
-        # acrobot cold starts it did not help (search random:1..20: 18/20 against 19/20), so it is
-        # the routes' default only.
-        opts["mu_strategy"] = "adaptive"
     path: List[Dict[str, Any]] = []
 
     def left() -> float:

@@ -27,7 +27,29 @@ from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve", "METHODS", "METRICS", "GRIDS"]
+__all__ = ["solve", "METHODS", "METRICS", "GRIDS", "WARM_START_OPTIONS"]
+
+#: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
+#: segments: the start is the guess's node values, exactly), unless the caller sets them.
+#: Ipopt's defaults push the start 1 % into the box (``bound_push = bound_frac = 0.01``): a final
+#: time at its bound 10 moves to 9.9, which on a chaotic swing-up undoes the warm start; and the
+#: barrier restarts at ``mu = 0.1``. Measured (3crobot, soft goal rho = 3, 992 nodes, from a
+#: converged point of the same penalty with tf = 10): defaults wandered to cost 145 in 25 iterations (from 2.52); these options
+#: re-converged to 2.5218 in 11 iterations, 4.6 s. On a new mesh (refinement rounds) the start is
+#: an interpolant and the defaults stay: there these options certified fewer acrobot cold starts
+#: (17 of random:1..20 against 19).
+WARM_START_OPTIONS = {"bound_push": 1e-9, "bound_frac": 1e-9, "mu_init": 1e-6}
+
+
+def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> bool:
+    """Whether ``guess`` is a Solution on exactly the mesh about to be solved."""
+    if not isinstance(guess, Solution) or guess.method != method or guess.grid != grid or guess.n != n:
+        return False
+    mine = segment_fractions(segments)
+    if guess.segment_bounds is None:
+        return len(mine) == 2
+    theirs = np.asarray(guess.segment_bounds, dtype=float) / float(guess.tf)
+    return theirs.size == len(mine) and bool(np.allclose(theirs, mine, rtol=0.0, atol=1e-12))
 
 METHODS = ("pmoc", "dae", "ode", "galerkin", "dmoc")
 METRICS = ("gauss", "lobatto", "quadrature")
@@ -650,6 +672,8 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                          f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
                          "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
+    if _same_mesh(guess, method, n, grid, segments):
+        ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
     lengths = np.asarray(problem.chain.lengths, dtype=float).copy()
