@@ -323,7 +323,8 @@ mod tests {
     }
 }
 
-/// Worker threads for `n` independent items of which each thread should get at least `min_per`:
+/// Worker threads for `n` units of independent work of which each thread should get at least
+/// `min_per` (spawning costs about as much as 5000 ode Hessian units, a node times its `n_x^2`):
 /// `min(available cores, n / min_per)`, at most 8, and 1 when the environment variable
 /// `PMOC_THREADS` says so (or any other cap it gives; the process pools of `pmoc search` set it
 /// to 1 so that parallel runs do not oversubscribe the cores).

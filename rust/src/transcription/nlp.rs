@@ -1092,7 +1092,7 @@ impl Nlp {
                         hl.iter_mut().for_each(|x| *x = f64::NAN);
                     }
                 };
-                let threads = crate::linalg::threads_for(nn, 64);
+                let threads = crate::linalg::threads_for(nn * nx * nx, 5000);
                 if threads <= 1 {
                     for (g, hl) in hs.iter_mut().enumerate() {
                         block(g, hl);
