@@ -137,3 +137,16 @@ def test_bad_names_and_points() -> None:
         g.evaluation_row(np.inf)
     with pytest.raises(ValueError, match="distinct"):
         pm.grid.barycentric_weights([0.0, 0.5, 0.0])
+
+
+def test_grid_points_of_the_wrong_kind_are_value_errors():
+    """Found by the long fuzz profile: TypeError/OverflowError escaped before."""
+    import pytest
+
+    g = pm.Grid(8)
+    for bad in (None, 1j, 2 ** 2000, "x"):
+        with pytest.raises(ValueError, match="tau must be a real number"):
+            g.evaluation_row(bad)
+    for bad in ([1j], [2 ** 2000], ["a"]):
+        with pytest.raises(ValueError, match="x must be real numbers"):
+            g.interpolation_matrix(bad)

@@ -39,7 +39,10 @@ METRIC_KINDS = ("gauss", "lobatto", "quadrature")
 
 
 def _points(x: ArrayLike, name: str) -> NDArray[np.float64]:
-    a = np.asarray(x, dtype=np.float64)
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):  # None, complex, strings, 2**2000...
+        raise ValueError(f"{name} must be real numbers, got {x!r}"[:300]) from None
     if a.ndim > 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {a.shape}")
     return np.ascontiguousarray(np.atleast_1d(a))
@@ -103,7 +106,11 @@ class Grid:
 
     def evaluation_row(self, tau: float) -> NDArray[np.float64]:
         """``l(tau)``: the Lagrange basis at one point (unit vector at a node)."""
-        return self._core.evaluation_row(float(tau))
+        try:
+            t = float(tau)
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"tau must be a real number, got {tau!r}"[:300]) from None
+        return self._core.evaluation_row(t)
 
     def metric(self, kind: str = "gauss") -> NDArray[np.float64]:
         """The metric ``G_tau`` on ``[-1, 1]`` (``"gauss"``, ``"lobatto"`` or ``"quadrature"``; docs/theory.md §3)."""
