@@ -38,7 +38,6 @@ and the figure runs; elsewhere ``replay_half`` is ``None`` (the certificate does
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import os
@@ -239,29 +238,15 @@ def _add_replay(rec: Dict[str, Any], sol, cfg: PaperConfig) -> None:
 # Refinement until certified
 # --------------------------------------------------------------------------------------------
 
-def _lead_refine_available() -> bool:
-    import pmoc_rs as pm
-
-    try:
-        return "refine" in inspect.signature(pm.solve).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 def _refine_lead(problem: str, key: str, start, cfg: PaperConfig, deadline: float, log: _Log
                  ) -> Tuple[Dict[str, Any], Any]:
     """``pm.solve(..., refine=True, certify_tol=...)`` (the library's refinement), warm-started."""
     import pmoc_rs as pm
 
     _, method, metric, _ = _CONFIG[key]
-    params = inspect.signature(pm.solve).parameters
-    kw: Dict[str, Any] = {"refine": True, "max_iter": cfg.max_iter,
-                          "max_wall_time": float(max(1.0, min(cfg.max_wall_time, deadline - time.perf_counter())))}
-    if "certify_tol" in params:
-        kw["certify_tol"] = cfg.certify_tol
-    for name in params:  # pass our chain budget to any time-budget parameter the library has
-        if "budget" in name or name in ("time_limit", "max_time", "refine_time"):
-            kw[name] = float(max(1.0, deadline - time.perf_counter()))
+    left = float(max(1.0, deadline - time.perf_counter()))
+    kw: Dict[str, Any] = {"refine": True, "max_iter": cfg.max_iter, "certify_tol": cfg.certify_tol,
+                          "time_budget": left, "max_wall_time": float(min(cfg.max_wall_time, left))}
     t0 = time.perf_counter()
     sol = pm.solve(problem, method=method, n=start.n, metric=metric, guess=start, **kw)
     rounds = _num(list(getattr(sol, "refinement", []) or []))
@@ -280,59 +265,6 @@ def _refine_lead(problem: str, key: str, start, cfg: PaperConfig, deadline: floa
         f"({final['wall_s']:.1f} s)")
     return {"engine": "pm.solve(refine=True)", "rounds": rounds, "final": final, "certificate": cert,
             "stop": "certified" if ok else (stops[-1] if stops else None)}, sol
-
-
-def _refine_own(problem: str, key: str, start, cfg: PaperConfig, deadline: float, log: _Log
-                ) -> Tuple[Dict[str, Any], Any]:
-    """Warm-started continuation in ``n`` on one polynomial (``cfg.refine_ns``) until certified."""
-    import pmoc_rs as pm
-
-    _, method, metric, _ = _CONFIG[key]
-    rounds: List[Dict[str, Any]] = []
-    warm, best = start, None
-    stop = "levels exhausted"
-    for n in cfg.refine_ns:
-        if n <= start.n:
-            continue
-        left = deadline - time.perf_counter()
-        if left < 1.0:
-            stop = "budget exhausted"
-            break
-        t0 = time.perf_counter()
-        try:
-            sol = pm.solve(problem, method=method, n=n, metric=metric, guess=warm, max_iter=cfg.max_iter,
-                           max_wall_time=float(min(cfg.max_wall_time, left)))
-            cert = _certify(sol, cfg, replay=False)
-        except Exception as exc:
-            rounds.append({"n": n, "status": f"error: {type(exc).__name__}: {exc}", "success": False,
-                           "wall_s": time.perf_counter() - t0})
-            stop = "error"
-            break
-        ok = bool(sol.success and cert["certified"])
-        rounds.append({"n": n, "status": sol.status, "success": bool(sol.success),
-                       "iterations": int(sol.iterations), "cost": _num(sol.cost), "tf": _num(sol.tf),
-                       "params": _num(dict(sol.params)), "residual_rel": cert["residual_rel"],
-                       "boundary_error": cert["boundary_error"], "certified": bool(cert["certified"]),
-                       "certified_result": ok, "wall_s": time.perf_counter() - t0})
-        log(f"refine     {problem:<10} {key:<16} n={n:<4} {sol.status[:28]:<28} cost={_g(sol.cost)} "
-            f"res={_e(cert['residual_rel'])} {'CERTIFIED' if ok else 'uncertified'} ({rounds[-1]['wall_s']:.1f} s)")
-        if sol.success:
-            warm, best = sol, (sol, cert)
-        if ok:
-            stop = "certified"
-            break
-    out: Dict[str, Any] = {"engine": "own loop (continuation in n, single polynomial)", "rounds": rounds,
-                           "stop": stop, "final": None, "certificate": None}
-    if best is not None:
-        sol, cert = best
-        out["final"] = {"n": int(sol.n), "n_nodes": int(sol.t.size), "segments": 1, "status": sol.status,
-                        "success": True, "iterations": int(sol.iterations), "cost": _num(sol.cost),
-                        "tf": _num(sol.tf), "params": _num(dict(sol.params)),
-                        "residual_rel": cert["residual_rel"], "boundary_error": cert["boundary_error"],
-                        "certified": bool(cert["certified"])}
-        out["certificate"] = cert
-        return out, sol
-    return out, None
 
 
 def _resolution(d: Dict[str, Any]) -> str:
@@ -420,7 +352,6 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
 
     # 3. Refinement until certified, per (problem, method).
     t0 = time.perf_counter()
-    use_lead = _lead_refine_available()
     refinement: List[Dict[str, Any]] = []
     refined_sols: Dict[Tuple[str, str], Any] = {}
     phase_deadline = t0 + cfg.refine_budget_s
@@ -454,8 +385,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
                 continue
             chain_deadline = min(now + cfg.refine_chain_budget_s, phase_deadline)
             try:
-                fn = _refine_lead if use_lead else _refine_own
-                res, sol = fn(p, key, sols[i], cfg, chain_deadline, say)
+                res, sol = _refine_lead(p, key, sols[i], cfg, chain_deadline, say)
                 entry.update(res)
                 if sol is not None:
                     refined_sols[(p, key)] = sol
@@ -517,7 +447,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
     phase_s["figures and GIFs"] = time.perf_counter() - t0
 
     total = time.perf_counter() - t_start
-    meta = {"config": _num(asdict(cfg)), "lead_refine": use_lead, "phase_s": _num(phase_s), "total_s": total,
+    meta = {"config": _num(asdict(cfg)), "lead_refine": True, "phase_s": _num(phase_s), "total_s": total,
             "version": pm.__version__, "python": platform.python_version(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - total)),
             "command": "pmoc paper" + (" --quick" if cfg.name == "quick" else "") + f" --out {out_dir}"}
