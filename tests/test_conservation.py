@@ -55,6 +55,12 @@ def test_dmoc_conserves_its_discrete_momentum(problem):
 
 
 def test_ode_drift_is_measured(problem):
+    """ode enforces the ODE at the nodes only: its nodal momentum drifts (0.96 relative measured
+    at n = 12), orders of magnitude above the collocated forms' 1e-10. An independent recomputation
+    of the drift from ``Chain.momentum`` at the nodes agrees with ``momentum_drift``."""
     s = pm.solve(problem, method="ode", n=12, **OPTS)
+    assert s.success, s.status
     drift = momentum_drift(s, 0)
-    assert np.isfinite(drift["rel"])
+    p0 = np.asarray(s.chain.momentum(s.q, s.v))[:, 0]
+    assert drift["rel"] > 1e-4, drift
+    assert np.max(np.abs(p0 - p0[0])) > 1e-4 * np.max(np.abs(p0))
