@@ -36,3 +36,7 @@ __all__ += ["run_paper"]
 from pmoc_rs.search import SearchResult, search  # noqa: E402  (many starts, certified)
 
 __all__ += ["search", "SearchResult"]
+
+from pmoc_rs.homotopy import RouteResult, route  # noqa: E402  (homotopy routes to certified optima)
+
+__all__ += ["route", "RouteResult"]
