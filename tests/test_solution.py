@@ -279,3 +279,21 @@ def test_matplotlib_is_not_imported_by_the_library():
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_damaged_success_flag_is_a_value_error(tmp_path):
+    """``success = "no"`` used to load as True (any non-empty string is truthy)."""
+    import io
+
+    import pytest
+
+    sol = pm.solve("pendulum", method="pmoc", n=8, guess="linear")
+    arrays = dict(np.load(io.BytesIO(sol.to_bytes()), allow_pickle=False))
+    for bad in (np.array("no"), np.array(2.5), np.array([True, False])):
+        f = tmp_path / "bad.npz"
+        np.savez(f, **{**arrays, "success": bad})
+        with pytest.raises(ValueError, match="success must be"):
+            pm.load(f)
+    for ok, want in ((np.array(True), True), (np.array(0), False), (np.array(1.0), True)):
+        np.savez(tmp_path / "ok.npz", **{**arrays, "success": ok})
+        assert pm.load(tmp_path / "ok.npz").success is want

@@ -340,6 +340,18 @@ def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
         raise ValueError(f"solution file {path!r} is damaged: {exc}") from None
 
 
+def _flag(a: Any, key: str) -> bool:
+    """A stored boolean: a bool array, or 0/1 (older writers); anything else ("no", 2.5) is damage."""
+    x = np.asarray(a)
+    if x.shape != ():
+        raise ValueError(f"{key} must be a single value, got shape {x.shape}")
+    if x.dtype == bool:
+        return bool(x)
+    if x.dtype.kind in "iuf" and float(x) in (0.0, 1.0):
+        return bool(float(x))
+    raise ValueError(f"{key} must be a boolean, got {x.item()!r}"[:200])
+
+
 def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
     """Read a solution ``.npz`` (``docs/format.md`` format) back into a :class:`Solution`.
 
@@ -415,6 +427,6 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
                     metric=_str(f["metric"]), n=n, t=f["t"], q=f["q"], v=f["v"], u=f["u"],
                     tf=float(f["tf"]), params=params, chain=chain, cost=float(f["cost"]),
                     iterations=int(f["iterations"]), status=_str(f["status"]),
-                    success=bool(f["success"]), timings=timings, multipliers=multipliers,
+                    success=_flag(f["success"], "success"), timings=timings, multipliers=multipliers,
                     guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
                     history=history, certified=certified, refinement=refinement, problem_data=problem_data)
