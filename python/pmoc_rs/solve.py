@@ -220,6 +220,26 @@ def constraint_bounds(core: Any, problem: Problem) -> tuple:
     return cl, cu
 
 
+def _hessian_slots(structure: tuple, rows: np.ndarray, cols: np.ndarray) -> tuple:
+    """Positions of the lower-triangle entries ``(rows[i], cols[i])`` in the Hessian ``structure``,
+    appending the entries it lacks: ``(positions shaped like rows, extended structure)``. The core
+    wrappers below add Hessian terms on index pairs the wrapped core may not have."""
+    hr, hc = (np.asarray(a, dtype=np.int64) for a in structure)
+    where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
+    r, c = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+    pos = np.empty(r.shape, dtype=np.int64)
+    extra: List[tuple] = []
+    for i, key in enumerate(zip(r.reshape(-1).tolist(), c.reshape(-1).tolist())):
+        k = where.get(key)
+        if k is None:
+            k = where[key] = hr.size + len(extra)
+            extra.append(key)
+        pos.flat[i] = k
+    er = np.asarray([a for a, _ in extra], dtype=np.int64)
+    ec = np.asarray([b for _, b in extra], dtype=np.int64)
+    return pos, (np.concatenate([hr, er]), np.concatenate([hc, ec]))
+
+
 class PathCore:
     """A core with the problem's path constraints as extra inequality rows (``docs/theory.md`` §4).
 
@@ -250,23 +270,9 @@ class PathCore:
         self._js = (np.concatenate([jr, rows]), np.concatenate([jc, np.tile(cols.reshape(-1), len(self._cons))]))
         ia, ib = np.tril_indices(m)
         self._ia, self._ib = ia, ib
-        hr, hc = (np.asarray(a, dtype=np.int64) for a in core.hessian_structure())
-        where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
-        extra_r: List[int] = []
-        extra_c: List[int] = []
-        pos = np.empty((g, ia.size), dtype=np.int64)
-        for node in range(g):
-            for k, (a, b) in enumerate(zip(cols[node, ia], cols[node, ib])):
-                key = (int(a), int(b))
-                if key not in where:
-                    where[key] = hr.size + len(extra_r)
-                    extra_r.append(key[0])
-                    extra_c.append(key[1])
-                pos[node, k] = where[key]
-        self._hpos = pos
-        self._n_hess = hr.size
-        self._hs = (np.concatenate([hr, np.asarray(extra_r, dtype=np.int64)]),
-                    np.concatenate([hc, np.asarray(extra_c, dtype=np.int64)]))
+        inner = core.hessian_structure()
+        self._n_hess = len(inner[0])
+        self._hpos, self._hs = _hessian_slots(inner, cols[:, ia], cols[:, ib])  # (G, m(m+1)/2)
         self._last: Optional[tuple] = None
 
     def __getattr__(self, name: str) -> Any:
@@ -362,30 +368,16 @@ class SoftGoalCore:
             cols = jc[pos]
             k_tf = np.flatnonzero(cols == self._tf_col)
             self._jac.append((pos, cols, int(k_tf[0]) if k_tf.size else -1))
-        hr, hc = (np.asarray(a, dtype=np.int64) for a in core.hessian_structure())
-        where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
-        extra_r: List[int] = []
-        extra_c: List[int] = []
-        self._outer = []  # per soft row: Hessian positions and the index pairs (a, b) of its entries
-        for _, cols, _ in self._jac:
-            hpos, ia, ib = [], [], []
-            for a in range(cols.size):
-                for b in range(cols.size):
-                    ra, cb = int(cols[a]), int(cols[b])
-                    if ra < cb:
-                        continue
-                    if (ra, cb) not in where:
-                        where[(ra, cb)] = hr.size + len(extra_r)
-                        extra_r.append(ra)
-                        extra_c.append(cb)
-                    hpos.append(where[(ra, cb)])
-                    ia.append(a)
-                    ib.append(b)
-            self._outer.append((np.asarray(hpos, dtype=np.int64), np.asarray(ia, dtype=np.int64),
-                                np.asarray(ib, dtype=np.int64)))
-        self._n_hess = hr.size
-        self._hs = (np.concatenate([hr, np.asarray(extra_r, dtype=np.int64)]),
-                    np.concatenate([hc, np.asarray(extra_c, dtype=np.int64)]))
+        # Per soft row, the lower-triangle pairs (a, b) of its Jacobian entries and their Hessian
+        # positions (grad e grad e^T lives on them).
+        pairs = [np.nonzero(cols[:, None] >= cols[None, :]) for _, cols, _ in self._jac]
+        inner = core.hessian_structure()
+        self._n_hess = len(inner[0])
+        rows = np.concatenate([cols[ia] for (_, cols, _), (ia, _) in zip(self._jac, pairs)])
+        cols_ = np.concatenate([cols[ib] for (_, cols, _), (_, ib) in zip(self._jac, pairs)])
+        pos, self._hs = _hessian_slots(inner, rows, cols_)
+        cuts = np.cumsum([ia.size for ia, _ in pairs])[:-1]
+        self._outer = [(hpos, ia, ib) for hpos, (ia, ib) in zip(np.split(pos, cuts), pairs)]
         self._last: Dict[str, Any] = {}
 
     def __getattr__(self, name: str) -> Any:

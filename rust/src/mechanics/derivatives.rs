@@ -292,31 +292,18 @@ pub fn tip_second_order(
     check_out("out_x", out_x.len(), 2 * n)?;
     check_out("out_grad", out_grad.len(), 2 * n * m)?;
     check_out("out_hess", out_hess.len(), 2 * n * m * m)?;
-    let mut l: Vec<HyperDual64> = chain.lengths().iter().map(|&x| HyperDual64::from(x)).collect();
-    for (j, &i) in design.links().iter().enumerate() {
-        l[i] = HyperDual64::from(p[j]);
-    }
-    let links = design.links();
-    let mut qq = vec![HyperDual64::from(0.0); d];
-    // Variable `a` of `y` seeded in its one slot (`eps1` or `eps2`).
-    fn seed(qq: &mut [HyperDual64], l: &mut [HyperDual64], links: &[usize], d: usize, a: usize, first: bool, on: f64) {
-        let slot = if a < d { &mut qq[a] } else { &mut l[links[a - d]] };
-        if first {
-            slot.eps1 = on;
-        } else {
-            slot.eps2 = on;
-        }
-    }
+    // The Lagrangian's workspace; the tip's variables are `y = (q, p)`, i.e. its slots without `v`.
+    let mut w = Work::<HyperDual64>::new(chain, design, p);
+    let slot = |a: usize| if a < d { a } else { a + d };
+    let zero_v = vec![0.0; d];
     for i in 0..n {
-        for k in 0..d {
-            qq[k] = HyperDual64::from(q[i * d + k]);
-        }
+        w.load(&q[i * d..(i + 1) * d], &zero_v);
         for a in 0..m {
-            seed(&mut qq, &mut l, links, d, a, true, 1.0);
+            w.slot(slot(a)).eps1 = 1.0;
             for b in a..m {
-                seed(&mut qq, &mut l, links, d, b, false, 1.0);
-                let (x, y) = chain.tip_t(&qq, &l, link);
-                seed(&mut qq, &mut l, links, d, b, false, 0.0);
+                w.slot(slot(b)).eps2 = 1.0;
+                let (x, y) = chain.tip_t(&w.q, &w.l, link);
+                w.slot(slot(b)).eps2 = 0.0;
                 for (c, r) in [x, y].iter().enumerate() {
                     let h = &mut out_hess[(2 * i + c) * m * m..(2 * i + c + 1) * m * m];
                     h[a * m + b] = r.eps1eps2;
@@ -327,12 +314,7 @@ pub fn tip_second_order(
                     }
                 }
             }
-            seed(&mut qq, &mut l, links, d, a, true, 0.0);
-        }
-        if m == 0 {
-            let (x, y) = chain.tip_t(&qq, &l, link);
-            out_x[2 * i] = x.re;
-            out_x[2 * i + 1] = y.re;
+            w.slot(slot(a)).eps1 = 0.0;
         }
     }
     Ok(())
