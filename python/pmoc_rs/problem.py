@@ -41,6 +41,12 @@ def _vector(name: str, value: object, size: int, free_ok: bool = False) -> np.nd
 PATH_KINDS = ("tip", "keep_out")
 
 
+def _json_number(x: float):
+    """A float for JSON: non-finite values as the strings ``"nan"``, ``"inf"``, ``"-inf"``."""
+    x = float(x)
+    return x if np.isfinite(x) else repr(x)
+
+
 @dataclass(frozen=True)
 class PathConstraint:
     """A path inequality on the end point of a link (``docs/theory.md`` §4, path constraints).
@@ -109,9 +115,8 @@ class PathConstraint:
 
     def to_dict(self) -> dict:
         if self.kind == "tip":
-            return {"kind": "tip", "link": self.link, "axis": self.axis, "lower": repr(self.lower)
-                    if not np.isfinite(self.lower) else self.lower,
-                    "upper": repr(self.upper) if not np.isfinite(self.upper) else self.upper}
+            return {"kind": "tip", "link": self.link, "axis": self.axis, "lower": _json_number(self.lower),
+                    "upper": _json_number(self.upper)}
         return {"kind": "keep_out", "link": self.link, "center": list(self.center), "radius": self.radius}
 
     @classmethod
@@ -327,9 +332,7 @@ class Problem:
     def to_dict(self) -> dict:
         """Plain JSON-able data that defines the problem (stored in solution files; non-finite
         numbers as the strings ``"nan"``, ``"inf"``, ``"-inf"``). :meth:`from_dict` inverts it."""
-        def num(x):
-            x = float(x)
-            return x if np.isfinite(x) else repr(x)
+        num = _json_number
 
         def vec(a):
             return None if a is None else [num(x) for x in np.asarray(a, dtype=float).reshape(-1)]
