@@ -321,14 +321,6 @@ class Problem:
         """Whether some final value is a penalty rather than a constraint (``goal_weights > 0``)."""
         return bool(np.any(self.goal_weights > 0))
 
-    def goal_penalty(self, q_end: np.ndarray, v_end: np.ndarray) -> float:
-        """The soft goal's cost term ``1/2 sum_i w_i (x_i(tf) - x_i^f)^2`` (0 for a hard goal)."""
-        if not self.soft_goal:
-            return 0.0
-        x = np.concatenate([np.asarray(q_end, float).reshape(-1), np.asarray(v_end, float).reshape(-1)])
-        e = np.nan_to_num(x - np.concatenate([self.qf, self.vf]))
-        return float(0.5 * np.sum(self.goal_weights * e * e))
-
     def to_dict(self) -> dict:
         """Plain JSON-able data that defines the problem (stored in solution files; non-finite
         numbers as the strings ``"nan"``, ``"inf"``, ``"-inf"``). :meth:`from_dict` inverts it."""
