@@ -83,3 +83,52 @@ def fd_derivative(f: Callable[[np.ndarray], np.ndarray], t: np.ndarray, h: float
     """Fourth-order central difference of ``f`` (times (m,) -> (m, d))."""
     return (-f(t + 2 * h) + 8 * f(t + h) - 8 * f(t - h) + f(t - 2 * h)) / (12 * h)
 
+
+
+def dense(structure, values, shape) -> np.ndarray:
+    """A dense matrix from a sparse ``(rows, cols)`` structure and its values (duplicates add)."""
+    m = np.zeros(shape)
+    np.add.at(m, (np.asarray(structure[0], dtype=np.int64), np.asarray(structure[1], dtype=np.int64)),
+              np.asarray(values, dtype=float))
+    return m
+
+
+def random_point(core, rng, scale: float = 1.0) -> np.ndarray:
+    """A random decision vector of ``core`` with ``tf`` in [1.5, 3] and design lengths in [0.3, 0.7]."""
+    lay = core.layout
+    z = scale * rng.uniform(-1.0, 1.0, lay["n_vars"])
+    if lay["free_tf"]:
+        z[lay["tf"]] = rng.uniform(1.5, 3.0)
+    z[lay["p"]:lay["p"] + lay["n_design"]] = rng.uniform(0.3, 0.7, lay["n_design"])
+    return z
+
+
+def check_derivatives(core, z: np.ndarray, lam: np.ndarray, obj_factor: float = 0.7, h: float = 1e-6,
+                      tol: float = 1e-6) -> float:
+    """The one finite-difference checker of the Python tests: central differences of the
+    objective, the constraints and the Lagrangian gradient ``of grad f + J^T lam`` against the
+    core's gradient, Jacobian and lower-triangle Hessian, each relative to ``max(1, max |FD|)``.
+    Returns ``max |H|`` (callers check the Hessian is not trivially zero)."""
+    nv, nc = int(core.n_vars), int(core.n_cons)
+    js = core.jacobian_structure()
+
+    def grad_lagrangian(x):
+        return obj_factor * np.asarray(core.gradient(x), dtype=float) + dense(js, core.jacobian(x), (nc, nv)).T @ lam
+
+    fd_g, fd_j, fd_h = np.empty(nv), np.empty((nc, nv)), np.empty((nv, nv))
+    for c in range(nv):
+        zp, zm = z.copy(), z.copy()
+        zp[c] += h
+        zm[c] -= h
+        fd_g[c] = (core.objective(zp) - core.objective(zm)) / (2 * h)
+        fd_j[:, c] = (np.asarray(core.constraints(zp)) - np.asarray(core.constraints(zm))) / (2 * h)
+        fd_h[:, c] = (grad_lagrangian(zp) - grad_lagrangian(zm)) / (2 * h)
+    rows, cols = (np.asarray(a) for a in core.hessian_structure())
+    assert np.all(rows >= cols), "the Hessian must be the lower triangle"
+    lower = dense((rows, cols), core.hessian(z, obj_factor, lam), (nv, nv))
+    full = lower + np.tril(lower, -1).T
+    for name, ours, fd in (("gradient", np.asarray(core.gradient(z)), fd_g),
+                           ("jacobian", dense(js, core.jacobian(z), (nc, nv)), fd_j), ("hessian", full, fd_h)):
+        err = np.max(np.abs(ours - fd)) / max(1.0, np.max(np.abs(fd)))
+        assert err < tol, f"{name}: relative error {err:.2e} against finite differences"
+    return float(np.abs(full).max())

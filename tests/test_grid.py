@@ -150,3 +150,42 @@ def test_grid_points_of_the_wrong_kind_are_value_errors():
     for bad in ([1j], [2 ** 2000], ["a"]):
         with pytest.raises(ValueError, match="x must be real numbers"):
             g.interpolation_matrix(bad)
+
+
+def _bernstein_mpmath(nodes: np.ndarray) -> np.ndarray:
+    """The inverse Bernstein-Vandermonde matrix at 60 digits (independent of the Rust LU)."""
+    import mpmath as mp
+
+    with mp.workdps(60):
+        n = len(nodes)
+        xs = [(mp.mpf(float(t)) + 1) / 2 for t in nodes]
+        v = mp.matrix(n, n)
+        for i, x in enumerate(xs):
+            for j in range(n):
+                v[i, j] = mp.binomial(n - 1, j) * x ** j * (1 - x) ** (n - 1 - j)
+        inv = v ** -1
+        return np.array([[float(inv[i, j]) for j in range(n)] for i in range(n)])
+
+
+@pytest.mark.parametrize("kind", GRID_KINDS)
+@pytest.mark.parametrize("n", [2, 7, 16, 24])
+def test_bernstein_matrix_matches_mpmath(kind: str, n: int) -> None:
+    g = pm.Grid(n, kind=kind)
+    want = _bernstein_mpmath(g.nodes)
+    got = g.bernstein_matrix()
+    # Entries grow like 2^n; the float64 LU is accurate to cond * eps relative to the largest.
+    assert np.max(np.abs(got - want)) <= 1e-12 * 2.0 ** n * np.max(np.abs(want))
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 24), kind=st.sampled_from(GRID_KINDS), seed=st.integers(0, 2**31))
+def test_interpolant_lies_in_the_hull_of_its_bernstein_coefficients(n: int, kind: str, seed: int) -> None:
+    g = pm.Grid(n, kind=kind)
+    f = np.random.default_rng(seed).normal(size=n)
+    c = g.bernstein_matrix() @ f
+    p = g.interpolation_matrix(np.linspace(-1, 1, 801)) @ f
+    slack = 1e-12 * 2.0 ** n * np.max(np.abs(f))
+    assert np.all(p >= c.min() - slack) and np.all(p <= c.max() + slack)
+    # The end coefficients are the end values (Bernstein interpolates at both ends).
+    ends = g.interpolation_matrix(np.array([-1.0, 1.0])) @ f
+    np.testing.assert_allclose(c[[0, -1]], ends, atol=slack)

@@ -11,12 +11,7 @@ import pmoc_rs as pm
 from pmoc_rs.solve import PathCore, build_core
 from pmoc_rs.verify import link_ends
 
-
-def _lagrangian_gradient(core, z, of, lam):
-    r, c = (np.asarray(a) for a in core.jacobian_structure())
-    out = of * np.asarray(core.gradient(z), dtype=float)
-    np.add.at(out, c, lam[r] * np.asarray(core.jacobian(z)))
-    return out
+from conftest import check_derivatives
 
 
 @pytest.mark.parametrize("name,method", [("acrobot", "ode"), ("3crobot-l", "pmoc"),
@@ -34,20 +29,7 @@ def test_path_rows_have_exact_derivatives(name, method):
     z[core.layout["tf"]] = 4.0
     if core.layout["n_design"]:
         z[core.layout["p"]:core.layout["p"] + 2] = [0.4, 0.6]
-    h, eye = 1e-6, np.eye(z.size)
-    J = np.array([(np.asarray(core.constraints(z + h * e)) - np.asarray(core.constraints(z - h * e))) / (2 * h)
-                  for e in eye]).T
-    r, c = (np.asarray(a) for a in core.jacobian_structure())
-    Js = np.zeros_like(J)
-    np.add.at(Js, (r, c), np.asarray(core.jacobian(z)))
-    assert np.max(np.abs(J - Js)) <= 1e-7 * np.max(np.abs(J))
-    of, lam = 0.7, rng.normal(size=core.n_cons)
-    H = np.array([(_lagrangian_gradient(core, z + h * e, of, lam) - _lagrangian_gradient(core, z - h * e, of, lam))
-                  / (2 * h) for e in eye])
-    hr, hc = (np.asarray(a) for a in core.hessian_structure())
-    Hs = np.zeros_like(H)
-    np.add.at(Hs, (hr, hc), np.asarray(core.hessian(z, of, lam)))
-    assert np.max(np.abs(Hs - np.tril(H))) <= 1e-6 * np.max(np.abs(H))
+    assert check_derivatives(core, z, rng.normal(size=core.n_cons)) > 1e-3
 
 
 @settings(max_examples=40, deadline=None)

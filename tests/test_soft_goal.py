@@ -10,12 +10,7 @@ import pmoc_rs as pm
 from pmoc_rs.homotopy import route, soft_goal_copy
 from pmoc_rs.solve import SoftGoalCore, build_core
 
-
-def _lagrangian_gradient(core, z, of, lam):
-    r, c = (np.asarray(a) for a in core.jacobian_structure())
-    out = of * np.asarray(core.gradient(z), dtype=float)
-    np.add.at(out, c, lam[r] * np.asarray(core.jacobian(z)))
-    return out
+from conftest import check_derivatives
 
 
 @pytest.mark.parametrize("name,method", [("acrobot", "ode"), ("acrobot", "pmoc"), ("acrobot", "dae"),
@@ -34,19 +29,7 @@ def test_soft_goal_derivatives_match_finite_differences(name, method):
         z[lay["tf"]] = 4.0
     if lay["n_design"]:
         z[lay["p"]:lay["p"] + lay["n_design"]] = 0.5
-    h = 1e-6
-    eye = np.eye(z.size)
-    fd = np.array([(core.objective(z + h * e) - core.objective(z - h * e)) / (2 * h) for e in eye])
-    g = np.asarray(core.gradient(z))
-    assert np.max(np.abs(g - fd)) <= 1e-7 * max(1.0, np.max(np.abs(fd)))
-    of, lam = 0.7, rng.normal(size=core.n_cons)
-    H = np.array([(_lagrangian_gradient(core, z + h * e, of, lam) - _lagrangian_gradient(core, z - h * e, of, lam))
-                  / (2 * h) for e in eye])
-    hr, hc = (np.asarray(a) for a in core.hessian_structure())
-    assert np.all(hr >= hc)
-    Hs = np.zeros_like(H)
-    np.add.at(Hs, (hr, hc), np.asarray(core.hessian(z, of, lam)))
-    assert np.max(np.abs(Hs - np.tril(H))) <= 1e-6 * max(1.0, np.max(np.abs(H)))
+    assert check_derivatives(core, z, rng.normal(size=core.n_cons)) > 1e-3
 
 
 def test_penalty_times_miss_tends_to_the_hard_multipliers():

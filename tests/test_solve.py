@@ -13,57 +13,20 @@ from pmoc_rs import _core
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solve import build_core, initial_point, variable_bounds
 
+from conftest import check_derivatives, random_point
+
 METHODS = [("pmoc", "gauss"), ("pmoc", "lobatto"), ("pmoc", "quadrature"), ("dae", "gauss"),
            ("ode", "gauss"), ("galerkin", "gauss")]
 
 
 def _random_point(core, rng):
-    lay = core.layout
-    z = rng.uniform(-1.0, 1.0, lay["n_vars"])
-    if lay["free_tf"]:
-        z[lay["tf"]] = rng.uniform(1.5, 3.0)
-    z[lay["p"]:lay["p"] + lay["n_design"]] = rng.uniform(0.3, 0.7, lay["n_design"])
-    return z
-
-
-def _dense(structure, values, shape):
-    m = np.zeros(shape)
-    np.add.at(m, (np.asarray(structure[0]), np.asarray(structure[1])), values)
-    return m
+    return random_point(core, rng)
 
 
 def _fd_check(core, seed):
     rng = np.random.default_rng(seed)
     z = _random_point(core, rng)
-    nv, nc = core.n_vars, core.n_cons
-    lam = rng.uniform(-1, 1, nc)
-    sigma = 1.3
-    jac = _dense(core.jacobian_structure(), core.jacobian(z), (nc, nv))
-
-    def grad_lagrangian(x):
-        return sigma * core.gradient(x) + jac_at(x).T @ lam
-
-    def jac_at(x):
-        return _dense(core.jacobian_structure(), core.jacobian(x), (nc, nv))
-
-    h = 1e-6
-    fd_jac = np.empty((nc, nv))
-    fd_hess = np.empty((nv, nv))
-    for c in range(nv):
-        zp, zm = z.copy(), z.copy()
-        zp[c] += h
-        zm[c] -= h
-        fd_jac[:, c] = (core.constraints(zp) - core.constraints(zm)) / (2 * h)
-        fd_hess[:, c] = (grad_lagrangian(zp) - grad_lagrangian(zm)) / (2 * h)
-    rows, cols = core.hessian_structure()
-    assert np.all(np.asarray(rows) >= np.asarray(cols)), "Hessian must be the lower triangle"
-    lower = _dense((rows, cols), core.hessian(z, sigma, lam), (nv, nv))
-    full = lower + np.tril(lower, -1).T
-    scale_j = max(1.0, np.abs(fd_jac).max())
-    scale_h = max(1.0, np.abs(fd_hess).max())
-    assert np.abs(jac - fd_jac).max() / scale_j < 1e-6
-    assert np.abs(full - fd_hess).max() / scale_h < 1e-6
-    return np.abs(full).max()
+    return check_derivatives(core, z, rng.uniform(-1, 1, core.n_cons), obj_factor=1.3)
 
 
 @pytest.mark.parametrize("method,metric", METHODS)

@@ -112,6 +112,20 @@ class Grid:
             raise ValueError(f"tau must be a real number, got {tau!r}"[:300]) from None
         return self._core.evaluation_row(t)
 
+    def bernstein_matrix(self) -> NDArray[np.float64]:
+        """``B`` (n x n): ``B @ f(nodes)`` are the interpolant's coefficients in the Bernstein basis
+        of degree ``n - 1`` on ``[-1, 1]``; the interpolant lies between their min and max on the
+        whole interval, so bounding them bounds it between the nodes (``docs/theory.md`` §4).
+        Its condition grows like ``2^n``: :func:`pmoc_rs.solve` uses it for ``n <= 24``.
+
+        >>> import numpy as np, pmoc_rs as pm
+        >>> g = pm.Grid(6)
+        >>> c = g.bernstein_matrix() @ np.ones(6)   # a constant's coefficients are that constant
+        >>> bool(np.allclose(c, 1.0))
+        True
+        """
+        return self._core.bernstein_matrix()
+
     def metric(self, kind: str = "gauss") -> NDArray[np.float64]:
         """The metric ``G_tau`` on ``[-1, 1]`` (``"gauss"``, ``"lobatto"`` or ``"quadrature"``; docs/theory.md §3)."""
         if not isinstance(kind, str) or kind not in METRIC_KINDS:

@@ -62,12 +62,13 @@ def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
 
 
 def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndarray, tol: float,
-                          strategy: str = "auto") -> Tuple[int, List[float]]:
-    """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate."""
+                          strategy: str = "auto", max_n: int = 10**9) -> Tuple[int, List[float]]:
+    """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate; a
+    raise of the degree above ``max_n`` nodes per segment becomes a split."""
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
     b = [float(x) for x in bounds]
-    if strategy == "p" or (strategy == "auto" and n < 16):
+    if (strategy == "p" or (strategy == "auto" and n < 16)) and math.ceil(1.5 * n) <= max_n:
         return int(math.ceil(1.5 * n)), b
     bad = [i for i, r in enumerate(seg_residual) if not r <= tol]
     if not bad:
@@ -103,6 +104,9 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     if not (time_budget > 0):
         raise ValueError(f"time_budget must be positive, got {time_budget!r}")
+    from pmoc_rs.solve import MAX_HULL_NODES
+
+    max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
     start = time.perf_counter()
     bounds = segment_fractions(segments)
     rounds: List[Dict[str, Any]] = []
@@ -167,7 +171,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             how, retried = ("h" if retried else "p"), True
         viol = bound_violation_profile(base, n_check)
         worst = np.maximum(segment_residuals(base, n_check) / certify_tol, viol / BOUND_TOL)
-        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, how)
+        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, how, max_n)
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break

@@ -27,7 +27,7 @@ from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve", "METHODS", "METRICS", "GRIDS", "WARM_START_OPTIONS"]
+__all__ = ["solve", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS"]
 
 #: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
 #: segments: the start is the guess's node values, exactly), unless the caller sets them.
@@ -54,6 +54,8 @@ def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> boo
 METHODS = ("pmoc", "dae", "ode", "galerkin", "dmoc")
 METRICS = ("gauss", "lobatto", "quadrature")
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
+#: Where box bounds are imposed (``solve(bounds=...)``).
+BOUNDS = ("nodes", "everywhere")
 _INF = 1e20
 #: Most segments of an hp discretization.
 MAX_SEGMENTS = 100_000
@@ -163,8 +165,11 @@ def check_memory(problem: Problem, method: str, n: int, n_segments: int,
 
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                quadrature_points: Optional[int] = None,
-               segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None) -> Any:
-    """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError)."""
+               segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None,
+               bounds: str = "nodes") -> Any:
+    """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError).
+    ``bounds="everywhere"`` adds the Bernstein rows of :class:`HullCore` (box bounds between the nodes)."""
+    bounds = _check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise ValueError(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
     check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1, memory_limit)
@@ -185,7 +190,11 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
     core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments)
     if problem.soft_goal:
         core = SoftGoalCore(core, problem)
-    return PathCore(core, problem) if problem.path_constraints else core
+    if problem.path_constraints:
+        core = PathCore(core, problem)
+    if bounds == "everywhere" and _bounded_blocks(core, problem):
+        core = HullCore(core, problem, grid)
+    return core
 
 
 def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
@@ -214,10 +223,39 @@ def constraint_bounds(core: Any, problem: Problem) -> tuple:
         cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
     soft = b + 2 * d + np.flatnonzero(problem.goal_weights > 0)
     cl[soft], cu[soft] = -_INF, _INF
-    if isinstance(core, PathCore):
-        lo, hi = core.row_bounds()
-        cl[core.first_row:], cu[core.first_row:] = np.maximum(lo, -_INF), np.minimum(hi, _INF)
+    for wrapper in _wrappers(core):
+        if "row_bounds" in type(wrapper).__dict__:
+            lo, hi = wrapper.row_bounds()
+            rows = slice(wrapper.first_row, wrapper.first_row + lo.size)
+            cl[rows], cu[rows] = np.maximum(lo, -_INF), np.minimum(hi, _INF)
     return cl, cu
+
+
+def _wrappers(core: Any) -> List[Any]:
+    """The Python wrappers around the Rust core, outermost first (:class:`HullCore`,
+    :class:`PathCore`, :class:`SoftGoalCore`)."""
+    out = []
+    while "_core" in getattr(core, "__dict__", {}):
+        out.append(core)
+        core = core.__dict__["_core"]
+    return out
+
+
+def _bounded_blocks(core: Any, problem: Problem) -> List[tuple]:
+    """The nodal blocks of ``z`` with a finite box bound: ``(name, offset, width, lower, upper)``
+    (``lower``/``upper`` per component; ``v`` only where it is a nodal unknown, i.e. ``ode``)."""
+    lay = core.layout
+    out = []
+    for name, b in (("q", problem.q_bounds), ("v", problem.v_bounds), ("u", problem.u_bounds)):
+        if b is None or (name == "v" and not lay["has_velocity"]):
+            continue
+        lo, hi = (np.asarray(x, dtype=float) for x in b)
+        if name == "u":
+            act = list(core.actuated_indices)
+            lo, hi = lo[act], hi[act]
+        if np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)):
+            out.append((name, int(lay[name]), lo.size, lo, hi))
+    return out
 
 
 def _hessian_slots(structure: tuple, rows: np.ndarray, cols: np.ndarray) -> tuple:
@@ -331,6 +369,87 @@ class PathCore:
             lj = lam[self.first_row + j * self._g:self.first_row + (j + 1) * self._g]
             np.add.at(h, self._hpos, lj[:, None] * hess[:, self._ia, self._ib])
         return h
+
+
+#: Largest number of nodes per segment for ``bounds="everywhere"``: the Bernstein matrix's
+#: condition grows like ``2^n`` (4e6 at 24, 1e9 at 32), and its rows must stay accurate to well
+#: below the certificate's bound tolerance.
+MAX_HULL_NODES = 24
+
+
+class HullCore:
+    """A core whose box bounds hold between the nodes too (``bounds="everywhere"``,
+    ``docs/theory.md`` §4, bounds between the nodes).
+
+    On each segment the interpolant of a bounded nodal unknown (``q``, ``u``, and ``v`` of
+    ``ode``) is ``p = sum_j c_j b_j`` in the Bernstein basis of degree ``n - 1``, ``c = B f``
+    (:meth:`pmoc_rs.Grid.bernstein_matrix`); the ``b_j`` are non-negative and sum to one, so
+    ``lo <= c_j <= hi`` for every ``j`` puts ``p`` inside ``[lo, hi]`` on the whole segment. These
+    are linear rows (constant Jacobian, no Hessian): one per coefficient, per bounded component,
+    per segment (the end coefficients of a grid with endpoints are node values, already bounded,
+    and left out). Sufficient, not necessary: an optimum pressed against a bound pays a little
+    for the guarantee, and the refinement's splitting shrinks that price."""
+
+    def __init__(self, core: Any, problem: Problem, grid: str) -> None:
+        from scipy import sparse
+
+        self._core = core
+        lay = core.layout
+        k, m, g = int(lay["n_segments"]), int(lay["nodes_per_segment"]), int(lay["n_nodes"])
+        if m > MAX_HULL_NODES:
+            raise ValueError(f'bounds="everywhere" needs at most {MAX_HULL_NODES} nodes per segment, got '
+                             f"n = {m} (use more segments)")
+        if g != k * m:
+            raise ValueError(f"unexpected layout: {g} nodes for {k} segments of {m}")
+        gc = _core.GridCore(m, grid)
+        b = np.asarray(gc.bernstein_matrix(), dtype=float)
+        keep = np.arange(1, m - 1) if gc.has_endpoints else np.arange(m)
+        b = b[keep]
+        rows, cols, vals, lo, hi = [], [], [], [], []
+        r = 0
+        for _, off, w, blo, bhi in _bounded_blocks(core, problem):
+            for c in range(w):
+                if not (np.isfinite(blo[c]) or np.isfinite(bhi[c])):
+                    continue
+                for seg in range(k):
+                    idx = off + (seg * m + np.arange(m)) * w + c
+                    rr = r + np.arange(keep.size)
+                    rows.append(np.repeat(rr, m))
+                    cols.append(np.tile(idx, keep.size))
+                    vals.append(b.reshape(-1))
+                    lo.append(np.full(keep.size, blo[c]))
+                    hi.append(np.full(keep.size, bhi[c]))
+                    r += keep.size
+        self.first_row = int(core.n_cons)
+        self.n_cons = self.first_row + r
+        cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))
+        hr, hc, hv = cat(rows, np.int64), cat(cols, np.int64), cat(vals, float)
+        self._a = sparse.csr_matrix((hv, (hr, hc)), shape=(r, int(lay["n_vars"])))
+        self._lo, self._hi = cat(lo, float), cat(hi, float)
+        coo = self._a.tocoo()
+        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
+        self._js = (np.concatenate([jr, self.first_row + coo.row.astype(np.int64)]),
+                    np.concatenate([jc, coo.col.astype(np.int64)]))
+        self._jv = coo.data.astype(float)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._core, name)
+
+    def row_bounds(self) -> tuple:
+        return self._lo, self._hi
+
+    def constraints(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(self._core.constraints(z), dtype=float), self._a @ np.asarray(z, float)])
+
+    def jacobian_structure(self) -> tuple:
+        return self._js
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(self._core.jacobian(z), dtype=float), self._jv])
+
+    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
+        lam = np.ascontiguousarray(np.asarray(lagrange, dtype=float)[:self.first_row])
+        return self._core.hessian(z, float(obj_factor), lam)
 
 
 class SoftGoalCore:
@@ -547,7 +666,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
           max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
-          memory_limit: Optional[float] = None,
+          memory_limit: Optional[float] = None, bounds: str = "nodes",
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -581,6 +700,12 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     memory_limit : float, optional
         Largest estimated memory (bytes) of the NLP and its factorization (default: half the
         machine's memory); above it the solve is refused with a ValueError naming what fits.
+    bounds : {"nodes", "everywhere"}
+        Where the problem's box bounds (``q_bounds``, ``u_bounds``, ``v_bounds``) are imposed:
+        at the nodes (the default), or on the whole interpolant, by bounding its Bernstein
+        coefficients on every segment (:class:`HullCore`; needs ``n <= 24`` per segment). The
+        certificate checks the bounds between the nodes either way; ``"everywhere"`` is what
+        certifies a bang-bang (pure minimum-time) optimum, whose node-bounded polynomials overshoot.
     on_round : callable, optional
         With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
         soon as that round is certified or not.
@@ -611,15 +736,16 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
                              max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
                              hessian=hessian, quadrature_points=quadrature_points,
                              progress=progress, on_round=on_round, memory_limit=memory_limit,
-                             **ipopt_options)
+                             bounds=bounds, **ipopt_options)
         return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
-                           progress, ipopt_options, memory_limit)
+                           progress, ipopt_options, memory_limit, bounds)
 
 
 def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, metric: str, guess: Any,
                 hessian: str, quadrature_points: Optional[int], segments: Any,
                 progress: Optional[Callable[[Dict[str, float]], None]],
-                ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None) -> Solution:
+                ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None,
+                bounds: str = "nodes") -> Solution:
     t_start = time.perf_counter()
     if not isinstance(problem, Problem):
         from pmoc_rs import problems as _problems
@@ -646,7 +772,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
     core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points,
-                      segments, memory_limit)
+                      segments, memory_limit, bounds)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -673,9 +799,11 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
     lay = core.layout
     nd = lay["n_dynamics"]
+    hull_row = next((w.first_row for w in _wrappers(core) if isinstance(w, HullCore)), res.mult_g.size)
     mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay["boundary"]],
             "boundary": res.mult_g[lay["boundary"]:lay["equalities"]],
-            "equalities": res.mult_g[lay["equalities"]:lay["n_cons"]], "path": res.mult_g[lay["n_cons"]:],
+            "equalities": res.mult_g[lay["equalities"]:lay["n_cons"]],
+            "path": res.mult_g[lay["n_cons"]:hull_row], "hull": res.mult_g[hull_row:],
             "lower": res.mult_x_L, "upper": res.mult_x_U}
     total = time.perf_counter() - t_start
     return Solution(

@@ -190,6 +190,44 @@ pub(crate) fn interpolation_row_into(nodes: &[f64], weights: &[f64], x: f64, row
     }
 }
 
+/// The Bernstein matrix `B` of `nodes` on `[-1, 1]`: `c = B f` are the coefficients of the
+/// interpolant of the nodal values `f` in the Bernstein basis of degree `n - 1`,
+/// `p(tau) = sum_j c_j C(n-1, j) x^j (1 - x)^(n-1-j)` with `x = (tau + 1) / 2`. The basis is
+/// non-negative and sums to one, so `min_j c_j <= p(tau) <= max_j c_j` on all of `[-1, 1]`
+/// (bounds on the coefficients bound the polynomial between the nodes; docs/theory.md §4).
+/// `B` is the inverse of the Bernstein-Vandermonde matrix, by LU with partial pivoting; its
+/// condition grows like `2^n` (about 4e6 at n = 24), so callers keep `n` small.
+pub fn bernstein_matrix(nodes: &[f64]) -> Result<Mat> {
+    let n = nodes.len();
+    if n == 0 {
+        return invalid!("nodes is empty");
+    }
+    check_finite("nodes", nodes)?;
+    if let Some(bad) = nodes.iter().find(|t| !(-1.0..=1.0).contains(*t)) {
+        return invalid!("node {bad} is outside [-1, 1]");
+    }
+    let m = n - 1;
+    let mut binom = vec![1.0f64; n];
+    for j in 1..n {
+        binom[j] = binom[j - 1] * (m + 1 - j) as f64 / j as f64;
+    }
+    let v = Mat::from_fn(n, n, |i, j| {
+        let x = 0.5 * (nodes[i] + 1.0);
+        binom[j] * x.powi(j as i32) * (1.0 - x).powi((m - j) as i32)
+    });
+    let mut b = Mat::zeros(n, n);
+    let mut e = vec![0.0; n];
+    for i in 0..n {
+        e.iter_mut().for_each(|x| *x = 0.0);
+        e[i] = 1.0;
+        let col = crate::linalg::lu_solve(&v, &e)?;
+        for (j, c) in col.into_iter().enumerate() {
+            b.set(j, i, c);
+        }
+    }
+    Ok(b)
+}
+
 /// The differentiation matrix on the nodes: `(D f)_i = p'(x_i)` for the interpolant `p`
 /// (exact for degree `< n`); off-diagonal `(w_j / w_i) / (x_i - x_j)`, diagonal by the
 /// negative-sum rule.
@@ -219,6 +257,40 @@ mod tests {
 
     fn ratio_err(a: &[f64], b: &[f64]) -> f64 {
         a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn bernstein_matrix_recovers_coefficients_and_bounds_the_interpolant() {
+        for n in [2usize, 5, 12, 20] {
+            let nodes: Vec<f64> = (0..n).map(|j| -(PI * j as f64 / (n - 1) as f64).cos()).collect();
+            let w = barycentric_weights(&nodes).unwrap();
+            let b = bernstein_matrix(&nodes).unwrap();
+            // A polynomial given by Bernstein coefficients, sampled at the nodes, comes back.
+            let c: Vec<f64> = (0..n).map(|j| ((j * 7 + 3) % 5) as f64 - 2.0).collect();
+            let m = n - 1;
+            let eval = |tau: f64| -> f64 {
+                let x = 0.5 * (tau + 1.0);
+                let mut binom = 1.0;
+                let mut s = 0.0;
+                for (j, cj) in c.iter().enumerate() {
+                    if j > 0 {
+                        binom *= (m + 1 - j) as f64 / j as f64;
+                    }
+                    s += cj * binom * x.powi(j as i32) * (1.0 - x).powi((m - j) as i32);
+                }
+                s
+            };
+            let f: Vec<f64> = nodes.iter().map(|&t| eval(t)).collect();
+            let back = b.matvec(&f);
+            assert!(ratio_err(&back, &c) < 1e-9 * 2f64.powi(n as i32), "n = {n}: {back:?}");
+            // The interpolant stays inside the coefficients' hull.
+            let xs: Vec<f64> = (0..401).map(|k| -1.0 + k as f64 / 200.0).collect();
+            let p = interpolation_matrix(&nodes, &w, &xs).unwrap().matvec(&f);
+            let (lo, hi) = back.iter().fold((f64::MAX, f64::MIN), |(a, z), &x| (a.min(x), z.max(x)));
+            assert!(p.iter().all(|&y| y >= lo - 1e-9 && y <= hi + 1e-9));
+        }
+        assert!(bernstein_matrix(&[0.0, 2.0]).is_err());
+        assert!(bernstein_matrix(&[]).is_err());
     }
 
     #[test]

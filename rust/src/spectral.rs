@@ -170,6 +170,11 @@ impl Grid {
         basis::interpolation_matrix(&self.nodes, &self.weights, x)
     }
 
+    /// The Bernstein matrix of the nodes (see [`basis::bernstein_matrix`]).
+    pub fn bernstein_matrix(&self) -> Result<Mat> {
+        basis::bernstein_matrix(&self.nodes)
+    }
+
     /// `l(tau)`, the row of Lagrange basis values at one point.
     pub fn evaluation_row(&self, tau: f64) -> Result<Vec<f64>> {
         if !tau.is_finite() {

@@ -142,6 +142,11 @@ impl GridCore {
         mat_to_py(py, m)
     }
 
+    fn bernstein_matrix<'py>(&self, py: Python<'py>) -> PyResult<Arr2<'py>> {
+        let m = detach(py, || self.inner.bernstein_matrix())?;
+        mat_to_py(py, m)
+    }
+
     fn evaluation_row<'py>(&self, py: Python<'py>, tau: f64) -> PyResult<Arr1<'py>> {
         let r = detach(py, || self.inner.evaluation_row(tau))?;
         Ok(r.into_pyarray(py))
