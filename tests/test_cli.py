@@ -149,3 +149,23 @@ def test_solve_not_converged_exits_one(capsys):
     assert code == 1
     d = json.loads(out)
     assert d["success"] is False and d["iterations"] <= 1
+
+
+def test_solve_bounds_everywhere_from_a_problem_file(capsys, tmp_path):
+    """``--bounds everywhere`` reaches the solve (Bernstein rows, no overshoot between the nodes);
+    a bad choice is exit 2."""
+    chain = pm.Chain.uniform_rods([1.0], actuated=[True])
+    prob = pm.Problem(name="pendulum-limited", chain=chain, q0=[0.0], v0=[0.0], qf=[np.pi], vf=[0.0],
+                      tf_bounds=(0.5, 10.0), u_bounds=([-2.0], [2.0]), effort_weights=[0.0], time_weight=1.0)
+    path = tmp_path / "p.toml"
+    pm.problems.dump(prob, path)
+    out_file = tmp_path / "s.npz"
+    code, out, err = run(capsys, "solve", str(path), "--method", "ode", "-n", "12", "--segments", "6",
+                         "--guess", "linear", "--bounds", "everywhere", "--refine", "--time-budget", "120",
+                         "--max-rounds", "10", "--quiet", "--out", str(out_file))
+    assert code == 0, out + err
+    sol = pm.load(out_file)
+    u = sol.u_at(np.linspace(0, sol.tf, 5001))[:, 0]
+    assert np.max(np.abs(u)) <= 2.0 + 1e-9 and pm.verify(sol).certified
+    code, out, err = run(capsys, "solve", str(path), "--bounds", "between")
+    assert code == 2 and "between" in err

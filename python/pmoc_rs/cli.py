@@ -164,6 +164,9 @@ def _add_solve(sub) -> None:
                    metavar="KEY=VALUE", help="further Ipopt options")
     p.add_argument("--segments", type=_positive_int, default=None, metavar="K",
                    help="K equal segments of n nodes each (hp; default: one polynomial)")
+    p.add_argument("--bounds", choices=("nodes", "everywhere"), default="nodes",
+                   help="box bounds at the nodes, or on the whole polynomial (Bernstein hull; needs n <= 24; "
+                        "what certifies bang-bang controls)")
     p.add_argument("--refine", action="store_true",
                    help="certify with pm.verify and refine until certified (exit 1 if the budget runs out)")
     p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
@@ -236,7 +239,8 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             refine = {"refine": True, "certify_tol": args.certify_tol, "max_rounds": args.max_rounds,
                       "time_budget": args.time_budget, "on_round": None if args.quiet else round_line}
         sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
-                       guess=args.guess, progress=progress, segments=args.segments, **refine, **options)
+                       guess=args.guess, progress=progress, segments=args.segments, bounds=args.bounds,
+                       **refine, **options)
     except pm.ConvergenceError as exc:  # a numerical failure without a Solution to report
         err.write(f"pmoc solve: solver failed: {' '.join(str(exc).split())}\n")
         return EXIT_NOT_CONVERGED
@@ -362,6 +366,8 @@ def _add_search(sub) -> None:
     p.add_argument("--segments", type=_positive_int, default=4, help="starting segments (default: 4)")
     p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
                    help="largest relative off-grid residual (default: 1e-6)")
+    p.add_argument("--bounds", choices=("nodes", "everywhere"), default="nodes",
+                   help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds)")
     p.add_argument("--replay-tol", type=_positive_float, default=1e-5,
                    help="largest replay deviation on [0, tf/2] (default: 1e-5)")
     p.add_argument("--out", metavar="FILE.npz", help="write the best certified solution")
@@ -424,7 +430,8 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     result = search(problem, starts=starts, seed=args.seed, guesses=guesses, routes=routes, workers=args.workers, scheduler=args.scheduler,
                     store=store, time_budget=args.time_budget, run_budget=args.run_budget, methods=methods,
                     patience=args.patience, replay_tol=args.replay_tol, progress=None if args.quiet else err,
-                    n=args.n, segments=args.segments, certify_tol=args.certify_tol, **dict(args.ipopt))
+                    n=args.n, segments=args.segments, certify_tol=args.certify_tol,
+                    **({"bounds": args.bounds} if args.bounds != "nodes" else {}), **dict(args.ipopt))
     if args.out and result.best is not None:
         result.best.save(args.out)
     if args.plot:
