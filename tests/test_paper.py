@@ -133,7 +133,9 @@ def test_a_failing_run_is_recorded_and_the_others_continue(tmp_path, monkeypatch
             raise RuntimeError("synthetic failure")
         return real(problem, method=method, **kw)
 
-    monkeypatch.setattr(pm, "solve", flaky)
+    from pmoc_rs import api
+
+    monkeypatch.setattr(api, "solve", flaky)  # the harness calls the public solve, pmoc_rs.api.solve
     cfg = paper.PaperConfig(problems=("acrobot",), configs=("pmoc-gauss", "dae"), n=8, seeds=(3,), max_iter=15,
                             max_wall_time=5.0, multistart_max_iter=15, multistart_max_wall_time=5.0,
                             refine_ns=(), refine_chain_budget_s=1.0, refine_budget_s=1.0, n_check=100,

@@ -21,7 +21,7 @@ __all__ += ["quadrature", "Grid"]
 __all__ += ["problems", "Solution", "load"]
 
 from pmoc_rs.problem import Guess, PathConstraint, Problem, keep_out, tip_bound  # noqa: E402  (what to solve)
-from pmoc_rs.solve import solve  # noqa: E402  (how)
+from pmoc_rs.api import solve  # noqa: E402  (how: one solve, or refined until certified)
 
 __all__ += ["Guess", "Problem", "PathConstraint", "tip_bound", "keep_out", "solve"]
 
@@ -29,9 +29,7 @@ from pmoc_rs.verify import Certificate, simulate_step, verify  # noqa: E402  (ce
 
 __all__ += ["verify", "Certificate", "simulate_step"]
 
-from pmoc_rs.paper import run_paper  # noqa: E402  (the paper's comparison, `pmoc paper`)
-
-__all__ += ["run_paper"]
+__all__ += ["run_paper"]  # the paper's comparison (`pmoc paper`), imported on first use: __getattr__
 
 from pmoc_rs.search import SearchResult, search  # noqa: E402  (many starts, certified)
 
@@ -40,3 +38,12 @@ __all__ += ["search", "SearchResult"]
 from pmoc_rs.homotopy import RouteResult, route  # noqa: E402  (homotopy routes to certified optima)
 
 __all__ += ["route", "RouteResult"]
+
+
+def __getattr__(name: str):
+    """``pm.run_paper`` loads the paper harness (figures, GIFs, reports) only when asked for."""
+    if name == "run_paper":
+        from pmoc_rs.paper import run_paper
+
+        return run_paper
+    raise AttributeError(f"module 'pmoc_rs' has no attribute {name!r}")

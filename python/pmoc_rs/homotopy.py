@@ -114,7 +114,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     (``max_nodes``, Ipopt options...).
     """
     from pmoc_rs import problems
-    from pmoc_rs.solve import solve
+    from pmoc_rs.api import solve
     from pmoc_rs.verify import verify
 
     t0 = time.perf_counter()

@@ -195,14 +195,14 @@ def _fill(rec: Dict[str, Any], sol, cert: Optional[Dict[str, Any]]) -> None:
 def _run(problem: str, key: str, guess: Any, guess_name: str, n: int, cfg: PaperConfig, max_iter: int,
          wall: float, phase: str, log: _Log) -> Tuple[Dict[str, Any], Any]:
     """Solve and certify one case; exceptions become an ``"error: ..."`` status."""
-    import pmoc_rs as pm
+    from pmoc_rs.api import solve
 
     _, method, metric, _ = _CONFIG[key]
     rec = _record(problem, key, guess_name, n, phase)
     sol = None
     t0 = time.perf_counter()
     try:
-        sol = pm.solve(problem, method=method, n=n, metric=metric, guess=guess, max_iter=int(max_iter),
+        sol = solve(problem, method=method, n=n, metric=metric, guess=guess, max_iter=int(max_iter),
                        max_wall_time=float(max(wall, 0.5)))
         rec["wall_s"] = time.perf_counter() - t0
         _fill(rec, sol, _certify(sol, cfg, replay=False))
@@ -241,14 +241,14 @@ def _add_replay(rec: Dict[str, Any], sol, cfg: PaperConfig) -> None:
 def _refine_lead(problem: str, key: str, start, cfg: PaperConfig, deadline: float, log: _Log
                  ) -> Tuple[Dict[str, Any], Any]:
     """``pm.solve(..., refine=True, certify_tol=...)`` (the library's refinement), warm-started."""
-    import pmoc_rs as pm
+    from pmoc_rs.api import solve
 
     _, method, metric, _ = _CONFIG[key]
     left = float(max(1.0, deadline - time.perf_counter()))
     kw: Dict[str, Any] = {"refine": True, "max_iter": cfg.max_iter, "certify_tol": cfg.certify_tol,
                           "time_budget": left, "max_wall_time": float(min(cfg.max_wall_time, left))}
     t0 = time.perf_counter()
-    sol = pm.solve(problem, method=method, n=start.n, metric=metric, guess=start, **kw)
+    sol = solve(problem, method=method, n=start.n, metric=metric, guess=start, **kw)
     rounds = _num(list(getattr(sol, "refinement", []) or []))
     cert = _certify(sol, cfg, replay=False)
     stops = [r.get("stop") for r in rounds if isinstance(r, dict) and r.get("stop")]
@@ -306,14 +306,15 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
     dict
         The content of ``results.json`` (``"runs"``, ``"refinement"``, ``"best"``, ``"meta"``).
     """
-    import pmoc_rs as pm
+    from pmoc_rs import _core, problems
+    from pmoc_rs.search import search
 
     cfg = config if config is not None else (PaperConfig.quick() if quick else PaperConfig())
     for key in cfg.configs:
         if key not in _CONFIG:
             raise ValueError(f"unknown configuration {key!r}; valid: {', '.join(_CONFIG)}")
     for p in cfg.problems:
-        pm.problems.get(p)  # ValueError on an unknown name, before any work
+        problems.get(p)  # ValueError on an unknown name, before any work
     os.makedirs(out_dir, exist_ok=True)
     say = _Log(log)
     t_start = time.perf_counter()
@@ -432,7 +433,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
     t0 = time.perf_counter()
     searches: Dict[str, Any] = {}
     for p in cfg.problems if cfg.search_starts > 0 else ():
-        res = pm.search(p, starts=cfg.search_starts, methods=cfg.search_methods,
+        res = search(p, starts=cfg.search_starts, methods=cfg.search_methods,
                         time_budget=cfg.search_budget_s, run_budget=cfg.search_run_budget_s)
         searches[p] = res.to_dict()
         say(f"search     {p:<10} {len(res.certified_runs)} of {len(res.runs)} runs certified; best "
@@ -448,7 +449,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
 
     total = time.perf_counter() - t_start
     meta = {"config": _num(asdict(cfg)), "lead_refine": True, "phase_s": _num(phase_s), "total_s": total,
-            "version": pm.__version__, "python": platform.python_version(), "machine": platform.machine(),
+            "version": _core.__version__, "python": platform.python_version(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - total)),
             "command": "pmoc paper" + (" --quick" if cfg.name == "quick" else "") + f" --out {out_dir}"}
     result = {"meta": meta, "runs": _num(runs), "refinement": _num(refinement), "best": _num(best),

@@ -84,6 +84,7 @@ from typing import Callable, Dict, List, Sequence, Tuple, Union
 
 import numpy as np
 
+from pmoc_rs.chain import Chain
 from pmoc_rs.problem import Guess, Problem
 
 __all__ = [
@@ -123,14 +124,8 @@ GUESS_FORMS = "'paper', 'linear', 'rest', 'random:SEED' (SEED a non-negative int
 # Problems
 # --------------------------------------------------------------------------------------------
 
-def _pm():
-    import pmoc_rs as pm  # late: pmoc_rs imports this module
-
-    return pm
-
-
 def _rods(lengths: Sequence[float], actuated: Sequence[bool]):
-    return _pm().Chain.uniform_rods(list(map(float, lengths)), actuated=list(map(bool, actuated)),
+    return Chain.uniform_rods(list(map(float, lengths)), actuated=list(map(bool, actuated)),
                                      density=1.0, gravity=1.0)
 
 
@@ -165,7 +160,7 @@ def _pendulum() -> Problem:
 
 def _cart_double_pendulum() -> Problem:
     # Prismatic base joint = carriage: length 0, com 0, mass 1, inertia 0 (chain.rs conventions).
-    chain = _pm().Chain([0.0, 1.0, 1.0], [1.0, 1.0, 1.0], [0.0, 0.5, 0.5], [0.0, 1.0 / 12.0, 1.0 / 12.0],
+    chain = Chain([0.0, 1.0, 1.0], [1.0, 1.0, 1.0], [0.0, 0.5, 0.5], [0.0, 1.0 / 12.0, 1.0 / 12.0],
                         joint_types="PRR", actuated=[False, True, True], gravity=1.0)
     qf = np.array([0.0, math.pi, 0.0])
     return Problem(name="cart-double-pendulum", chain=chain, q0=np.zeros(3), v0=np.zeros(3), qf=qf,
@@ -417,10 +412,9 @@ def _paper_acrobot(problem: Problem) -> Guess:
 
 
 def _fully_actuated(chain):
-    pm = _pm()
     types = chain.joint_types
     types = types if isinstance(types, str) else "".join(types)
-    return pm.Chain(list(chain.lengths), list(chain.masses), list(chain.com), list(chain.inertia),
+    return Chain(list(chain.lengths), list(chain.masses), list(chain.com), list(chain.inertia),
                     joint_types=types, actuated=[True] * int(chain.n_links), gravity=float(chain.gravity))
 
 

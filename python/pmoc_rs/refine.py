@@ -1,7 +1,7 @@
 """Refinement until the certificate passes (issue 7, ``docs/theory.md`` §7).
 
 Optimizers on these problems happily return optima that the grid does not resolve. This module
-wraps :func:`pmoc_rs.solve`: solve, certify with :func:`pmoc_rs.verify`, and while the
+wraps one solve (:func:`pmoc_rs.solve.solve_once`): solve, certify with :func:`pmoc_rs.verify`, and while the
 certificate fails, refine the discretization and solve again, warm-started from the last
 solution, until it passes or a stated budget runs out.
 
@@ -33,11 +33,15 @@ round if none did), not necessarily the last one.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
+
+from pmoc_rs.solve import MAX_HULL_NODES, segment_fractions, solve_once
+from pmoc_rs.verify import BOUND_TOL, bound_violation_profile, residual_profile, verify
 
 __all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRATEGIES"]
 
@@ -52,8 +56,6 @@ _ROUND_FLOOR_S = 20.0
 
 def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
     """The certificate's relative off-grid dynamics residual, per segment (shape ``(K,)``)."""
-    from pmoc_rs.verify import residual_profile
-
     _, which, rel = residual_profile(solution, n_check=n_check)
     k = 1 if solution.segment_bounds is None else solution.segment_bounds.size - 1
     out = np.zeros(k)
@@ -92,8 +94,6 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     iterations, status, success, certified, time_s``, and ``stop`` on the last round.
     """
     from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested
-    from pmoc_rs.solve import segment_fractions, solve
-    from pmoc_rs.verify import verify
 
     if not (isinstance(certify_tol, (int, float)) and certify_tol > 0 and math.isfinite(certify_tol)):
         raise ValueError(f"certify_tol must be a positive number, got {certify_tol!r}")
@@ -104,8 +104,6 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     if not (time_budget > 0):
         raise ValueError(f"time_budget must be positive, got {time_budget!r}")
-    from pmoc_rs.solve import MAX_HULL_NODES
-
     max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
     start = time.perf_counter()
     bounds = segment_fractions(segments)
@@ -121,8 +119,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             spent = sum(r["time_s"] for r in rounds)
             cap = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
             kw["max_wall_time"] = max(1.0, cap)
-        return solve(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
-                     segments=bounds_, **kw)
+        return solve_once(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
+                          segments=bounds_, **kw)
 
     sol = run(n, bounds, guess)
     first_guess = sol.guess
@@ -161,8 +159,6 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if time.perf_counter() - start > time_budget:
             rounds[-1]["stop"] = f"budget: {time_budget:g} s"
             break
-        from pmoc_rs.verify import BOUND_TOL, bound_violation_profile
-
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
         base, how = sol, strategy
@@ -181,11 +177,9 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     if not rounds[-1]["certified"] and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]
         rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
-    sol.guess = first_guess
-    sol.certified = rounds[-1]["certified"]
-    sol.refinement = rounds
-    sol.timings["refine_total_s"] = time.perf_counter() - start
-    sol.timings["refine_iterations"] = float(sum(r["iterations"] for r in rounds))
-    if interrupted:
-        sol.status, sol.success = INTERRUPTED, False
-    return sol
+    # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.
+    timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
+               "refine_iterations": float(sum(r["iterations"] for r in rounds))}
+    extra = {"status": INTERRUPTED, "success": False} if interrupted else {}
+    return dataclasses.replace(sol, guess=first_guess, certified=rounds[-1]["certified"], refinement=rounds,
+                               timings=timings, **extra)

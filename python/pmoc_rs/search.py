@@ -246,7 +246,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     ``deadline`` is the search's end as a ``time.time()`` stamp; the run gets
     ``min(run_budget, deadline - now)`` seconds. Returns the record and the solution's ``.npz``.
     """
-    from pmoc_rs.solve import solve
+    from pmoc_rs.api import solve
     from pmoc_rs.verify import verify
 
     t0 = time.perf_counter()

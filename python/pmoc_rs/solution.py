@@ -365,8 +365,6 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
     ValueError
         If the file is not a readable ``.npz`` or lacks required keys (named in the message).
     """
-    import pmoc_rs as pm
-
     if isinstance(path, (bytes, bytearray, memoryview)):
         data, path = bytes(path), "<bytes>"
     elif not isinstance(path, (str, os.PathLike)):
@@ -396,12 +394,12 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
 
 
 def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
-    import pmoc_rs as pm
+    from pmoc_rs.chain import Chain
 
     missing = [k for k in REQUIRED_KEYS if k not in f]
     if missing:
         raise ValueError(f"solution file {path!r} lacks the keys {', '.join(missing)}")
-    chain = pm.Chain([float(x) for x in f["lengths"]], [float(x) for x in f["masses"]],
+    chain = Chain([float(x) for x in f["lengths"]], [float(x) for x in f["masses"]],
                      [float(x) for x in f["com"]], [float(x) for x in f["inertia"]],
                      joint_types="".join(str(c) for c in f["joint_types"]),
                      actuated=[bool(a) for a in f["actuated"]], gravity=float(f["gravity"]))

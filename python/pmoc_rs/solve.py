@@ -27,7 +27,7 @@ from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS"]
+__all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS"]
 
 #: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
 #: segments: the start is the guess's node values, exactly), unless the caller sets them.
@@ -657,86 +657,20 @@ def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
             "segment_bounds": bounds}
 
 
-def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
-          grid: str = "chebyshev-lobatto", metric: str = "gauss",
-          guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
-          quadrature_points: Optional[int] = None,
-          segments: Union[None, int, Sequence[float]] = None,
-          progress: Optional[Callable[[Dict[str, float]], None]] = None,
-          refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
-          max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
-          on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
-          memory_limit: Optional[float] = None, bounds: str = "nodes",
-          **ipopt_options: Any) -> Solution:
-    """Transcribe ``problem`` and solve it with Ipopt.
-
-    Parameters
-    ----------
-    problem : Problem or str
-        A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
-    method : {"pmoc", "dae", "ode", "galerkin", "dmoc"}
-        ``dmoc`` is the fixed-order midpoint foil; its ``n`` is the number of uniform steps.
-    n : int
-        Number of grid nodes (>= 4), per segment.
-    grid : {"chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss"}
-    metric : {"gauss", "lobatto", "quadrature"}
-        The metric of ``pmoc`` (``docs/theory.md`` §3); ignored (recorded as ``"-"``) by other methods.
-    guess : "paper", "linear", "random:SEED", a Solution, a solution ``.npz`` path, or a Guess
-        The initial guess; solutions are interpolated onto the new grid (warm start).
-    hessian : {"exact", "limited-memory"}
-    quadrature_points : int, optional
-        Gauss–Legendre points of ``galerkin`` (default ``ceil(3n/2)``).
-    segments : int or sequence of float, optional
-        ``K`` equal segments, or their bounds as fractions of ``tf`` (``[0, ..., 1]``): an hp
-        discretization with ``q`` continuous and momentum matched at the junctions.
-    progress : callable, optional
-        Called once per Ipopt iteration with ``{"iter", "obj", "inf_pr", "inf_du", "mu"}``.
-    refine : bool
-        Solve, certify (:func:`pmoc_rs.verify`), and while the relative off-grid residual
-        exceeds ``certify_tol``, refine (``refine_strategy``: ``"auto"``, ``"h"`` splits the worst
-        segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
-        ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
-        ``certified`` and ``refinement`` say how it ended.
-    memory_limit : float, optional
-        Largest estimated memory (bytes) of the NLP and its factorization (default: half the
-        machine's memory); above it the solve is refused with a ValueError naming what fits.
-    bounds : {"nodes", "everywhere"}
-        Where the problem's box bounds (``q_bounds``, ``u_bounds``, ``v_bounds``) are imposed:
-        at the nodes (the default), or on the whole interpolant, by bounding its Bernstein
-        coefficients on every segment (:class:`HullCore`; needs ``n <= 24`` per segment). The
-        certificate checks the bounds between the nodes either way; ``"everywhere"`` is what
-        certifies a bang-bang (pure minimum-time) optimum, whose node-bounded polynomials overshoot.
-    on_round : callable, optional
-        With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
-        soon as that round is certified or not.
-    **ipopt_options
-        Passed to Ipopt (e.g. ``max_iter=500, tol=1e-10, print_level=5``).
-
-    Returns
-    -------
-    Solution
-        ``success`` is True only when Ipopt reports convergence (``solve_succeeded`` or
-        ``solved_to_acceptable_level``, named in ``status``). SIGINT (Ctrl-C) stops Ipopt at its
-        next iteration and returns the last iterate with ``status = "interrupted"``.
-
-    Raises
-    ------
-    ValueError
-        On bad input, including Ipopt options Ipopt rejects (``invalid_option``; for
-        ``linear_solver`` the message lists the solvers this build can load) and problems whose
-        NLP would not fit in memory (the message says which ``n`` would).
-    """
+def solve_once(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
+               grid: str = "chebyshev-lobatto", metric: str = "gauss",
+               guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
+               quadrature_points: Optional[int] = None,
+               segments: Union[None, int, Sequence[float]] = None,
+               progress: Optional[Callable[[Dict[str, float]], None]] = None,
+               memory_limit: Optional[float] = None, bounds: str = "nodes",
+               **ipopt_options: Any) -> Solution:
+    """One transcription solved once by Ipopt, no refinement: the layer below
+    :mod:`pmoc_rs.refine`. The public :func:`pmoc_rs.solve` (``pmoc_rs.api``) documents every
+    argument and composes this with the refinement."""
     from pmoc_rs._ipopt import job
 
     with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
-        if refine:
-            from pmoc_rs.refine import solve_refined
-            return solve_refined(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
-                             segments=segments, certify_tol=certify_tol, strategy=refine_strategy,
-                             max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
-                             hessian=hessian, quadrature_points=quadrature_points,
-                             progress=progress, on_round=on_round, memory_limit=memory_limit,
-                             bounds=bounds, **ipopt_options)
         return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
                            progress, ipopt_options, memory_limit, bounds)
 
