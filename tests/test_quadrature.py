@@ -190,3 +190,22 @@ def test_bad_input_messages() -> None:
         pm.quadrature.gauss(4, "legendre", alpha=0.5)
     assert pm.quadrature.gauss(4.0)[0].shape == (4,)
     assert pm.quadrature.gauss(np.int64(5))[0].shape == (5,)
+
+
+@pytest.mark.parametrize("alpha", [1e5, 1e300, 2**2000])
+def test_jacobi_exponents_whose_weights_overflow_are_refused(alpha):
+    """The weights of a Jacobi rule sum to 2^(a+b+1) G(a+1) G(b+1) / G(a+b+2): beyond a double it
+    is a ValueError naming alpha, not inf/nan weights or a non-converged QL."""
+    with pytest.raises(ValueError, match="alpha"):
+        pm.quadrature.gauss(5, "jacobi", alpha=alpha)
+    with pytest.raises(ValueError, match="alpha"):
+        pm.quadrature.gauss_lobatto(5, "jacobi", alpha=alpha)
+
+
+def test_large_but_representable_jacobi_exponent_is_exact():
+    import mpmath as mp
+
+    nodes, weights = pm.quadrature.gauss(6, "jacobi", alpha=200.0)
+    assert np.all(np.isfinite(weights))
+    want = float(mp.mpf(2) ** 201 / 201)  # mu0 = 2^(a+1) / (a+1) for beta = 0
+    assert abs(weights.sum() - want) <= 1e-12 * want

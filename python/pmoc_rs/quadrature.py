@@ -84,7 +84,24 @@ def _family(family: object) -> str:
 def _param(name: str, value: object) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} = {value!r} must be a real number")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        text = repr(value)
+        raise ValueError(f"{name} = {text if len(text) < 40 else text[:20] + '...'} does not fit a double") from None
+
+
+def _jacobi(family: str, alpha: float, beta: float) -> tuple:
+    """The checked exponents: a Jacobi rule's weights sum to ``mu0 = 2^(a+b+1) G(a+1) G(b+1) /
+    G(a+b+2)``, which must be a finite double (it overflows near ``a + b = 1000``; beyond it the
+    weights would come back as inf or nan)."""
+    a, b = _param("alpha", alpha), _param("beta", beta)
+    if family == "jacobi" and a > -1 and b > -1 and math.isfinite(a) and math.isfinite(b):
+        log_mu0 = (a + b + 1) * math.log(2.0) + math.lgamma(a + 1) + math.lgamma(b + 1) - math.lgamma(a + b + 2)
+        if not log_mu0 < math.log(np.finfo(float).max):
+            raise ValueError(f"alpha = {a!r}, beta = {beta!r}: the Jacobi weights sum to exp({log_mu0:.4g}), "
+                             "beyond double precision")
+    return a, b
 
 
 def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
@@ -95,7 +112,7 @@ def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.
     n = check_count(n, 1, "a Gauss rule")
     if family != "legendre":
         _check_general(n, "a non-Legendre Gauss rule")
-    return _core.gauss(n, _family(family), _param("alpha", alpha), _param("beta", beta))
+    return _core.gauss(n, _family(family), *_jacobi(family, alpha, beta))
 
 
 def gauss_lobatto(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
@@ -103,7 +120,7 @@ def gauss_lobatto(n: int, family: str = "legendre", alpha: float = 0.0, beta: fl
     degree ``<= 2n - 3``."""
     n = check_count(n, 2, "a Gauss-Lobatto rule")
     _check_general(n, "a Gauss-Lobatto rule")
-    return _core.gauss_lobatto(n, _family(family), _param("alpha", alpha), _param("beta", beta))
+    return _core.gauss_lobatto(n, _family(family), *_jacobi(family, alpha, beta))
 
 
 def gauss_radau(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.0) -> Rule:
@@ -111,4 +128,4 @@ def gauss_radau(n: int, family: str = "legendre", alpha: float = 0.0, beta: floa
     ``<= 2n - 2``."""
     n = check_count(n, 1, "a Gauss-Radau rule")
     _check_general(n, "a Gauss-Radau rule")
-    return _core.gauss_radau(n, _family(family), _param("alpha", alpha), _param("beta", beta))
+    return _core.gauss_radau(n, _family(family), *_jacobi(family, alpha, beta))
