@@ -29,7 +29,7 @@ def main() -> None:
         core = build_core(pm.problems.get(name), "ode", 16, "chebyshev-lobatto", "gauss", None, seg, None)
         rng = np.random.default_rng(0)
         z = 0.1 * rng.normal(size=core.n_vars)
-        z[core.layout["tf"]] = 10.0
+        z[core.layout.tf] = 10.0
         lam = rng.normal(size=core.n_cons)
         os.environ["PMOC_THREADS"] = "1"
         t1, h1 = per_call(core, z, lam, 5)

@@ -96,10 +96,10 @@ def dense(structure, values, shape) -> np.ndarray:
 def random_point(core, rng, scale: float = 1.0) -> np.ndarray:
     """A random decision vector of ``core`` with ``tf`` in [1.5, 3] and design lengths in [0.3, 0.7]."""
     lay = core.layout
-    z = scale * rng.uniform(-1.0, 1.0, lay["n_vars"])
-    if lay["free_tf"]:
-        z[lay["tf"]] = rng.uniform(1.5, 3.0)
-    z[lay["p"]:lay["p"] + lay["n_design"]] = rng.uniform(0.3, 0.7, lay["n_design"])
+    z = scale * rng.uniform(-1.0, 1.0, lay.n_vars)
+    if lay.free_tf:
+        z[lay.tf] = rng.uniform(1.5, 3.0)
+    z[lay.p:lay.p + lay.n_design] = rng.uniform(0.3, 0.7, lay.n_design)
     return z
 
 

@@ -40,9 +40,9 @@ def test_casadi_nlp_matches_nlpcore(name: str, method: str) -> None:
     rng = np.random.default_rng(1)
     z = rng.uniform(-1.0, 1.0, core.n_vars)
     lay = core.layout
-    z[lay["tf"]] = 3.3
-    if lay["n_design"]:
-        z[lay["p"]:lay["p"] + 2] = [0.3, 0.65]
+    z[lay.tf] = 3.3
+    if lay.n_design:
+        z[lay.p:lay.p + 2] = [0.3, 0.65]
     lam = rng.standard_normal(core.n_cons)
     sigma = 0.7
     x, lg, sg = nlp["x"], ca.SX.sym("lam", core.n_cons), ca.SX.sym("sigma")

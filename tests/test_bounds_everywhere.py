@@ -39,11 +39,11 @@ def test_hull_rows_are_the_bernstein_coefficients_with_exact_derivatives(method,
     # The first rows: q1 on segment 0, against the Bernstein coefficients from pm.Grid.
     b = pm.Grid(m, grid).bernstein_matrix()
     keep = slice(1, m - 1) if grid.endswith("lobatto") else slice(0, m)
-    q1 = z[lay["q"]:lay["q"] + m * 2].reshape(m, 2)[:, 0]
+    q1 = z[lay.q:lay.q + m * 2].reshape(m, 2)[:, 0]
     np.testing.assert_allclose(c[core.first_row:core.first_row + interior], (b @ q1)[keep], rtol=1e-13, atol=1e-13)
     cl, cu = constraint_bounds(core, p)
     assert cl[core.first_row] == -1.0 and cu[core.first_row] == 4.0
-    assert np.all(cl[core.first_row - lay["n_nodes"]:core.first_row] == -1.5)  # the path rows keep theirs
+    assert np.all(cl[core.first_row - lay.n_nodes:core.first_row] == -1.5)  # the path rows keep theirs
     assert check_derivatives(core, z, rng.uniform(-1, 1, core.n_cons)) > 1e-3
 
 

@@ -20,14 +20,14 @@ from conftest import check_derivatives
 def test_derivatives_match_finite_differences(name):
     prob = pm.problems.get(name)
     core = build_core(prob, "dmoc", 5, "chebyshev-lobatto", "gauss")
-    assert isinstance(core, _core.DmocCore) and core.method == "dmoc"
+    assert isinstance(core, _core.NlpCore) and core.method == "dmoc" and "v" not in core.layout.blocks
     lay = core.layout
     rng = np.random.default_rng(4)
-    z = rng.uniform(-1, 1, lay["n_vars"])
-    z[lay["tf"]] = 2.5
-    if lay["n_design"]:
-        z[lay["p"]:] = [0.4, 0.6]
-    assert check_derivatives(core, z, rng.uniform(-1, 1, lay["n_cons"])) > 1e-3
+    z = rng.uniform(-1, 1, lay.n_vars)
+    z[lay.tf] = 2.5
+    if lay.n_design:
+        z[lay.p:] = [0.4, 0.6]
+    assert check_derivatives(core, z, rng.uniform(-1, 1, lay.n_cons)) > 1e-3
 
 
 def test_solution_is_the_piecewise_linear_trajectory():

@@ -24,11 +24,11 @@ def test_path_rows_have_exact_derivatives(name, method):
     p = replace(p, path_constraints=cons, goal_weights=1.5 if name == "acrobot" else None)
     core = build_core(p, method, 5, "chebyshev-lobatto", "gauss", None, 2, None)
     assert isinstance(core, PathCore)
-    assert core.n_cons == core.first_row + 3 * core.layout["n_nodes"]
+    assert core.n_cons == core.first_row + 3 * core.layout.n_nodes
     z = 0.5 * rng.normal(size=core.n_vars)
-    z[core.layout["tf"]] = 4.0
-    if core.layout["n_design"]:
-        z[core.layout["p"]:core.layout["p"] + 2] = [0.4, 0.6]
+    z[core.layout.tf] = 4.0
+    if core.layout.n_design:
+        z[core.layout.p:core.layout.p + 2] = [0.4, 0.6]
     assert check_derivatives(core, z, rng.normal(size=core.n_cons)) > 1e-3
 
 

@@ -25,10 +25,10 @@ def test_soft_goal_derivatives_match_finite_differences(name, method):
     assert isinstance(core, SoftGoalCore)
     lay = core.layout
     z = 0.3 * rng.normal(size=core.n_vars)
-    if lay["free_tf"]:
-        z[lay["tf"]] = 4.0
-    if lay["n_design"]:
-        z[lay["p"]:lay["p"] + lay["n_design"]] = 0.5
+    if lay.free_tf:
+        z[lay.tf] = 4.0
+    if lay.n_design:
+        z[lay.p:lay.p + lay.n_design] = 0.5
     assert check_derivatives(core, z, rng.normal(size=core.n_cons)) > 1e-3
 
 

@@ -43,7 +43,7 @@ def test_fixed_final_time_derivatives():
     fixed = Problem(name="fixed", chain=p.chain, q0=p.q0, v0=p.v0, qf=p.qf, vf=p.vf, tf_bounds=(3.0, 3.0))
     for method, metric in METHODS:
         core = build_core(fixed, method, 6, "chebyshev-lobatto", metric)
-        assert not core.layout["free_tf"]
+        assert not core.layout.free_tf
         _fd_check(core, seed=3)
 
 
@@ -94,7 +94,7 @@ def test_pmoc_gauss_equals_minus_metric_times_dae(grid):
     dae = build_core(problem, "dae", n, grid, "gauss")
     z = _random_point(pmoc, np.random.default_rng(5))
     g = pm.Grid(n, grid).metric("gauss")
-    nd = pmoc.layout["n_dynamics"]
+    nd = pmoc.layout.n_dynamics
     rp = pmoc.constraints(z)[:nd].reshape(n, 2)
     rd = dae.constraints(z)[:nd].reshape(n, 2)
     np.testing.assert_allclose(rp, -g @ rd, rtol=0, atol=1e-12 * np.abs(rp).max())
@@ -153,7 +153,7 @@ def test_warm_start_on_a_finer_grid_converges_fast(acrobot32):
     problem = pm.problems.get("acrobot")
     core = build_core(problem, "pmoc", 40, "chebyshev-lobatto", "gauss")
     z0 = initial_point(core, problem, pm.problems.initial_guess(problem, acrobot32))
-    t = acrobot32.tf * (np.asarray(core.nodes) + 1) / 2
+    t = acrobot32.tf * np.asarray(core.layout.blocks["q"].times)
     np.testing.assert_allclose(z0[:80].reshape(40, 2), acrobot32.q_at(t), rtol=0, atol=1e-12)
 
 
@@ -237,8 +237,29 @@ def test_core_rejects_bad_points_without_crashing():
     with pytest.raises(ValueError, match=r"z\[0\] = NaN is not finite"):
         core.jacobian(z)
     z = np.zeros(core.n_vars)
-    z[core.layout["tf"]] = -1.0
+    z[core.layout.tf] = -1.0
     with pytest.raises(ValueError, match="tf = -1 must be positive"):
         core.hessian(z, 1.0, np.zeros(core.n_cons))
     with pytest.raises(ValueError, match="lambda has 2 entries"):
         core.hessian(np.ones(core.n_vars), 1.0, np.zeros(2))
+
+
+@pytest.mark.parametrize("segments", [1, 3])
+def test_ode_guess_without_velocities_starts_from_the_derivative_of_q(segments):
+    """``Guess(v=None)``: the ``v`` unknowns of ``ode`` start at dq/dt of the interpolated ``q``
+    (a cubic here, exact on 8 nodes), not at zero."""
+    problem = pm.problems.get("acrobot")
+    core = build_core(problem, "ode", 8, "chebyshev-lobatto", "gauss", None, segments)
+    g = Guess(tf=3.0, params=np.zeros(0), q=lambda t: np.stack([t ** 3, 1 - t ** 2], axis=1),
+              u=lambda t: np.zeros((len(t), 2)))
+    z = initial_point(core, problem, g)
+    lay = core.layout
+    t = 3.0 * np.asarray(lay.blocks["v"].times)
+    want = np.stack([3 * t ** 2, -2 * t], axis=1)
+    np.testing.assert_allclose(z[lay.blocks["v"].offset:lay.blocks["v"].stop].reshape(-1, 2), want, atol=1e-10)
+    # The layout is data: the blocks tile z up to tf, whatever the method.
+    for method in ("ode", "pmoc", "dmoc"):
+        lay = build_core(problem, method, 8, "chebyshev-lobatto", "gauss").layout
+        ends = sorted((b.offset, b.stop) for b in lay.blocks.values())
+        assert ends[0][0] == 0 and all(a[1] == b[0] for a, b in zip(ends, ends[1:])) and ends[-1][1] == lay.tf
+        assert lay.tf + 1 == lay.p and lay.n_vars == lay.p + lay.n_design

@@ -13,8 +13,8 @@ def test_ode_hessian_is_the_same_on_any_number_of_threads(monkeypatch):
     core = build_core(pm.problems.get("3crobot-l"), "ode", 12, "chebyshev-lobatto", "gauss", None, 24, None)
     rng = np.random.default_rng(7)
     z = 0.2 * rng.normal(size=core.n_vars)
-    z[core.layout["tf"]] = 6.0
-    z[core.layout["p"]:core.layout["p"] + 2] = [0.3, 0.7]
+    z[core.layout.tf] = 6.0
+    z[core.layout.p:core.layout.p + 2] = [0.3, 0.7]
     lam = rng.normal(size=core.n_cons)
     out = {}
     for t in ("1", "2", "3"):

@@ -217,7 +217,7 @@ def constraint_bounds(core: Any, problem: Problem) -> tuple:
     rows of free (nan) boundary values, which then constrain nothing (their target, 0, is moot)."""
     m = int(core.n_cons)
     cl, cu = np.zeros(m), np.zeros(m)
-    b, d = int(core.layout["boundary"]), problem.n_links
+    b, d = int(core.layout.boundary), problem.n_links
     for j, key in enumerate(("q0", "v0", "qf", "vf")):
         free = np.flatnonzero(np.isnan(getattr(problem, key)))
         cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
@@ -241,20 +241,23 @@ def _wrappers(core: Any) -> List[Any]:
     return out
 
 
+def _box(problem: Problem, name: str, act: List[int]) -> Optional[tuple]:
+    """The problem's box bounds ``(lower, upper)`` on the block ``name`` (``u``: actuated entries)."""
+    box = {"q": problem.q_bounds, "v": problem.v_bounds, "u": problem.u_bounds}[name]
+    if box is None:
+        return None
+    lo, hi = (np.asarray(x, dtype=float) for x in box)
+    return (lo[act], hi[act]) if name == "u" else (lo, hi)
+
+
 def _bounded_blocks(core: Any, problem: Problem) -> List[tuple]:
-    """The nodal blocks of ``z`` with a finite box bound: ``(name, offset, width, lower, upper)``
-    (``lower``/``upper`` per component; ``v`` only where it is a nodal unknown, i.e. ``ode``)."""
-    lay = core.layout
+    """The sampled blocks of ``z`` with a finite box bound: ``(name, offset, width, lower, upper)``."""
+    act = list(core.actuated_indices)
     out = []
-    for name, b in (("q", problem.q_bounds), ("v", problem.v_bounds), ("u", problem.u_bounds)):
-        if b is None or (name == "v" and not lay["has_velocity"]):
-            continue
-        lo, hi = (np.asarray(x, dtype=float) for x in b)
-        if name == "u":
-            act = list(core.actuated_indices)
-            lo, hi = lo[act], hi[act]
-        if np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)):
-            out.append((name, int(lay[name]), lo.size, lo, hi))
+    for b in core.layout.blocks.values():
+        box = _box(problem, b.name, act)
+        if box is not None and (np.any(np.isfinite(box[0])) or np.any(np.isfinite(box[1]))):
+            out.append((b.name, b.offset, b.width) + box)
     return out
 
 
@@ -294,12 +297,12 @@ class PathCore:
         self._chain = problem.chain._core
         self._design = list(problem.design)
         lay = core.layout
-        self._d, self._g = int(lay["n_links"]), int(lay["n_nodes"])
+        self._d, self._g = int(lay.n_links), int(lay.n_nodes)
         d, g = self._d, self._g
         self.first_row = int(core.n_cons)
         self.n_cons = self.first_row + len(self._cons) * g
-        self._q_idx = int(lay["q"]) + np.arange(g * d).reshape(g, d)
-        self._p_idx = int(lay["p"]) + np.arange(len(self._design))
+        self._q_idx = int(lay.q) + np.arange(g * d).reshape(g, d)
+        self._p_idx = int(lay.p) + np.arange(len(self._design))
         cols = np.concatenate([self._q_idx, np.broadcast_to(self._p_idx, (g, self._p_idx.size))], axis=1)
         self._cols = cols  # (G, m), ascending within a row
         m = cols.shape[1]
@@ -395,7 +398,7 @@ class HullCore:
 
         self._core = core
         lay = core.layout
-        k, m, g = int(lay["n_segments"]), int(lay["nodes_per_segment"]), int(lay["n_nodes"])
+        k, m, g = int(lay.n_segments), int(lay.nodes_per_segment), int(lay.n_nodes)
         if m > MAX_HULL_NODES:
             raise ValueError(f'bounds="everywhere" needs at most {MAX_HULL_NODES} nodes per segment, got '
                              f"n = {m} (use more segments)")
@@ -424,7 +427,7 @@ class HullCore:
         self.n_cons = self.first_row + r
         cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))
         hr, hc, hv = cat(rows, np.int64), cat(cols, np.int64), cat(vals, float)
-        self._a = sparse.csr_matrix((hv, (hr, hc)), shape=(r, int(lay["n_vars"])))
+        self._a = sparse.csr_matrix((hv, (hr, hc)), shape=(r, int(lay.n_vars)))
         self._lo, self._hi = cat(lo, float), cat(hi, float)
         coo = self._a.tocoo()
         jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
@@ -471,13 +474,13 @@ class SoftGoalCore:
         lay = core.layout
         d = problem.n_links
         soft = np.flatnonzero(problem.goal_weights > 0)
-        self._rows = int(lay["boundary"]) + 2 * d + soft
+        self._rows = int(lay.boundary) + 2 * d + soft
         self._w = problem.goal_weights[soft].astype(float)
-        bounds = np.asarray(core.segment_bounds, dtype=float)
+        bounds = np.asarray(core.layout.segment_bounds, dtype=float)
         half = 0.5 * float(bounds[-1] - bounds[-2])
-        scaled = (soft >= d) & (not lay["has_velocity"])
+        scaled = (soft >= d) & (not lay.has_velocity)
         self._alpha = np.where(scaled, half, 0.0)  # 0: a plain row (sigma = 1)
-        self._tf_col = int(lay["tf"]) if lay["free_tf"] else -1
+        self._tf_col = int(lay.tf) if lay.free_tf else -1
         self._tf_fixed = float(problem.tf_bounds[0])
         jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
         # The Jacobian entries of each soft row: (positions in the value array, columns, where tf is).
@@ -567,94 +570,75 @@ class SoftGoalCore:
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
-    """The decision vector of ``guess`` on ``core``'s grid (the guess evaluated at the nodes)."""
-    if core.method == "dmoc":
-        return _dmoc_initial_point(core, problem, guess)
+    """The decision vector of ``guess`` on ``core``'s layout: every sampled block (``q``, ``v``,
+    ``u``) is the guess at that block's times; ``v`` without a guess velocity is the derivative
+    of the interpolant of ``q``."""
     lay = core.layout
-    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
     lo, hi = problem.tf_bounds
     tf = float(np.clip(guess.tf, lo, hi))
-    t = tf * np.asarray(core.node_fractions)
-    z = np.zeros(lay["n_vars"])
-    q = _guess_array("q", guess.q(t), (n, d))
-    z[lay["q"]:lay["q"] + n * d] = q.reshape(-1)
-    if lay["has_velocity"]:
-        if guess.v is not None:
-            v = _guess_array("v", guess.v(t), (n, d))
-            z[lay["v"]:lay["v"] + n * d] = v.reshape(-1)
-        else:
-            z[lay["v"]:lay["v"] + n * d] = core.velocities(_with_tf(core, z, tf))
-    u = _guess_array("u", guess.u(t), (n, d))
+    z = np.zeros(lay.n_vars)
     act = list(core.actuated_indices)
-    z[lay["u"]:lay["u"] + n * na] = u[:, act].reshape(-1)
-    return _set_tf_and_params(z, lay, problem, tf, guess)
-
-
-def _set_tf_and_params(z: np.ndarray, lay: Dict[str, Any], problem: Problem, tf: float,
-                       guess: Guess) -> np.ndarray:
-    """Writes ``tf`` (when free) and the guess's design lengths, clipped into their bounds."""
-    if lay["free_tf"]:
-        z[lay["tf"]] = tf
-    p = _guess_array("params", guess.params, (lay["n_design"],))
-    if p.size:
-        lower = np.array([b[0] for b in problem.design_bounds])
-        upper = np.array([b[1] for b in problem.design_bounds])
-        z[lay["p"]:lay["p"] + p.size] = np.clip(p, lower, upper)
+    z = _set_tf_and_params(z, lay, problem, tf, guess)
+    later = []
+    for b in lay.blocks.values():
+        f = getattr(guess, b.name)
+        if f is None:  # only v may be missing
+            later.append(b)
+            continue
+        vals = _guess_array(b.name, f(tf * np.asarray(b.times)), (b.rows, lay.n_links))
+        z[b.offset:b.stop] = (vals[:, act] if b.name == "u" else vals).reshape(-1)
+    for b in later:
+        z[b.offset:b.stop] = core.q_derivative(z)
     return z
 
 
-def _with_tf(core: Any, z: np.ndarray, tf: float) -> np.ndarray:
-    """``z`` with the final time set (for fixed-tf problems the core knows it)."""
-    z = z.copy()
-    if core.layout["free_tf"]:
-        z[core.layout["tf"]] = tf
+def _set_tf_and_params(z: np.ndarray, lay: Any, problem: Problem, tf: float,
+                       guess: Guess) -> np.ndarray:
+    """Writes ``tf`` (when free) and the guess's design lengths, clipped into their bounds."""
+    if lay.free_tf:
+        z[lay.tf] = tf
+    p = _guess_array("params", guess.params, (lay.n_design,))
+    if p.size:
+        lower = np.array([b[0] for b in problem.design_bounds])
+        upper = np.array([b[1] for b in problem.design_bounds])
+        z[lay.p:lay.p + p.size] = np.clip(p, lower, upper)
     return z
 
 
 def variable_bounds(core: Any, problem: Problem) -> tuple:
-    """Lower and upper bounds on ``z`` (``+-1e20`` is Ipopt's infinity)."""
-    if core.method == "dmoc":
-        return _dmoc_bounds(core, problem)
+    """Lower and upper bounds on ``z`` (``+-1e20`` is Ipopt's infinity): the problem's box bounds on
+    every row of the ``q``, ``v`` and ``u`` blocks, the ``tf`` bounds and the design bounds."""
     lay = core.layout
-    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
-    lb = np.full(lay["n_vars"], -_INF)
-    ub = np.full(lay["n_vars"], _INF)
-    if problem.q_bounds is not None:
-        qlo, qhi = problem.q_bounds
-        lb[lay["q"]:lay["q"] + n * d] = np.tile(np.maximum(qlo, -_INF), n)
-        ub[lay["q"]:lay["q"] + n * d] = np.tile(np.minimum(qhi, _INF), n)
-    if problem.u_bounds is not None:
-        act = list(core.actuated_indices)
-        ulo, uhi = problem.u_bounds
-        lb[lay["u"]:lay["u"] + n * na] = np.tile(np.maximum(ulo[act], -_INF), n)
-        ub[lay["u"]:lay["u"] + n * na] = np.tile(np.minimum(uhi[act], _INF), n)
-    if problem.v_bounds is not None and lay["has_velocity"]:
-        vlo, vhi = problem.v_bounds
-        lb[lay["v"]:lay["v"] + n * d] = np.tile(np.maximum(vlo, -_INF), n)
-        ub[lay["v"]:lay["v"] + n * d] = np.tile(np.minimum(vhi, _INF), n)
-    if lay["free_tf"]:
-        lb[lay["tf"]], ub[lay["tf"]] = problem.tf_bounds
-    for r, (a, b) in enumerate(problem.design_bounds):
-        lb[lay["p"] + r], ub[lay["p"] + r] = a, b
+    lb = np.full(lay.n_vars, -_INF)
+    ub = np.full(lay.n_vars, _INF)
+    act = list(core.actuated_indices)
+    for b in lay.blocks.values():
+        box = _box(problem, b.name, act)
+        if box is None:
+            continue
+        lo, hi = box
+        lb[b.offset:b.stop] = np.tile(np.maximum(lo, -_INF), b.rows)
+        ub[b.offset:b.stop] = np.tile(np.minimum(hi, _INF), b.rows)
+    if lay.free_tf:
+        lb[lay.tf], ub[lay.tf] = problem.tf_bounds
+    for r, (a, b_) in enumerate(problem.design_bounds):
+        lb[lay.p + r], ub[lay.p + r] = a, b_
     return lb, ub
 
 
 def unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
-    """Node values ``t, q, v, u`` (u at every joint), ``tf`` and the design lengths from ``z``."""
-    if core.method == "dmoc":
-        return _dmoc_unpack(core, problem, z)
+    """Node values ``t, q, v, u`` (u at every joint) in the solution file's format, ``tf``, the
+    design lengths and the segment bounds (None for one polynomial), from ``z``."""
     lay = core.layout
-    n, d, na = lay["n_nodes"], lay["n_links"], lay["n_act"]
-    tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
-    q = z[lay["q"]:lay["q"] + n * d].reshape(n, d).copy()
-    v = np.asarray(core.velocities(np.ascontiguousarray(z))).reshape(n, d)
-    u = np.zeros((n, d))
-    u[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + n * na].reshape(n, na)
-    p = z[lay["p"]:lay["p"] + lay["n_design"]].copy()
-    k = lay["n_segments"]
-    bounds = None if k == 1 else tf * np.asarray(core.segment_bounds)
-    return {"t": tf * np.asarray(core.node_fractions), "q": q, "v": v, "u": u, "tf": tf, "p": p,
-            "segment_bounds": bounds}
+    d = lay.n_links
+    tf = float(z[lay.tf]) if lay.free_tf else float(problem.tf_bounds[0])
+    t, q, v, ua, bounds = (np.asarray(a, dtype=float) for a in core.node_values(np.ascontiguousarray(z)))
+    m = t.size
+    u = np.zeros((m, d))
+    u[:, list(core.actuated_indices)] = ua.reshape(m, lay.n_act)
+    return {"t": tf * t, "q": q.reshape(m, d), "v": v.reshape(m, d), "u": u, "tf": tf,
+            "p": z[lay.p:lay.p + lay.n_design].copy(),
+            "segment_bounds": None if bounds.size == 2 else tf * bounds, "grid": lay.grid}
 
 
 def solve_once(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
@@ -732,12 +716,12 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     lengths[list(problem.design)] = out["p"]
     chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
     lay = core.layout
-    nd = lay["n_dynamics"]
+    nd = lay.n_dynamics
     hull_row = next((w.first_row for w in _wrappers(core) if isinstance(w, HullCore)), res.mult_g.size)
-    mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay["boundary"]],
-            "boundary": res.mult_g[lay["boundary"]:lay["equalities"]],
-            "equalities": res.mult_g[lay["equalities"]:lay["n_cons"]],
-            "path": res.mult_g[lay["n_cons"]:hull_row], "hull": res.mult_g[hull_row:],
+    mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay.boundary],
+            "boundary": res.mult_g[lay.boundary:lay.equalities],
+            "equalities": res.mult_g[lay.equalities:lay.n_cons],
+            "path": res.mult_g[lay.n_cons:hull_row], "hull": res.mult_g[hull_row:],
             "lower": res.mult_x_L, "upper": res.mult_x_U}
     total = time.perf_counter() - t_start
     return Solution(
@@ -762,59 +746,6 @@ def _dmoc_core(problem: Problem, n: int, segments: Any = None) -> Any:
     if segments not in (None, 1):
         raise ValueError(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
     lo, _ = problem.tf_bounds
-    return _core.DmocCore(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
+    return _core.NlpCore.dmoc(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
                           problem.v0.tolist(), problem.qf.tolist(), problem.vf.tolist(), problem.free_tf,
                           float(lo), [(list(c), float(r)) for c, r in problem.design_equalities])
-
-
-def _dmoc_initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
-    """``q`` at the K+1 step times, ``u`` at the step midpoints."""
-    lay = core.layout
-    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
-    lo, hi = problem.tf_bounds
-    tf = float(np.clip(guess.tf, lo, hi))
-    z = np.zeros(lay["n_vars"])
-    t = tf * (np.asarray(core.nodes) + 1.0) / 2.0
-    z[:(k + 1) * d] = _guess_array("q", guess.q(t), (k + 1, d)).reshape(-1)
-    u = _guess_array("u", guess.u(tf * (np.arange(k) + 0.5) / k), (k, d))
-    z[lay["u"]:lay["u"] + k * na] = u[:, list(core.actuated_indices)].reshape(-1)
-    return _set_tf_and_params(z, lay, problem, tf, guess)
-
-
-def _dmoc_bounds(core: Any, problem: Problem) -> tuple:
-    lay = core.layout
-    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
-    lb = np.full(lay["n_vars"], -_INF)
-    ub = np.full(lay["n_vars"], _INF)
-    if problem.q_bounds is not None:
-        lb[:(k + 1) * d] = np.tile(np.maximum(problem.q_bounds[0], -_INF), k + 1)
-        ub[:(k + 1) * d] = np.tile(np.minimum(problem.q_bounds[1], _INF), k + 1)
-    if problem.u_bounds is not None:
-        act = list(core.actuated_indices)
-        lb[lay["u"]:lay["u"] + k * na] = np.tile(np.maximum(problem.u_bounds[0][act], -_INF), k)
-        ub[lay["u"]:lay["u"] + k * na] = np.tile(np.minimum(problem.u_bounds[1][act], _INF), k)
-    if lay["free_tf"]:
-        lb[lay["tf"]], ub[lay["tf"]] = problem.tf_bounds
-    for r, (a, b) in enumerate(problem.design_bounds):
-        lb[lay["p"] + r], ub[lay["p"] + r] = a, b
-    return lb, ub
-
-
-def _dmoc_unpack(core: Any, problem: Problem, z: np.ndarray) -> Dict[str, Any]:
-    lay = core.layout
-    k, d, na = lay["n_steps"], lay["n_links"], lay["n_act"]
-    tf = float(z[lay["tf"]]) if lay["free_tf"] else float(problem.tf_bounds[0])
-    h = tf / k
-    tk = tf * (np.asarray(core.nodes) + 1.0) / 2.0
-    tk[-1] = tf
-    qn = z[:(k + 1) * d].reshape(k + 1, d)
-    uk = np.zeros((k, d))
-    uk[:, list(core.actuated_indices)] = z[lay["u"]:lay["u"] + k * na].reshape(k, na)
-    vk = (qn[1:] - qn[:-1]) / h
-
-    def ends(a: np.ndarray) -> np.ndarray:  # (K+1, ...) node values -> (2K, ...) step ends
-        return np.stack([a[:-1], a[1:]], axis=1).reshape((2 * k,) + a.shape[1:])
-
-    return {"t": ends(tk), "q": ends(qn), "v": np.repeat(vk, 2, axis=0), "u": np.repeat(uk, 2, axis=0),
-            "tf": tf, "p": z[lay["p"]:lay["p"] + lay["n_design"]].copy(), "segment_bounds": tk,
-            "grid": "uniform"}

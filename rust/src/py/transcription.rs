@@ -6,17 +6,20 @@ use super::mechanics::ChainCore;
 use crate::error::Error;
 use crate::mechanics::Design;
 use crate::spectral::{GridKind, MetricKind};
-use crate::transcription::{Method, Nlp, NlpEval, Spec};
+use crate::transcription::dmoc::{DmocNlp, DmocSpec};
+use crate::transcription::{DecisionLayout, Method, Nlp, NlpEval, Spec, Transcription};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 type Arr<'py> = Bound<'py, PyArray1<f64>>;
 
-/// One transcribed NLP (see `pmoc_rs.solve`).
+/// One transcribed NLP, any method (see `pmoc_rs.solve`): the collocation transcriptions by
+/// the constructor, dmoc by `NlpCore.dmoc`; one class over the `Transcription` trait.
 #[pyclass(frozen, name = "NlpCore", module = "pmoc_rs._core")]
 pub struct NlpCore {
-    inner: Nlp,
+    inner: Box<dyn Transcription>,
+    layout: DecisionLayout,
 }
 
 fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> crate::Result<Method> {
@@ -72,71 +75,57 @@ impl NlpCore {
             let effort_weights = effort_weights.unwrap_or_default();
             Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight })
         })?;
-        Ok(NlpCore { inner })
+        Ok(NlpCore::wrap(inner))
+    }
+
+    /// The DMOC NLP (method "dmoc"): `n_steps = K` uniform steps, one force per step.
+    #[staticmethod]
+    #[pyo3(signature = (chain, design, n_steps, q0, v0, qf, vf, free_tf, tf, equalities))]
+    #[allow(clippy::too_many_arguments)]
+    fn dmoc(
+        py: Python<'_>,
+        chain: PyRef<'_, ChainCore>,
+        design: Vec<usize>,
+        n_steps: usize,
+        q0: Vec<f64>,
+        v0: Vec<f64>,
+        qf: Vec<f64>,
+        vf: Vec<f64>,
+        free_tf: bool,
+        tf: f64,
+        equalities: Vec<(Vec<f64>, f64)>,
+    ) -> PyResult<NlpCore> {
+        let chain = chain.inner.clone();
+        let inner = detach(py, move || {
+            let design = Design::new(&chain, design)?;
+            DmocNlp::new(DmocSpec { chain, design, n_steps, q0, v0, qf, vf, free_tf, tf, equalities })
+        })?;
+        Ok(NlpCore::wrap(inner))
     }
 
     #[getter]
     fn n_vars(&self) -> usize {
-        self.inner.layout().n_vars()
+        self.layout.n_vars
     }
     #[getter]
     fn n_cons(&self) -> usize {
-        self.inner.layout().n_cons()
+        self.layout.n_cons
     }
-    /// Offsets of the blocks of `z` and of the constraint rows.
+    /// The decision vector's blocks and the rows, as a typed object.
     #[getter]
-    fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let l = self.inner.layout();
-        let d = PyDict::new(py);
-        d.set_item("n_nodes", l.n_nodes)?;
-        d.set_item("n_segments", l.n_segments)?;
-        d.set_item("nodes_per_segment", l.nodes_per_segment)?;
-        d.set_item("junctions", l.junctions())?;
-        d.set_item("n_links", l.n_links)?;
-        d.set_item("n_act", l.n_act)?;
-        d.set_item("n_design", l.n_design)?;
-        d.set_item("has_velocity", l.has_velocity)?;
-        d.set_item("free_tf", l.free_tf)?;
-        d.set_item("q", l.q())?;
-        d.set_item("v", l.v())?;
-        d.set_item("u", l.u())?;
-        d.set_item("tf", l.tf())?;
-        d.set_item("p", l.p())?;
-        d.set_item("n_vars", l.n_vars())?;
-        d.set_item("n_dynamics", l.n_dynamics())?;
-        d.set_item("boundary", l.boundary())?;
-        d.set_item("equalities", l.equalities())?;
-        d.set_item("n_cons", l.n_cons())?;
-        Ok(d)
+    fn layout(&self, py: Python<'_>) -> PyResult<Py<LayoutPy>> {
+        Py::new(py, LayoutPy::from(&self.layout))
     }
-    /// Segment bounds as fractions of tf.
-    #[getter]
-    fn segment_bounds(&self) -> Vec<f64> {
-        self.inner.spec().segments.clone()
-    }
-    /// Every node's time as a fraction of tf (segment by segment).
-    #[getter]
-    fn node_fractions<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        self.inner.node_fractions().into_pyarray(py)
-    }
-    /// Nodal velocities (N*d, node-major) at z.
-    fn velocities<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+    /// The trajectory of `z` in the solution file's format: `(times (fractions of tf), q (rows*d),
+    /// v (rows*d), u (rows*n_act), segment_bounds (fractions))`.
+    fn node_values<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>, Arr<'py>, Arr<'py>)> {
         let z = slice(&z, "z")?;
-        Ok(detach(py, || self.inner.velocities(z))?.into_pyarray(py))
+        let v = detach(py, || self.inner.node_values(z))?;
+        Ok((v.times.into_pyarray(py), v.q.into_pyarray(py), v.v.into_pyarray(py), v.u.into_pyarray(py), v.segment_bounds.into_pyarray(py)))
     }
-    /// Grid nodes on [-1, 1] (one segment).
-    #[getter]
-    fn nodes<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        self.inner.grid().nodes().to_vec().into_pyarray(py)
-    }
-    /// Cost quadrature weights on [-1, 1].
-    #[getter]
-    fn cost_weights<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        self.inner.cost_weights().to_vec().into_pyarray(py)
-    }
-    /// `D_tau` on [-1, 1], flattened row-major (N*N).
-    fn differentiation_matrix<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        self.inner.differentiation_matrix().data.clone().into_pyarray(py)
+    /// `dq/dt` of the interpolant of `Q` at the nodes (N*d, node-major).
+    fn q_derivative<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        eval_vector(py, &*self.inner, &z, |t, z| t.q_derivative(z))
     }
     #[getter]
     fn actuated_indices(&self) -> Vec<usize> {
@@ -144,27 +133,27 @@ impl NlpCore {
     }
     #[getter]
     fn grid_kind(&self) -> &'static str {
-        self.inner.spec().grid.name()
+        self.layout.grid
     }
     #[getter]
     fn method(&self) -> &'static str {
-        self.inner.spec().method.name()
+        self.layout.method
     }
 
     fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
-        eval_objective(py, &self.inner, &z)
+        eval_objective(py, &*self.inner, &z)
     }
     fn gradient<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        eval_vector(py, &self.inner, &z, NlpEval::gradient)
+        eval_vector(py, &*self.inner, &z, |t, z| t.gradient(z))
     }
     fn constraints<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        eval_vector(py, &self.inner, &z, NlpEval::constraints)
+        eval_vector(py, &*self.inner, &z, |t, z| t.constraints(z))
     }
     fn jacobian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        eval_vector(py, &self.inner, &z, NlpEval::jacobian)
+        eval_vector(py, &*self.inner, &z, |t, z| t.jacobian(z))
     }
     fn hessian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>, obj_factor: f64, lagrange: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
-        eval_hessian(py, &self.inner, &z, obj_factor, &lagrange)
+        eval_hessian(py, &*self.inner, &z, obj_factor, &lagrange)
     }
     /// `(rows, cols)` of the Jacobian's non-zeros, as int64 arrays.
     fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
@@ -176,26 +165,161 @@ impl NlpCore {
     }
 }
 
+impl NlpCore {
+    fn wrap<T: Transcription + 'static>(inner: T) -> NlpCore {
+        let layout = inner.decision_layout();
+        NlpCore { inner: Box::new(inner), layout }
+    }
+}
+
+/// One sampled block of the decision vector (`pmoc_rs._core.Block`).
+#[pyclass(frozen, get_all, name = "Block", module = "pmoc_rs._core")]
+#[derive(Clone)]
+pub struct BlockPy {
+    name: &'static str,
+    offset: usize,
+    rows: usize,
+    width: usize,
+    /// One past the last entry: the block is `z[offset:stop]`, shaped `(rows, width)`.
+    stop: usize,
+    /// The sample times as fractions of tf (one per row).
+    times: Vec<f64>,
+}
+
+#[pymethods]
+impl BlockPy {
+    fn __repr__(&self) -> String {
+        format!("Block({:?}, offset={}, rows={}, width={})", self.name, self.offset, self.rows, self.width)
+    }
+}
+
+/// The decision-vector layout of one NLP (`pmoc_rs._core.Layout`, `NlpCore.layout`): the
+/// sampled blocks by name, the offsets of `tf` and `p`, the row blocks.
+#[pyclass(frozen, name = "Layout", module = "pmoc_rs._core")]
+pub struct LayoutPy {
+    #[pyo3(get)]
+    method: &'static str,
+    #[pyo3(get)]
+    grid: &'static str,
+    #[pyo3(get)]
+    n_vars: usize,
+    #[pyo3(get)]
+    n_cons: usize,
+    #[pyo3(get)]
+    n_links: usize,
+    #[pyo3(get)]
+    n_act: usize,
+    #[pyo3(get)]
+    n_design: usize,
+    /// Rows of the `q` block (nodes; dmoc: the K + 1 step times).
+    #[pyo3(get)]
+    n_nodes: usize,
+    #[pyo3(get)]
+    n_segments: usize,
+    #[pyo3(get)]
+    nodes_per_segment: usize,
+    #[pyo3(get)]
+    has_velocity: bool,
+    #[pyo3(get)]
+    free_tf: bool,
+    /// Start of the `q`, `v` (None without velocity unknowns) and `u` blocks.
+    #[pyo3(get)]
+    q: usize,
+    #[pyo3(get)]
+    v: Option<usize>,
+    #[pyo3(get)]
+    u: usize,
+    /// Index of `tf` (None when tf is fixed), start of the design lengths.
+    #[pyo3(get)]
+    tf: Option<usize>,
+    #[pyo3(get)]
+    p: usize,
+    /// First row of each row block, and the number of dynamics rows.
+    #[pyo3(get)]
+    n_dynamics: usize,
+    #[pyo3(get)]
+    junctions: usize,
+    #[pyo3(get)]
+    boundary: usize,
+    #[pyo3(get)]
+    equalities: usize,
+    #[pyo3(get)]
+    segment_bounds: Vec<f64>,
+    block_list: Vec<BlockPy>,
+}
+
+#[pymethods]
+impl LayoutPy {
+    /// The sampled blocks by name (`"q"`, `"v"` where velocities are unknowns, `"u"`).
+    #[getter]
+    fn blocks<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        for b in &self.block_list {
+            d.set_item(b.name, Py::new(py, b.clone())?)?;
+        }
+        Ok(d)
+    }
+    fn __repr__(&self) -> String {
+        format!("Layout({}, n_vars={}, n_cons={}, blocks={:?})", self.method, self.n_vars, self.n_cons,
+                self.block_list.iter().map(|b| b.name).collect::<Vec<_>>())
+    }
+}
+
+impl From<&DecisionLayout> for LayoutPy {
+    fn from(l: &DecisionLayout) -> LayoutPy {
+        let start = |name: &str| l.block(name).map(|b| b.offset);
+        LayoutPy {
+            method: l.method,
+            grid: l.grid,
+            n_vars: l.n_vars,
+            n_cons: l.n_cons,
+            n_links: l.n_links,
+            n_act: l.n_act,
+            n_design: l.n_design,
+            n_nodes: l.block("q").map(|b| b.rows).unwrap_or(0),
+            n_segments: l.n_segments,
+            nodes_per_segment: l.nodes_per_segment,
+            has_velocity: l.block("v").is_some(),
+            free_tf: l.tf.is_some(),
+            q: start("q").unwrap_or(0),
+            v: start("v"),
+            u: start("u").unwrap_or(0),
+            tf: l.tf,
+            p: l.p,
+            n_dynamics: l.rows.iter().find(|r| r.0 == "dynamics").map(|r| r.2).unwrap_or(0),
+            junctions: l.row_start("junctions"),
+            boundary: l.row_start("boundary"),
+            equalities: l.row_start("equalities"),
+            segment_bounds: l.segment_bounds.clone(),
+            block_list: l
+                .blocks
+                .iter()
+                .map(|b| BlockPy { name: b.name, offset: b.offset, rows: b.rows, width: b.width, stop: b.stop(), times: b.times.clone() })
+                .collect(),
+        }
+    }
+}
+
 pub(super) type Idx<'py> = Bound<'py, PyArray1<i64>>;
 
 // One crossing per Ipopt callback for any `NlpEval`, the GIL released around the evaluation.
 
-pub(super) fn eval_objective<N: NlpEval>(py: Python<'_>, nlp: &N, z: &PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+pub(super) fn eval_objective<N: NlpEval + ?Sized>(py: Python<'_>, nlp: &N, z: &PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
     let z = slice(z, "z")?;
     detach(py, || nlp.objective(z))
 }
 
-pub(super) fn eval_vector<'py, N: NlpEval>(
+pub(super) fn eval_vector<'py, N: NlpEval + ?Sized>(
     py: Python<'py>,
     nlp: &N,
     z: &PyReadonlyArray1<'py, f64>,
-    f: fn(&N, &[f64]) -> crate::Result<Vec<f64>>,
+    f: impl Fn(&N, &[f64]) -> crate::Result<Vec<f64>> + Send + Sync,
 ) -> PyResult<Arr<'py>> {
     let z = slice(z, "z")?;
     Ok(detach(py, || f(nlp, z))?.into_pyarray(py))
 }
 
-pub(super) fn eval_hessian<'py, N: NlpEval>(
+pub(super) fn eval_hessian<'py, N: NlpEval + ?Sized>(
     py: Python<'py>,
     nlp: &N,
     z: &PyReadonlyArray1<'py, f64>,
@@ -214,5 +338,7 @@ pub(super) fn structure<'py>(py: Python<'py>, (rows, cols): (&[usize], &[usize])
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<NlpCore>()?;
+    m.add_class::<LayoutPy>()?;
+    m.add_class::<BlockPy>()?;
     Ok(())
 }

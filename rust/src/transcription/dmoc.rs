@@ -29,6 +29,7 @@ use std::sync::{Arc, Mutex};
 
 use num_dual::{DualNum, HyperDual64, HyperHyperDual64};
 
+use super::layout::{Block, DecisionLayout, NodeValues};
 use crate::error::{check_finite, Result};
 use crate::invalid;
 use crate::mechanics::chain::{Chain, Design};
@@ -337,6 +338,60 @@ impl DmocNlp {
     /// Cost weights on `[-1, 1]`, one per step: `J = (s/2) sum_k w_k |u_k|^2`, `w_k = 2/K`.
     pub fn cost_weights(&self) -> Vec<f64> {
         vec![2.0 / self.layout.n_steps as f64; self.layout.n_steps]
+    }
+    /// The layout as data: `q` at the `K + 1` step times `k / K`, `u` at the step midpoints
+    /// `(k + 1/2) / K`; no velocity block; the steps are the segments.
+    pub fn decision_layout(&self) -> DecisionLayout {
+        let l = &self.layout;
+        let k = l.n_steps;
+        let step_times: Vec<f64> = (0..=k).map(|i| i as f64 / k as f64).collect();
+        DecisionLayout {
+            method: "dmoc",
+            grid: "uniform",
+            blocks: vec![
+                Block { name: "q", offset: 0, rows: k + 1, width: l.n_links, times: step_times.clone() },
+                Block { name: "u", offset: l.u(), rows: k, width: l.n_act, times: (0..k).map(|i| (i as f64 + 0.5) / k as f64).collect() },
+            ],
+            tf: l.free_tf.then(|| l.tf()),
+            p: l.p(),
+            n_design: l.n_design,
+            n_vars: l.n_vars(),
+            n_links: l.n_links,
+            n_act: l.n_act,
+            n_segments: k,
+            nodes_per_segment: 2,
+            segment_bounds: step_times,
+            rows: vec![
+                ("dynamics", 0, l.n_dynamics()),
+                ("junctions", l.boundary(), 0),
+                ("boundary", l.boundary(), 4 * l.n_links),
+                ("equalities", l.equalities(), l.n_eq),
+            ],
+            n_cons: l.n_cons(),
+        }
+    }
+    /// The piecewise-linear trajectory as a segmented one: each step's two end times, `q` at them,
+    /// `v = (q_{k+1} - q_k) / h` and `u = u_k` on both.
+    pub fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
+        self.check_z(z)?;
+        let l = &self.layout;
+        let (k, d, na) = (l.n_steps, l.n_links, l.n_act);
+        let h = self.s(z) / k as f64;
+        let bounds: Vec<f64> = (0..=k).map(|i| if i == k { 1.0 } else { i as f64 / k as f64 }).collect();
+        let (mut times, mut q, mut v, mut u) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for step in 0..k {
+            let (a, b) = (&z[step * d..(step + 1) * d], &z[(step + 1) * d..(step + 2) * d]);
+            let vel: Vec<f64> = a.iter().zip(b).map(|(x, y)| (y - x) / h).collect();
+            let force = &z[l.ui(step, 0)..l.ui(step, 0) + na];
+            times.extend([bounds[step], bounds[step + 1]]);
+            q.extend_from_slice(a);
+            q.extend_from_slice(b);
+            for _ in 0..2 {
+                v.extend_from_slice(&vel);
+                u.extend_from_slice(force);
+            }
+        }
+        Ok(NodeValues { times, q, v, u, segment_bounds: bounds })
     }
     pub fn jacobian_structure(&self) -> (&[usize], &[usize]) {
         (&self.jac.rows, &self.jac.cols)

@@ -92,6 +92,68 @@ impl Layout {
     }
 }
 
+/// One sampled block of the decision vector: `rows` samples, node-major, of `width` unknowns
+/// each (`z[offset + r * width + c]`), sample `r` taken at time `times[r] * tf`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Block {
+    pub name: &'static str,
+    pub offset: usize,
+    pub rows: usize,
+    pub width: usize,
+    pub times: Vec<f64>,
+}
+
+impl Block {
+    /// One past the block's last entry.
+    pub fn stop(&self) -> usize {
+        self.offset + self.rows * self.width
+    }
+}
+
+/// The decision vector and the rows of any transcription, as data: the sampled blocks (`q`,
+/// `v` where velocities are unknowns, `u` over the actuated joints), then `tf` (when free) and
+/// the design lengths `p`; the row blocks in order. Built by every transcription
+/// ([`super::Transcription::decision_layout`]), so callers never branch on the method.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecisionLayout {
+    pub method: &'static str,
+    pub grid: &'static str,
+    pub blocks: Vec<Block>,
+    pub tf: Option<usize>,
+    pub p: usize,
+    pub n_design: usize,
+    pub n_vars: usize,
+    pub n_links: usize,
+    pub n_act: usize,
+    pub n_segments: usize,
+    pub nodes_per_segment: usize,
+    /// Segment (or step) bounds as fractions of `tf`, `[0, ..., 1]`.
+    pub segment_bounds: Vec<f64>,
+    /// `(name, first row, count)`: `dynamics`, `junctions`, `boundary`, `equalities`.
+    pub rows: Vec<(&'static str, usize, usize)>,
+    pub n_cons: usize,
+}
+
+impl DecisionLayout {
+    pub fn block(&self, name: &str) -> Option<&Block> {
+        self.blocks.iter().find(|b| b.name == name)
+    }
+    pub fn row_start(&self, name: &str) -> usize {
+        self.rows.iter().find(|r| r.0 == name).map(|r| r.1).unwrap_or(self.n_cons)
+    }
+}
+
+/// A decision vector's trajectory in the solution file's format: `times` (fractions of `tf`),
+/// `q`, `v` (rows x d) and `u` (rows x n_act, node-major), and the segment bounds (fractions).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeValues {
+    pub times: Vec<f64>,
+    pub q: Vec<f64>,
+    pub v: Vec<f64>,
+    pub u: Vec<f64>,
+    pub segment_bounds: Vec<f64>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

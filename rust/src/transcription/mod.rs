@@ -9,7 +9,7 @@ pub mod nlp;
 pub mod dmoc;
 pub mod simulate;
 
-pub use layout::Layout;
+pub use layout::{Block, DecisionLayout, Layout, NodeValues};
 
 use crate::error::{check_finite, Result};
 use crate::invalid;
@@ -59,6 +59,17 @@ pub trait NlpEval: Send + Sync {
     fn hessian_structure(&self) -> (&[usize], &[usize]);
 }
 
+/// A transcription as the bindings and Python see it: its NLP ([`NlpEval`]), its layout as data,
+/// and its trajectory from a decision vector. One binding class is written against this.
+pub trait Transcription: NlpEval {
+    fn decision_layout(&self) -> DecisionLayout;
+    /// The trajectory of `z` in the solution file's format.
+    fn node_values(&self, z: &[f64]) -> Result<NodeValues>;
+    /// `dq/dt` of the interpolant of `Q` at the nodes (N x d), whatever the velocity unknowns.
+    fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>>;
+    fn actuated_indices(&self) -> &[usize];
+}
+
 macro_rules! impl_nlp_eval {
     ($t:ty) => {
         impl NlpEval for $t {
@@ -88,6 +99,36 @@ macro_rules! impl_nlp_eval {
 }
 impl_nlp_eval!(Nlp);
 impl_nlp_eval!(dmoc::DmocNlp);
+
+impl Transcription for Nlp {
+    fn decision_layout(&self) -> DecisionLayout {
+        Nlp::decision_layout(self)
+    }
+    fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
+        Nlp::node_values(self, z)
+    }
+    fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>> {
+        Nlp::q_derivative(self, z)
+    }
+    fn actuated_indices(&self) -> &[usize] {
+        Nlp::actuated_indices(self)
+    }
+}
+
+impl Transcription for dmoc::DmocNlp {
+    fn decision_layout(&self) -> DecisionLayout {
+        dmoc::DmocNlp::decision_layout(self)
+    }
+    fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
+        dmoc::DmocNlp::node_values(self, z)
+    }
+    fn q_derivative(&self, _z: &[f64]) -> Result<Vec<f64>> {
+        invalid!("dmoc has no velocity unknowns to initialize (its velocities are step differences)")
+    }
+    fn actuated_indices(&self) -> &[usize] {
+        dmoc::DmocNlp::actuated_indices(self)
+    }
+}
 pub use nlp::{Method, Nlp, Spec};
 
 #[cfg(test)]

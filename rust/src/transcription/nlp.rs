@@ -28,7 +28,7 @@
 
 use std::sync::{Arc, Mutex, OnceLock};
 
-use super::layout::Layout;
+use super::layout::{Block, DecisionLayout, Layout, NodeValues};
 use super::local::{Collocation, OdeNode};
 use crate::error::{check_finite, Result};
 use crate::invalid;
@@ -429,10 +429,15 @@ impl Nlp {
     /// Nodal velocities (N x d, node-major): `V` for `ode`, else `(2 / (f tf)) D_tau Q` per segment.
     pub fn velocities(&self, z: &[f64]) -> Result<Vec<f64>> {
         self.check_z(z)?;
-        let (d, n) = (self.d(), self.n());
         if self.layout.has_velocity {
-            return Ok(z[self.layout.v()..self.layout.v() + self.layout.n_nodes * d].to_vec());
+            return Ok(z[self.layout.v()..self.layout.v() + self.layout.n_nodes * self.d()].to_vec());
         }
+        self.q_derivative(z)
+    }
+    /// `(2 / (f tf)) D_tau Q` per segment (N x d): the derivative of the interpolant of `Q`.
+    pub fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        let (d, n) = (self.d(), self.n());
         let s = self.s(z);
         let mut out = Vec::with_capacity(self.layout.n_nodes * d);
         for seg in 0..self.layout.n_segments {
@@ -441,6 +446,50 @@ impl Nlp {
         }
         debug_assert_eq!(out.len(), n * self.layout.n_segments * d);
         Ok(out)
+    }
+    /// The layout as data (see [`DecisionLayout`]).
+    pub fn decision_layout(&self) -> DecisionLayout {
+        let l = &self.layout;
+        let times = self.node_fractions();
+        let (nn, d) = (l.n_nodes, l.n_links);
+        let mut blocks = vec![Block { name: "q", offset: l.q(), rows: nn, width: d, times: times.clone() }];
+        if l.has_velocity {
+            blocks.push(Block { name: "v", offset: l.v(), rows: nn, width: d, times: times.clone() });
+        }
+        blocks.push(Block { name: "u", offset: l.u(), rows: nn, width: l.n_act, times });
+        DecisionLayout {
+            method: self.spec.method.name(),
+            grid: self.grid.kind().name(),
+            blocks,
+            tf: l.free_tf.then(|| l.tf()),
+            p: l.p(),
+            n_design: l.n_design,
+            n_vars: l.n_vars(),
+            n_links: d,
+            n_act: l.n_act,
+            n_segments: l.n_segments,
+            nodes_per_segment: l.nodes_per_segment,
+            segment_bounds: self.spec.segments.clone(),
+            rows: vec![
+                ("dynamics", 0, l.n_dynamics()),
+                ("junctions", l.junctions(), l.boundary() - l.junctions()),
+                ("boundary", l.boundary(), 4 * d),
+                ("equalities", l.equalities(), l.n_eq),
+            ],
+            n_cons: l.n_cons(),
+        }
+    }
+    /// The nodes' trajectory: times, `Q`, the velocities ([`Nlp::velocities`]) and `U`.
+    pub fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
+        let l = &self.layout;
+        let v = self.velocities(z)?;
+        Ok(NodeValues {
+            times: self.node_fractions(),
+            q: z[l.q()..l.q() + l.n_nodes * l.n_links].to_vec(),
+            v,
+            u: z[l.u()..l.u() + l.n_nodes * l.n_act].to_vec(),
+            segment_bounds: self.spec.segments.clone(),
+        })
     }
     pub fn jacobian_structure(&self) -> (&[usize], &[usize]) {
         (&self.jac_rows, &self.jac_cols)

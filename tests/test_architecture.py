@@ -1,0 +1,58 @@
+"""The package's imports point one way (docs/architecture.md): a module imports only modules of
+its own layer or below, at module level or inside functions."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pmoc_rs
+
+LAYERS = [
+    {"_core", "_ipopt", "chain", "grid", "quadrature", "animate", "plotting"},
+    {"problem", "problem_file"},
+    {"solution"},
+    {"problems"},
+    {"solve"},
+    {"verify"},
+    {"refine"},
+    {"api"},
+    {"homotopy"},
+    {"search"},
+    {"paper"},
+    {"__init__"},
+    {"cli", "__main__"},
+]
+RANK = {m: i for i, layer in enumerate(LAYERS) for m in layer}
+
+
+def _imports(path: Path) -> set:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "pmoc_rs":
+            parts = node.module.split(".")
+            if len(parts) > 1:
+                out.add(parts[1])
+            else:  # from pmoc_rs import x: a submodule, or a name of the package itself
+                out.update(a.name if a.name in RANK else "__init__" for a in node.names)
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                parts = a.name.split(".")
+                if parts[0] == "pmoc_rs":
+                    out.add(parts[1] if len(parts) > 1 else "__init__")
+    return out
+
+
+def test_every_module_has_a_layer():
+    names = {p.stem for p in Path(pmoc_rs.__file__).parent.glob("*.py")}
+    assert names <= set(RANK), f"modules without a layer: {sorted(names - set(RANK))}"
+
+
+def test_imports_never_point_up():
+    up = []
+    for path in sorted(Path(pmoc_rs.__file__).parent.glob("*.py")):
+        me = path.stem
+        for dep in _imports(path) - {me}:
+            if RANK[dep] > RANK[me]:
+                up.append(f"{me} -> {dep}")
+    assert not up, "imports pointing up the layers: " + ", ".join(up)
