@@ -1,9 +1,7 @@
 """A fully actuated 3-link arm (rods 1, 0.5, 0.5) reaching from hanging down to straight out
 horizontally with minimum effort, tf free in [2, 6].
 
-Measured and left out: the same reach with 5 rods of 0.4 did not certify within 150 s (ode:
-residual 6.6e-2 at 432 nodes; pmoc: 0.36), nor with joint or torque bounds within 180 s; a reach
-over an obstacle needs tip path constraints, which are not implemented yet.
+The same reach with 5 rods of 0.4 around an obstacle: examples/five_link_obstacle.py.
 
     python examples/three_link_reach.py [OUT_DIR]
 """

@@ -36,9 +36,21 @@ __all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OP
 #: barrier restarts at ``mu = 0.1``. Measured (3crobot, soft goal rho = 3, 992 nodes, from a
 #: converged point of the same penalty with tf = 10): defaults wandered to cost 145 in 25 iterations (from 2.52); these options
 #: re-converged to 2.5218 in 11 iterations, 4.6 s. On a new mesh (refinement rounds) the start is
-#: an interpolant and the defaults stay: there these options certified fewer acrobot cold starts
-#: (17 of random:1..20 against 19).
+#: an interpolant and the defaults stay for problems without inequalities: there these options
+#: certified fewer acrobot cold starts (17 of random:1..20 against 19). With path constraints or
+#: finite box bounds they apply to every warm start (new meshes too): measured on the 5-link reach
+#: around a keep-out circle (r = 0.11, dae, 684 -> 792 nodes), the first refinement round with the
+#: defaults went from cost 0.868 to 172 and hit its time cap; with these options every round
+#: re-converged in 9-16 iterations and the reach certified in 39 s.
 WARM_START_OPTIONS = {"bound_push": 1e-9, "bound_frac": 1e-9, "mu_init": 1e-6}
+
+
+def _has_inequalities(problem: Problem) -> bool:
+    """Path constraints or a finite box bound on ``q``, ``v`` or ``u``: inequality rows whose
+    active set a warm start carries, and that Ipopt's default barrier restart (``mu = 0.1``, the
+    start pushed 1 % into the box) throws away."""
+    boxes = [b for b in (problem.q_bounds, problem.v_bounds, problem.u_bounds) if b is not None]
+    return bool(problem.path_constraints) or any(np.isfinite(np.asarray(x, float)).any() for b in boxes for x in b)
 
 
 def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> bool:
@@ -708,7 +720,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                          f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
                          "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
-    if _same_mesh(guess, method, n, grid, segments):
+    if _same_mesh(guess, method, n, grid, segments) or (isinstance(guess, Solution) and _has_inequalities(problem)):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
