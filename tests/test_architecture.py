@@ -43,16 +43,41 @@ def _imports(path: Path) -> set:
     return out
 
 
+#: Inside the paper package (pmoc_rs/paper): configuration, record, ranking, figures and report,
+#: the runner, the package.
+PAPER_LAYERS = [{"config"}, {"records"}, {"ranking"}, {"figures", "report"}, {"run"}, {"__init__"}]
+PAPER_RANK = {m: i for i, layer in enumerate(PAPER_LAYERS) for m in layer}
+ROOT = Path(pmoc_rs.__file__).parent
+
+
+def _module(path: Path) -> str:
+    return path.stem if path.parent == ROOT else path.parent.name
+
+
+def _paper_imports(path: Path) -> set:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("pmoc_rs.paper."):
+            out.add(node.module.split(".")[2])
+    return out
+
+
 def test_every_module_has_a_layer():
-    names = {p.stem for p in Path(pmoc_rs.__file__).parent.glob("*.py")}
+    names = {_module(p) for p in ROOT.rglob("*.py")}
     assert names <= set(RANK), f"modules without a layer: {sorted(names - set(RANK))}"
+    inner = {p.stem for p in (ROOT / "paper").glob("*.py")}
+    assert inner == set(PAPER_RANK), sorted(inner ^ set(PAPER_RANK))
 
 
 def test_imports_never_point_up():
     up = []
-    for path in sorted(Path(pmoc_rs.__file__).parent.glob("*.py")):
-        me = path.stem
+    for path in sorted(ROOT.rglob("*.py")):
+        me = _module(path)
         for dep in _imports(path) - {me}:
             if RANK[dep] > RANK[me]:
-                up.append(f"{me} -> {dep}")
+                up.append(f"{path.relative_to(ROOT)} -> {dep}")
+        if me == "paper":
+            for dep in _paper_imports(path) - {path.stem}:
+                if PAPER_RANK[dep] >= PAPER_RANK[path.stem] and path.stem != "__init__":
+                    up.append(f"{path.relative_to(ROOT)} -> paper.{dep}")
     assert not up, "imports pointing up the layers: " + ", ".join(up)

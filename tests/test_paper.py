@@ -115,13 +115,13 @@ def test_best_and_median_are_ranked_among_certified_runs_only():
     runs = [_rec(0.1, False, seed=1), _rec(2.0, True, seed=2), _rec(1.5, True, seed=3),
             _rec(0.01, True, success=False, seed=4), _rec(9.0, True, seed=5)]
     result = {"runs": runs, "meta": {"config": {"configs": ["dae"]}}}
-    row = paper._table_multistart(result, "acrobot")[2]
+    row = paper.report._table_multistart(result, "acrobot")[2]
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[2] == "4/5" and cells[3] == "3/5"
     assert cells[4].startswith("1.5 (random:3")  # not the cheaper uncertified 0.1 nor the unconverged 0.01
     assert cells[5] == "2"  # median of 2.0, 1.5, 9.0
     assert "0.1 UNCERTIFIED" in cells[6]
-    picked, certified = paper._pick([(r, None, "") for r in runs])
+    picked, certified = paper.ranking._pick([(r, None, "") for r in runs])
     assert certified and picked[0]["cost"] == 1.5
 
 
