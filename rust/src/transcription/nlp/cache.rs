@@ -1,0 +1,101 @@
+//! The per-`z` cache: point values and local derivatives, computed once and shared by the constraint, Jacobian and Hessian calls.
+
+use super::*;
+
+/// Local data of one evaluation at `z`, shared by the constraint, Jacobian and Hessian calls.
+#[derive(Debug)]
+pub(super) struct Local {
+    pub(super) z: Vec<f64>,
+    /// Per point set: local variables `x` (n_pts x n_x) and values `F` (n_pts x 2d).
+    pub(super) sets: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Per point set `dF/dx` (n_pts x 2d x n_x), computed on the first Jacobian call at `z`
+    /// (Ipopt evaluates the constraints several times per Jacobian).
+    pub(super) jac: OnceLock<Result<Vec<Vec<f64>>>>,
+    /// ODE: per node `x`, `a`, `da/dx`.
+    pub(super) ode: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
+}
+
+
+impl Nlp {
+    /// `dF/dx` of every point set at `loc.z` (computed once per point).
+    pub(super) fn local_jac<'a>(&self, loc: &'a Local) -> Result<&'a Vec<Vec<f64>>> {
+        let r = loc.jac.get_or_init(|| {
+            let z = &loc.z;
+            let (s, p) = (self.s(z), self.p(z));
+            let col = self.colloc();
+            let (d, nx) = (self.d(), col.n_x());
+            self.sets
+                .iter()
+                .map(|set| {
+                    let (qp, xp) = self.set_points(z, set);
+                    let mut jac = vec![0.0; set.n_pts * 2 * d * nx];
+                    col.jacobian_batch(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut jac)?;
+                    Ok(jac)
+                })
+                .collect()
+        });
+        r.as_ref().map_err(|e| e.clone())
+    }
+
+    /// The local data at `z`, from the cache when `z` is the last point evaluated.
+    pub(super) fn local(&self, z: &[f64]) -> Result<Arc<Local>> {
+        if let Some(c) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+            if c.z == z {
+                return Ok(c.clone());
+            }
+        }
+        self.check_z(z)?;
+        let d = self.d();
+        let s = self.s(z);
+        if !(s > 0.0) {
+            return invalid!("tf = {s} must be positive");
+        }
+        let p = self.p(z);
+        let col = self.colloc();
+        let nx = col.n_x();
+        let mut sets = Vec::with_capacity(self.sets.len());
+        for set in &self.sets {
+            let (qp, xp) = self.set_points(z, set);
+            let mut xs = vec![0.0; set.n_pts * nx];
+            for m in 0..set.n_pts {
+                let x = &mut xs[m * nx..(m + 1) * nx];
+                x[..d].copy_from_slice(qp.row(m));
+                x[d..2 * d].copy_from_slice(xp.row(m));
+                if self.layout.free_tf {
+                    x[2 * d] = s;
+                }
+                x[nx - p.len()..].copy_from_slice(p);
+            }
+            let mut f = vec![0.0; set.n_pts * 2 * d];
+            col.values(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut f)?;
+            sets.push((xs, f));
+        }
+        let ode = if self.spec.method == Method::Ode {
+            let node = self.ode_node();
+            let nx = node.n_x();
+            let nn = self.layout.n_nodes;
+            let mut xs = vec![0.0; nn * nx];
+            let mut a = vec![0.0; nn * d];
+            let mut jac = vec![0.0; nn * d * nx];
+            for g in 0..nn {
+                let x = &mut xs[g * nx..(g + 1) * nx];
+                for k in 0..d {
+                    x[k] = z[self.layout.qi(g, k)];
+                    x[d + k] = z[self.layout.vi(g, k)];
+                }
+                for a_ in 0..self.act.len() {
+                    x[2 * d + a_] = z[self.layout.ui(g, a_)];
+                }
+                x[2 * d + self.act.len()..].copy_from_slice(p);
+                node.jacobian(x, &mut a[g * d..(g + 1) * d], &mut jac[g * d * nx..(g + 1) * d * nx])?;
+            }
+            Some((xs, a, jac))
+        } else {
+            None
+        };
+        let local = Arc::new(Local { z: z.to_vec(), sets, jac: OnceLock::new(), ode });
+        *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(local.clone());
+        Ok(local)
+    }
+
+}

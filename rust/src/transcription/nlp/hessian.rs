@@ -1,0 +1,289 @@
+//! The exact Lagrangian Hessian (lower triangle): collocation blocks by hyper-dual sweeps, ode blocks per node (on threads), the cost and the `tf`/design cross terms.
+
+use super::*;
+
+impl Nlp {
+    /// Hessian of `sigma J + lambda . c` (lower triangle) in the order of [`Nlp::hessian_structure`].
+    pub fn hessian(&self, z: &[f64], sigma: f64, lambda: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        if lambda.len() != self.layout.n_cons() {
+            return invalid!("lambda has {} entries, expected {}", lambda.len(), self.layout.n_cons());
+        }
+        check_finite("lambda", lambda)?;
+        check_finite("obj_factor", &[sigma])?;
+        let loc = self.local(z)?;
+        let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.hess_rows.len()));
+        self.emit_hessian(Some((z, sigma, lambda, &loc)), &mut r, &mut c, &mut v);
+        Ok(v)
+    }
+
+    /// The Hessian of the collocation rows, weighted by `lambda`: per segment the dense
+    /// `(n d) x (n d)` block of `Q_seg`; the cross terms of every `Q` with the extra variables
+    /// `e = [s (if free), p]` (`N d x n_e`); and the `n_e x n_e` block.
+    pub(super) fn colloc_hessian(&self, z: &[f64], lambda: &[f64], loc: &Local) -> (Vec<Mat>, Mat, Mat) {
+        let (d, n) = (self.d(), self.n());
+        let col = self.colloc();
+        let nx = col.n_x();
+        let ne = usize::from(self.layout.free_tf) + self.layout.n_design;
+        let s = self.s(z);
+        let nseg = self.layout.n_segments;
+        let mut qq = vec![Mat::zeros(n * d, n * d); nseg];
+        let mut qe = Mat::zeros(self.layout.n_nodes * d, ne);
+        let mut ee = Mat::zeros(ne, ne);
+        for (set, (xs, _)) in self.sets.iter().zip(&loc.sets) {
+            let m = set.n_pts;
+            let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
+            let mu = set.op_q.apply_t(&lam, m);
+            let nu = set.op_v.apply_t(&lam, m);
+            let mut hl = vec![0.0; m * nx * nx];
+            for pt in 0..m {
+                col.hessian(&xs[pt * nx..(pt + 1) * nx], s, set.f, mu.row(pt), nu.row(pt), &mut hl[pt * nx * nx..(pt + 1) * nx * nx]);
+            }
+            let hx = |pt: usize, a: usize, b: usize| hl[pt * nx * nx + a * nx + b];
+            let rq_dense = match &set.rq {
+                Op::Dense(r) => Some(r),
+                _ => None,
+            };
+            let block = &mut qq[set.seg];
+            for k in 0..d {
+                for l in 0..d {
+                    // t1 = diag(H_qq) Rq + diag(H_qX) Rx ; t2 = diag(H_Xq) Rq + diag(H_XX) Rx
+                    let mut t1 = Mat::zeros(m, n);
+                    let mut t2 = Mat::zeros(m, n);
+                    for pt in 0..m {
+                        let (hqq, hqx, hxq, hxx) = (hx(pt, k, l), hx(pt, k, d + l), hx(pt, d + k, l), hx(pt, d + k, d + l));
+                        let rx = set.rx.row(pt);
+                        for (t, (hq, hxv)) in [(&mut t1, (hqq, hqx)), (&mut t2, (hxq, hxx))] {
+                            let row = t.row_mut(pt);
+                            match rq_dense {
+                                Some(r) => {
+                                    for j in 0..n {
+                                        row[j] = hq * r.get(pt, j) + hxv * rx[j];
+                                    }
+                                }
+                                None => {
+                                    for j in 0..n {
+                                        row[j] = hxv * rx[j];
+                                    }
+                                    row[pt] += hq;
+                                }
+                            }
+                        }
+                    }
+                    let blk = set.rq.left_t(&t1).axpby(1.0, &set.rx.matmul_tn(&t2), 1.0);
+                    for i in 0..n {
+                        for j in 0..n {
+                            block.data[(i * d + k) * n * d + j * d + l] += blk.get(i, j);
+                        }
+                    }
+                }
+                for e in 0..ne {
+                    let xe = 2 * d + e;
+                    let gq: Vec<f64> = (0..m).map(|pt| hx(pt, k, xe)).collect();
+                    let gx: Vec<f64> = (0..m).map(|pt| hx(pt, d + k, xe)).collect();
+                    let v1 = match &set.rq {
+                        Op::Dense(r) => r.matvec_t(&gq),
+                        _ => gq.clone(),
+                    };
+                    let v2 = set.rx.matvec_t(&gx);
+                    for i in 0..n {
+                        let a = (set.seg * n + i) * d + k;
+                        let t = qe.get(a, e) + v1[i] + v2[i];
+                        qe.set(a, e, t);
+                    }
+                }
+            }
+            for ea in 0..ne {
+                for eb in 0..ne {
+                    let t: f64 = (0..m).map(|pt| hx(pt, 2 * d + ea, 2 * d + eb)).sum();
+                    let t = ee.get(ea, eb) + t;
+                    ee.set(ea, eb, t);
+                }
+            }
+        }
+        (qq, qe, ee)
+    }
+
+    pub(super) fn emit_hessian(&self, data: Option<(&[f64], f64, &[f64], &Local)>, rows: &mut Vec<usize>, cols: &mut Vec<usize>, vals: &mut Vec<f64>) {
+        let l = &self.layout;
+        let (d, n, np, na, nseg) = (self.d(), self.n(), l.n_design, self.act.len(), l.n_segments);
+        let nn = l.n_nodes;
+        let mut push = |r: usize, c: usize, v: f64| {
+            debug_assert!(r >= c);
+            if data.is_none() {
+                rows.push(r);
+                cols.push(c);
+            }
+            vals.push(v);
+        };
+        let (s, sigma) = data.map(|(z, sg, _, _)| (self.s(z), sg)).unwrap_or((1.0, 0.0));
+        if self.spec.method == Method::Ode {
+            let node = self.ode_node();
+            let nx = node.n_x();
+            let nl = 2 * d + na;
+            let zidx = |g: usize, x: usize| {
+                if x < d {
+                    l.qi(g, x)
+                } else if x < 2 * d {
+                    l.vi(g, x - d)
+                } else if x < 2 * d + na {
+                    l.ui(g, x - 2 * d)
+                } else {
+                    l.p() + (x - nl)
+                }
+            };
+            let mut hs: Vec<Vec<f64>> = Vec::new();
+            if let Some((_, _, lambda, loc)) = data {
+                let (xs, _, _) = loc.ode.as_ref().expect("ode data");
+                hs = vec![vec![0.0; nx * nx]; nn];
+                // One node's block: the Hessian of lambda . a(x) by hyper-dual sweeps through the
+                // forward dynamics, ~10x a collocation node's cost; nodes are independent, so
+                // they are spread over threads (each writes only its own blocks: deterministic).
+                let block = |g: usize, hl: &mut Vec<f64>| {
+                    let lam = &lambda[nn * d + g * d..nn * d + (g + 1) * d];
+                    // An Err would mean a singular mass matrix where the Jacobian succeeded;
+                    // never panic on it: Ipopt sees NaN and reports an invalid number.
+                    if node.hessian(&xs[g * nx..(g + 1) * nx], lam, hl).is_err() {
+                        hl.iter_mut().for_each(|x| *x = f64::NAN);
+                    }
+                };
+                let threads = crate::linalg::threads_for(nn * nx * nx, 5000);
+                if threads <= 1 {
+                    for (g, hl) in hs.iter_mut().enumerate() {
+                        block(g, hl);
+                    }
+                } else {
+                    let chunk = nn.div_ceil(threads);
+                    std::thread::scope(|scope| {
+                        for (c, part) in hs.chunks_mut(chunk).enumerate() {
+                            let block = &block;
+                            scope.spawn(move || {
+                                for (i, hl) in part.iter_mut().enumerate() {
+                                    block(c * chunk + i, hl);
+                                }
+                            });
+                        }
+                    });
+                }
+            }
+            let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
+            let hf = |g: usize| 0.5 * s * self.frac[self.seg_of(g)];
+            for g in 0..nn {
+                for a in 0..nl {
+                    for b in 0..=a {
+                        let mut v = -hf(g) * hv(g, a, b);
+                        if a == b && a >= 2 * d {
+                            v += sigma * s * self.wn[g] * self.r[a - 2 * d];
+                        }
+                        push(zidx(g, a), zidx(g, b), v);
+                    }
+                }
+            }
+            let (z, lambda, jac) = match data {
+                Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
+                None => (&[][..], &[][..], &Vec::new()),
+            };
+            if l.free_tf {
+                for g in 0..nn {
+                    let f = self.frac[self.seg_of(g)];
+                    for x in 0..nl {
+                        let v = if data.is_some() {
+                            let mut t: f64 = (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + x]).sum();
+                            if (d..2 * d).contains(&x) {
+                                t -= 0.5 * f * lambda[g * d + (x - d)];
+                            }
+                            if x >= 2 * d {
+                                t += sigma * self.wn[g] * self.r[x - 2 * d] * z[zidx(g, x)];
+                            }
+                            t
+                        } else {
+                            0.0
+                        };
+                        push(l.tf(), zidx(g, x), v);
+                    }
+                }
+            }
+            for r in 0..np {
+                for g in 0..nn {
+                    for x in 0..nl {
+                        push(l.p() + r, zidx(g, x), -hf(g) * hv(g, nl + r, x));
+                    }
+                }
+                if l.free_tf {
+                    let v = if data.is_some() {
+                        (0..nn)
+                            .map(|g| {
+                                let f = self.frac[self.seg_of(g)];
+                                (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + nl + r]).sum::<f64>()
+                            })
+                            .sum()
+                    } else {
+                        0.0
+                    };
+                    push(l.p() + r, l.tf(), v);
+                }
+                for t in 0..=r {
+                    let v: f64 = (0..nn).map(|g| -hf(g) * hv(g, nl + r, nl + t)).sum();
+                    push(l.p() + r, l.p() + t, v);
+                }
+            }
+        } else {
+            let free = usize::from(l.free_tf);
+            let ne = free + np;
+            let hes = data.map(|(z, _, lambda, loc)| self.colloc_hessian(z, lambda, loc));
+            // Q blocks per segment (lower triangle).
+            for seg in 0..nseg {
+                for a in 0..n * d {
+                    for b in 0..=a {
+                        let v = hes.as_ref().map(|h| h.0[seg].get(a, b)).unwrap_or(0.0);
+                        push(seg * n * d + a, seg * n * d + b, v);
+                    }
+                }
+            }
+            for g in 0..nn {
+                for a_ in 0..na {
+                    push(l.ui(g, a_), l.ui(g, a_), sigma * s * self.wn[g] * self.r[a_]);
+                }
+            }
+            // U-s: d/ds of alpha(s) Op_u U, and the cost.
+            let mu_u: Option<Mat> = data.map(|(z, _, lambda, _)| {
+                let mut m = Mat::zeros(nn, na);
+                for set in self.sets.iter().filter(|s| !matches!(s.op_u, Op::Zero)) {
+                    let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
+                    let mu = set.op_u.apply_t(&lam, n);
+                    for i in 0..n {
+                        let g = set.seg * n + i;
+                        for (a_, &k) in self.act.iter().enumerate() {
+                            let t = m.get(g, a_) + 0.5 * self.sign * set.f * mu.get(i, k);
+                            m.set(g, a_, t);
+                        }
+                    }
+                }
+                for g in 0..nn {
+                    for a_ in 0..na {
+                        let t = m.get(g, a_) + sigma * self.wn[g] * self.r[a_] * z[l.ui(g, a_)];
+                        m.set(g, a_, t);
+                    }
+                }
+                m
+            });
+            for e in 0..ne {
+                let ze = if e < free { l.tf() } else { l.p() + (e - free) };
+                for a in 0..nn * d {
+                    push(ze, a, hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0));
+                }
+                if e < free {
+                    for g in 0..nn {
+                        for a_ in 0..na {
+                            push(l.tf(), l.ui(g, a_), mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0));
+                        }
+                    }
+                }
+                for e2 in 0..=e {
+                    let ze2 = if e2 < free { l.tf() } else { l.p() + (e2 - free) };
+                    push(ze, ze2, hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0));
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,457 @@
+//! The nonlinear program of one transcription: objective, constraints, sparse Jacobian and the
+//! exact Hessian of the Lagrangian, evaluated without any per-node work in Python.
+//!
+//! Reference time `tau in [-1, 1]`, `s = tf`, `D = (2/s) D_tau`, `G = (s/2) G_tau`. Rows:
+//! - `pmoc` (metric `G_tau`, `E = D_tau^T G_tau - B`): `(s/2) G_tau (L_q + u) + E L_v = 0`
+//!   (docs/theory.md §4, eq. fopt; unchanged).
+//! - `dae`: `D_tau L_v - (s/2)(L_q + u) = 0`, docs/theory.md's `D L_v - L_q - u = 0` scaled by `s/2`
+//!   (same feasible set; with `gauss`/`lobatto`, `pmoc = -G_tau dae`).
+//! - `galerkin` (docs/theory.md §7): `(s/2) A^T W L_q(Aq, ADq) + D_tau^T A^T W L_v(Aq, ADq)
+//!   + (s/2) G_tau u - [l(1)^T L_v(end) - l(-1)^T L_v(start)] = 0`, `A` the interpolation
+//!   matrix to `M` Gauss–Legendre points with weights `W`.
+//! - `ode`: `D_tau q - (s/2) V = 0`, `D_tau V - (s/2) a(q, V, u, p) = 0`, docs/theory.md's rows scaled by
+//!   `s/2`.
+//! - Boundary: `l(-1) q = q0`, `l(-1) D_tau q = (s/2) v0`, `l(1) q = qf`, `l(1) D_tau q = (s/2) vf`
+//!   (`ode`: `l V = v`), so every boundary row is linear in `(q, s)`.
+//! - Design equalities `c . p = rhs`.
+//! Cost `J = (s/2) sum_i w_i sum_a U_ia^2`, `w` the grid's quadrature weights.
+//!
+//! Segments (hp, docs/theory.md §7): `K` segments of `n` nodes each, segment `k` covering the fraction
+//! `f_k` of `[0, tf]`; every row of a segment is the single-polynomial row with `s` replaced by
+//! `f_k s`. Junction rows: continuity of `q`, and momentum matching
+//! `L_v(end of k) - L_v(start of k+1) = 0` (`ode`: continuity of `V`). Jacobian and Hessian
+//! blocks are per segment, so their size grows linearly in `K`.
+//!
+//! All collocation-type methods share one engine (docs/theory.md §5): rows are sums over *point sets*
+//! of `Op_q F_q + Op_v F_v`, `F = (alpha(s) L_q, L_v)` evaluated at points whose `(q, X)` are
+//! linear images `(R_q Q, R_x Q)` of the nodal values, plus `alpha(s) Op_u U`.
+
+use std::sync::{Arc, Mutex, OnceLock};
+
+use super::layout::{Block, DecisionLayout, Layout, NodeValues};
+
+mod cache;
+mod hessian;
+mod jacobian;
+mod operators;
+mod rows;
+
+use cache::Local;
+use operators::{Op, PointSet};
+use super::local::{Collocation, OdeNode};
+use crate::error::{check_finite, Result};
+use crate::invalid;
+use crate::linalg::Mat;
+use crate::mechanics::chain::{Chain, Design};
+use crate::quadrature;
+use crate::recurrence::Legendre;
+use crate::spectral::{Grid, GridKind, MetricKind};
+
+/// The transcription (the option `method`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    Pmoc(MetricKind),
+    Dae,
+    Ode,
+    /// De-aliased, exactly variational PMOC with `points` Gauss–Legendre points.
+    Galerkin { points: usize },
+}
+
+impl Method {
+    pub const NAMES: [&'static str; 4] = ["pmoc", "dae", "ode", "galerkin"];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Pmoc(_) => "pmoc",
+            Method::Dae => "dae",
+            Method::Ode => "ode",
+            Method::Galerkin { .. } => "galerkin",
+        }
+    }
+}
+
+/// Everything that defines one NLP.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    pub chain: Chain,
+    pub design: Design,
+    pub method: Method,
+    pub grid: GridKind,
+    pub n_nodes: usize,
+    pub q0: Vec<f64>,
+    pub v0: Vec<f64>,
+    pub qf: Vec<f64>,
+    pub vf: Vec<f64>,
+    pub free_tf: bool,
+    /// The final time when it is fixed (ignored when free).
+    pub tf: f64,
+    /// Linear equalities on the design lengths: `(coefficients, rhs)`.
+    pub equalities: Vec<(Vec<f64>, f64)>,
+    /// Segment bounds as fractions of `tf`: `[0, ..., 1]` (`[0, 1]` for one polynomial).
+    pub segments: Vec<f64>,
+    /// Cost weights `R_a >= 0`, one per actuated joint (empty: all 1):
+    /// `J = integral sum_a R_a u_a^2 dt + time_weight * tf`.
+    pub effort_weights: Vec<f64>,
+    /// Weight of `tf` in the cost (`>= 0`; 0 for minimum effort).
+    pub time_weight: f64,
+}
+
+/// One transcribed NLP.
+pub struct Nlp {
+    spec: Spec,
+    layout: Layout,
+    act: Vec<usize>,
+    grid: Grid,
+    dtau: Mat,
+    /// Quadrature weights on `[-1, 1]` of one segment.
+    w: Vec<f64>,
+    /// Cost weight of every node: `f_seg w_i` (so `J = (s/2) sum_g wn_g |U_g|^2`).
+    wn: Vec<f64>,
+    /// Effort weights per actuated joint.
+    r: Vec<f64>,
+    /// Segment fractions `f_seg` and starts `b_seg` (fractions of `tf`).
+    frac: Vec<f64>,
+    l0: Vec<f64>,
+    lf: Vec<f64>,
+    l0d: Vec<f64>,
+    lfd: Vec<f64>,
+    sets: Vec<PointSet>,
+    sign: f64,
+    jac_rows: Vec<usize>,
+    jac_cols: Vec<usize>,
+    hess_rows: Vec<usize>,
+    hess_cols: Vec<usize>,
+    cache: Mutex<Option<Arc<Local>>>,
+}
+
+fn nonzeros(row: &[f64]) -> Vec<usize> {
+    row.iter().enumerate().filter(|(_, x)| **x != 0.0).map(|(j, _)| j).collect()
+}
+
+impl Nlp {
+    /// Checks the specification and builds the operators and the sparsity structures.
+    pub fn new(spec: Spec) -> Result<Nlp> {
+        let d = spec.chain.n_links();
+        let n_p = spec.design.len();
+        super::check_problem_data(
+            d,
+            [("q0", &spec.q0), ("v0", &spec.v0), ("qf", &spec.qf), ("vf", &spec.vf)],
+            spec.free_tf,
+            spec.tf,
+            n_p,
+            &spec.equalities,
+        )?;
+        let b = &spec.segments;
+        check_finite("segment bounds", b)?;
+        if b.len() < 2 || b[0] != 0.0 || b[b.len() - 1] != 1.0 || b.windows(2).any(|w| !(w[1] > w[0])) {
+            return invalid!("segment bounds must ascend strictly from 0 to 1, got {b:?}");
+        }
+        let n_seg = b.len() - 1;
+        let frac: Vec<f64> = b.windows(2).map(|w| w[1] - w[0]).collect();
+        let n = spec.n_nodes;
+        let min_nodes = 4;
+        if n < min_nodes {
+            return invalid!("n = {n} is too small: a transcription needs at least {min_nodes} nodes (4 boundary conditions per joint)");
+        }
+        // Dense per-segment operators and Jacobian/Hessian blocks: ~ K n^2 (3 d^2 + 8) values.
+        let per = 3 * d * d + 8;
+        crate::linalg::check_alloc(
+            &format!("the NLP of n = {n} nodes x {n_seg} segment(s) ({d} joints)"),
+            n.checked_mul(n).and_then(|x| x.checked_mul(n_seg)).and_then(|x| x.checked_mul(per)),
+        )?;
+        let grid = Grid::new(n, spec.grid)?;
+        let dtau = grid.differentiation_matrix();
+        let w = grid.quadrature_weights();
+        let l0 = grid.evaluation_row(-1.0)?;
+        let lf = grid.evaluation_row(1.0)?;
+        let l0d = dtau.matvec_t(&l0);
+        let lfd = dtau.matvec_t(&lf);
+        let act: Vec<usize> = (0..d).filter(|&k| spec.chain.actuated()[k]).collect();
+        let r: Vec<f64> = if spec.effort_weights.is_empty() { vec![1.0; act.len()] } else { spec.effort_weights.clone() };
+        if r.len() != act.len() {
+            return invalid!("effort_weights needs one weight per actuated joint ({}), got {}", act.len(), r.len());
+        }
+        if r.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            return invalid!("effort_weights must be finite and >= 0, got {r:?}");
+        }
+        if !(spec.time_weight.is_finite() && spec.time_weight >= 0.0) {
+            return invalid!("time_weight must be finite and >= 0, got {}", spec.time_weight);
+        }
+        let layout = Layout {
+            n_nodes: n * n_seg,
+            n_segments: n_seg,
+            nodes_per_segment: n,
+            n_links: d,
+            n_act: act.len(),
+            n_design: n_p,
+            has_velocity: spec.method == Method::Ode,
+            free_tf: spec.free_tf,
+            n_eq: spec.equalities.len(),
+        };
+        let wn: Vec<f64> = frac.iter().flat_map(|&fk| w.iter().map(move |wi| wi * fk)).collect();
+        // The segment operators of each method.
+        let (seg_ops, sign): (Vec<(Op, Mat, Op, Op, Op, usize)>, f64) = match spec.method {
+            Method::Pmoc(metric) => {
+                let g = grid.metric(metric);
+                let e = dtau.transpose().matmul(&g).axpby(1.0, &grid.boundary_matrix(), -1.0);
+                (vec![(Op::Identity, dtau.clone(), Op::Dense(g.clone()), Op::Dense(e), Op::Dense(g), n)], 1.0)
+            }
+            Method::Dae => (vec![(Op::Identity, dtau.clone(), Op::Identity, Op::Dense(dtau.clone()), Op::Identity, n)], -1.0),
+            Method::Ode => (vec![], 1.0),
+            Method::Galerkin { points } => {
+                if points < 1 {
+                    return invalid!("quadrature_points = {points} must be >= 1");
+                }
+                let rule = quadrature::gauss(&Legendre, points)?;
+                let a = grid.interpolation_matrix(&rule.nodes)?;
+                let ad = a.matmul(&dtau);
+                let mut atw = a.transpose();
+                for i in 0..n {
+                    for m in 0..points {
+                        let x = atw.get(i, m) * rule.weights[m];
+                        atw.set(i, m, x);
+                    }
+                }
+                let dtatw = dtau.transpose().matmul(&atw);
+                let ends = Mat::from_fn(2, n, |r, j| if r == 0 { l0[j] } else { lf[j] });
+                let ends_d = ends.matmul(&dtau);
+                let bnd = Mat::from_fn(n, 2, |i, r| if r == 0 { l0[i] } else { -lf[i] });
+                (
+                    vec![
+                        (Op::Dense(a), ad, Op::Dense(atw), Op::Dense(dtatw), Op::Dense(grid.metric(MetricKind::Gauss)), points),
+                        (Op::Dense(ends), ends_d, Op::Zero, Op::Dense(bnd), Op::Zero, 2),
+                    ],
+                    1.0,
+                )
+            }
+        };
+        let mut sets = Vec::new();
+        for seg in 0..n_seg {
+            for (rq, rx, op_q, op_v, op_u, n_pts) in &seg_ops {
+                sets.push(PointSet {
+                    n_pts: *n_pts,
+                    seg,
+                    f: frac[seg],
+                    rq: rq.clone(),
+                    rx: rx.clone(),
+                    op_q: op_q.clone(),
+                    op_v: op_v.clone(),
+                    op_u: op_u.clone(),
+                    row_base: seg * n * d,
+                    n_rows: n,
+                });
+            }
+        }
+        if spec.method != Method::Ode {
+            // Momentum matching at the junctions: L_v(end of seg j) - L_v(start of seg j+1) = 0.
+            for j in 0..n_seg.saturating_sub(1) {
+                let row_base = layout.junctions() + j * 2 * d + d;
+                for (seg, lrow, sgn) in [(j, &lf, 1.0), (j + 1, &l0, -1.0)] {
+                    let r = Mat::from_vec(1, n, lrow.clone());
+                    sets.push(PointSet {
+                        n_pts: 1,
+                        seg,
+                        f: frac[seg],
+                        rx: r.matmul(&dtau),
+                        rq: Op::Dense(r),
+                        op_q: Op::Zero,
+                        op_v: Op::Dense(Mat::from_vec(1, 1, vec![sgn])),
+                        op_u: Op::Zero,
+                        row_base,
+                        n_rows: 1,
+                    });
+                }
+            }
+        }
+        let mut nlp = Nlp {
+            spec,
+            layout,
+            act,
+            r,
+            grid,
+            dtau,
+            w,
+            wn,
+            frac,
+            l0,
+            lf,
+            l0d,
+            lfd,
+            sets,
+            sign,
+            jac_rows: vec![],
+            jac_cols: vec![],
+            hess_rows: vec![],
+            hess_cols: vec![],
+            cache: Mutex::new(None),
+        };
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        nlp.emit_jacobian(None, &mut r, &mut c, &mut v);
+        nlp.jac_rows = r;
+        nlp.jac_cols = c;
+        let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
+        nlp.emit_hessian(None, &mut r, &mut c, &mut v);
+        nlp.hess_rows = r;
+        nlp.hess_cols = c;
+        Ok(nlp)
+    }
+
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+    pub fn spec(&self) -> &Spec {
+        &self.spec
+    }
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+    /// `D_tau` of one segment's grid (n x n).
+    pub fn differentiation_matrix(&self) -> &Mat {
+        &self.dtau
+    }
+    pub fn actuated_indices(&self) -> &[usize] {
+        &self.act
+    }
+    /// Quadrature weights of the cost on `[-1, 1]` (one segment).
+    pub fn cost_weights(&self) -> &[f64] {
+        &self.w
+    }
+    /// Every node's time as a fraction of `tf`, segment by segment.
+    pub fn node_fractions(&self) -> Vec<f64> {
+        let b = &self.spec.segments;
+        (0..self.layout.n_segments)
+            .flat_map(|k| self.grid.nodes().iter().map(move |tau| b[k] + (b[k + 1] - b[k]) * (tau + 1.0) / 2.0))
+            .collect()
+    }
+    /// Nodal velocities (N x d, node-major): `V` for `ode`, else `(2 / (f tf)) D_tau Q` per segment.
+    pub fn velocities(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        if self.layout.has_velocity {
+            return Ok(z[self.layout.v()..self.layout.v() + self.layout.n_nodes * self.d()].to_vec());
+        }
+        self.q_derivative(z)
+    }
+    /// `(2 / (f tf)) D_tau Q` per segment (N x d): the derivative of the interpolant of `Q`.
+    pub fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        let (d, n) = (self.d(), self.n());
+        let s = self.s(z);
+        let mut out = Vec::with_capacity(self.layout.n_nodes * d);
+        for seg in 0..self.layout.n_segments {
+            let q = self.seg_mat(z, 0, seg);
+            out.extend(self.dtau.matmul(&q).scale(2.0 / (self.frac[seg] * s)).data);
+        }
+        debug_assert_eq!(out.len(), n * self.layout.n_segments * d);
+        Ok(out)
+    }
+    /// The layout as data (see [`DecisionLayout`]).
+    pub fn decision_layout(&self) -> DecisionLayout {
+        let l = &self.layout;
+        let times = self.node_fractions();
+        let (nn, d) = (l.n_nodes, l.n_links);
+        let mut blocks = vec![Block { name: "q", offset: l.q(), rows: nn, width: d, times: times.clone() }];
+        if l.has_velocity {
+            blocks.push(Block { name: "v", offset: l.v(), rows: nn, width: d, times: times.clone() });
+        }
+        blocks.push(Block { name: "u", offset: l.u(), rows: nn, width: l.n_act, times });
+        DecisionLayout {
+            method: self.spec.method.name(),
+            grid: self.grid.kind().name(),
+            blocks,
+            tf: l.free_tf.then(|| l.tf()),
+            p: l.p(),
+            n_design: l.n_design,
+            n_vars: l.n_vars(),
+            n_links: d,
+            n_act: l.n_act,
+            n_segments: l.n_segments,
+            nodes_per_segment: l.nodes_per_segment,
+            segment_bounds: self.spec.segments.clone(),
+            rows: vec![
+                ("dynamics", 0, l.n_dynamics()),
+                ("junctions", l.junctions(), l.boundary() - l.junctions()),
+                ("boundary", l.boundary(), 4 * d),
+                ("equalities", l.equalities(), l.n_eq),
+            ],
+            n_cons: l.n_cons(),
+        }
+    }
+    /// The nodes' trajectory: times, `Q`, the velocities ([`Nlp::velocities`]) and `U`.
+    pub fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
+        let l = &self.layout;
+        let v = self.velocities(z)?;
+        Ok(NodeValues {
+            times: self.node_fractions(),
+            q: z[l.q()..l.q() + l.n_nodes * l.n_links].to_vec(),
+            v,
+            u: z[l.u()..l.u() + l.n_nodes * l.n_act].to_vec(),
+            segment_bounds: self.spec.segments.clone(),
+        })
+    }
+    pub fn jacobian_structure(&self) -> (&[usize], &[usize]) {
+        (&self.jac_rows, &self.jac_cols)
+    }
+    pub fn hessian_structure(&self) -> (&[usize], &[usize]) {
+        (&self.hess_rows, &self.hess_cols)
+    }
+
+    fn d(&self) -> usize {
+        self.layout.n_links
+    }
+    /// Nodes per segment.
+    fn n(&self) -> usize {
+        self.layout.nodes_per_segment
+    }
+    fn check_z(&self, z: &[f64]) -> Result<()> {
+        if z.len() != self.layout.n_vars() {
+            return invalid!("z has {} entries, expected {}", z.len(), self.layout.n_vars());
+        }
+        check_finite("z", z)
+    }
+    fn s(&self, z: &[f64]) -> f64 {
+        if self.layout.free_tf {
+            z[self.layout.tf()]
+        } else {
+            self.spec.tf
+        }
+    }
+    fn p<'z>(&self, z: &'z [f64]) -> &'z [f64] {
+        &z[self.layout.p()..self.layout.n_vars()]
+    }
+    /// One segment's block (`offset` = start of Q or V in z) as an n x d matrix.
+    fn seg_mat(&self, z: &[f64], offset: usize, seg: usize) -> Mat {
+        let (n, d) = (self.n(), self.d());
+        let a = offset + seg * n * d;
+        Mat::from_vec(n, d, z[a..a + n * d].to_vec())
+    }
+    /// One segment's generalized forces at every joint (n x d; zero on passive joints).
+    fn u_seg(&self, z: &[f64], seg: usize) -> Mat {
+        let n = self.n();
+        let mut u = Mat::zeros(n, self.d());
+        for i in 0..n {
+            for (a, &k) in self.act.iter().enumerate() {
+                u.set(i, k, z[self.layout.ui(seg * n + i, a)]);
+            }
+        }
+        u
+    }
+    fn colloc(&self) -> Collocation<'_> {
+        Collocation { chain: &self.spec.chain, links: self.spec.design.links(), sign: self.sign, free_tf: self.layout.free_tf }
+    }
+    fn ode_node(&self) -> OdeNode<'_> {
+        OdeNode { chain: &self.spec.chain, links: self.spec.design.links(), act: &self.act }
+    }
+    fn seg_of(&self, node: usize) -> usize {
+        node / self.n()
+    }
+
+    /// The `q` and `X` of a point set's points (`n_pts x d` each).
+    fn set_points(&self, z: &[f64], set: &PointSet) -> (Mat, Mat) {
+        let qm = self.seg_mat(z, 0, set.seg);
+        (set.rq.apply(&qm, set.n_pts), set.rx.matmul(&qm))
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    crate::linalg::dot(a, b)
+}

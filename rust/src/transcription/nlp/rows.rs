@@ -1,0 +1,110 @@
+//! Values: the cost, its gradient, and every constraint row (dynamics, junctions, boundary, design equalities).
+
+use super::*;
+
+impl Nlp {
+    /// `J = (s/2) sum_g wn_g sum_a R_a U_ga^2 + time_weight * s`.
+    pub fn objective(&self, z: &[f64]) -> Result<f64> {
+        self.check_z(z)?;
+        let s = self.s(z);
+        let mut j = 0.0;
+        for g in 0..self.layout.n_nodes {
+            for a in 0..self.act.len() {
+                let u = z[self.layout.ui(g, a)];
+                j += self.wn[g] * self.r[a] * u * u;
+            }
+        }
+        Ok(0.5 * s * j + self.spec.time_weight * s)
+    }
+
+    pub fn gradient(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        let s = self.s(z);
+        let mut grad = vec![0.0; self.layout.n_vars()];
+        let mut sum = 0.0;
+        for g in 0..self.layout.n_nodes {
+            for a in 0..self.act.len() {
+                let k = self.layout.ui(g, a);
+                grad[k] = s * self.wn[g] * self.r[a] * z[k];
+                sum += self.wn[g] * self.r[a] * z[k] * z[k];
+            }
+        }
+        if self.layout.free_tf {
+            grad[self.layout.tf()] = 0.5 * sum + self.spec.time_weight;
+        }
+        Ok(grad)
+    }
+
+    pub fn constraints(&self, z: &[f64]) -> Result<Vec<f64>> {
+        let loc = self.local(z)?;
+        let l = &self.layout;
+        let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
+        let s = self.s(z);
+        let mut c = vec![0.0; l.n_cons()];
+        if let Some((_, a, _)) = &loc.ode {
+            let nn = l.n_nodes;
+            for seg in 0..nseg {
+                let (qm, vm) = (self.seg_mat(z, 0, seg), self.seg_mat(z, l.v(), seg));
+                let (dq, dv) = (self.dtau.matmul(&qm), self.dtau.matmul(&vm));
+                let h = 0.5 * s * self.frac[seg];
+                for i in 0..n {
+                    let g = seg * n + i;
+                    for k in 0..d {
+                        c[g * d + k] = dq.get(i, k) - h * vm.get(i, k);
+                        c[nn * d + g * d + k] = dv.get(i, k) - h * a[g * d + k];
+                    }
+                }
+            }
+        } else {
+            for (set, (_, f)) in self.sets.iter().zip(&loc.sets) {
+                let m = set.n_pts;
+                let fq = Mat::from_fn(m, d, |i, k| f[i * 2 * d + k]);
+                let fv = Mat::from_fn(m, d, |i, k| f[i * 2 * d + d + k]);
+                let alpha = self.sign * 0.5 * s * set.f;
+                let r = set.op_q.apply(&fq, set.n_rows).axpby(1.0, &set.op_v.apply(&fv, set.n_rows), 1.0);
+                let r = match set.op_u {
+                    Op::Zero => r,
+                    _ => r.axpby(1.0, &set.op_u.apply(&self.u_seg(z, set.seg), set.n_rows), alpha),
+                };
+                for (o, x) in c[set.row_base..set.row_base + set.n_rows * d].iter_mut().zip(&r.data) {
+                    *o += x;
+                }
+            }
+        }
+        let col_k = |m: &Mat, k: usize| -> Vec<f64> { (0..n).map(|i| m.get(i, k)).collect() };
+        // Junctions: continuity of q (and of V for ode; momentum rows come from the point sets).
+        for j in 0..nseg - 1 {
+            let (ql, qr) = (self.seg_mat(z, 0, j), self.seg_mat(z, 0, j + 1));
+            let base = l.junctions() + j * 2 * d;
+            for k in 0..d {
+                c[base + k] = dot(&self.lf, &col_k(&ql, k)) - dot(&self.l0, &col_k(&qr, k));
+                if l.has_velocity {
+                    let (vl, vr) = (self.seg_mat(z, l.v(), j), self.seg_mat(z, l.v(), j + 1));
+                    c[base + d + k] = dot(&self.lf, &col_k(&vl, k)) - dot(&self.l0, &col_k(&vr, k));
+                }
+            }
+        }
+        let b = l.boundary();
+        let (q_first, q_last) = (self.seg_mat(z, 0, 0), self.seg_mat(z, 0, nseg - 1));
+        let (f0, f1) = (self.frac[0], self.frac[nseg - 1]);
+        for k in 0..d {
+            let (q0k, qfk) = (col_k(&q_first, k), col_k(&q_last, k));
+            let (v0, vf) = if l.has_velocity {
+                let (v_first, v_last) = (self.seg_mat(z, l.v(), 0), self.seg_mat(z, l.v(), nseg - 1));
+                (dot(&self.l0, &col_k(&v_first, k)) - self.spec.v0[k], dot(&self.lf, &col_k(&v_last, k)) - self.spec.vf[k])
+            } else {
+                (dot(&self.l0d, &q0k) - 0.5 * s * f0 * self.spec.v0[k], dot(&self.lfd, &qfk) - 0.5 * s * f1 * self.spec.vf[k])
+            };
+            c[b + k] = dot(&self.l0, &q0k) - self.spec.q0[k];
+            c[b + d + k] = v0;
+            c[b + 2 * d + k] = dot(&self.lf, &qfk) - self.spec.qf[k];
+            c[b + 3 * d + k] = vf;
+        }
+        let p = self.p(z);
+        for (e, (coef, rhs)) in self.spec.equalities.iter().enumerate() {
+            c[l.equalities() + e] = dot(coef, p) - rhs;
+        }
+        Ok(c)
+    }
+
+}
