@@ -32,9 +32,8 @@ use crate::invalid;
 use crate::linalg::{cholesky_solve, lu_solve, Mat};
 use crate::mechanics::chain::{Chain, Design};
 use crate::mechanics::{forward_dynamics, mass_matrix, second_order};
-use crate::quadrature;
-use crate::recurrence::Legendre;
 use crate::spectral::{Grid, GridKind, MetricKind};
+use super::weak_form::WeakForm;
 
 /// The weak form of a simulation step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -74,33 +73,20 @@ struct Rows {
 
 impl Rows {
     fn new(grid: &Grid, scheme: Scheme, h: f64, u: &Mat) -> Result<Rows> {
-        let n = grid.n_nodes();
-        let dt = grid.differentiation_matrix().scale(2.0 / h);
-        match scheme {
-            Scheme::Pmoc(metric) => {
-                let g = grid.metric(metric).scale(0.5 * h);
-                let op_v = dt.transpose().matmul(&g);
-                let gu = g.matmul(u);
-                Ok(Rows { pq: None, pv: dt, op_q: g, op_v, gu, n_pts: n })
-            }
-            Scheme::Galerkin { points } => {
-                if points < 1 {
-                    return invalid!("quadrature_points = {points} must be >= 1");
-                }
-                let rule = quadrature::gauss(&Legendre, points)?;
-                let a = grid.interpolation_matrix(&rule.nodes)?;
-                let pv = a.matmul(&dt);
-                let mut atw = a.transpose();
-                for i in 0..n {
-                    for m in 0..points {
-                        atw.set(i, m, atw.get(i, m) * rule.weights[m] * 0.5 * h);
-                    }
-                }
-                let op_v = dt.transpose().matmul(&atw);
-                let gu = grid.metric(MetricKind::Gauss).scale(0.5 * h).matmul(u);
-                Ok(Rows { pq: Some(a), pv, op_q: atw, op_v, gu, n_pts: points })
-            }
-        }
+        // The reference weak form (transcription::weak_form) in physical time: P_v = (2/h) P_x,
+        // Op_q (h/2), Op_v unchanged; the control enters through (h/2) G_tau.
+        let (wf, g_u) = match scheme {
+            Scheme::Pmoc(metric) => (WeakForm::metric(grid, metric), grid.metric(metric)),
+            Scheme::Galerkin { points } => (WeakForm::galerkin(grid, points)?, grid.metric(MetricKind::Gauss)),
+        };
+        Ok(Rows {
+            pq: wf.pq,
+            pv: wf.px.scale(2.0 / h),
+            op_q: wf.op_q.scale(0.5 * h),
+            op_v: wf.op_v,
+            gu: g_u.scale(0.5 * h).matmul(u),
+            n_pts: wf.n_pts,
+        })
     }
 
     /// `R(Q)` (N x d) and `dR/dQ` (Nd x Nd, rows `(i, k) -> i d + k`, columns `(j, l) -> j d + l`).

@@ -29,6 +29,7 @@
 use std::sync::{Arc, Mutex, OnceLock};
 
 use super::layout::{Block, DecisionLayout, Layout, NodeValues};
+use super::weak_form::WeakForm;
 
 mod cache;
 mod hessian;
@@ -43,8 +44,6 @@ use crate::error::{check_finite, Result};
 use crate::invalid;
 use crate::linalg::Mat;
 use crate::mechanics::chain::{Chain, Design};
-use crate::quadrature;
-use crate::recurrence::Legendre;
 use crate::spectral::{Grid, GridKind, MetricKind};
 
 /// The transcription (the option `method`).
@@ -192,27 +191,16 @@ impl Nlp {
         // The segment operators of each method.
         let (seg_ops, sign): (Vec<(Op, Mat, Op, Op, Op, usize)>, f64) = match spec.method {
             Method::Pmoc(metric) => {
-                let g = grid.metric(metric);
-                let e = dtau.transpose().matmul(&g).axpby(1.0, &grid.boundary_matrix(), -1.0);
-                (vec![(Op::Identity, dtau.clone(), Op::Dense(g.clone()), Op::Dense(e), Op::Dense(g), n)], 1.0)
+                // E = D_tau^T G_tau - B: the weak form's Op_v with the boundary term.
+                let wf = WeakForm::metric(&grid, metric);
+                let e = wf.op_v.axpby(1.0, &grid.boundary_matrix(), -1.0);
+                (vec![(Op::Identity, wf.px, Op::Dense(wf.op_q.clone()), Op::Dense(e), Op::Dense(wf.op_q), n)], 1.0)
             }
             Method::Dae => (vec![(Op::Identity, dtau.clone(), Op::Identity, Op::Dense(dtau.clone()), Op::Identity, n)], -1.0),
             Method::Ode => (vec![], 1.0),
             Method::Galerkin { points } => {
-                if points < 1 {
-                    return invalid!("quadrature_points = {points} must be >= 1");
-                }
-                let rule = quadrature::gauss(&Legendre, points)?;
-                let a = grid.interpolation_matrix(&rule.nodes)?;
-                let ad = a.matmul(&dtau);
-                let mut atw = a.transpose();
-                for i in 0..n {
-                    for m in 0..points {
-                        let x = atw.get(i, m) * rule.weights[m];
-                        atw.set(i, m, x);
-                    }
-                }
-                let dtatw = dtau.transpose().matmul(&atw);
+                let wf = WeakForm::galerkin(&grid, points)?;
+                let (a, ad, atw, dtatw) = (wf.pq.expect("galerkin points"), wf.px, wf.op_q, wf.op_v);
                 let ends = Mat::from_fn(2, n, |r, j| if r == 0 { l0[j] } else { lf[j] });
                 let ends_d = ends.matmul(&dtau);
                 let bnd = Mat::from_fn(n, 2, |i, r| if r == 0 { l0[i] } else { -lf[i] });
