@@ -16,6 +16,7 @@
 
 pub mod error;
 pub mod linalg;
+pub mod ad;
 
 pub mod recurrence;
 pub mod quadrature;

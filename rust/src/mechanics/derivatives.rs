@@ -18,6 +18,7 @@
 //! The only allocations are one workspace per call (not per node).
 
 use super::chain::{Chain, Design};
+use crate::ad::{upper_pairs, Inputs, Seed2};
 use crate::error::{check_finite, Result};
 use crate::invalid;
 use num_dual::{Dual64, DualNum, HyperDual64, HyperHyperDual64};
@@ -106,6 +107,28 @@ impl<'c, T: DualNum<Primitive = f64> + Copy> Work<'c, T> {
     }
 }
 
+impl<T: DualNum<Primitive = f64> + Copy + Seed2> Inputs for Work<'_, T> {
+    type Num = T;
+    #[inline(always)]
+    fn input(&mut self, i: usize) -> &mut T {
+        self.slot(i)
+    }
+}
+
+/// The tip's inputs `y = (q, p)`: the Lagrangian workspace's slots without `v`.
+struct TipInputs<'w, 'c> {
+    w: &'w mut Work<'c, HyperDual64>,
+}
+
+impl Inputs for TipInputs<'_, '_> {
+    type Num = HyperDual64;
+    #[inline(always)]
+    fn input(&mut self, i: usize) -> &mut HyperDual64 {
+        let d = self.w.d;
+        self.w.slot(if i < d { i } else { i + d })
+    }
+}
+
 /// `L` and its gradient over `y` at every node (`out_l`: `N`, `out_grad`: `N n_y`); for
 /// residuals, where the Hessian is not needed.
 pub fn first_order(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64], out_l: &mut [f64], out_grad: &mut [f64]) -> Result<()> {
@@ -152,23 +175,17 @@ pub fn second_order(
         w.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
         let g = &mut out_grad[i * ny..(i + 1) * ny];
         let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
-        for a in 0..ny {
-            w.slot(a).eps1 = 1.0;
-            for b in a..ny {
-                w.slot(b).eps2 = 1.0;
-                let r = w.eval();
-                w.slot(b).eps2 = 0.0;
-                h[a * ny + b] = r.eps1eps2;
-                h[b * ny + a] = r.eps1eps2;
-                if b == a {
-                    g[a] = r.eps1;
-                    if a == 0 {
-                        out_l[i] = r.re;
-                    }
+        let l = &mut out_l[i];
+        upper_pairs(&mut w, ny, |w| w.eval(), |a, b, r| {
+            h[a * ny + b] = r.eps1eps2;
+            h[b * ny + a] = r.eps1eps2;
+            if b == a {
+                g[a] = r.eps1;
+                if a == 0 {
+                    *l = r.re;
                 }
             }
-            w.slot(a).eps1 = 0.0;
-        }
+        });
     }
     Ok(())
 }
@@ -191,17 +208,10 @@ pub fn third_contracted(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p:
             wk.slot(c).eps3 = wi[c];
         }
         let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
-        for a in 0..ny {
-            wk.slot(a).eps1 = 1.0;
-            for b in a..ny {
-                wk.slot(b).eps2 = 1.0;
-                let r = wk.eval();
-                wk.slot(b).eps2 = 0.0;
-                h[a * ny + b] = r.eps1eps2eps3;
-                h[b * ny + a] = r.eps1eps2eps3;
-            }
-            wk.slot(a).eps1 = 0.0;
-        }
+        upper_pairs(&mut wk, ny, |w| w.eval(), |a, b, r| {
+            h[a * ny + b] = r.eps1eps2eps3;
+            h[b * ny + a] = r.eps1eps2eps3;
+        });
         // eps3 of the design slots persists across nodes in `l`: reset them.
         for c in 2 * d..ny {
             wk.slot(c).eps3 = 0.0;
@@ -244,25 +254,19 @@ pub fn second_and_third(
         let g = &mut out_grad[i * ny..(i + 1) * ny];
         let h = &mut out_hess[i * ny * ny..(i + 1) * ny * ny];
         let t = &mut out_third[i * ny * ny..(i + 1) * ny * ny];
-        for a in 0..ny {
-            wk.slot(a).eps1 = 1.0;
-            for b in a..ny {
-                wk.slot(b).eps2 = 1.0;
-                let r = wk.eval();
-                wk.slot(b).eps2 = 0.0;
-                h[a * ny + b] = r.eps1eps2;
-                h[b * ny + a] = r.eps1eps2;
-                t[a * ny + b] = r.eps1eps2eps3;
-                t[b * ny + a] = r.eps1eps2eps3;
-                if b == a {
-                    g[a] = r.eps1;
-                    if a == 0 {
-                        out_l[i] = r.re;
-                    }
+        let l = &mut out_l[i];
+        upper_pairs(&mut wk, ny, |w| w.eval(), |a, b, r| {
+            h[a * ny + b] = r.eps1eps2;
+            h[b * ny + a] = r.eps1eps2;
+            t[a * ny + b] = r.eps1eps2eps3;
+            t[b * ny + a] = r.eps1eps2eps3;
+            if b == a {
+                g[a] = r.eps1;
+                if a == 0 {
+                    *l = r.re;
                 }
             }
-            wk.slot(a).eps1 = 0.0;
-        }
+        });
         for c in 2 * d..ny {
             wk.slot(c).eps3 = 0.0;
         }
@@ -294,28 +298,20 @@ pub fn tip_second_order(
     check_out("out_hess", out_hess.len(), 2 * n * m * m)?;
     // The Lagrangian's workspace; the tip's variables are `y = (q, p)`, i.e. its slots without `v`.
     let mut w = Work::<HyperDual64>::new(chain, design, p);
-    let slot = |a: usize| if a < d { a } else { a + d };
     let zero_v = vec![0.0; d];
     for i in 0..n {
         w.load(&q[i * d..(i + 1) * d], &zero_v);
-        for a in 0..m {
-            w.slot(slot(a)).eps1 = 1.0;
-            for b in a..m {
-                w.slot(slot(b)).eps2 = 1.0;
-                let (x, y) = chain.tip_t(&w.q, &w.l, link);
-                w.slot(slot(b)).eps2 = 0.0;
-                for (c, r) in [x, y].iter().enumerate() {
-                    let h = &mut out_hess[(2 * i + c) * m * m..(2 * i + c + 1) * m * m];
-                    h[a * m + b] = r.eps1eps2;
-                    h[b * m + a] = r.eps1eps2;
-                    if b == a {
-                        out_grad[(2 * i + c) * m + a] = r.eps1;
-                        out_x[2 * i + c] = r.re;
-                    }
+        upper_pairs(&mut TipInputs { w: &mut w }, m, |t| chain.tip_t(&t.w.q, &t.w.l, link), |a, b, (x, y)| {
+            for (c, r) in [x, y].iter().enumerate() {
+                let h = &mut out_hess[(2 * i + c) * m * m..(2 * i + c + 1) * m * m];
+                h[a * m + b] = r.eps1eps2;
+                h[b * m + a] = r.eps1eps2;
+                if b == a {
+                    out_grad[(2 * i + c) * m + a] = r.eps1;
+                    out_x[2 * i + c] = r.re;
                 }
             }
-            w.slot(slot(a)).eps1 = 0.0;
-        }
+        });
     }
     Ok(())
 }

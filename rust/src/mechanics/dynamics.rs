@@ -4,6 +4,7 @@
 //! Euler–Lagrange with generalized forces `u`: `d/dt Lv = Lq + u`, i.e.
 //! `M(q) q'' = u + Lq - Lvq v` with `M = Lvv` (`(Lvq v)_k = sum_j d^2L/dv_k dq_j v_j`).
 
+use crate::ad::upper_pairs;
 use super::chain::{Chain, Design};
 use super::derivatives::{batch_dims, check_out, second_order};
 use crate::error::{check_finite, Error, Result};
@@ -67,17 +68,10 @@ pub fn mass_matrix(chain: &Chain, q: &[f64], out: &mut [f64]) -> Result<()> {
             qd[k] = HyperDual64::from(q[i * d + k]);
         }
         let m = &mut out[i * d * d..(i + 1) * d * d];
-        for a in 0..d {
-            vd[a].eps1 = 1.0;
-            for b in a..d {
-                vd[b].eps2 = 1.0;
-                let r = chain.lagrangian_t(&qd, &vd, &l).eps1eps2;
-                vd[b].eps2 = 0.0;
-                m[a * d + b] = r;
-                m[b * d + a] = r;
-            }
-            vd[a].eps1 = 0.0;
-        }
+        upper_pairs(&mut vd, d, |vd| chain.lagrangian_t(&qd, vd, &l).eps1eps2, |a, b, r| {
+            m[a * d + b] = r;
+            m[b * d + a] = r;
+        });
     }
     Ok(())
 }

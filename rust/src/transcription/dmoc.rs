@@ -30,6 +30,7 @@ use std::sync::{Arc, Mutex};
 use num_dual::{DualNum, HyperDual64, HyperHyperDual64};
 
 use super::layout::{Block, DecisionLayout, NodeValues};
+use crate::ad::upper_pairs;
 use crate::error::{check_finite, Result};
 use crate::invalid;
 use crate::mechanics::chain::{Chain, Design};
@@ -45,21 +46,14 @@ pub fn grad_hess<F: ScalarFn>(f: &F, x: &[f64], g: &mut [f64], h: &mut [f64]) ->
     let nx = f.n_x();
     let mut xt: Vec<HyperDual64> = x.iter().map(|&v| HyperDual64::from(v)).collect();
     let mut val = 0.0;
-    for a in 0..nx {
-        xt[a].eps1 = 1.0;
-        for b in a..nx {
-            xt[b].eps2 = 1.0;
-            let r = f.eval(&xt);
-            xt[b].eps2 = 0.0;
-            h[a * nx + b] = r.eps1eps2;
-            h[b * nx + a] = r.eps1eps2;
-            if a == b {
-                g[a] = r.eps1;
-                val = r.re;
-            }
+    upper_pairs(&mut xt, nx, |x| f.eval(x), |a, b, r| {
+        h[a * nx + b] = r.eps1eps2;
+        h[b * nx + a] = r.eps1eps2;
+        if a == b {
+            g[a] = r.eps1;
+            val = r.re;
         }
-        xt[a].eps1 = 0.0;
-    }
+    });
     val
 }
 
@@ -68,17 +62,10 @@ pub fn hess_dir<F: ScalarFn>(f: &F, x: &[f64], w: &[f64], h: &mut [f64]) {
     let nx = f.n_x();
     let mut xt: Vec<HyperHyperDual64> =
         x.iter().zip(w).map(|(&v, &wc)| HyperHyperDual64::new(v, 0.0, 0.0, wc, 0.0, 0.0, 0.0, 0.0)).collect();
-    for a in 0..nx {
-        xt[a].eps1 = 1.0;
-        for b in a..nx {
-            xt[b].eps2 = 1.0;
-            let r = f.eval(&xt);
-            xt[b].eps2 = 0.0;
-            h[a * nx + b] = r.eps1eps2eps3;
-            h[b * nx + a] = r.eps1eps2eps3;
-        }
-        xt[a].eps1 = 0.0;
-    }
+    upper_pairs(&mut xt, nx, |x| f.eval(x), |a, b, r| {
+        h[a * nx + b] = r.eps1eps2eps3;
+        h[b * nx + a] = r.eps1eps2eps3;
+    });
 }
 
 /// Lengths of the chain with the design links replaced by `p`.

@@ -20,6 +20,7 @@
 //! First derivatives by `Dual64` sweeps, the Hessian of `lambda . a` by `HyperDual64` sweeps
 //! (with a nested `Dual` inside for `L_q`).
 
+use crate::ad::try_upper_pairs;
 use crate::error::{Error, Result};
 use crate::mechanics::chain::{Chain, Design};
 use crate::mechanics::derivatives::{first_order, second_order};
@@ -343,19 +344,18 @@ impl OdeNode<'_> {
     pub fn hessian(&self, x: &[f64], lambda: &[f64], hess: &mut [f64]) -> Result<()> {
         let nx = self.n_x();
         let mut xt: Vec<HyperDual64> = x.iter().map(|&v| HyperDual64::from(v)).collect();
-        for a in 0..nx {
-            for b in a..nx {
-                xt[a].eps1 = 1.0;
-                xt[b].eps2 = 1.0;
-                let (q, v, u, len) = self.split(&xt);
-                let acc = accel_t(self.chain, q, v, &u, &len)?;
-                xt[a].eps1 = 0.0;
-                xt[b].eps2 = 0.0;
+        try_upper_pairs(
+            &mut xt,
+            nx,
+            |xt| {
+                let (q, v, u, len) = self.split(xt);
+                accel_t(self.chain, q, v, &u, &len)
+            },
+            |a, b, acc| {
                 let h: f64 = acc.iter().zip(lambda).map(|(ak, lk)| ak.eps1eps2 * lk).sum();
                 hess[a * nx + b] = h;
                 hess[b * nx + a] = h;
-            }
-        }
-        Ok(())
+            },
+        )
     }
 }
