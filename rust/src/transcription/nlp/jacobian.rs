@@ -113,61 +113,7 @@ impl Nlp {
         };
         let val = |f: &dyn Fn() -> f64| if data.is_some() { f() } else { 0.0 };
         if self.spec.method == Method::Ode {
-            let node = self.ode_node();
-            let nx = node.n_x();
-            let na = self.act.len();
-            let nn = l.n_nodes;
-            let empty = Vec::new();
-            let (z, a, jac) = match data {
-                Some((z, loc)) => {
-                    let (_, a, jac) = loc.ode.as_ref().expect("ode data");
-                    (z, a, jac)
-                }
-                None => (&[][..], &empty, &empty),
-            };
-            for g in 0..nn {
-                let (seg, i) = (self.seg_of(g), g % n);
-                let h = 0.5 * s * self.frac[seg];
-                for k in 0..d {
-                    let row = g * d + k;
-                    for j in 0..n {
-                        push(row, l.qi(seg * n + j, k), val(&|| self.dtau.get(i, j)));
-                    }
-                    push(row, l.vi(g, k), -h);
-                    if l.free_tf {
-                        push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * z[l.vi(g, k)]));
-                    }
-                }
-            }
-            for g in 0..nn {
-                let (seg, i) = (self.seg_of(g), g % n);
-                let h = 0.5 * s * self.frac[seg];
-                for k in 0..d {
-                    let row = nn * d + g * d + k;
-                    let da = |x: usize| jac[g * d * nx + k * nx + x];
-                    for m in 0..d {
-                        push(row, l.qi(g, m), val(&|| -h * da(m)));
-                    }
-                    for m in 0..d {
-                        if m == k {
-                            for j in 0..n {
-                                push(row, l.vi(seg * n + j, k), val(&|| self.dtau.get(i, j) - if j == i { h * da(d + k) } else { 0.0 }));
-                            }
-                        } else {
-                            push(row, l.vi(g, m), val(&|| -h * da(d + m)));
-                        }
-                    }
-                    for a_ in 0..na {
-                        push(row, l.ui(g, a_), val(&|| -h * da(2 * d + a_)));
-                    }
-                    if l.free_tf {
-                        push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * a[g * d + k]));
-                    }
-                    for r in 0..np {
-                        push(row, l.p() + r, val(&|| -h * da(2 * d + na + r)));
-                    }
-                }
-            }
+            self.emit_ode_jacobian(data, s, &mut push);
         } else {
             let jacs = match data {
                 Some((_, loc)) => Some(self.local_jac(loc).expect("checked in jacobian()")),

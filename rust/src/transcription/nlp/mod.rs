@@ -34,6 +34,7 @@ use super::weak_form::WeakForm;
 mod cache;
 mod hessian;
 mod jacobian;
+mod ode;
 mod operators;
 mod rows;
 

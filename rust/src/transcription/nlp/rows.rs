@@ -42,19 +42,7 @@ impl Nlp {
         let s = self.s(z);
         let mut c = vec![0.0; l.n_cons()];
         if let Some((_, a, _)) = &loc.ode {
-            let nn = l.n_nodes;
-            for seg in 0..nseg {
-                let (qm, vm) = (self.seg_mat(z, 0, seg), self.seg_mat(z, l.v(), seg));
-                let (dq, dv) = (self.dtau.matmul(&qm), self.dtau.matmul(&vm));
-                let h = 0.5 * s * self.frac[seg];
-                for i in 0..n {
-                    let g = seg * n + i;
-                    for k in 0..d {
-                        c[g * d + k] = dq.get(i, k) - h * vm.get(i, k);
-                        c[nn * d + g * d + k] = dv.get(i, k) - h * a[g * d + k];
-                    }
-                }
-            }
+            self.ode_dynamics_rows(z, s, a, &mut c);
         } else {
             for (set, (_, f)) in self.sets.iter().zip(&loc.sets) {
                 let m = set.n_pts;

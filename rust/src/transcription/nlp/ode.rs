@@ -1,0 +1,208 @@
+//! The `ode` transcription (docs/theory.md §4): kinematic rows `D_tau q - (s/2) f V = 0` and
+//! dynamic rows `D_tau V - (s/2) f a(q, V, u, p) = 0` per node, `a` the forward dynamics; their
+//! values, sparse Jacobian (through the per-node Jacobian of `a`, `OdeNode::jacobian`) and exact
+//! Hessian blocks (`OdeNode::hessian`, per node, on threads). The collocation-type methods share
+//! the point-set engine instead; junctions, boundary rows and cost are common (rows, jacobian,
+//! hessian).
+
+use super::*;
+
+impl Nlp {
+    /// The `2 N d` dynamics rows of `ode` into `c` (`a`: the forward dynamics at every node).
+    pub(super) fn ode_dynamics_rows(&self, z: &[f64], s: f64, a: &[f64], c: &mut [f64]) {
+        let l = &self.layout;
+        let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
+    let nn = l.n_nodes;
+    for seg in 0..nseg {
+        let (qm, vm) = (self.seg_mat(z, 0, seg), self.seg_mat(z, l.v(), seg));
+        let (dq, dv) = (self.dtau.matmul(&qm), self.dtau.matmul(&vm));
+        let h = 0.5 * s * self.frac[seg];
+        for i in 0..n {
+            let g = seg * n + i;
+            for k in 0..d {
+                c[g * d + k] = dq.get(i, k) - h * vm.get(i, k);
+                c[nn * d + g * d + k] = dv.get(i, k) - h * a[g * d + k];
+            }
+        }
+    }
+    }
+
+    /// The Jacobian entries of the `ode` dynamics rows, in the fixed order (`data = None`: the structure).
+    pub(super) fn emit_ode_jacobian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], &Local)>, s: f64, push: &mut P) {
+        let l = &self.layout;
+        let (d, n, np) = (self.d(), self.n(), l.n_design);
+        let val = |f: &dyn Fn() -> f64| if data.is_some() { f() } else { 0.0 };
+    let node = self.ode_node();
+    let nx = node.n_x();
+    let na = self.act.len();
+    let nn = l.n_nodes;
+    let empty = Vec::new();
+    let (z, a, jac) = match data {
+        Some((z, loc)) => {
+            let (_, a, jac) = loc.ode.as_ref().expect("ode data");
+            (z, a, jac)
+        }
+        None => (&[][..], &empty, &empty),
+    };
+    for g in 0..nn {
+        let (seg, i) = (self.seg_of(g), g % n);
+        let h = 0.5 * s * self.frac[seg];
+        for k in 0..d {
+            let row = g * d + k;
+            for j in 0..n {
+                push(row, l.qi(seg * n + j, k), val(&|| self.dtau.get(i, j)));
+            }
+            push(row, l.vi(g, k), -h);
+            if l.free_tf {
+                push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * z[l.vi(g, k)]));
+            }
+        }
+    }
+    for g in 0..nn {
+        let (seg, i) = (self.seg_of(g), g % n);
+        let h = 0.5 * s * self.frac[seg];
+        for k in 0..d {
+            let row = nn * d + g * d + k;
+            let da = |x: usize| jac[g * d * nx + k * nx + x];
+            for m in 0..d {
+                push(row, l.qi(g, m), val(&|| -h * da(m)));
+            }
+            for m in 0..d {
+                if m == k {
+                    for j in 0..n {
+                        push(row, l.vi(seg * n + j, k), val(&|| self.dtau.get(i, j) - if j == i { h * da(d + k) } else { 0.0 }));
+                    }
+                } else {
+                    push(row, l.vi(g, m), val(&|| -h * da(d + m)));
+                }
+            }
+            for a_ in 0..na {
+                push(row, l.ui(g, a_), val(&|| -h * da(2 * d + a_)));
+            }
+            if l.free_tf {
+                push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * a[g * d + k]));
+            }
+            for r in 0..np {
+                push(row, l.p() + r, val(&|| -h * da(2 * d + na + r)));
+            }
+        }
+    }
+    }
+
+    /// The Hessian entries of the `ode` rows and of the cost on the `ode` unknowns (lower triangle,
+    /// fixed order; `data = None`: the structure).
+    pub(super) fn emit_ode_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, s: f64, sigma: f64, push: &mut P) {
+        let l = &self.layout;
+        let (d, np, na) = (self.d(), l.n_design, self.act.len());
+        let nn = l.n_nodes;
+    let node = self.ode_node();
+    let nx = node.n_x();
+    let nl = 2 * d + na;
+    let zidx = |g: usize, x: usize| {
+        if x < d {
+            l.qi(g, x)
+        } else if x < 2 * d {
+            l.vi(g, x - d)
+        } else if x < 2 * d + na {
+            l.ui(g, x - 2 * d)
+        } else {
+            l.p() + (x - nl)
+        }
+    };
+    let mut hs: Vec<Vec<f64>> = Vec::new();
+    if let Some((_, _, lambda, loc)) = data {
+        let (xs, _, _) = loc.ode.as_ref().expect("ode data");
+        hs = vec![vec![0.0; nx * nx]; nn];
+        // One node's block: the Hessian of lambda . a(x) by hyper-dual sweeps through the
+        // forward dynamics, ~10x a collocation node's cost; nodes are independent, so
+        // they are spread over threads (each writes only its own blocks: deterministic).
+        let block = |g: usize, hl: &mut Vec<f64>| {
+            let lam = &lambda[nn * d + g * d..nn * d + (g + 1) * d];
+            // An Err would mean a singular mass matrix where the Jacobian succeeded;
+            // never panic on it: Ipopt sees NaN and reports an invalid number.
+            if node.hessian(&xs[g * nx..(g + 1) * nx], lam, hl).is_err() {
+                hl.iter_mut().for_each(|x| *x = f64::NAN);
+            }
+        };
+        let threads = crate::linalg::threads_for(nn * nx * nx, 5000);
+        if threads <= 1 {
+            for (g, hl) in hs.iter_mut().enumerate() {
+                block(g, hl);
+            }
+        } else {
+            let chunk = nn.div_ceil(threads);
+            std::thread::scope(|scope| {
+                for (c, part) in hs.chunks_mut(chunk).enumerate() {
+                    let block = &block;
+                    scope.spawn(move || {
+                        for (i, hl) in part.iter_mut().enumerate() {
+                            block(c * chunk + i, hl);
+                        }
+                    });
+                }
+            });
+        }
+    }
+    let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
+    let hf = |g: usize| 0.5 * s * self.frac[self.seg_of(g)];
+    for g in 0..nn {
+        for a in 0..nl {
+            for b in 0..=a {
+                let mut v = -hf(g) * hv(g, a, b);
+                if a == b && a >= 2 * d {
+                    v += sigma * s * self.wn[g] * self.r[a - 2 * d];
+                }
+                push(zidx(g, a), zidx(g, b), v);
+            }
+        }
+    }
+    let (z, lambda, jac) = match data {
+        Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
+        None => (&[][..], &[][..], &Vec::new()),
+    };
+    if l.free_tf {
+        for g in 0..nn {
+            let f = self.frac[self.seg_of(g)];
+            for x in 0..nl {
+                let v = if data.is_some() {
+                    let mut t: f64 = (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + x]).sum();
+                    if (d..2 * d).contains(&x) {
+                        t -= 0.5 * f * lambda[g * d + (x - d)];
+                    }
+                    if x >= 2 * d {
+                        t += sigma * self.wn[g] * self.r[x - 2 * d] * z[zidx(g, x)];
+                    }
+                    t
+                } else {
+                    0.0
+                };
+                push(l.tf(), zidx(g, x), v);
+            }
+        }
+    }
+    for r in 0..np {
+        for g in 0..nn {
+            for x in 0..nl {
+                push(l.p() + r, zidx(g, x), -hf(g) * hv(g, nl + r, x));
+            }
+        }
+        if l.free_tf {
+            let v = if data.is_some() {
+                (0..nn)
+                    .map(|g| {
+                        let f = self.frac[self.seg_of(g)];
+                        (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + nl + r]).sum::<f64>()
+                    })
+                    .sum()
+            } else {
+                0.0
+            };
+            push(l.p() + r, l.tf(), v);
+        }
+        for t in 0..=r {
+            let v: f64 = (0..nn).map(|g| -hf(g) * hv(g, nl + r, nl + t)).sum();
+            push(l.p() + r, l.p() + t, v);
+        }
+    }
+    }
+}
