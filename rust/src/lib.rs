@@ -17,6 +17,8 @@
 pub mod error;
 pub mod linalg;
 pub mod ad;
+#[cfg(test)]
+pub(crate) mod fd;
 
 pub mod recurrence;
 pub mod quadrature;

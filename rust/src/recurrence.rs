@@ -653,12 +653,9 @@ mod tests {
         }
         // Derivatives against central differences.
         let (_, d) = orthonormal(&j, n, &[0.3]);
-        let h = 1e-6;
-        let (pp, _) = orthonormal(&j, n, &[0.3 + h]);
-        let (pm, _) = orthonormal(&j, n, &[0.3 - h]);
+        let fd = crate::fd::jacobian(|x| (0..n).map(|k| orthonormal(&j, n, x).0.get(0, k)).collect(), &[0.3], 1e-6);
         for k in 0..n {
-            let fd = (pp.get(0, k) - pm.get(0, k)) / (2.0 * h);
-            assert!((fd - d.get(0, k)).abs() < 1e-7, "{k}: {fd} vs {}", d.get(0, k));
+            assert!((fd[k] - d.get(0, k)).abs() < 1e-7, "{k}: {} vs {}", fd[k], d.get(0, k));
         }
     }
 

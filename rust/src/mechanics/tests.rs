@@ -414,20 +414,16 @@ fn tip_positions_and_derivatives_match_joint_positions_and_finite_differences() 
                 tip_second_order(&chain, &design, link, &qi, &y[d..], &mut xx, &mut gg, &mut hh).unwrap();
                 (xx[2 * i..2 * i + 2].to_vec(), gg[2 * i * m..(2 * i + 2) * m].to_vec())
             };
-            let eps = 1e-6;
             for i in 0..n {
                 let mut y: Vec<f64> = q[i * d..(i + 1) * d].to_vec();
                 y.extend_from_slice(&p0);
+                // Rows: the 2 coordinates, then the 2 m gradient entries; columns: the m inputs.
+                let fd = crate::fd::jacobian(|y| { let (x, gr) = f(y, i); [x, gr].concat() }, &y, 1e-6);
                 for a in 0..m {
-                    let (mut yp, mut ym) = (y.clone(), y.clone());
-                    yp[a] += eps;
-                    ym[a] -= eps;
-                    let ((xp, gp), (xm, gm)) = (f(&yp, i), f(&ym, i));
                     for c in 0..2 {
-                        let fd = (xp[c] - xm[c]) / (2.0 * eps);
-                        assert!((g[(2 * i + c) * m + a] - fd).abs() < 1e-8, "grad link {link} c {c} a {a}");
+                        assert!((g[(2 * i + c) * m + a] - fd[c * m + a]).abs() < 1e-8, "grad link {link} c {c} a {a}");
                         for b in 0..m {
-                            let fd2 = (gp[c * m + b] - gm[c * m + b]) / (2.0 * eps);
+                            let fd2 = fd[(2 + c * m + b) * m + a];
                             assert!((h[(2 * i + c) * m * m + a * m + b] - fd2).abs() < 1e-7, "hess link {link} c {c} a {a} b {b}");
                         }
                     }

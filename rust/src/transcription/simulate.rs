@@ -352,15 +352,10 @@ mod tests {
                 [s.q_h, s.p_h].concat()
             };
             let s = simulate_step(&c, &x0[..2], &x0[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
-            let eps = 1e-6;
-            for col in 0..4 {
-                let (mut xp, mut xm) = (x0, x0);
-                xp[col] += eps;
-                xm[col] -= eps;
-                let (fp, fm) = (run(&xp), run(&xm));
-                for row in 0..4 {
-                    let fd = (fp[row] - fm[row]) / (2.0 * eps);
-                    let an = s.jacobian[row * 4 + col];
+            let fd = crate::fd::jacobian(run, &x0, 1e-6);
+            for row in 0..4 {
+                for col in 0..4 {
+                    let (an, fd) = (s.jacobian[row * 4 + col], fd[row * 4 + col]);
                     assert!((fd - an).abs() < 1e-7 * (1.0 + an.abs()), "{scheme:?} dPhi[{row},{col}] = {an} vs FD {fd}");
                 }
             }

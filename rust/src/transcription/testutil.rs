@@ -57,21 +57,9 @@ pub fn check_derivatives(nlp: &dyn NlpEval, z: &[f64], lambda: &[f64], sigma: f6
         g
     };
     let h = 1e-6;
-    let (mut fd, mut fdh, mut fdg) = (vec![0.0; nc * nv], vec![0.0; nv * nv], vec![0.0; nv]);
-    for c in 0..nv {
-        let (mut zp, mut zm) = (z.to_vec(), z.to_vec());
-        zp[c] += h;
-        zm[c] -= h;
-        let (cp, cm) = (nlp.constraints(&zp).unwrap(), nlp.constraints(&zm).unwrap());
-        for r in 0..nc {
-            fd[r * nv + c] = (cp[r] - cm[r]) / (2.0 * h);
-        }
-        let (gp, gm) = (grad_lag(&zp), grad_lag(&zm));
-        for r in 0..nv {
-            fdh[r * nv + c] = (gp[r] - gm[r]) / (2.0 * h);
-        }
-        fdg[c] = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
-    }
+    let fd = crate::fd::jacobian(|z| nlp.constraints(z).unwrap(), z, h);
+    let fdh = crate::fd::jacobian(grad_lag, z, h);
+    let fdg = crate::fd::jacobian(|z| vec![nlp.objective(z).unwrap()], z, h);
     let e = rel_err(&jac, &fd);
     assert!(e < 1e-6, "{name}: Jacobian vs FD rel error {e:e}");
     let (hr, hc) = nlp.hessian_structure();
