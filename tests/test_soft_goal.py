@@ -137,3 +137,16 @@ def test_search_runs_the_soft_goal_route(tmp_path):
     assert soft["certified"], soft
     assert res.best is not None and res.best.cost <= soft["cost"] + 1e-9
     assert res.best.cost == pytest.approx(0.169862, abs=2e-6)
+
+
+def test_a_route_resumes_from_its_last_certified_step():
+    """``RouteResult.last_step`` / ``last_parameter``: the last certified homotopy step, from which
+    a route continues (what a route that ran out of budget hands back)."""
+    first = route("pendulum", "soft-goal", n=16, segments=4, time_budget=120, rho_end=100.0)
+    assert first.last_step is not None and first.last_step.certified
+    assert first.last_parameter == pytest.approx(100.0)
+    assert first.last_step.problem_data["goal_weights"][0] == pytest.approx(100.0)
+    more = route("pendulum", "soft-goal", n=16, segments=4, time_budget=120, guess=first.last_step,
+                 rho_start=first.last_parameter, rho_end=1e4)
+    assert more.certified and more.path[0]["parameter"] == pytest.approx(100.0)
+    assert more.solution.cost == pytest.approx(0.169862, abs=2e-6)

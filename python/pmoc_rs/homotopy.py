@@ -63,7 +63,10 @@ class RouteResult:
     ``solution``: the last step's solution on the true problem (or None when the route did not
     reach it); ``certified``: whether that one is certified; ``path``: one record per step
     (``step, parameter, cost, tf, residual, certified, success, n_nodes, iterations, time_s,
-    accepted``)."""
+    accepted``). ``last_step`` and ``last_parameter``: the last certified step of the homotopy
+    (on its relaxed problem) and its weight, from which a route that ran out of budget resumes:
+    ``route(problem, kind, guess=res.last_step, rho_start=res.last_parameter)`` (``w_start`` for
+    ``actuation``)."""
 
     route: str
     solution: Optional[Solution]
@@ -71,6 +74,8 @@ class RouteResult:
     path: List[Dict[str, Any]] = field(default_factory=list)
     stop: str = ""
     wall_s: float = 0.0
+    last_step: Optional[Solution] = None
+    last_parameter: Optional[float] = None
 
 
 def actuated_copy(problem: Problem, passive_weight: float) -> Problem:
@@ -241,7 +246,7 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
         final = run(prob, last, last.n, mesh(last), math.inf)
         path[-1]["accepted"] = bool(final.certified)
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, last, None if last is None else 10.0 ** lw)
 
 
 def _feasible_start(prob: Problem, guess: Any) -> Any:
