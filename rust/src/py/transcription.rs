@@ -19,7 +19,8 @@ type Arr<'py> = Bound<'py, PyArray1<f64>>;
 #[pyclass(frozen, name = "NlpCore", module = "pmoc_rs._core")]
 pub struct NlpCore {
     inner: Box<dyn Transcription>,
-    layout: DecisionLayout,
+    /// The transcription's layout as the Python object `NlpCore.layout` returns, built once.
+    layout: Py<LayoutPy>,
 }
 
 fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> crate::Result<Method> {
@@ -75,7 +76,7 @@ impl NlpCore {
             let effort_weights = effort_weights.unwrap_or_default();
             Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight })
         })?;
-        Ok(NlpCore::wrap(inner))
+        NlpCore::wrap(py, inner)
     }
 
     /// The DMOC NLP (method "dmoc"): `n_steps = K` uniform steps, one force per step.
@@ -100,21 +101,21 @@ impl NlpCore {
             let design = Design::new(&chain, design)?;
             DmocNlp::new(DmocSpec { chain, design, n_steps, q0, v0, qf, vf, free_tf, tf, equalities })
         })?;
-        Ok(NlpCore::wrap(inner))
+        NlpCore::wrap(py, inner)
     }
 
     #[getter]
     fn n_vars(&self) -> usize {
-        self.layout.n_vars
+        self.layout.get().n_vars
     }
     #[getter]
     fn n_cons(&self) -> usize {
-        self.layout.n_cons
+        self.layout.get().n_cons
     }
     /// The decision vector's blocks and the rows, as a typed object.
     #[getter]
-    fn layout(&self, py: Python<'_>) -> PyResult<Py<LayoutPy>> {
-        Py::new(py, LayoutPy::from(&self.layout))
+    fn layout(&self, py: Python<'_>) -> Py<LayoutPy> {
+        self.layout.clone_ref(py)
     }
     /// The trajectory of `z` in the solution file's format: `(times (fractions of tf), q (rows*d),
     /// v (rows*d), u (rows*n_act), segment_bounds (fractions))`.
@@ -133,11 +134,11 @@ impl NlpCore {
     }
     #[getter]
     fn grid_kind(&self) -> &'static str {
-        self.layout.grid
+        self.layout.get().grid
     }
     #[getter]
     fn method(&self) -> &'static str {
-        self.layout.method
+        self.layout.get().method
     }
 
     fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
@@ -166,9 +167,9 @@ impl NlpCore {
 }
 
 impl NlpCore {
-    fn wrap<T: Transcription + 'static>(inner: T) -> NlpCore {
-        let layout = inner.decision_layout();
-        NlpCore { inner: Box::new(inner), layout }
+    fn wrap<T: Transcription + 'static>(py: Python<'_>, inner: T) -> PyResult<NlpCore> {
+        let layout = Py::new(py, LayoutPy::from(&inner.decision_layout()))?;
+        Ok(NlpCore { inner: Box::new(inner), layout })
     }
 }
 
@@ -300,16 +301,16 @@ impl From<&DecisionLayout> for LayoutPy {
     }
 }
 
-pub(super) type Idx<'py> = Bound<'py, PyArray1<i64>>;
+type Idx<'py> = Bound<'py, PyArray1<i64>>;
 
 // One crossing per Ipopt callback for any `NlpEval`, the GIL released around the evaluation.
 
-pub(super) fn eval_objective<N: NlpEval + ?Sized>(py: Python<'_>, nlp: &N, z: &PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+fn eval_objective<N: NlpEval + ?Sized>(py: Python<'_>, nlp: &N, z: &PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
     let z = slice(z, "z")?;
     detach(py, || nlp.objective(z))
 }
 
-pub(super) fn eval_vector<'py, N: NlpEval + ?Sized>(
+fn eval_vector<'py, N: NlpEval + ?Sized>(
     py: Python<'py>,
     nlp: &N,
     z: &PyReadonlyArray1<'py, f64>,
@@ -319,7 +320,7 @@ pub(super) fn eval_vector<'py, N: NlpEval + ?Sized>(
     Ok(detach(py, || f(nlp, z))?.into_pyarray(py))
 }
 
-pub(super) fn eval_hessian<'py, N: NlpEval + ?Sized>(
+fn eval_hessian<'py, N: NlpEval + ?Sized>(
     py: Python<'py>,
     nlp: &N,
     z: &PyReadonlyArray1<'py, f64>,
@@ -331,7 +332,7 @@ pub(super) fn eval_hessian<'py, N: NlpEval + ?Sized>(
     Ok(detach(py, || nlp.hessian(z, obj_factor, lam))?.into_pyarray(py))
 }
 
-pub(super) fn structure<'py>(py: Python<'py>, (rows, cols): (&[usize], &[usize])) -> (Idx<'py>, Idx<'py>) {
+fn structure<'py>(py: Python<'py>, (rows, cols): (&[usize], &[usize])) -> (Idx<'py>, Idx<'py>) {
     let to_i64 = |v: &[usize]| v.iter().map(|&x| x as i64).collect::<Vec<i64>>().into_pyarray(py);
     (to_i64(rows), to_i64(cols))
 }
