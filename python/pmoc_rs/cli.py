@@ -142,6 +142,8 @@ class _Progress:
 # --------------------------------------------------------------------------------------------
 
 def _add_solve(sub) -> None:
+    from pmoc_rs.solve import BOUNDS
+
     p = sub.add_parser("solve", help="solve a preset problem",
                        description="Solve a preset problem and print a summary (or JSON).")
     p.add_argument("problem", help="problem name (acrobot, 3crobot, 3crobot-l, pendulum, "
@@ -164,7 +166,7 @@ def _add_solve(sub) -> None:
                    metavar="KEY=VALUE", help="further Ipopt options")
     p.add_argument("--segments", type=_positive_int, default=None, metavar="K",
                    help="K equal segments of n nodes each (hp; default: one polynomial)")
-    p.add_argument("--bounds", choices=("nodes", "everywhere"), default="nodes",
+    p.add_argument("--bounds", choices=BOUNDS, default="nodes",
                    help="box bounds at the nodes, or on the whole polynomial (Bernstein hull; needs n <= 24; "
                         "what certifies bang-bang controls)")
     p.add_argument("--refine", action="store_true",
@@ -334,6 +336,8 @@ def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 def _add_search(sub) -> None:
+    from pmoc_rs.solve import BOUNDS
+
     p = sub.add_parser("search", help="many starts in parallel; the best certified optimum",
                        description="Solve, refine and certify many starts (paper, linear, random:SEED) on a "
                                    "local process pool or a Dask cluster; keep every finished run in an SQLite "
@@ -366,7 +370,7 @@ def _add_search(sub) -> None:
     p.add_argument("--segments", type=_positive_int, default=4, help="starting segments (default: 4)")
     p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
                    help="largest relative off-grid residual (default: 1e-6)")
-    p.add_argument("--bounds", choices=("nodes", "everywhere"), default="nodes",
+    p.add_argument("--bounds", choices=BOUNDS, default="nodes",
                    help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds)")
     p.add_argument("--replay-tol", type=_positive_float, default=1e-5,
                    help="largest replay deviation on [0, tf/2] (default: 1e-5)")
