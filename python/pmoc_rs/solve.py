@@ -45,14 +45,6 @@ __all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OP
 WARM_START_OPTIONS = {"bound_push": 1e-9, "bound_frac": 1e-9, "mu_init": 1e-6}
 
 
-def _has_inequalities(problem: Problem) -> bool:
-    """Path constraints or a finite box bound on ``q``, ``v`` or ``u``: inequality rows whose
-    active set a warm start carries, and that Ipopt's default barrier restart (``mu = 0.1``, the
-    start pushed 1 % into the box) throws away."""
-    boxes = [b for b in (problem.q_bounds, problem.v_bounds, problem.u_bounds) if b is not None]
-    return bool(problem.path_constraints) or any(np.isfinite(np.asarray(x, float)).any() for b in boxes for x in b)
-
-
 def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> bool:
     """Whether ``guess`` is a Solution on exactly the mesh about to be solved."""
     if not isinstance(guess, Solution) or guess.method != method or guess.grid != grid or guess.n != n:
@@ -720,7 +712,11 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                          f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
                          "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
-    if _same_mesh(guess, method, n, grid, segments) or (isinstance(guess, Solution) and _has_inequalities(problem)):
+    # A warm start of a problem with inequalities (path rows, finite box bounds on the core's
+    # blocks) carries their active set, which Ipopt's default barrier restart (mu = 0.1, the start
+    # pushed 1 % into the box) throws away: keep the start on any mesh then.
+    inequalities = bool(problem.path_constraints) or bool(_bounded_blocks(core, problem))
+    if _same_mesh(guess, method, n, grid, segments) or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
