@@ -99,7 +99,7 @@ def _jacobi(family: str, alpha: float, beta: float) -> tuple:
     if family == "jacobi" and a > -1 and b > -1 and math.isfinite(a) and math.isfinite(b):
         log_mu0 = (a + b + 1) * math.log(2.0) + math.lgamma(a + 1) + math.lgamma(b + 1) - math.lgamma(a + b + 2)
         if not log_mu0 < math.log(np.finfo(float).max):
-            raise ValueError(f"alpha = {a!r}, beta = {beta!r}: the Jacobi weights sum to exp({log_mu0:.4g}), "
+            raise ValueError(f"alpha = {a!r}, beta = {b!r}: the Jacobi weights sum to exp({log_mu0:.4g}), "
                              "beyond double precision")
     return a, b
 
