@@ -3,6 +3,8 @@ a direct solve where both reach the same optimum."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -63,3 +65,123 @@ def test_run_specs_cross_routes():
     specs = run_specs(4, routes=("direct", "goal"))
     assert [(s["guess"], s["route"]) for s in specs] == [("paper", "direct"), ("paper", "goal"),
                                                          ("linear", "direct"), ("linear", "goal")]
+
+
+def _design_problem():
+    chain = pm.Chain.uniform_rods([0.8, 0.8], actuated=[True, True])
+    return pm.Problem(name="design-double-pendulum", chain=chain, q0=[0.0, 0.0], v0=[0.0, 0.0],
+                      qf=[np.pi, 0.0], vf=[0.0, 0.0], tf_bounds=(1.0, 6.0), design=(0, 1),
+                      design_bounds=((0.3, 1.3), (0.3, 1.3)), design_equalities=(((1.0, 1.0), 1.6),))
+
+
+def test_design_points_meet_bounds_and_equalities():
+    from pmoc_rs.homotopy import design_points
+
+    pts = design_points(_design_problem(), 3)
+    assert np.allclose(pts, [[0.55, 1.05], [0.8, 0.8], [1.05, 0.55]], atol=1e-12)
+    p3 = pm.problems.get("3crobot-l")
+    for x in design_points(p3, 4):
+        assert abs(x.sum() - 1.0) < 1e-12 and np.all((x >= 0.05) & (x <= 0.95))
+    # three lengths, one equality: the general (Sobol + projection) branch
+    chain = pm.Chain.uniform_rods([1.0, 0.5, 0.5], actuated=[False, False, True])
+    p = pm.Problem(name="x", chain=chain, q0=np.zeros(3), v0=np.zeros(3), qf=[np.pi, 0, 0], vf=np.zeros(3),
+                   design=(0, 1, 2), design_bounds=((0.2, 1.5),) * 3, design_equalities=(((1.0, 1.0, 1.0), 2.0),))
+    pts = design_points(p, 5)
+    assert len(pts) == 5 and len({tuple(np.round(x, 9)) for x in pts}) == 5
+    for x in pts:
+        assert abs(x.sum() - 2.0) < 1e-9 and np.all((x >= 0.2) & (x <= 1.5))
+    with pytest.raises(ValueError, match="no design lengths"):
+        design_points(pm.problems.get("acrobot"), 3)
+    with pytest.raises(ValueError, match="sweep"):
+        design_points(p3, 0)
+
+
+def test_fixed_design_copy_checks_the_point():
+    from pmoc_rs.homotopy import fixed_design_copy
+
+    p = pm.problems.get("3crobot-l")
+    f = fixed_design_copy(p, [0.3, 0.7])
+    assert f.design == () and np.allclose(f.chain.lengths, [1.0, 0.3, 0.7])
+    assert np.allclose(f.chain.masses, [1.0, 0.3, 0.7])  # uniform rods: masses follow
+    with pytest.raises(ValueError, match="equality"):
+        fixed_design_copy(p, [0.3, 0.6])
+    with pytest.raises(ValueError, match="outside its bounds"):
+        fixed_design_copy(p, [0.01, 0.99])
+
+
+def test_design_route_frees_each_certified_fixed_design():
+    from pmoc_rs.homotopy import fixed_design_copy
+
+    prob = _design_problem()
+    res = route(prob, "design", method="ode", n=24, segments=4, guess="linear", sweep=3, time_budget=240)
+    assert res.certified, res.stop
+    fixed = [r for r in res.path if r["design"] == "fixed"]
+    free = [r for r in res.path if r["design"] == "free"]
+    assert [r["parameter"] for r in fixed] == [pytest.approx([0.55, 1.05]), pytest.approx([0.8, 0.8]),
+                                               pytest.approx([1.05, 0.55])]
+    assert all(r["certified"] for r in fixed) and len(free) == 3
+    # freeing the design from a fixed optimum never ends costlier than it
+    for a, b in zip(fixed, free):
+        assert b["cost"] <= a["cost"] * (1 + 1e-9)
+    sol = res.solution
+    l1, l2 = sol.params["l1"], sol.params["l2"]
+    assert abs(l1 + l2 - 1.6) < 1e-9 and sol.cost == min(r["cost"] for r in free if r["certified"])
+    assert pm.verify(sol).certified
+    # independent check that the design is optimal: fixing it a little either way costs more
+    for h in (-0.02, 0.02):
+        near = pm.solve(fixed_design_copy(prob, [l1 + h, l2 - h]), method="ode", n=sol.n,
+                        segments=list(sol.segment_bounds / sol.tf), guess=replace(sol.as_guess(), params=[]), refine=True,
+                        time_budget=60)
+        assert near.certified and near.cost > sol.cost
+
+
+def test_rescaled_motion_of_an_actuated_chain_is_exactly_feasible():
+    from pmoc_rs.homotopy import rescaled
+
+    prob = pm.problems.get("pendulum")
+    chain2 = pm.Chain.uniform_rods([1.0, 0.7], actuated=[True, True])
+    prob2 = pm.Problem(name="dp", chain=chain2, q0=[0.0, 0.0], v0=[0.0, 0.0], qf=[np.pi, 0.0], vf=[0.0, 0.0])
+    for p in (prob, prob2):
+        sol = pm.solve(p, method="ode", n=24, segments=4, guess="linear", refine=True, time_budget=60)
+        assert sol.certified
+        g = rescaled(sol, 0.6 * sol.tf, p)
+        assert g.tf == pytest.approx(0.6 * sol.tf)
+        # the scaled motion's dynamics defect is s^2 times the original's at the scaled time
+        # (M q~'' + c + g - u~ = s^2 (M q'' + c + g - u)): a feasible motion stays feasible
+        s = sol.tf / g.tf
+        t = np.linspace(0.0, g.tf, 9)[1:-1]
+        h = 1e-5
+
+        def defect(q, v, u, tt, h):
+            acc = (v(tt + h) - v(tt - h)) / (2 * h)
+            return np.array([acc[i] - p.chain.forward_dynamics(q(tt)[i], v(tt)[i], u(tt[i:i + 1])[0])
+                             for i in range(tt.size)])
+
+        scaled = defect(g.q, g.v, g.u, t, h)
+        orig = defect(sol.q_at, sol.v_at, sol.u_at, s * t, s * h)  # the same stencil, scaled
+        assert np.allclose(scaled, s * s * orig, rtol=1e-5, atol=1e-9)
+        assert np.allclose(g.q(np.array([0.0, g.tf])), [p.q0, p.qf], atol=1e-12)
+        assert np.allclose(g.v(np.array([0.0, g.tf])), [p.v0, p.vf], atol=1e-9)
+
+
+def test_horizon_route_tightens_the_final_time_to_the_problem():
+    steps = []
+    res = route("pendulum", "horizon", method="ode", n=24, segments=4, guess="linear", tf_start=16.0,
+                time_budget=180, on_step=steps.append)
+    assert res.certified and res.stop == "reached the true problem", res.stop
+    bounds = [s["parameter"] for s in res.path if s["accepted"]]
+    assert bounds[0] == 16.0 and bounds[-1] == 10.0 and bounds == sorted(bounds, reverse=True)
+    assert all(s["tf"] <= s["parameter"] + 1e-9 for s in res.path)
+    # a tighter horizon never makes the certified optimum of the same branch cheaper
+    costs = [s["cost"] for s in res.path if s["accepted"]]
+    assert all(b >= a * (1 - 1e-7) for a, b in zip(costs, costs[1:]))
+    assert pm.verify(res.solution).certified and res.solution.tf <= 10.0 + 1e-12
+
+
+def test_new_route_arguments_are_checked():
+    with pytest.raises(ValueError, match="tf_start"):
+        route("pendulum", "horizon", tf_start=-1.0)
+    with pytest.raises(ValueError, match="no design lengths"):
+        route("pendulum", "design")
+    with pytest.raises(ValueError, match="equality"):
+        route("3crobot-l", "design", designs=[[0.2, 0.2]])

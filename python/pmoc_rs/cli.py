@@ -353,7 +353,8 @@ def _add_search(sub) -> None:
     p.add_argument("--methods", default=",".join(_search_default_methods()),
                    help="comma-separated methods crossed with the guesses (default: %(default)s)")
     p.add_argument("--routes", default="direct",
-                   help="comma-separated: direct and/or homotopy routes goal, actuation, soft-goal (default: direct)")
+                   help="comma-separated: direct and/or homotopy routes "
+                        f"{', '.join(r for r in _route_names() if r != 'direct')} (default: direct)")
     p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT; TLS from Dask's own config)")
@@ -409,6 +410,12 @@ def _search_default_methods() -> Sequence[str]:
     from pmoc_rs.search import DEFAULT_METHODS
 
     return DEFAULT_METHODS
+
+
+def _route_names() -> Sequence[str]:
+    from pmoc_rs.homotopy import ROUTES
+
+    return ROUTES
 
 
 def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:

@@ -35,7 +35,20 @@ optimizer chooses how close to come at each ``rho``; unlike ``actuation`` nothin
 is added: every step is the true underactuated dynamics. The final-state miss of a step is about
 ``-lambda / rho`` (``lambda``: the hard problem's terminal multipliers), so it falls like ``1/rho``.
 
-``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem.
+``horizon``. The final time's upper bound moves: step ``lam`` solves the problem with
+``tf <= T(lam) = (1 - lam) T0 + lam tf_max`` (``T0 = tf_start``, default twice the problem's
+``tf_max``), with the step control of ``goal``. A solution whose ``tf`` is above the next bound
+is carried over time-scaled, ``q~(t) = q(s t)``, ``v~ = s v(s t)``, ``u~ = s^2 u(s t) +
+(1 - s^2) g(q(s t))`` on the actuated joints (``s = tf_old / tf_new``, ``g`` the gravity forces), so
+that the boundary values stay met and an actuated chain's motion stays exactly feasible.
+
+``design``. For problems with design lengths: the design is fixed at each point of a sweep
+(``designs``, or ``sweep`` points spread over the design box and projected onto its equalities),
+each fixed-design problem is solved and certified, and from every certified one the design is
+freed (same mesh, warm start); the cheapest certified free optimum is the route's end.
+
+``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem
+(``horizon``: within the step's bounds).
 """
 
 from __future__ import annotations
@@ -51,9 +64,10 @@ from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy"]
+__all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy", "horizon_copy",
+           "fixed_design_copy", "design_points", "rescaled"]
 
-ROUTES = ("direct", "actuation", "goal", "soft-goal")
+ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design")
 
 
 @dataclass
@@ -102,18 +116,119 @@ def soft_goal_copy(problem: Problem, weight: float) -> Problem:
     return replace(problem, name=f"{problem.name}+soft-goal(rho={weight:.3g})", goal_weights=w)
 
 
+def horizon_copy(problem: Problem, tf_max: float) -> Problem:
+    """``problem`` with its final time bounded by ``tf_max`` (``tf`` in ``[min(lo, tf_max), tf_max]``)."""
+    lo, _ = problem.tf_bounds
+    t = float(tf_max)
+    return replace(problem, name=f"{problem.name}@tf<={t:.4g}", tf_bounds=(min(lo, t), t))
+
+
+def fixed_design_copy(problem: Problem, lengths: Sequence[float]) -> Problem:
+    """``problem`` with its design lengths fixed at ``lengths`` (no design unknowns left)."""
+    p = np.asarray(lengths, dtype=float).reshape(-1)
+    if p.size != len(problem.design):
+        raise ValueError(f"a design point needs {len(problem.design)} lengths, got {p.tolist()}")
+    for x, (a, b), i in zip(p, problem.design_bounds, problem.design):
+        if not (math.isfinite(x) and a - 1e-12 <= x <= b + 1e-12):
+            raise ValueError(f"design length {x!r} of link {i} is outside its bounds [{a}, {b}]")
+    for coeffs, rhs in problem.design_equalities:
+        if abs(float(np.dot(coeffs, p)) - rhs) > 1e-9 * max(1.0, abs(rhs)):
+            raise ValueError(f"design point {p.tolist()} violates the equality {list(coeffs)} . p = {rhs}")
+    full = np.asarray(problem.chain.lengths, dtype=float).copy()
+    full[list(problem.design)] = p
+    label = ",".join(f"{x:.4g}" for x in p)
+    return replace(problem, name=f"{problem.name}@l=({label})", chain=problem.chain.with_lengths(full),
+                   design=(), design_bounds=(), design_equalities=())
+
+
+def design_points(problem: Problem, count: int) -> List[np.ndarray]:
+    """``count`` design points that satisfy the problem's design bounds and equalities, spread
+    over its design box: the (unscrambled) Sobol sequence on the box, each point moved to the
+    nearest point of the equalities' affine set (least-squares), dropped if that leaves the box;
+    for a single equality on two lengths (``l2 + l3 = 1``) the points are evenly spaced instead."""
+    m = len(problem.design)
+    if m == 0:
+        raise ValueError(f"problem {problem.name!r} has no design lengths: the design route needs some")
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"sweep must be a positive integer, got {count!r}")
+    lo = np.array([b[0] for b in problem.design_bounds])
+    hi = np.array([b[1] for b in problem.design_bounds])
+    if problem.design_equalities:
+        A = np.array([c for c, _ in problem.design_equalities], dtype=float)
+        r = np.array([b for _, b in problem.design_equalities], dtype=float)
+    else:
+        A, r = np.zeros((0, m)), np.zeros(0)
+    if m == 2 and A.shape[0] == 1 and np.all(A != 0):
+        # one line through the box: the segment of it inside, at interior fractions
+        a, b = A[0]
+        x_lo = max(lo[0], (r[0] - b * hi[1]) / a if a * b > 0 else (r[0] - b * lo[1]) / a)
+        x_hi = min(hi[0], (r[0] - b * lo[1]) / a if a * b > 0 else (r[0] - b * hi[1]) / a)
+        if x_lo > x_hi:
+            raise ValueError(f"the design equality {A[0].tolist()} . p = {r[0]} misses the design box")
+        xs = x_lo + (x_hi - x_lo) * (np.arange(1, count + 1) / (count + 1))
+        return [np.array([x, (r[0] - a * x) / b]) for x in xs]
+    from scipy.stats import qmc
+
+    pts: List[np.ndarray] = []
+    seen = set()
+    for u in qmc.Sobol(d=m, scramble=False).random_base2(12)[1:]:  # the first point is a corner
+        x = lo + u * (hi - lo)
+        if A.shape[0]:
+            x = x - np.linalg.pinv(A) @ (A @ x - r)
+        key = tuple(np.round(x, 9))
+        if key in seen or np.any(x < lo - 1e-12) or np.any(x > hi + 1e-12):
+            continue
+        seen.add(key)
+        pts.append(np.clip(x, lo, hi))
+        if len(pts) == count:
+            return pts
+    if not pts:
+        raise ValueError(f"no design point of problem {problem.name!r} meets its bounds and equalities")
+    return pts
+
+
+def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
+    """``sol`` time-scaled to the final time ``tf``, as a Guess (module notes, ``horizon``)."""
+    from pmoc_rs.problem import Guess
+
+    s = float(sol.tf) / float(tf)
+    chain = problem.chain
+    act = np.asarray(chain.actuated, bool)
+
+    def q(t):
+        return sol.q_at(np.asarray(t, float) * s)
+
+    def v(t):
+        return s * sol.v_at(np.asarray(t, float) * s)
+
+    def u(t):
+        x = np.asarray(t, float).reshape(-1)
+        qq = np.atleast_2d(sol.q_at(x * s))
+        zero = np.zeros_like(qq)
+        grav = -np.einsum("kij,kj->ki", chain.mass_matrix(qq).reshape(-1, qq.shape[1], qq.shape[1]),
+                          np.asarray(chain.forward_dynamics(qq, zero, zero)).reshape(qq.shape))
+        out = s * s * np.atleast_2d(sol.u_at(x * s)) + (1.0 - s * s) * grav
+        return np.where(act, out, 0.0).reshape(np.shape(t) + (qq.shape[1],))
+
+    params = np.array(list(sol.params.values()), dtype=float)
+    return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.problem} scaled to tf = {tf:.6g}")
+
+
 def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
           segments: Any = 8, guess: Any = None, w_start: float = 1e-2, w_end: float = 1e4,
           step: float = 1.0, min_step: float = 0.1, time_budget: float = 600.0,
           step_budget: float = 200.0, certify_tol: float = 1e-6, goal_step: float = 0.25,
-          rho_start: float = 1.0, rho_end: float = 1e6,
+          rho_start: float = 1.0, rho_end: float = 1e6, tf_start: Optional[float] = None,
+          designs: Optional[Sequence[Sequence[float]]] = None, sweep: int = 5,
           on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
     """Follow the route ``kind`` to ``problem`` (see the module notes).
 
     ``w_start``, ``w_end``: first and last passive weights (``actuation``); ``rho_start``,
     ``rho_end``: first and last goal weights (``soft-goal``); ``step``: the first step in
     ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
-    ``step_budget``: seconds per step; ``time_budget``: seconds for the route. ``guess``:
+    ``step_budget``: seconds per step; ``time_budget``: seconds for the route; ``tf_start``: the
+    first final-time bound (``horizon``, default twice the problem's); ``designs`` or ``sweep``:
+    the fixed design points, or how many to spread (``design``). ``guess``:
     default ``"rest"`` for ``soft-goal`` (a motion that satisfies the dynamics when the start is
     an equilibrium), else ``"paper"``. Other options go to every :func:`pmoc_rs.solve`
     (``max_nodes``, Ipopt options...).
@@ -137,6 +252,13 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         raise ValueError(f"w_end = {w_end} is below w_start = {w_start}")
     if rho_end < rho_start:
         raise ValueError(f"rho_end = {rho_end} is below rho_start = {rho_start}")
+    if tf_start is not None and not (isinstance(tf_start, (int, float)) and math.isfinite(tf_start)
+                                     and tf_start > 0):
+        raise ValueError(f"tf_start must be a positive number, got {tf_start!r}")
+    if kind == "design":
+        points = ([np.asarray(x, dtype=float).reshape(-1) for x in designs] if designs is not None
+                  else design_points(prob, sweep))
+        fixed = [fixed_design_copy(prob, x) for x in points]  # checks every point
     g0 = guess if guess is not None else ("rest" if kind == "soft-goal" else "paper")
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
@@ -146,9 +268,10 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     def left() -> float:
         return time_budget - (time.perf_counter() - t0)
 
-    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: float, budget: Optional[float] = None) -> Solution:
+    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: Any, budget: Optional[float] = None,
+            extra: Optional[Dict[str, Any]] = None) -> Solution:
         sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
-                    time_budget=max(1.0, min(budget or step_budget, left())), **opts)
+                    time_budget=max(1.0, min(budget or step_budget, left())), **{**(extra or {}), **opts})
         cert = verify(sol, tol=certify_tol, replay=False)
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
@@ -171,6 +294,11 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     with job():
         if kind == "goal":
             return _goal_route(prob, run, mesh, left, g0, n, segments, goal_step, min_step * 0.1, path, t0)
+        if kind == "horizon":
+            return _horizon_route(prob, run, mesh, left, g0, n, segments, tf_start, goal_step, min_step * 0.1,
+                                  path, t0)
+        if kind == "design":
+            return _design_route(prob, fixed, points, run, mesh, left, g0, n, segments, path, t0)
         if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
             sol = run(prob, g0, n, segments, math.inf)
             return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
@@ -304,6 +432,43 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
         name = prob.name if lam >= 1.0 else f"{prob.name}@goal{lam:.4g}"
         return replace(prob, name=name, qf=q, vf=v)
 
+    return _lam_route("goal", at, lambda last, p: last, start, run, mesh, left, n, segments, first_step,
+                      min_step, path, t0, "the first step (the simulated goal) did not certify")
+
+
+def _horizon_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
+                   segments: Any, tf_start: Optional[float], first_step: float, min_step: float,
+                   path: List[Dict[str, Any]], t0: float) -> RouteResult:
+    hi = float(prob.tf_bounds[1])
+    T0 = 2.0 * hi if tf_start is None else float(tf_start)
+
+    def at(lam: float) -> Problem:
+        return prob if lam >= 1.0 else horizon_copy(prob, (1.0 - lam) * T0 + lam * hi)
+
+    def carry(last: Solution, p: Problem) -> Any:
+        lo_, hi_ = p.tf_bounds
+        if lo_ - 1e-12 <= last.tf <= hi_ + 1e-12:
+            return last
+        return rescaled(last, float(np.clip(last.tf, lo_, hi_)), p)
+
+    def first(p: Problem) -> Any:
+        from pmoc_rs import problems
+
+        g = problems.initial_guess(p, guess) if isinstance(guess, str) else guess
+        return g
+
+    return _lam_route("horizon", at, carry, first(at(0.0)), run, mesh, left, n, segments, first_step,
+                      min_step, path, t0, f"the first step (tf <= {T0:g}) did not certify",
+                      parameter=lambda lam: float(at(lam).tf_bounds[1]))
+
+
+def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solution, Problem], Any],
+               start: Any, run: Callable, mesh: Callable, left: Callable, n: int, segments: Any,
+               first_step: float, min_step: float, path: List[Dict[str, Any]], t0: float,
+               first_failed: str, parameter: Callable[[float], float] = float) -> RouteResult:
+    """A homotopy in ``lam`` from 0 to 1 over the problems ``at(lam)`` (``at(1)`` the true one),
+    each step warm-started from ``carry(last certified step, next problem)``; the step control of
+    the module notes (halve on failure, grow by half to at most 0.5 on success)."""
     last: Optional[Solution] = None
     lam, h, target = 0.0, float(first_step), 0.0
     stop = ""
@@ -314,12 +479,13 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
         if left() < 2.0:
             stop = "budget"
             break
-        sol = run(at(target), start if last is None else last, n if last is None else last.n,
-                  segments if last is None else mesh(last), target)
+        p = at(target)
+        sol = run(p, start if last is None else carry(last, p), n if last is None else last.n,
+                  segments if last is None else mesh(last), parameter(target))
         if last is None and not sol.certified and sol.success and left() > 2.0:
-            # The first step is feasible by construction: refine on from where it stopped.
+            # The first step converged but its refinement ran out of time: refine on from it.
             path[-1]["accepted"] = False
-            sol = run(at(target), sol, sol.n, mesh(sol), target)
+            sol = run(p, sol, sol.n, mesh(sol), parameter(target))
         if sol.status == INTERRUPTED:
             stop = "interrupted"
             break
@@ -333,7 +499,7 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
             target = min(lam + h, 1.0)
         else:
             if last is None:
-                stop = "the first step (the simulated goal) did not certify"
+                stop = first_failed
                 break
             h *= 0.5
             if h < min_step:
@@ -341,4 +507,41 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
                 break
             target = lam + h
     done = last is not None and lam >= 1.0
-    return RouteResult("goal", last if done else None, bool(done), path, stop, time.perf_counter() - t0)
+    return RouteResult(kind, last if done else None, bool(done), path, stop, time.perf_counter() - t0,
+                       last, None if last is None else parameter(lam))
+
+
+def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray], run: Callable,
+                  mesh: Callable, left: Callable, guess: Any, n: int, segments: Any,
+                  path: List[Dict[str, Any]], t0: float) -> RouteResult:
+    """Each fixed design solved and certified, then freed from there; the cheapest certified free
+    optimum wins (ties: the earlier point)."""
+    from pmoc_rs.solve import WARM_START_OPTIONS
+
+    best: Optional[Solution] = None
+    best_fixed: Optional[Solution] = None
+    stop = "every design point tried"
+    for k, (p_fixed, x) in enumerate(zip(fixed, points)):
+        if interrupt_requested():
+            stop = "interrupted"
+            break
+        if left() < 2.0:
+            stop = "budget"
+            break
+        label = [float(v) for v in x]
+        sol = run(p_fixed, guess, n, segments, label)
+        path[-1].update(accepted=bool(sol.certified), design="fixed")
+        if sol.status == INTERRUPTED:
+            stop = "interrupted"
+            break
+        if not sol.certified or left() < 2.0:
+            continue
+        g = replace(sol.as_guess(), params=np.asarray(x, dtype=float), source=f"{p_fixed.name} optimum")
+        free = run(prob, g, sol.n, mesh(sol), label, extra=dict(WARM_START_OPTIONS))
+        path[-1].update(accepted=bool(free.certified), design="free")
+        if free.certified and (best is None or free.cost < best.cost):
+            best, best_fixed = free, sol
+    return RouteResult("design", best, best is not None, path,
+                       stop if best is not None else f"{stop}; no freed design certified",
+                       time.perf_counter() - t0, best_fixed,
+                       None)
