@@ -185,3 +185,21 @@ def test_new_route_arguments_are_checked():
         route("pendulum", "design")
     with pytest.raises(ValueError, match="equality"):
         route("3crobot-l", "design", designs=[[0.2, 0.2]])
+
+
+def test_resolution_route_splits_every_segment_until_certified():
+    # Measured: from one polynomial of 8 nodes the pendulum certifies at 16 x 8 nodes, at the
+    # optimum the goal route also reaches; residuals fall with every split.
+    res = route("pendulum", "resolution", method="ode", n=8, segments=1, guess="linear", time_budget=120)
+    assert res.certified and res.stop == "reached the true problem"
+    assert [s["parameter"] for s in res.path] == [1, 2, 4, 8, 16]
+    assert [s["n_nodes"] for s in res.path] == [8, 16, 32, 64, 128]
+    residuals = [s["residual"] for s in res.path]
+    assert residuals == sorted(residuals, reverse=True) and residuals[-1] <= 1e-6 < residuals[-2]
+    assert res.solution.cost == pytest.approx(0.16986163, rel=1e-6)
+    assert pm.verify(res.solution).certified
+    # out of nodes: stops and says so
+    short = route("pendulum", "resolution", method="ode", n=8, segments=1, guess="linear", max_nodes=40,
+                  time_budget=60)
+    assert not short.certified and "max_nodes = 40" in short.stop and short.solution is None
+    assert short.last_step is not None and short.last_parameter == 4.0

@@ -47,6 +47,12 @@ that the boundary values stay met and an actuated chain's motion stays exactly f
 each fixed-design problem is solved and certified, and from every certified one the design is
 freed (same mesh, warm start); the cheapest certified free optimum is the route's end.
 
+``resolution``. The true problem on ever finer meshes, uniformly: every step splits every segment
+of the last step's mesh in two (the degree stays) and solves once (no adaptive refinement),
+warm-started from the last step, until a step certifies, the mesh would exceed ``max_nodes``
+or the budget ends. Where adaptive refinement follows error estimates from one unresolved
+optimum to the next, this route lets every part of the motion gain resolution at once.
+
 ``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem
 (``horizon``: within the step's bounds).
 """
@@ -67,7 +73,7 @@ from pmoc_rs.solution import Solution
 __all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy", "horizon_copy",
            "fixed_design_copy", "design_points", "rescaled"]
 
-ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design")
+ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design", "resolution")
 
 
 @dataclass
@@ -270,14 +276,21 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
 
     def run(p: Problem, g: Any, n_: int, seg: Any, parameter: Any, budget: Optional[float] = None,
             extra: Optional[Dict[str, Any]] = None) -> Solution:
-        sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
-                    time_budget=max(1.0, min(budget or step_budget, left())), **{**(extra or {}), **opts})
+        kw = {**(extra or {}), **opts}
+        if kw.pop("refine", True):
+            sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
+                        time_budget=max(1.0, min(budget or step_budget, left())), **kw)
+        else:
+            for k in ("max_nodes", "max_rounds", "refine_strategy", "on_round"):
+                kw.pop(k, None)
+            kw.setdefault("max_wall_time", max(1.0, min(budget or step_budget, left())))
+            sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)
         cert = verify(sol, tol=certify_tol, replay=False)
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
                "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
                "n_nodes": int(sol.t.size), "iterations": int(sum(r["iterations"] for r in sol.refinement or [])),
-               "time_s": float(sol.timings.get("refine_total_s", math.nan)), "status": sol.status}
+               "time_s": float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan))), "status": sol.status}
         path.append(rec)
         if on_step is not None:
             on_step(dict(rec))
@@ -299,6 +312,8 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
                                   path, t0)
         if kind == "design":
             return _design_route(prob, fixed, points, run, mesh, left, g0, n, segments, path, t0)
+        if kind == "resolution":
+            return _resolution_route(prob, run, mesh, left, g0, n, segments, int(opts["max_nodes"]), path, t0)
         if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
             sol = run(prob, g0, n, segments, math.inf)
             return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
@@ -545,3 +560,39 @@ def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray],
                        stop if best is not None else f"{stop}; no freed design certified",
                        time.perf_counter() - t0, best_fixed,
                        None)
+
+
+def _resolution_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
+                      segments: Any, max_nodes: int, path: List[Dict[str, Any]], t0: float) -> RouteResult:
+    """Uniform h-refinement: every segment split in two per step, one solve each (module notes)."""
+    from pmoc_rs.solve import segment_fractions
+
+    fr = np.asarray(segment_fractions(segments), dtype=float)
+    g: Any = guess
+    last: Optional[Solution] = None
+    stop = ""
+    while True:
+        if interrupt_requested():
+            stop = "interrupted"
+            break
+        if left() < 2.0:
+            stop = "budget"
+            break
+        sol = run(prob, g, n, fr.tolist(), int(fr.size - 1), extra={"refine": False})
+        path[-1]["accepted"] = bool(sol.success)
+        if sol.status == INTERRUPTED:
+            stop = "interrupted"
+            break
+        if sol.certified:
+            last = sol
+            stop = "reached the true problem"
+            break
+        if sol.success:
+            last, g = sol, sol
+        if (2 * (fr.size - 1)) * n > max_nodes:
+            stop = f"the next mesh would exceed max_nodes = {max_nodes}"
+            break
+        fr = np.sort(np.concatenate([fr, 0.5 * (fr[1:] + fr[:-1])]))
+    done = last is not None and bool(last.certified)
+    return RouteResult("resolution", last if done else None, done, path, stop, time.perf_counter() - t0,
+                       last, None if last is None else float(len(mesh(last) or [0, 1]) - 1))
