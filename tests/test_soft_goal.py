@@ -113,7 +113,10 @@ def test_soft_goal_route_certifies_the_pendulum():
     assert res.certified, res.stop
     assert [r["certified"] for r in res.path if r.get("accepted")] and all(
         r["certified"] for r in res.path if r.get("accepted"))
-    assert res.path[0]["parameter"] == 1.0 and res.path[-1]["parameter"] == float("inf")
+    assert res.path[0]["parameter"] == 1.0 and "stage" not in res.path[0]
+    # the closing goal stage: from where the last soft step ends (lam = 0), then the whole way
+    closing = [r for r in res.path if r.get("stage") == "goal"]
+    assert [r["parameter"] for r in closing] == [0.0, 1.0] and all(r["certified"] for r in closing)
     assert res.solution.problem == "pendulum" and not res.solution.problem_data.get("goal_weights", [0])[0]
     cert = pm.verify(res.solution)
     assert cert.certified and cert.boundary_error < 1e-8

@@ -19,7 +19,7 @@ retried from the last certified step with half the step; a step that passes lets
 grow by half. The route stops when the step falls below ``min_step`` or the budget ends.
 
 ``goal``. The control of the guess is replayed through the *true* (underactuated) dynamics from
-the start state; the simulated motion is dynamically feasible and ends somewhere, at
+the start state (a certified Solution as the guess is used as it stands); the simulated motion is dynamically feasible and ends somewhere, at
 ``(q_s, v_s)``. The route then moves the goal from ``(q_s, v_s)`` (where the simulation is a
 feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam qf``, likewise
 ``vf``, ``lam`` from 0 to 1 with the same step control (on ``lam``, first step ``goal_step``).
@@ -34,6 +34,10 @@ small change of the weight. Unlike ``goal`` (one fixed interpolation of the targ
 optimizer chooses how close to come at each ``rho``; unlike ``actuation`` nothing unphysical
 is added: every step is the true underactuated dynamics. The final-state miss of a step is about
 ``-lambda / rho`` (``lambda``: the hard problem's terminal multipliers), so it falls like ``1/rho``.
+At the end, the last certified step is a KKT point of the *hard* problem whose goal is the state
+it ends in (its penalty gradient ``rho (x(tf) - x^f)`` is that problem's terminal multiplier), so
+the route finishes with ``goal`` from it: the goal moves from that end state to the true one,
+the whole way first, halving on failure.
 
 ``horizon``. The final time's upper bound moves: step ``lam`` solves the problem with
 ``tf <= T(lam) = (1 - lam) T0 + lam tf_max`` (``T0 = tf_start``, default twice the problem's
@@ -85,6 +89,8 @@ class RouteResult:
     (``step, parameter, cost, tf, residual, certified, success, n_nodes, iterations, time_s,
     accepted``). ``last_step`` and ``last_parameter``: the last certified step of the homotopy
     (on its relaxed problem) and its weight, from which a route that ran out of budget resumes:
+    (``soft-goal``: the steps of its closing ``goal`` stage carry ``stage = "goal"`` and ``lam``
+    as their parameter)
     ``route(problem, kind, guess=res.last_step, rho_start=res.last_parameter)`` (``w_start`` for
     ``actuation``)."""
 
@@ -289,7 +295,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
                "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
-               "n_nodes": int(sol.t.size), "iterations": int(sum(r["iterations"] for r in sol.refinement or [])),
+               "n_nodes": int(sol.t.size), "iterations": int(sum(r["iterations"] for r in sol.refinement) if sol.refinement else sol.iterations),
                "time_s": float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan))), "status": sol.status}
         path.append(rec)
         if on_step is not None:
@@ -317,24 +323,33 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
             sol = run(prob, g0, n, segments, math.inf)
             return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
+        finish: Optional[Callable[[Solution], RouteResult]] = None
         if kind == "soft-goal":
             def make(r: float) -> Problem:
                 return soft_goal_copy(prob, r)
             lo, hi, first = rho_start, rho_end, "the first (softest) step did not certify"
+
+            def finish(last: Solution) -> RouteResult:
+                # the last soft step is a KKT point of the hard problem whose goal is where it
+                # ends; move that goal to the true one, trying the whole way first
+                return _goal_route(prob, run, mesh, left, last, last.n, mesh(last), 1.0, min_step * 0.1,
+                                   path, t0)
         else:
             def make(w: float) -> Problem:
                 return actuated_copy(prob, w)
             lo, hi, first = w_start, w_end, "the first (fully actuated) step did not certify"
         return _log_route(kind, prob, make, run, mesh, left, g0, n, segments, lo, hi, step, min_step,
-                          step_budget, time_budget, path, t0, first)
+                          step_budget, time_budget, path, t0, first, finish)
 
 
 def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: Callable, mesh: Callable,
                left: Callable, guess: Any, n: int, segments: Any, w_start: float, w_end: float,
                step: float, min_step: float, step_budget: float, time_budget: float,
-               path: List[Dict[str, Any]], t0: float, first_failed: str) -> RouteResult:
+               path: List[Dict[str, Any]], t0: float, first_failed: str,
+               finish: Optional[Callable[[Solution], RouteResult]] = None) -> RouteResult:
     """A homotopy in ``log10 w`` from ``w_start`` to ``w_end`` over the problems ``make(w)``, then
-    the true problem from the last certified step (the step control of the module notes)."""
+    the true problem from the last certified step (the step control of the module notes):
+    ``finish(last)`` when given, else one solve."""
     lw, lw_end = math.log10(w_start), math.log10(w_end)
     last: Optional[Solution] = None
     stop = ""
@@ -380,14 +395,21 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
                 break
             target = lw + h
     final: Optional[Solution] = None
-    if last is not None and not stop:
-        final = run(prob, last, last.n, mesh(last), math.inf)
-        path[-1]["accepted"] = bool(final.certified)
-        stop = "reached the true problem" + ("" if final.certified else " (not certified)")
-    elif last is not None and left() > 2.0 and stop != "interrupted":
-        # Out of budget or stuck: still try the true problem from the last certified step.
-        final = run(prob, last, last.n, mesh(last), math.inf)
-        path[-1]["accepted"] = bool(final.certified)
+    if last is not None and (not stop or (left() > 2.0 and stop != "interrupted")):
+        # The true problem from the last certified step (also when out of budget or stuck).
+        if finish is not None:
+            n0 = len(path)
+            end = finish(last)
+            for r in path[n0:]:
+                r["stage"] = end.route
+            final = end.solution
+            if not stop or final is not None:
+                stop = end.stop
+        else:
+            final = run(prob, last, last.n, mesh(last), math.inf)
+            path[-1]["accepted"] = bool(final.certified)
+            if not stop:
+                stop = "reached the true problem" + ("" if final.certified else " (not certified)")
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
                        time.perf_counter() - t0, last, None if last is None else 10.0 ** lw)
 
@@ -435,7 +457,12 @@ def _feasible_start(prob: Problem, guess: Any) -> Any:
 def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
                 segments: Any, first_step: float, min_step: float, path: List[Dict[str, Any]],
                 t0: float) -> RouteResult:
-    start, q_s, v_s = _feasible_start(prob, guess)
+    if isinstance(guess, Solution) and guess.certified and guess.n_links == prob.n_links:
+        # a certified motion is feasible as it stands: its own end is the first goal
+        start, q_s, v_s = guess, np.asarray(guess.q[-1], float), np.asarray(guess.v[-1], float)
+        n, segments = guess.n, mesh(guess)
+    else:
+        start, q_s, v_s = _feasible_start(prob, guess)
     qf = np.where(np.isnan(prob.qf), q_s, prob.qf)
     vf = np.where(np.isnan(prob.vf), v_s, prob.vf)
 
@@ -483,7 +510,8 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
                first_failed: str, parameter: Callable[[float], float] = float) -> RouteResult:
     """A homotopy in ``lam`` from 0 to 1 over the problems ``at(lam)`` (``at(1)`` the true one),
     each step warm-started from ``carry(last certified step, next problem)``; the step control of
-    the module notes (halve on failure, grow by half to at most 0.5 on success)."""
+    the module notes (halve on failure, grow by half on success, to at most
+    ``max(0.5, first_step)``)."""
     last: Optional[Solution] = None
     lam, h, target = 0.0, float(first_step), 0.0
     stop = ""
@@ -510,7 +538,7 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
             if lam >= 1.0:
                 stop = "reached the true problem"
                 break
-            h = min(1.5 * h, 0.5)
+            h = min(1.5 * h, max(0.5, first_step))
             target = min(lam + h, 1.0)
         else:
             if last is None:
