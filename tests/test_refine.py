@@ -98,3 +98,46 @@ def test_cli_refine_exit_codes():
                             "--max-rounds", "1", "--quiet"], capture_output=True, text=True, timeout=300)
     assert short.returncode == 1
     assert "certified  NO" in short.stdout
+
+
+def test_retry_mesh_never_repeats_a_mesh_from_the_same_anchor():
+    from pmoc_rs.refine import _mesh_key, _refined_mesh, _retry_mesh
+
+    sol = pm.solve("pendulum", method="ode", n=8, segments=2, guess="linear")
+    mesh = (8, [0.0, 0.5, 1.0])
+    tried = set()
+    ways = []
+    while True:
+        got = _retry_mesh(sol, mesh, tried, 1e-6, 2000, 10**9, 10**6)
+        if got is None:
+            break
+        ways.append(got[0])
+    # here every segment is unresolved, so splitting the worst ones splits them all: the third
+    # way is the second's mesh and is not offered again
+    h = _refined_mesh(sol, 8, [0.0, 0.5, 1.0], "h", 1e-6, 2000, 10**9)
+    assert h == (8, [0.0, 0.25, 0.5, 0.75, 1.0])
+    assert ways == ["p", "h"] and len(tried) == 2
+    assert _refined_mesh(sol, 8, [0.0, 0.5, 1.0], "all", 1e-6, 2000, 10**9) == (8, [0.0, 0.25, 0.5, 0.75, 1.0])
+    # a way whose mesh was the rejected round's own is skipped
+    tried = {_mesh_key(*_refined_mesh(sol, 8, [0.0, 0.5, 1.0], "p", 1e-6, 2000, 10**9))}
+    assert _retry_mesh(sol, mesh, tried, 1e-6, 2000, 10**9, 10**6)[0] == "h"
+    # too big for max_nodes: not offered
+    assert _retry_mesh(sol, mesh, set(), 1e-6, 2000, 10**9, 16) is None
+
+
+def test_rejected_rounds_are_retried_differently_then_followed():
+    # Measured (acrobot, tf <= 20, ode 24 x 4 from paper): round 4 reaches residual 2.2e-6 at
+    # cost 0.35798; every finer mesh from it jumps to a cheaper branch (0.3307 split, 0.3278 p,
+    # 0.3289 all split). The refinement used to repeat the same rejected split until its rounds
+    # ran out; now it tries each way once, then follows the jump and certifies 0.3213915.
+    from pmoc_rs.homotopy import horizon_copy
+
+    p = horizon_copy(pm.problems.get("acrobot"), 20.0)
+    sol = pm.solve(p, method="ode", n=24, segments=4, guess="paper", refine=True, time_budget=300,
+                   max_nodes=2048, max_rounds=12)
+    rounds = sol.refinement
+    meshes = [(r["n"], r["segments"]) for r in rounds if r["rejected"]]
+    assert len(meshes) == len(set(meshes)) >= 2
+    assert any("follow this round" in r.get("next", "") for r in rounds)
+    assert sol.certified and pm.verify(sol).certified
+    assert sol.cost == pytest.approx(0.3213915, rel=1e-5)

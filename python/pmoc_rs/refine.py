@@ -21,8 +21,10 @@ Refinement strategies (``strategy``):
 A round is certified when Ipopt converged (``Solution.success``) *and* the certificate passed.
 Rounds that stay resolved: a round that fails to converge (also: cut by its time cap) or whose
 residual jumps above 10 times the best round's is *rejected*; the next round restarts from the
-best round's solution and mesh with the degree raised (``p``), and after a second rejection from
-it, that mesh split (``h``). The rounds record ``rejected``.
+best round's solution and mesh in a way not tried from it yet: the degree raised (``p``), the
+worst segments split (``h``), every segment split. When all of those jumped too, the jump is what
+finer meshes agree on and the refinement follows it (the rejected round becomes the reference).
+The rounds record ``rejected`` and, after a rejection, ``next`` (what the next round does).
 
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
 seconds of wall time (each warm-started round's Ipopt gets ``max_wall_time`` = the remaining time,
@@ -83,6 +85,35 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
     return n, out
 
 
+def _mesh_key(n: int, bounds: Sequence[float]) -> Tuple[int, Tuple[float, ...]]:
+    return int(n), tuple(round(float(b), 12) for b in bounds)
+
+
+def _refined_mesh(sol: Any, n: int, bounds: Sequence[float], how: str, tol: float, n_check: int,
+                  max_n: int) -> Tuple[int, List[float]]:
+    """``refine_discretization`` driven by ``sol``'s residual and bound violations per segment
+    (both in units of their tolerance); ``how == "all"`` splits every segment."""
+    if how == "all":
+        b = [float(x) for x in bounds]
+        return n, sorted(b + [0.5 * (x + y) for x, y in zip(b, b[1:])])
+    viol = bound_violation_profile(sol, n_check)
+    worst = np.maximum(segment_residuals(sol, n_check) / tol, viol / BOUND_TOL)
+    return refine_discretization(n, bounds, worst * tol, tol, how, max_n)
+
+
+def _retry_mesh(anchor: Any, mesh: Tuple[int, List[float]], tried: set, tol: float, n_check: int,
+                max_n: int, max_nodes: int):
+    """The first way from the anchor round not tried yet: its degree raised, its worst segments
+    split, every segment split; ``(how, (n, bounds))`` or None when each was tried (or too big)."""
+    n, bounds = mesh
+    for how in ("p", "h", "all"):
+        cand = _refined_mesh(anchor, n, bounds, how, tol, n_check, max_n)
+        if _mesh_key(*cand) not in tried and cand[0] * (len(cand[1]) - 1) <= max_nodes:
+            tried.add(_mesh_key(*cand))
+            return how, cand
+    return None
+
+
 def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, guess: Any,
                   segments: Any, certify_tol: float = 1e-6, strategy: str = "auto",
                   max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
@@ -124,9 +155,12 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
 
     sol = run(n, bounds, guess)
     first_guess = sol.guess
-    best: Tuple[float, Any, int] = (math.inf, None, -1)
-    best_mesh: Tuple[int, List[float]] = (n, list(bounds))
-    retried = False
+    best: Tuple[float, Any, int] = (math.inf, None, -1)  # the round returned when none certifies
+    # The anchor: the round jumps are measured against and retries restart from (the best round,
+    # until every other way from it jumped too and the refinement follows the jump).
+    anchor: Tuple[float, Any, int] = best
+    anchor_mesh: Tuple[int, List[float]] = (n, list(bounds))
+    tried: set = set()  # meshes tried from the anchor
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
@@ -141,12 +175,12 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the best round's mesh, raising the degree there instead of splitting (once per
         # best round; after a second rejection the best round is split as usual).
-        rejected = best[1] is not None and (not sol.success or cert.residual_rel > _JUMP * best[0])
+        rejected = anchor[1] is not None and (not sol.success or cert.residual_rel > _JUMP * anchor[0])
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
-            best_mesh = (n, list(bounds))
-            retried = False
+        if sol.success and cert.residual_rel < anchor[0]:
+            anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
         if certified:
             rounds[-1]["stop"] = "certified"
             break
@@ -161,13 +195,23 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             break
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
-        base, how = sol, strategy
+        base = sol
         if rejected:
-            base, (n, bounds) = best[1], best_mesh
-            how, retried = ("h" if retried else "p"), True
-        viol = bound_violation_profile(base, n_check)
-        worst = np.maximum(segment_residuals(base, n_check) / certify_tol, viol / BOUND_TOL)
-        new_n, new_bounds = refine_discretization(n, bounds, worst * certify_tol, certify_tol, how, max_n)
+            tried.add(_mesh_key(n, bounds))
+            retry = _retry_mesh(anchor[1], anchor_mesh, tried, certify_tol, n_check, max_n, max_nodes)
+            if retry is not None:
+                base, (new_n, new_bounds) = anchor[1], retry[1]
+                rounds[-1]["next"] = f"retry from round {anchor[2]}: {retry[0]}"
+            elif not sol.success:
+                rounds[-1]["stop"] = f"every retry from round {anchor[2]} was rejected"
+                break
+            else:
+                # Every other way from the anchor jumped as well: the jump is what finer meshes
+                # agree on, so the refinement follows it from this round.
+                anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
+                rounds[-1]["next"] = "follow this round (every retry from the anchor jumped too)"
+        if base is sol:
+            new_n, new_bounds = _refined_mesh(sol, n, bounds, strategy, certify_tol, n_check, max_n)
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break
