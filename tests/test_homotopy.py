@@ -203,3 +203,21 @@ def test_resolution_route_splits_every_segment_until_certified():
                   time_budget=60)
     assert not short.certified and "max_nodes = 40" in short.stop and short.solution is None
     assert short.last_step is not None and short.last_parameter == 4.0
+
+
+def test_bench_routes_prints_the_path(tmp_path, capsys):
+    import importlib.util
+    import os
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench", "routes.py")
+    spec = importlib.util.spec_from_file_location("bench_routes", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "end.npz"
+    rc = mod.main(["pendulum", "resolution", "--n", "8", "--segments", "1", "--guess", "linear",
+                   "--time-budget", "60", "--save", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "| 4 |  | 16 | 0.169862 |" in text and "certified True" in text
+    assert pm.verify(pm.solution.load(out)).certified
+    with pytest.raises(SystemExit):
+        mod.main(["pendulum", "resolution", "--option", "novalue"])
