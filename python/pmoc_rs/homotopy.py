@@ -357,11 +357,8 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
     target = lw
     last_ok_s = step_budget
     while True:
-        if interrupt_requested():
-            stop = "interrupted"
-            break
-        if left() < 2.0:
-            stop = f"budget: {time_budget:g} s"
+        stop = _halt(left)
+        if stop:
             break
         w = 10.0 ** target
         g = guess if last is None else last
@@ -412,6 +409,13 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
                 stop = "reached the true problem" + ("" if final.certified else " (not certified)")
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
                        time.perf_counter() - t0, last, None if last is None else 10.0 ** lw)
+
+
+def _halt(left: Callable[[], float]) -> str:
+    """Why a route must stop before its next step (``"interrupted"``, ``"budget"``), or ``""``."""
+    if interrupt_requested():
+        return "interrupted"
+    return "budget" if left() < 2.0 else ""
 
 
 def _feasible_start(prob: Problem, guess: Any) -> Any:
@@ -516,11 +520,8 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
     lam, h, target = 0.0, float(first_step), 0.0
     stop = ""
     while True:
-        if interrupt_requested():
-            stop = "interrupted"
-            break
-        if left() < 2.0:
-            stop = "budget"
+        stop = _halt(left)
+        if stop:
             break
         p = at(target)
         sol = run(p, start if last is None else carry(last, p), n if last is None else last.n,
@@ -564,12 +565,10 @@ def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray],
     best: Optional[Solution] = None
     best_fixed: Optional[Solution] = None
     stop = "every design point tried"
-    for k, (p_fixed, x) in enumerate(zip(fixed, points)):
-        if interrupt_requested():
-            stop = "interrupted"
-            break
-        if left() < 2.0:
-            stop = "budget"
+    for p_fixed, x in zip(fixed, points):
+        halt = _halt(left)
+        if halt:
+            stop = halt
             break
         label = [float(v) for v in x]
         sol = run(p_fixed, guess, n, segments, label)
@@ -600,11 +599,8 @@ def _resolution_route(prob: Problem, run: Callable, mesh: Callable, left: Callab
     last: Optional[Solution] = None
     stop = ""
     while True:
-        if interrupt_requested():
-            stop = "interrupted"
-            break
-        if left() < 2.0:
-            stop = "budget"
+        stop = _halt(left)
+        if stop:
             break
         sol = run(prob, g, n, fr.tolist(), int(fr.size - 1), extra={"refine": False})
         path[-1]["accepted"] = bool(sol.success)
