@@ -19,9 +19,9 @@ retried from the last certified step with half the step; a step that passes lets
 grow by half. The route stops when the step falls below ``min_step`` or the budget ends.
 
 ``goal``. The control of the guess is replayed through the *true* (underactuated) dynamics from
-the start state (a certified Solution as the guess is used as it stands); the simulated motion is dynamically feasible and ends somewhere, at
-``(q_s, v_s)``. The route then moves the goal from ``(q_s, v_s)`` (where the simulation is a
-feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam qf``, likewise
+the start state (a certified Solution as the guess is used as it stands); the simulated motion
+is dynamically feasible and ends somewhere, at ``(q_s, v_s)``. The route then moves the goal
+from ``(q_s, v_s)`` (where the simulation is a feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam qf``, likewise
 ``vf``, ``lam`` from 0 to 1 with the same step control (on ``lam``, first step ``goal_step``).
 Every step is the true underactuated problem with another goal, so nothing is dropped at the end.
 
@@ -89,10 +89,9 @@ class RouteResult:
     (``step, parameter, cost, tf, residual, certified, success, n_nodes, iterations, time_s,
     accepted``). ``last_step`` and ``last_parameter``: the last certified step of the homotopy
     (on its relaxed problem) and its weight, from which a route that ran out of budget resumes:
-    (``soft-goal``: the steps of its closing ``goal`` stage carry ``stage = "goal"`` and ``lam``
-    as their parameter)
     ``route(problem, kind, guess=res.last_step, rho_start=res.last_parameter)`` (``w_start`` for
-    ``actuation``)."""
+    ``actuation``). The steps of the closing ``goal`` stage of ``soft-goal`` carry
+    ``stage = "goal"`` and ``lam`` as their parameter."""
 
     route: str
     solution: Optional[Solution]
@@ -295,8 +294,8 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
                "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
-               "n_nodes": int(sol.t.size), "iterations": int(sum(r["iterations"] for r in sol.refinement) if sol.refinement else sol.iterations),
-               "time_s": float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan))), "status": sol.status}
+               "n_nodes": int(sol.t.size), "iterations": _iterations(sol), "time_s": _seconds(sol),
+               "status": sol.status}
         path.append(rec)
         if on_step is not None:
             on_step(dict(rec))
@@ -409,6 +408,15 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
                 stop = "reached the true problem" + ("" if final.certified else " (not certified)")
     return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
                        time.perf_counter() - t0, last, None if last is None else 10.0 ** lw)
+
+
+def _iterations(sol: Solution) -> int:
+    """Ipopt iterations of a step: every refinement round's, or the one solve's."""
+    return int(sum(r["iterations"] for r in sol.refinement) if sol.refinement else sol.iterations)
+
+
+def _seconds(sol: Solution) -> float:
+    return float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan)))
 
 
 def _halt(left: Callable[[], float]) -> str:
