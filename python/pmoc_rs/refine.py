@@ -18,6 +18,15 @@ Refinement strategies (``strategy``):
     ``"p"`` while ``n < 16``, then ``"h"``: segments keep the Jacobian block-sparse (cost linear
     in the number of segments), where a single polynomial would grow as ``n^2``.
 
+How ``auto`` relates to the ph rule of GPOPS-II and Dymos (Patterson, Hager and Rao, "A ph mesh
+refinement method for optimal control", 2015): there a segment with relative error ``e_k > tol``
+and ``n_k`` nodes needs ``p_k = ceil(log(e_k / tol) / log(n_k))`` more nodes, and when
+``n_k + p_k`` exceeds the largest degree allowed it is split into ``max(2, ceil((n_k + p_k) /
+N_min))`` segments. Here every segment of a mesh has the same ``n``; from 16 nodes on, ``auto``
+is that rule with ``N_min = N_max = n``: ``p_k <= n`` whenever ``e_k / tol <= n^n`` (1e33 at
+``n = 24``), so the count is always 2, the halving used here. Below 16 nodes the degree of
+every segment is raised by half at once.
+
 A round is certified when Ipopt converged (``Solution.success``) *and* the certificate passed.
 Rounds that stay resolved: a round that fails to converge (also: cut by its time cap) or whose
 residual jumps above 10 times the best round's is *rejected*; the next round restarts from the
