@@ -263,3 +263,34 @@ def test_ode_guess_without_velocities_starts_from_the_derivative_of_q(segments):
         ends = sorted((b.offset, b.stop) for b in lay.blocks.values())
         assert ends[0][0] == 0 and all(a[1] == b[0] for a, b in zip(ends, ends[1:])) and ends[-1][1] == lay.tf
         assert lay.tf + 1 == lay.p and lay.n_vars == lay.p + lay.n_design
+
+
+@pytest.mark.parametrize("method", ["pmoc", "ode", "dae"])
+def test_a_solution_rebuilds_exactly_on_its_own_mesh(method, tmp_path):
+    # u jumps at segment junctions, where an interpolant has one value: a warm start on the same
+    # mesh must take the node values as they are (it used to violate the dynamics by 7e-3 on
+    # this acrobot and by 99 on 3crobot, so "warm" starts began far from the solution).
+    p = pm.problems.get("acrobot")
+    s = pm.solve(p, method=method, n=16, segments=4, guess="linear", max_iter=1000, print_level=0)
+    assert s.success
+    jumps = np.abs(np.diff(s.u[:, 1]))[15::16][:3]
+    assert jumps.max() > 1e-3  # the junction values of u do differ
+    f = list(s.segment_bounds / s.tf)
+    f[0], f[-1] = 0.0, 1.0
+    core = build_core(p, method, 16, s.grid, "gauss", segments=f)
+    for sol in (s, pm.solution.load(_saved(s, tmp_path))):
+        z = initial_point(core, p, sol.as_guess())
+        assert np.abs(core.constraints(z)).max() < 1e-5  # Ipopt's own tolerance on the rows
+    # the interpolants alone (no node values) miss the junctions' second u
+    from dataclasses import replace
+
+    z = initial_point(core, p, replace(s.as_guess(), nodes=None))
+    assert np.abs(core.constraints(z)).max() > 1e-4
+    again = pm.solve(p, method=method, n=16, segments=f, guess=s, print_level=0)
+    assert again.success and again.iterations <= 3 and again.cost == pytest.approx(s.cost, rel=1e-8)
+
+
+def _saved(sol, tmp_path):
+    path = tmp_path / "s.npz"
+    sol.save(path)
+    return path

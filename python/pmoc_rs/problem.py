@@ -16,7 +16,7 @@ The cost is ``J = integral_0^tf sum_a R_a u_a^2 dt + time_weight * tf`` over the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -404,6 +404,10 @@ class Guess:
     (``u`` holds generalized forces at every joint; passive entries are ignored); ``v(t)``, if
     given, is used for the velocity unknowns of ``ode``, otherwise the derivative of the
     interpolated ``q`` is used.
+
+    ``nodes`` (set by :meth:`pmoc_rs.Solution.as_guess`): the solution's node values ``t, q, v,
+    u``. A block of unknowns sampled at exactly those times takes them as they are: an
+    interpolant can give only one value at a segment junction, where ``u`` jumps.
     """
 
     tf: float
@@ -412,6 +416,7 @@ class Guess:
     u: Callable[[np.ndarray], np.ndarray]
     v: Optional[Callable[[np.ndarray], np.ndarray]] = None
     source: str = ""
+    nodes: Optional[Dict[str, np.ndarray]] = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         tf = float(self.tf)

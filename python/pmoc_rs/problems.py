@@ -77,6 +77,7 @@ a :class:`~pmoc_rs.Solution`, or the path of a solution ``.npz``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -476,7 +477,7 @@ def _from_solution(problem: Problem, sol) -> Guess:
     g = sol.as_guess()
     if g.params.shape != (len(problem.design),):
         lengths = np.asarray(sol.chain.lengths, float)
-        g = Guess(tf=g.tf, params=lengths[list(problem.design)], q=g.q, u=g.u, v=g.v, source=g.source)
+        g = dataclasses.replace(g, params=lengths[list(problem.design)])
     return g
 
 

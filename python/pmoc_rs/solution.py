@@ -210,10 +210,13 @@ class Solution:
     # Conversions
     # ----------------------------------------------------------------------------------------
     def as_guess(self) -> Guess:
-        """This trajectory as a grid-free :class:`Guess` (interpolants; ``params`` in stored order)."""
+        """This trajectory as a grid-free :class:`Guess` (interpolants; ``params`` in stored order;
+        the node values too, which a solve on the same mesh takes as they are)."""
         return Guess(tf=self.tf, params=np.array(list(self.params.values()), dtype=float),
                      q=self.q_at, u=self.u_at, v=self.v_at,
-                     source=f"solution of {self.problem} ({self.method}, n={self.n}, {self.grid})")
+                     source=f"solution of {self.problem} ({self.method}, n={self.n}, {self.grid})",
+                     nodes={"t": np.asarray(self.t, float), "q": np.asarray(self.q, float),
+                            "v": np.asarray(self.v, float), "u": np.asarray(self.u, float)})
 
     def to_dict(self) -> Dict[str, Any]:
         """A JSON-able summary (``pmoc solve --json``); non-finite numbers become ``None``."""

@@ -589,11 +589,28 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
         if f is None:  # only v may be missing
             later.append(b)
             continue
-        vals = _guess_array(b.name, f(tf * np.asarray(b.times)), (b.rows, lay.n_links))
+        times = tf * np.asarray(b.times)
+        vals = _at_own_nodes(guess, b.name, times)
+        if vals is None:
+            vals = f(times)
+        vals = _guess_array(b.name, vals, (b.rows, lay.n_links))
         z[b.offset:b.stop] = (vals[:, act] if b.name == "u" else vals).reshape(-1)
     for b in later:
         z[b.offset:b.stop] = core.q_derivative(z)
     return z
+
+
+def _at_own_nodes(guess: Guess, name: str, times: np.ndarray) -> Optional[np.ndarray]:
+    """The guess's node values of ``name`` when ``times`` are exactly its node times (a solution
+    on the same mesh), else None: at a segment junction the node list holds each side's value,
+    where an interpolant has one."""
+    nodes = guess.nodes
+    if not nodes or name not in nodes or nodes["t"].shape != times.shape:
+        return None
+    scale = max(1.0, float(np.max(np.abs(times)))) if times.size else 1.0
+    if not np.allclose(nodes["t"], times, rtol=0.0, atol=1e-12 * scale):
+        return None
+    return nodes[name]
 
 
 def _set_tf_and_params(z: np.ndarray, lay: Any, problem: Problem, tf: float,
