@@ -221,3 +221,17 @@ def test_bench_routes_prints_the_path(tmp_path, capsys):
     assert pm.verify(pm.solution.load(out)).certified
     with pytest.raises(SystemExit):
         mod.main(["pendulum", "resolution", "--option", "novalue"])
+
+
+def test_rescaled_node_values_match_its_interpolants_off_the_junctions():
+    from pmoc_rs.homotopy import rescaled
+
+    p = pm.problems.get("pendulum")
+    sol = pm.solve(p, method="ode", n=12, segments=3, guess="linear", print_level=0)
+    g = rescaled(sol, 0.8 * sol.tf, p)
+    t = g.nodes["t"]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(g.tf, rel=1e-14)
+    inner = np.ones(t.size, bool)
+    inner[11::12] = inner[12::12] = False  # the junction nodes (each twice)
+    for name in ("q", "v", "u"):
+        assert np.allclose(g.nodes[name][inner], getattr(g, name)(t[inner]), atol=1e-12), name

@@ -212,17 +212,24 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
     def v(t):
         return s * sol.v_at(np.asarray(t, float) * s)
 
-    def u(t):
-        x = np.asarray(t, float).reshape(-1)
-        qq = np.atleast_2d(sol.q_at(x * s))
+    def scaled_u(qq: np.ndarray, uu: np.ndarray) -> np.ndarray:
         zero = np.zeros_like(qq)
         grav = -np.einsum("kij,kj->ki", chain.mass_matrix(qq).reshape(-1, qq.shape[1], qq.shape[1]),
                           np.asarray(chain.forward_dynamics(qq, zero, zero)).reshape(qq.shape))
-        out = s * s * np.atleast_2d(sol.u_at(x * s)) + (1.0 - s * s) * grav
-        return np.where(act, out, 0.0).reshape(np.shape(t) + (qq.shape[1],))
+        return np.where(act, s * s * uu + (1.0 - s * s) * grav, 0.0)
+
+    def u(t):
+        x = np.asarray(t, float).reshape(-1)
+        qq = np.atleast_2d(sol.q_at(x * s))
+        out = scaled_u(qq, np.atleast_2d(sol.u_at(x * s)))
+        return out.reshape(np.shape(t) + (qq.shape[1],))
 
     params = np.array(list(sol.params.values()), dtype=float)
-    return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.problem} scaled to tf = {tf:.6g}")
+    # the node values too (the same mesh fractions at the scaled times), junction jumps of u kept
+    nodes = {"t": np.asarray(sol.t, float) / s, "q": np.asarray(sol.q, float), "v": s * np.asarray(sol.v, float),
+             "u": scaled_u(np.asarray(sol.q, float), np.asarray(sol.u, float))}
+    return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.problem} scaled to tf = {tf:.6g}",
+                 nodes=nodes)
 
 
 def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
