@@ -182,8 +182,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             on_round(dict(rounds[-1]))
         # A round that did not converge, or whose residual jumped far above the best so far,
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
-        # from the best round's mesh, raising the degree there instead of splitting (once per
-        # best round; after a second rejection the best round is split as usual).
+        # from the anchor (the best round) in a way not tried from it yet (module notes).
         rejected = anchor[1] is not None and (not sol.success or cert.residual_rel > _JUMP * anchor[0])
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
