@@ -235,3 +235,37 @@ def test_rescaled_node_values_match_its_interpolants_off_the_junctions():
     inner[11::12] = inner[12::12] = False  # the junction nodes (each twice)
     for name in ("q", "v", "u"):
         assert np.allclose(g.nodes[name][inner], getattr(g, name)(t[inner]), atol=1e-12), name
+
+
+def test_lam_route_never_steps_past_the_true_problem():
+    # A failed step to lam = 1 is halved from the last certified lam; it used to be retried at
+    # lam + h / 2 > 1, a goal beyond the true one solved under the true problem's name.
+    from types import SimpleNamespace
+
+    from pmoc_rs.homotopy import _lam_route
+
+    seen, path = [], []
+
+    def run(p, g, n, seg, parameter, budget=None, extra=None):
+        seen.append(parameter)
+        ok = parameter < 1.0 or seen.count(1.0) > 2
+        path.append({})
+        return SimpleNamespace(certified=ok, success=True, status="solve_succeeded", n=8)
+
+    for first in (0.25, 1.0):
+        seen.clear()
+        res = _lam_route("goal", lambda lam: lam, lambda last, p: last, None, run, lambda s: None,
+                         lambda: 100.0, 8, 1, first, 1e-3, path, 0.0, "first step failed")
+        assert max(seen) == 1.0 and res.certified and res.stop == "reached the true problem", seen
+
+
+def test_goal_route_replays_a_certified_solution_of_another_start():
+    from pmoc_rs.homotopy import _same_start
+
+    prob = pm.problems.get("pendulum")
+    sol = pm.solve(prob, method="ode", n=16, segments=2, guess="linear", refine=True, time_budget=30)
+    assert sol.certified and _same_start(sol, prob)
+    other = replace(prob, q0=np.array([0.3]))
+    assert not _same_start(sol, other)
+    longer = replace(prob, chain=pm.Chain.uniform_rods([1.2], actuated=[True]))
+    assert not _same_start(sol, longer)

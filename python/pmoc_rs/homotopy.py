@@ -203,8 +203,8 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
     from pmoc_rs.problem import Guess
 
     s = float(sol.tf) / float(tf)
-    chain = problem.chain
-    act = np.asarray(chain.actuated, bool)
+    chain = sol.chain  # as solved: a design problem's lengths are the solution's
+    act = np.asarray(problem.chain.actuated, bool)
 
     def q(t):
         return sol.q_at(np.asarray(t, float) * s)
@@ -273,6 +273,10 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     if tf_start is not None and not (isinstance(tf_start, (int, float)) and math.isfinite(tf_start)
                                      and tf_start > 0):
         raise ValueError(f"tf_start must be a positive number, got {tf_start!r}")
+    if kind == "horizon" and tf_start is not None and not (
+            tf_start > prob.tf_bounds[0] and tf_start != prob.tf_bounds[1]):
+        raise ValueError(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
+                         f"and exceed its lower bound {prob.tf_bounds[0]:g}")
     if kind == "design":
         points = ([np.asarray(x, dtype=float).reshape(-1) for x in designs] if designs is not None
                   else design_points(prob, sweep))
@@ -365,6 +369,7 @@ def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: 
     while True:
         stop = _halt(left)
         if stop:
+            stop = f"budget: {time_budget:g} s" if stop == "budget" else stop
             break
         w = 10.0 ** target
         g = guess if last is None else last
@@ -426,6 +431,22 @@ def _seconds(sol: Solution) -> float:
     return float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan)))
 
 
+def _same_start(sol: Solution, prob: Problem) -> bool:
+    """Whether ``sol`` moves ``prob``'s chain from ``prob``'s start state (so that, certified, it is
+    a feasible motion of ``prob`` with another goal)."""
+    data = sol.problem_data or {}
+    try:
+        q0 = np.asarray(data.get("q0"), float)
+        v0 = np.asarray(data.get("v0"), float)
+    except (TypeError, ValueError):
+        return False
+    chain = sol.chain if not prob.design else None
+    return (sol.n_links == prob.n_links and q0.shape == prob.q0.shape and v0.shape == prob.v0.shape
+            and np.array_equal(q0, prob.q0, equal_nan=True) and np.array_equal(v0, prob.v0, equal_nan=True)
+            and (chain is None or chain == prob.chain)
+            and np.array_equal(np.asarray(sol.chain.actuated, bool), np.asarray(prob.chain.actuated, bool)))
+
+
 def _halt(left: Callable[[], float]) -> str:
     """Why a route must stop before its next step (``"interrupted"``, ``"budget"``), or ``""``."""
     if interrupt_requested():
@@ -476,7 +497,7 @@ def _feasible_start(prob: Problem, guess: Any) -> Any:
 def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
                 segments: Any, first_step: float, min_step: float, path: List[Dict[str, Any]],
                 t0: float) -> RouteResult:
-    if isinstance(guess, Solution) and guess.certified and guess.n_links == prob.n_links:
+    if isinstance(guess, Solution) and guess.certified and _same_start(guess, prob):
         # a certified motion is feasible as it stands: its own end is the first goal
         start, q_s, v_s = guess, np.asarray(guess.q[-1], float), np.asarray(guess.v[-1], float)
         n, segments = guess.n, mesh(guess)
@@ -486,6 +507,7 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
     vf = np.where(np.isnan(prob.vf), v_s, prob.vf)
 
     def at(lam: float) -> Problem:
+        lam = min(float(lam), 1.0)
         q = (1.0 - lam) * q_s + lam * qf
         v = (1.0 - lam) * v_s + lam * vf
         q = np.where(np.isnan(prob.qf), np.nan, q)
@@ -564,7 +586,7 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
             if h < min_step:
                 stop = f"step below {min_step:g} at lam = {lam:.4g}"
                 break
-            target = lam + h
+            target = min(lam + h, 1.0)  # a halved step never passes the true problem
     done = last is not None and lam >= 1.0
     return RouteResult(kind, last if done else None, bool(done), path, stop, time.perf_counter() - t0,
                        last, None if last is None else parameter(lam))

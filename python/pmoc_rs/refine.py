@@ -211,7 +211,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 base, (new_n, new_bounds) = anchor[1], retry[1]
                 rounds[-1]["next"] = f"retry from round {anchor[2]}: {retry[0]}"
             elif not sol.success:
-                rounds[-1]["stop"] = f"every retry from round {anchor[2]} was rejected"
+                rounds[-1]["stop"] = (f"every retry from round {anchor[2]} was rejected or would exceed "
+                                      f"{max_nodes} nodes")
                 break
             else:
                 # Every other way from the anchor jumped as well: the jump is what finer meshes
@@ -220,6 +221,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 rounds[-1]["next"] = "follow this round (every retry from the anchor jumped too)"
         if base is sol:
             new_n, new_bounds = _refined_mesh(sol, n, bounds, strategy, certify_tol, n_check, max_n)
+        if base is anchor[1]:
+            tried.add(_mesh_key(new_n, new_bounds))  # a retry never repeats a round from the anchor
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break

@@ -733,7 +733,12 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     # blocks) carries their active set, which Ipopt's default barrier restart (mu = 0.1, the start
     # pushed 1 % into the box) throws away: keep the start on any mesh then.
     inequalities = bool(problem.path_constraints) or bool(_bounded_blocks(core, problem))
-    if _same_mesh(guess, method, n, grid, segments) or (isinstance(guess, Solution) and inequalities):
+    # A Guess carrying node values at exactly this mesh's times (a time-scaled solution) is a warm
+    # start on its own mesh too.
+    tf0 = float(np.clip(g.tf, *problem.tf_bounds))
+    on_nodes = isinstance(guess, Guess) and all(
+        _at_own_nodes(guess, b.name, tf0 * np.asarray(b.times)) is not None for b in core.layout.blocks.values())
+    if _same_mesh(guess, method, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
