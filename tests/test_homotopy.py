@@ -269,3 +269,16 @@ def test_goal_route_replays_a_certified_solution_of_another_start():
     assert not _same_start(sol, other)
     longer = replace(prob, chain=pm.Chain.uniform_rods([1.2], actuated=[True]))
     assert not _same_start(sol, longer)
+
+
+def test_route_argument_errors_name_the_value():
+    with pytest.raises(ValueError, match="l2 = 0.01"):
+        route("3crobot-l", "design", designs=[[0.01, 0.99]])
+    with pytest.raises(ValueError, match="designs is empty"):
+        route("3crobot-l", "design", designs=[])
+    with pytest.raises(ValueError, match="no design lengths"):
+        route("pendulum", "design", designs=[[]])
+    with pytest.raises(ValueError, match="dmoc"):
+        route("pendulum", "resolution", method="dmoc")
+    with pytest.raises(ValueError, match="tf_start = 10"):
+        route("pendulum", "horizon", tf_start=10.0)

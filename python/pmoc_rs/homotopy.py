@@ -141,7 +141,7 @@ def fixed_design_copy(problem: Problem, lengths: Sequence[float]) -> Problem:
         raise ValueError(f"a design point needs {len(problem.design)} lengths, got {p.tolist()}")
     for x, (a, b), i in zip(p, problem.design_bounds, problem.design):
         if not (math.isfinite(x) and a - 1e-12 <= x <= b + 1e-12):
-            raise ValueError(f"design length {x!r} of link {i} is outside its bounds [{a}, {b}]")
+            raise ValueError(f"design length l{i + 1} = {float(x)!r} is outside its bounds [{a}, {b}]")
     for coeffs, rhs in problem.design_equalities:
         if abs(float(np.dot(coeffs, p)) - rhs) > 1e-9 * max(1.0, abs(rhs)):
             raise ValueError(f"design point {p.tolist()} violates the equality {list(coeffs)} . p = {rhs}")
@@ -277,7 +277,13 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
             tf_start > prob.tf_bounds[0] and tf_start != prob.tf_bounds[1]):
         raise ValueError(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
                          f"and exceed its lower bound {prob.tf_bounds[0]:g}")
+    if kind == "resolution" and method == "dmoc":
+        raise ValueError("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
+    if kind == "design" and designs is not None and not len(designs):
+        raise ValueError("designs is empty: give at least one design point, or leave it out for a sweep")
     if kind == "design":
+        if not prob.design:
+            raise ValueError(f"problem {prob.name!r} has no design lengths: the design route needs some")
         points = ([np.asarray(x, dtype=float).reshape(-1) for x in designs] if designs is not None
                   else design_points(prob, sweep))
         fixed = [fixed_design_copy(prob, x) for x in points]  # checks every point
