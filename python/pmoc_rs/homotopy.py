@@ -21,9 +21,9 @@ grow by half. The route stops when the step falls below ``min_step`` or the budg
 ``goal``. The control of the guess is replayed through the *true* (underactuated) dynamics from
 the start state (a certified Solution as the guess is used as it stands); the simulated motion
 is dynamically feasible and ends somewhere, at ``(q_s, v_s)``. The route then moves the goal
-from ``(q_s, v_s)`` (where the simulation is a feasible point) to the problem's ``(qf, vf)``: ``qf(lam) = (1 - lam) q_s + lam qf``, likewise
-``vf``, ``lam`` from 0 to 1 with the same step control (on ``lam``, first step ``goal_step``).
-Every step is the true underactuated problem with another goal, so nothing is dropped at the end.
+from ``(q_s, v_s)`` (where the simulation is a feasible point) to the problem's ``(qf, vf)``:
+``qf(lam) = (1 - lam) q_s + lam qf``, likewise ``vf``, ``lam`` from 0 to 1 with the same step
+control (on ``lam``, first step ``goal_step``). Every step is the true underactuated problem with another goal, so nothing is dropped at the end.
 
 ``soft-goal``. The final state is made a penalty, ``rho/2 |x(tf) - x^f|^2`` added to the cost
 (:func:`soft_goal_copy`), and ``rho`` grows from ``rho_start`` to ``rho_end`` in ``log10 rho``
@@ -540,13 +540,7 @@ def _horizon_route(prob: Problem, run: Callable, mesh: Callable, left: Callable,
             return last
         return rescaled(last, float(np.clip(last.tf, lo_, hi_)), p)
 
-    def first(p: Problem) -> Any:
-        from pmoc_rs import problems
-
-        g = problems.initial_guess(p, guess) if isinstance(guess, str) else guess
-        return g
-
-    return _lam_route("horizon", at, carry, first(at(0.0)), run, mesh, left, n, segments, first_step,
+    return _lam_route("horizon", at, carry, guess, run, mesh, left, n, segments, first_step,
                       min_step, path, t0, f"the first step (tf <= {T0:g}) did not certify",
                       parameter=lambda lam: float(at(lam).tf_bounds[1]))
 
