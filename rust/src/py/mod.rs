@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 mod errors;
 mod kernel;
 mod mechanics;
+mod tracking;
 mod transcription;
 mod verification;
 
@@ -15,6 +16,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     kernel::register(m)?;
     mechanics::register(m)?;
+    tracking::register(m)?;
     transcription::register(m)?;
     verification::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

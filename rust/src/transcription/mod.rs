@@ -8,6 +8,7 @@ pub mod local;
 pub mod nlp;
 pub mod dmoc;
 pub mod simulate;
+pub mod linearize;
 pub mod weak_form;
 
 pub use layout::{Block, DecisionLayout, Layout, NodeValues};

@@ -1,0 +1,805 @@
+"""From optimum to robot: a time-varying LQR along a solution, closed-loop simulation, robustness sweeps.
+
+A certified optimum of an underactuated chain is an open-loop motion of an unstable system:
+replayed on the true dynamics it leaves the trajectory within seconds, and on a robot whose masses
+are 5 % off it falls. :func:`stabilize` builds the standard remedy, a finite-horizon LQR along the
+trajectory followed by the infinite-horizon LQR of the goal; :func:`simulate` runs the true
+nonlinear dynamics (SciPy's DOP853) in closed or open loop, optionally on another chain (model
+error) with torque noise and input saturation; :func:`robustness` runs many such simulations from
+seeded perturbations. The mathematics is in ``docs/tracking.md``.
+
+Notes
+-----
+State ``x = (q, v)`` (``2 n``), generalized forces ``u`` on all ``n`` joints (0 on passive ones),
+``m`` actuated joints selected by ``S`` (``n x m``). Along the nominal ``(q*(t), v*(t), u*(t))``
+of the solution's polynomials the linearization of ``x' = (v, a(q, v, u))`` is
+``A = [[0, I], [a_q, a_v]]``, ``B = [[0], [a_u S]]`` with the exact derivatives of the Rust core
+(:func:`pmoc_rs._core.dynamics_jacobian`, forward-mode AD; no finite differences). The Riccati
+equation ``-P' = A^T P + P A - P B R^-1 B^T P + Q`` is integrated backward from ``P(tf) = Qf``
+(default: the stabilizing solution of the goal's algebraic Riccati equation, so the gain is
+continuous at ``tf``), segment by segment (``u*`` jumps at junctions). The control law is
+``u = u*(t) - K(t) (x - x*(t))``, ``K = R^-1 B^T P`` (rows of passive joints 0); after ``tf``,
+``x*`` is the goal state, ``u*`` the torque that holds it (gravity holding) and ``K`` the goal's
+constant gain. ``x - x*`` is taken as is: no angle wrapping.
+
+References: B. D. O. Anderson, J. B. Moore, *Optimal Control: Linear Quadratic Methods* (1990),
+ch. 2-3; R. Tedrake, *Underactuated Robotics*, ch. 8 (time-varying LQR along a trajectory).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+__all__ = ["Controller", "Trajectory", "SweepResult", "stabilize", "simulate", "robustness",
+           "perturbed_chain", "DEFAULT_TOL_Q", "DEFAULT_TOL_V", "DEFAULT_SETTLE"]
+
+#: Integration tolerances of the Riccati equation and of every simulation (DOP853).
+RTOL = 1e-10
+ATOL = 1e-10
+#: A sample "ends at the goal" when ``max |q - q*| <= DEFAULT_TOL_Q`` and ``max |v - v*| <= DEFAULT_TOL_V``
+#: at ``tf + DEFAULT_SETTLE``.
+DEFAULT_TOL_Q = 0.01
+DEFAULT_TOL_V = 0.05
+DEFAULT_SETTLE = 3.0
+#: Largest ``|L_q|`` of a passive joint at the goal for the goal to count as an equilibrium.
+_EQUILIBRIUM_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------------------------
+# The nominal trajectory, piece by piece
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class _Piece:
+    """One polynomial segment of the solution: ``[a, b]``, reference nodes and ``(q, v, u)`` values."""
+
+    a: float
+    b: float
+    tau: np.ndarray
+    w: np.ndarray
+    values: np.ndarray  # (N, 3 n): q, v, u at the nodes
+
+    def at(self, t: float) -> np.ndarray:
+        """``(q, v, u)`` of this piece's interpolants at ``t`` (barycentric formula; also at its ends)."""
+        x = 2.0 * (t - self.a) / (self.b - self.a) - 1.0
+        diff = x - self.tau
+        hit = np.flatnonzero(diff == 0.0)
+        if hit.size:
+            return self.values[hit[0]].copy()
+        c = self.w / diff
+        return (c @ self.values) / c.sum()
+
+
+def _pieces(sol) -> List[_Piece]:
+    from pmoc_rs import _core
+
+    out = []
+    for a, b, rows in sol._segments():
+        tau = np.ascontiguousarray(2.0 * (sol.t[rows] - a) / (b - a) - 1.0)
+        w = np.asarray(_core.barycentric_weights(tau), float)
+        out.append(_Piece(a, b, tau, w, np.hstack([sol.q[rows], sol.v[rows], sol.u[rows]])))
+    return out
+
+
+def _linearize(chain, q: np.ndarray, v: np.ndarray, u: np.ndarray, act: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``(A (2n x 2n), B (2n x m))`` of ``x' = (v, a(q, v, u))`` at one state (exact derivatives)."""
+    from pmoc_rs import _core
+
+    n = q.size
+    _, jac = _core.dynamics_jacobian(chain._core, np.ascontiguousarray(q, float), np.ascontiguousarray(v, float),
+                                     np.ascontiguousarray(u, float))
+    jac = jac.reshape(n, 3 * n)
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :] = jac[:, : 2 * n]
+    B = np.zeros((2 * n, act.size))
+    B[n:, :] = jac[:, 2 * n:][:, act]
+    return A, B
+
+
+# ----------------------------------------------------------------------------------------------
+# The goal
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Goal:
+    q: np.ndarray
+    v: np.ndarray
+    u: np.ndarray  # holding forces on all joints (0 on passive ones)
+
+
+def _goal(sol) -> _Goal:
+    """The goal state (free entries: the trajectory's final values) and the forces that hold it."""
+    from pmoc_rs.verify import _targets
+
+    _, _, _, qf, vf = _targets(sol)
+    q_end, v_end = sol.q_at(sol.tf), sol.v_at(sol.tf)
+    q = np.where(np.isnan(qf), q_end, qf).astype(float)
+    v = np.where(np.isnan(vf), v_end, vf).astype(float)
+    if np.max(np.abs(v)) > 1e-6:
+        raise ValueError(f"the goal velocity v = {v.tolist()} is not rest: a moving goal has no holding LQR "
+                         "(stabilize needs a goal at an equilibrium)")
+    v = np.zeros_like(v)
+    chain = sol.chain
+    # At rest M a = u + L_q(q, 0): the holding force is -L_q = -M a(q, 0, 0).
+    lq = chain.mass_matrix(q) @ chain.forward_dynamics(q, v, np.zeros_like(q))
+    act = np.asarray(chain.actuated, bool)
+    if np.any(np.abs(lq[~act]) > _EQUILIBRIUM_TOL):
+        bad = int(np.flatnonzero(~act & (np.abs(lq) > _EQUILIBRIUM_TOL))[0])
+        raise ValueError(f"the goal q = {q.tolist()} is not an equilibrium: gravity acts on passive joint {bad} "
+                         f"with force {lq[bad]:.3g}, which no actuator can hold")
+    u = np.where(act, -lq, 0.0)
+    return _Goal(q=q, v=v, u=u)
+
+
+def _weights(Q: Any, R: Any, n: int, m: int) -> Tuple[np.ndarray, np.ndarray]:
+    def square(x: Any, size: int, name: str, default: np.ndarray) -> np.ndarray:
+        if x is None:
+            return default
+        a = np.asarray(x, dtype=float)
+        if a.ndim == 1:
+            a = np.diag(a)
+        if a.shape != (size, size):
+            raise ValueError(f"{name} has shape {np.shape(x)}, expected ({size}, {size}) or ({size},)")
+        if not np.all(np.isfinite(a)) or not np.allclose(a, a.T):
+            raise ValueError(f"{name} = {a.tolist()} must be finite and symmetric")
+        return 0.5 * (a + a.T)
+
+    Qm = square(Q, 2 * n, "Q", np.diag([10.0] * n + [1.0] * n))
+    Rm = square(R, m, "R", np.eye(m))
+    if np.min(np.linalg.eigvalsh(Qm)) < -1e-12:
+        raise ValueError(f"Q = {Qm.tolist()} must be positive semidefinite")
+    if np.min(np.linalg.eigvalsh(Rm)) <= 0:
+        raise ValueError(f"R = {Rm.tolist()} must be positive definite")
+    return Qm, Rm
+
+
+# ----------------------------------------------------------------------------------------------
+# The controller
+# ----------------------------------------------------------------------------------------------
+class Controller:
+    """A time-varying LQR along a solution, then the goal's LQR (module Notes).
+
+    ``x_nominal(t)`` is ``(q*, v*)`` (``(2n,)``, ``(m, 2n)`` for an array of times), ``u_nominal(t)``
+    the forces on all ``n`` joints (0 on passive ones), ``gain(t)`` ``(n, 2n)`` with passive rows 0;
+    ``u = u_nominal(t) - gain(t) (x - x_nominal(t))``, defined for every ``t >= 0``.
+    ``goal_gain`` is the constant gain after ``tf``, ``goal_eigenvalues`` those of its closed loop.
+    """
+
+    def __init__(self, sol, Q: np.ndarray, R: np.ndarray, Qf: np.ndarray, goal: _Goal,
+                 goal_gain: np.ndarray, goal_eigenvalues: np.ndarray, riccati: List[Any]) -> None:
+        self.solution = sol
+        self.chain = sol.chain
+        self.tf = float(sol.tf)
+        self.Q, self.R, self.Qf = Q, R, Qf
+        self.goal = goal
+        self.goal_gain = goal_gain
+        self.goal_eigenvalues = goal_eigenvalues
+        self._act = np.flatnonzero(np.asarray(self.chain.actuated, bool))
+        self._n = self.chain.n_links
+        self._pieces = _pieces(sol)
+        self._riccati = riccati  # one DOP853 dense output of P (flattened) per piece
+        self._r_inv = np.linalg.inv(R)
+        self._inner = np.array([p.a for p in self._pieces[1:]])
+        self._act_mask = np.isin(np.arange(self._n), self._act)
+        self._gains = [_gain_piece(self, s) for s in range(len(self._pieces))]
+
+    def __reduce__(self):
+        return (_rebuild_controller, (self.solution, self.Q, self.R, self.Qf, self.goal, self.goal_gain,
+                                      self.goal_eigenvalues, self._riccati))
+
+    @property
+    def n_links(self) -> int:
+        return self._n
+
+    def _piece(self, t: float) -> int:
+        return int(np.searchsorted(self._inner, t, side="right")) if self._inner.size else 0
+
+    def _check(self, t: Any) -> Tuple[np.ndarray, bool]:
+        arr = np.asarray(t, dtype=float)
+        flat = arr.reshape(-1)
+        if not np.all(np.isfinite(flat)) or np.any(flat < 0):
+            bad = flat[~(np.isfinite(flat) & (flat >= 0))][0]
+            raise ValueError(f"t = {bad!r} must be finite and >= 0")
+        return flat, arr.ndim == 0
+
+    def _one(self, t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x*, u*, K_full (n, 2n))`` at one time; ``ref`` (default ``t``) picks the piece, so that
+        a junction or ``tf`` can be evaluated from the left."""
+        n = self._n
+        ref = t if ref is None else ref
+        if ref >= self.tf:
+            K = np.zeros((n, 2 * n))
+            K[self._act] = self.goal_gain
+            return np.concatenate([self.goal.q, self.goal.v]), self.goal.u.copy(), K
+        s = self._piece(ref)
+        y = self._pieces[s].at(t)
+        K = np.zeros((n, 2 * n))
+        K[self._act] = self._gains[s].at(t).reshape(self._act.size, 2 * n)
+        return y[: 2 * n], np.where(self._act_mask, y[2 * n:], 0.0), K
+
+    def exact_gain(self, t: float) -> np.ndarray:
+        """``R^-1 B(t)^T P(t)`` (``(n, 2n)``) from the Riccati solution itself, without the interpolant
+        that :meth:`gain` evaluates (they agree to :data:`GAIN_TOL` relative, checked when built)."""
+        flat, _ = self._check(t)
+        t = float(flat[0])
+        if t >= self.tf:
+            return self.gain(t)
+        return _exact_gain(self, self._piece(t), t)
+
+    def _many(self, t: Any, which: int) -> np.ndarray:
+        flat, scalar = self._check(t)
+        out = [self._one(float(x))[which] for x in flat]
+        return out[0] if scalar else np.array(out)
+
+    def x_nominal(self, t: Any) -> np.ndarray:
+        """The nominal state ``(q*, v*)`` at ``t >= 0`` (the goal state after ``tf``)."""
+        return self._many(t, 0)
+
+    def u_nominal(self, t: Any) -> np.ndarray:
+        """The nominal forces on all joints at ``t >= 0`` (the goal's holding forces after ``tf``)."""
+        return self._many(t, 1)
+
+    def gain(self, t: Any) -> np.ndarray:
+        """``K(t)`` (``(n, 2n)``, rows of passive joints 0) at ``t >= 0`` (the goal's gain after ``tf``)."""
+        return self._many(t, 2)
+
+    def riccati(self, t: float) -> np.ndarray:
+        """``P(t)`` (``2n x 2n``) of the Riccati equation on ``[0, tf]``; the goal's ARE solution after."""
+        flat, _ = self._check(t)
+        t = float(flat[0])
+        if t >= self.tf:
+            return self.Qf.copy() if self._qf_is_goal else self._riccati[-1](self.tf).reshape(2 * self._n, -1)
+        return self._riccati[self._piece(t)](t).reshape(2 * self._n, 2 * self._n)
+
+    _qf_is_goal = True
+
+    def control(self, t: float, x: np.ndarray) -> np.ndarray:
+        """``u = u*(t) - K(t) (x - x*(t))`` on all joints (unsaturated)."""
+        xs, us, K = self._one(float(t))
+        return us - K @ (np.asarray(x, float) - xs)
+
+    def __repr__(self) -> str:
+        return (f"Controller({self.solution.problem!r}, tf={self.tf:.6g}, {len(self._pieces)} pieces, "
+                f"goal eigenvalues max Re {float(np.max(self.goal_eigenvalues.real)):.3g})")
+
+
+#: Relative accuracy of the gain interpolants against ``R^-1 B^T P`` (checked between their points).
+GAIN_TOL = 1e-7
+_GAIN_MAX_POINTS = 513
+
+
+def _exact_gain(ctl: "Controller", s: int, t: float) -> np.ndarray:
+    n = ctl._n
+    y = ctl._pieces[s].at(t)
+    _, B = _linearize(ctl.chain, y[:n], y[n:2 * n], y[2 * n:], ctl._act)
+    P = ctl._riccati[s](t).reshape(2 * n, 2 * n)
+    K = np.zeros((n, 2 * n))
+    K[ctl._act] = ctl._r_inv @ B.T @ P
+    return K
+
+
+def _gain_piece(ctl: "Controller", s: int) -> _Piece:
+    """The gain on piece ``s`` as a polynomial interpolant at Chebyshev–Lobatto points, the degree
+    doubled until it matches the exact gain between its points to :data:`GAIN_TOL` relative."""
+    from pmoc_rs import _core
+
+    p = ctl._pieces[s]
+    act = ctl._act
+    m = max(9, p.tau.size)
+    while True:
+        tau = np.cos(np.pi * np.arange(m)[::-1] / (m - 1))  # ascending Chebyshev–Lobatto points
+        ts = p.a + (p.b - p.a) * (tau + 1.0) / 2.0
+        vals = np.array([_exact_gain(ctl, s, float(t))[act].ravel() for t in ts])
+        piece = _Piece(p.a, p.b, tau, np.asarray(_core.barycentric_weights(np.ascontiguousarray(tau)), float), vals)
+        mid = np.cos(np.pi * (np.arange(m - 1)[::-1] + 0.5) / (m - 1))
+        tm = p.a + (p.b - p.a) * (mid + 1.0) / 2.0
+        err = max(float(np.max(np.abs(piece.at(float(t)) - _exact_gain(ctl, s, float(t))[act].ravel()))) for t in tm)
+        scale = max(1.0, float(np.max(np.abs(vals))))
+        if err <= GAIN_TOL * scale:
+            return piece
+        if 2 * m - 1 > _GAIN_MAX_POINTS:
+            raise ValueError(f"the gain on [{p.a:.4g}, {p.b:.4g}] is not resolved by {m} points "
+                             f"(interpolation error {err:.2e} against max |K| {scale:.3g})")
+        m = 2 * m - 1
+
+
+def _rebuild_controller(sol, Q, R, Qf, goal, goal_gain, goal_eigenvalues, riccati) -> Controller:
+    return Controller(sol, Q, R, Qf, goal, goal_gain, goal_eigenvalues, riccati)
+
+
+def _solution(sol) -> Any:
+    from pmoc_rs.solution import Solution, load
+
+    if isinstance(sol, Solution):
+        return sol
+    if isinstance(sol, (str, bytes)) or hasattr(sol, "__fspath__"):
+        return load(sol)
+    raise ValueError(f"expected a Solution or the path of a solution file, got {type(sol).__name__}")
+
+
+def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
+    """A time-varying LQR that tracks ``sol`` and holds its goal afterwards.
+
+    Parameters
+    ----------
+    sol : Solution or path
+        The trajectory to track (any method; its polynomials are the nominal).
+    Q : (2n, 2n) or (2n,), optional
+        State weight; default ``diag(10, ..., 10, 1, ..., 1)`` (coordinates, then velocities).
+    R : (m, m) or (m,), optional
+        Weight of the ``m`` actuated joints' forces; default the identity.
+    Qf : (2n, 2n) or (2n,), optional
+        ``P(tf)``; default the stabilizing solution of the goal's algebraic Riccati equation (with
+        ``Q``, ``R``), so the gain is continuous at ``tf``.
+
+    Raises ``ValueError`` for bad weights, a goal that is not an equilibrium (a moving goal, or gravity
+    on a passive joint), or a goal whose linearization is not stabilizable.
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.linalg import solve_continuous_are
+
+    sol = _solution(sol)
+    chain = sol.chain
+    n = chain.n_links
+    act = np.flatnonzero(np.asarray(chain.actuated, bool))
+    if act.size == 0:
+        raise ValueError("the chain has no actuated joint: nothing to stabilize with")
+    Qm, Rm = _weights(Q, R, n, act.size)
+    goal = _goal(sol)
+    Af, Bf = _linearize(chain, goal.q, goal.v, goal.u, act)
+    try:
+        S = solve_continuous_are(Af, Bf, Qm, Rm)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
+                         f"{act.tolist()} (the algebraic Riccati equation has no stabilizing solution: {exc})") from None
+    Kf = np.linalg.solve(Rm, Bf.T @ S)
+    eig = np.linalg.eigvals(Af - Bf @ Kf)
+    if not np.all(np.isfinite(S)) or np.max(eig.real) >= 0:
+        raise ValueError(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
+                         f"{act.tolist()} (closed-loop eigenvalue {eig[np.argmax(eig.real)]:.3g})")
+    if Qf is None:
+        P_end = S
+        qf_is_goal = True
+    else:
+        P_end = _weights(Qf, None, n, act.size)[0]
+        qf_is_goal = False
+    r_inv = np.linalg.inv(Rm)
+    pieces = _pieces(sol)
+    riccati: List[Any] = [None] * len(pieces)
+    P_b = P_end
+    for s in range(len(pieces) - 1, -1, -1):
+        p = pieces[s]
+
+        def rhs(t: float, y: np.ndarray, p: _Piece = p) -> np.ndarray:
+            z = p.at(t)
+            A, B = _linearize(chain, z[:n], z[n:2 * n], z[2 * n:], act)
+            P = y.reshape(2 * n, 2 * n)
+            PB = P @ B
+            dP = -(A.T @ P + P @ A - PB @ r_inv @ PB.T + Qm)
+            return (0.5 * (dP + dP.T)).ravel()
+
+        scale = max(1.0, float(np.max(np.abs(P_b))))
+        r = solve_ivp(rhs, (p.b, p.a), P_b.ravel(), method="DOP853", rtol=RTOL, atol=ATOL * scale, dense_output=True)
+        if r.status < 0 or not np.all(np.isfinite(r.y[:, -1])):
+            raise ValueError(f"the Riccati equation could not be integrated on [{p.a:.4g}, {p.b:.4g}]: {r.message}")
+        riccati[s] = r.sol
+        P_b = r.y[:, -1].reshape(2 * n, 2 * n)
+    ctl = Controller(sol, Qm, Rm, P_end, goal, Kf, eig, riccati)
+    ctl._qf_is_goal = qf_is_goal
+    return ctl
+
+
+# ----------------------------------------------------------------------------------------------
+# Model error
+# ----------------------------------------------------------------------------------------------
+def perturbed_chain(chain, mass_scale: Union[float, Sequence[float]] = 1.0,
+                    damping: Optional[Sequence[float]] = None, lengths: Optional[Sequence[float]] = None):
+    """``chain`` with every link's mass and inertia scaled by ``mass_scale`` (one factor, or one per
+    link; centres of mass kept), optionally other lengths (masses, centres and inertias then as
+    given, not re-derived from rods) and joint damping ``b`` (needs a chain model with damping)."""
+    from pmoc_rs.chain import Chain
+
+    n = chain.n_links
+    s = np.broadcast_to(np.asarray(mass_scale, dtype=float), (n,)) if np.ndim(mass_scale) == 0 else \
+        np.asarray(mass_scale, dtype=float)
+    if s.shape != (n,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one per link ({n})")
+    f = chain.to_dict()
+    kwargs: Dict[str, Any] = {}
+    if damping is not None:
+        kwargs["damping"] = damping
+    try:
+        return Chain(f["lengths"] if lengths is None else lengths, f["masses"] * s, f["com"], f["inertia"] * s,
+                     chain.joint_types, chain.actuated, chain.gravity, **kwargs)
+    except TypeError:
+        raise ValueError("damping: this chain model has no joint damping") from None
+
+
+# ----------------------------------------------------------------------------------------------
+# Simulation
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Trajectory:
+    """A simulated motion, with the accessors of a :class:`~pmoc_rs.Solution`.
+
+    ``t, q, v, u`` at the integrator's steps (``u`` as applied, saturated), ``q_at / v_at / u_at``
+    anywhere in ``[0, t_end]`` (the integrator's dense output; ``u`` recomputed from the law),
+    ``x_nominal`` (the nominal state at ``t``) and the final errors against the nominal.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    x_nominal: np.ndarray
+    chain: Any
+    controller: Optional[Controller]
+    status: str
+    saturated: bool
+    _dense: List[Tuple[float, float, Any]] = field(default_factory=list, repr=False)
+    _law: Any = field(default=None, repr=False)
+
+    @property
+    def tf(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def n_links(self) -> int:
+        return int(self.q.shape[1])
+
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    def _state(self, t: Any) -> np.ndarray:
+        arr = np.asarray(t, dtype=float)
+        flat = arr.reshape(-1)
+        if np.any(~np.isfinite(flat)) or np.any(flat < self.t[0] - 1e-12) or np.any(flat > self.tf + 1e-12):
+            bad = flat[~(np.isfinite(flat) & (flat >= self.t[0] - 1e-12) & (flat <= self.tf + 1e-12))][0]
+            raise ValueError(f"t = {bad!r} is outside [0, {self.tf!r}]")
+        starts = np.array([a for a, _, _ in self._dense[1:]])
+        which = np.searchsorted(starts, flat, side="right") if starts.size else np.zeros(flat.size, int)
+        out = np.empty((flat.size, 2 * self.n_links))
+        for k, (_, _, f) in enumerate(self._dense):
+            pick = np.flatnonzero(which == k)
+            if pick.size:
+                out[pick] = f(flat[pick]).T
+        return out.reshape(arr.shape + (2 * self.n_links,))
+
+    def q_at(self, t: Any) -> np.ndarray:
+        return self._state(t)[..., : self.n_links]
+
+    def v_at(self, t: Any) -> np.ndarray:
+        return self._state(t)[..., self.n_links:]
+
+    def u_at(self, t: Any) -> np.ndarray:
+        arr = np.asarray(t, dtype=float)
+        x = self._state(arr).reshape(-1, 2 * self.n_links)
+        out = np.array([self._law(float(ti), xi) for ti, xi in zip(arr.reshape(-1), x)])
+        return out.reshape(arr.shape + (self.n_links,))
+
+    @property
+    def final_error(self) -> Tuple[float, float]:
+        """``(max |q - q*|, max |v - v*|)`` at the last time (``inf`` after a failed integration)."""
+        if not self.success:
+            return math.inf, math.inf
+        n = self.n_links
+        e = np.concatenate([self.q[-1], self.v[-1]]) - self.x_nominal[-1]
+        return float(np.max(np.abs(e[:n]))), float(np.max(np.abs(e[n:])))
+
+    def tracking_error(self) -> np.ndarray:
+        """``x - x*`` at every stored time, ``(len(t), 2n)``."""
+        return np.hstack([self.q, self.v]) - self.x_nominal
+
+    def plot(self, path=None, title: Optional[str] = None):
+        """Tracking error, forces and the chain drawn (:func:`pmoc_rs.plotting.plot_tracking`)."""
+        from pmoc_rs.plotting import plot_tracking
+
+        return plot_tracking(self, path, title=title)
+
+
+def _bounds(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    data = getattr(sol, "problem_data", None) or {}
+    b = data.get("u_bounds")
+    if b is None:
+        return None
+    lo = np.array([float(x) for x in b[0]])
+    hi = np.array([float(x) for x in b[1]])
+    if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
+        return None
+    return lo, hi
+
+
+def _noise_table(noise: Any, seed: Optional[int], act: np.ndarray, n: int, t_end: float):
+    """Zero-order-hold torque noise: ``(times (k+1,), values (k, n))`` or None."""
+    if noise is None:
+        return None
+    if np.ndim(noise) == 0:
+        sigma, dt = float(noise), 0.05
+    else:
+        try:
+            sigma, dt = (float(x) for x in noise)
+        except (TypeError, ValueError):
+            raise ValueError(f"noise = {noise!r} must be a standard deviation or (sigma, hold interval)") from None
+    if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"noise = {noise!r}: sigma must be >= 0 and the hold interval > 0")
+    k = max(1, int(math.ceil(t_end / dt)))
+    rng = np.random.default_rng(seed)
+    vals = np.zeros((k, n))
+    vals[:, act] = sigma * rng.standard_normal((k, act.size))
+    return np.minimum(np.arange(k + 1) * dt, t_end), vals
+
+
+def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, chain: Any = None,
+             t_end: Optional[float] = None, noise: Any = None, seed: Optional[int] = None,
+             saturate: bool = True, rtol: float = RTOL, atol: float = ATOL) -> Trajectory:
+    """The true nonlinear dynamics under the solution's forces (open loop) or a controller's law.
+
+    Parameters
+    ----------
+    sol : Solution or path
+        The nominal motion; open loop applies ``u*(t)`` on ``[0, tf]`` and the goal's holding forces
+        after (0 on passive joints).
+    controller : Controller, optional
+        From :func:`stabilize`: ``u = u*(t) - K(t) (x - x*(t))``.
+    x0 : (2n,), optional
+        Initial state ``(q, v)``; default the solution's.
+    chain : Chain, optional
+        The plant (model error: :func:`perturbed_chain`); default the solution's chain.
+    t_end : float, optional
+        Default ``tf + 3`` with a controller, ``tf`` without.
+    noise : float or (sigma, dt), optional
+        Gaussian torque disturbance on the actuated joints, held for ``dt`` (default 0.05 s), seeded.
+    saturate : bool
+        Clip the applied forces to the problem's ``u_bounds`` (when it has any).
+    rtol, atol : float
+        DOP853 tolerances (default ``1e-10``); the integration restarts at every junction of the
+        nominal's segments, at ``tf`` and at every noise hold, where the force may jump.
+
+    A failed integration (a singular mass matrix, an overflow) ends the trajectory there with
+    ``status`` saying where; it does not raise.
+    """
+    from scipy.integrate import solve_ivp
+
+    sol = _solution(sol)
+    plant = sol.chain if chain is None else chain
+    n = sol.n_links
+    if plant.n_links != n:
+        raise ValueError(f"chain has {plant.n_links} links, the solution {n}")
+    if controller is not None and not isinstance(controller, Controller):
+        raise ValueError(f"controller must come from pmoc_rs.stabilize, got {type(controller).__name__}")
+    tf = float(sol.tf)
+    if t_end is None:
+        t_end = tf + DEFAULT_SETTLE if controller is not None else tf
+    t_end = float(t_end)
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end = {t_end!r} must be finite and positive")
+    for name, tol in (("rtol", rtol), ("atol", atol)):
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"{name} = {tol!r} must be positive")
+    if x0 is None:
+        y0 = np.concatenate([sol.q_at(0.0), sol.v_at(0.0)])
+    else:
+        y0 = np.asarray(x0, dtype=float).reshape(-1)
+        if y0.shape != (2 * n,) or not np.all(np.isfinite(y0)):
+            raise ValueError(f"x0 = {np.asarray(x0).tolist()} must be {2 * n} finite numbers (q, then v)")
+    act_mask = np.asarray(plant.actuated, bool)
+    act = np.flatnonzero(act_mask)
+    bounds = _bounds(sol) if saturate else None
+    table = _noise_table(noise, seed, act, n, t_end)
+    ctl = controller
+    open_loop = None if ctl is not None else _OpenLoop(sol)
+
+    def nominal(t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if ctl is not None:
+            return ctl._one(t, ref)
+        return open_loop.one(t, ref)
+
+    def law(t: float, x: np.ndarray, ref: Optional[float] = None) -> np.ndarray:
+        ref = t if ref is None else ref
+        xs, us, K = nominal(t, ref)
+        u = us - K @ (x - xs)
+        u = np.where(act_mask, u, 0.0)
+        if bounds is not None:
+            u = np.where(act_mask, np.clip(u, bounds[0], bounds[1]), 0.0)
+        if table is not None:
+            k = min(int(np.searchsorted(table[0], ref, side="right")) - 1, table[1].shape[0] - 1)
+            u = u + table[1][max(k, 0)]
+        return u
+
+    # Restart points: segment junctions, tf, noise holds.
+    cuts = {0.0, t_end}
+    for a, b, _ in sol._segments():
+        cuts.update(x for x in (a, b) if x < t_end)
+    if table is not None:
+        cuts.update(float(x) for x in table[0] if x < t_end)
+    times = sorted(cuts)
+    ts: List[np.ndarray] = []
+    ys: List[np.ndarray] = []
+    dense: List[Tuple[float, float, Any]] = []
+    status = "ok"
+    y = y0
+    for a, b in zip(times[:-1], times[1:]):
+        if b - a <= 1e-14:
+            continue
+        mid = 0.5 * (a + b)  # the interval's own segment/hold (the law is one-sided at junctions)
+
+        def rhs(t: float, s: np.ndarray, mid: float = mid) -> np.ndarray:
+            u = law(t, s, mid)
+            acc = np.asarray(plant.forward_dynamics(s[:n], s[n:], u), float)
+            return np.concatenate([s[n:], acc])
+
+        try:
+            r = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+        except Exception as exc:  # singular mass matrix, overflow in the plant
+            status = f"failed at t = {a:.4g}: {type(exc).__name__}: {exc}"
+            break
+        if r.status < 0 or not np.all(np.isfinite(r.y)):
+            status = f"failed at t = {a:.4g}: {r.message}"
+            break
+        ts.append(r.t if not ts else r.t[1:])
+        ys.append(r.y.T if not ys else r.y.T[1:])
+        dense.append((a, b, r.sol))
+        y = r.y[:, -1]
+    if not ts:
+        ts, ys = [np.array([0.0])], [y0[None, :]]
+    t_all = np.concatenate(ts)
+    y_all = np.vstack(ys)
+    # Stored values: each step's time with the interval it was integrated on (junctions from the left).
+    refs = np.concatenate([np.full(len(tk), 0.5 * (a + b)) for tk, (a, b, _) in zip(ts, dense)]) if dense else t_all
+    u_all = np.array([law(float(t), x, float(r)) for t, x, r in zip(t_all, y_all, refs)])
+    x_nom = np.array([nominal(float(t), float(r))[0] for t, r in zip(t_all, refs)])
+    sat = bool(bounds is not None and np.any((u_all[:, act] <= bounds[0][act] + 1e-12) | (u_all[:, act] >= bounds[1][act] - 1e-12)))
+    return Trajectory(t=t_all, q=y_all[:, :n], v=y_all[:, n:], u=u_all, x_nominal=x_nom, chain=plant,
+                      controller=ctl, status=status, saturated=sat, _dense=dense, _law=law)
+
+
+class _OpenLoop:
+    """The nominal of an open-loop run: the solution's polynomials, then its goal held (no gain)."""
+
+    def __init__(self, sol) -> None:
+        self.pieces = _pieces(sol)
+        self.inner = np.array([p.a for p in self.pieces[1:]])
+        self.tf = float(sol.tf)
+        self.n = sol.n_links
+        try:
+            g = _goal(sol)
+            self.goal = (np.concatenate([g.q, g.v]), g.u)
+        except ValueError:  # a goal that cannot be held: keep the final forces
+            y = self.pieces[-1].at(self.tf)
+            self.goal = (y[: 2 * self.n], y[2 * self.n:])
+        self.zero = np.zeros((self.n, 2 * self.n))
+
+    def one(self, t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ref = t if ref is None else ref
+        if ref >= self.tf:
+            return self.goal[0], self.goal[1], self.zero
+        s = int(np.searchsorted(self.inner, ref, side="right")) if self.inner.size else 0
+        y = self.pieces[s].at(t)
+        return y[: 2 * self.n], y[2 * self.n:], self.zero
+
+
+# ----------------------------------------------------------------------------------------------
+# Robustness sweeps
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Sample:
+    """One closed-loop run of a sweep: its perturbation, model error and final errors."""
+
+    index: int
+    dq0: Tuple[float, ...]
+    mass_scale: Tuple[float, ...]
+    size: float  # max |dq0|
+    error_q: float
+    error_v: float
+    ok: bool
+    status: str
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"index": self.index, "dq0": list(self.dq0), "mass_scale": list(self.mass_scale), "size": self.size,
+                "error_q": _num(self.error_q), "error_v": _num(self.error_v), "ok": self.ok, "status": self.status}
+
+
+def _num(x: float) -> Optional[float]:
+    return float(x) if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """The samples of :func:`robustness`, with the tolerances they were judged by."""
+
+    samples: Tuple[Sample, ...]
+    tol_q: float
+    tol_v: float
+    t_end: float
+    wall_s: float
+    open_loop: bool = False
+
+    @property
+    def fraction(self) -> float:
+        """The fraction of samples that end within the tolerances."""
+        return sum(s.ok for s in self.samples) / len(self.samples)
+
+    @property
+    def all_ok(self) -> bool:
+        return all(s.ok for s in self.samples)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"samples": [s.to_dict() for s in self.samples], "fraction": self.fraction, "all_ok": self.all_ok,
+                "tol_q": self.tol_q, "tol_v": self.tol_v, "t_end": self.t_end, "wall_s": self.wall_s,
+                "open_loop": self.open_loop}
+
+    def plot(self, path=None, title: Optional[str] = None):
+        """Final error against perturbation size (:func:`pmoc_rs.plotting.plot_sweep`)."""
+        from pmoc_rs.plotting import plot_sweep
+
+        return plot_sweep(self, path, title=title)
+
+
+def _run_sample(args: Tuple[Any, ...]) -> Sample:
+    sol, ctl, i, dq0, scale, t_end, tol_q, tol_v, noise, seed = args
+    plant = perturbed_chain(sol.chain, scale) if np.any(np.asarray(scale) != 1.0) else sol.chain
+    n = sol.n_links
+    x0 = np.concatenate([sol.q_at(0.0) + np.asarray(dq0), sol.v_at(0.0)])
+    traj = simulate(sol, ctl, x0=x0, chain=plant, t_end=t_end, noise=noise, seed=seed)
+    eq, ev = traj.final_error
+    ok = traj.success and eq <= tol_q and ev <= tol_v
+    return Sample(index=i, dq0=tuple(float(x) for x in dq0), mass_scale=tuple(float(x) for x in np.broadcast_to(scale, (n,))),
+                  size=float(np.max(np.abs(dq0))) if len(dq0) else 0.0, error_q=eq, error_v=ev, ok=bool(ok),
+                  status=traj.status)
+
+
+def robustness(sol, controller: Optional[Controller] = None, *, samples: Optional[int] = None,
+               perturb: float = 0.0, mass_error: float = 0.0, seed: int = 0, t_end: Optional[float] = None,
+               tol_q: float = DEFAULT_TOL_Q, tol_v: float = DEFAULT_TOL_V, noise: Any = None,
+               workers: Optional[int] = None, open_loop: bool = False) -> SweepResult:
+    """Closed-loop runs from perturbed starts on perturbed chains, judged at ``t_end`` (default ``tf + 3``).
+
+    Without ``samples``: one run with every coordinate offset by ``+perturb`` and every mass and inertia
+    scaled by ``1 + mass_error``. With ``samples = N``: ``N`` seeded draws, offsets uniform in
+    ``[-perturb, perturb]`` per joint and mass factors uniform in ``[1 - mass_error, 1 + mass_error]``
+    per link. A run is ``ok`` when ``max |q - q*| <= tol_q`` and ``max |v - v*| <= tol_v`` at ``t_end``.
+    ``controller`` defaults to :func:`stabilize`'s defaults (``open_loop=True``: no controller).
+    ``workers``: processes (default: all cores, 1 for a single run).
+    """
+    import os
+    import time
+
+    sol = _solution(sol)
+    for name, x in (("perturb", perturb), ("mass_error", mass_error), ("tol_q", tol_q), ("tol_v", tol_v)):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
+            raise ValueError(f"{name} = {x!r} must be a finite number >= 0")
+    if mass_error >= 1:
+        raise ValueError(f"mass_error = {mass_error!r} must be < 1 (masses stay positive)")
+    if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
+        raise ValueError(f"samples = {samples!r} must be a positive integer")
+    ctl = None if open_loop else (controller if controller is not None else stabilize(sol))
+    if t_end is None:
+        t_end = sol.tf + DEFAULT_SETTLE
+    n = sol.n_links
+    if samples is None:
+        draws = [(np.full(n, float(perturb)), np.full(n, 1.0 + mass_error))]
+    else:
+        rng = np.random.default_rng(seed)
+        draws = [(rng.uniform(-perturb, perturb, n), rng.uniform(1 - mass_error, 1 + mass_error, n))
+                 for _ in range(samples)]
+    jobs = [(sol, ctl, i, dq, sc, float(t_end), tol_q, tol_v, noise, None if noise is None else seed + i)
+            for i, (dq, sc) in enumerate(draws)]
+    start = time.perf_counter()
+    if workers is None:
+        workers = min(len(jobs), os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r} must be >= 1")
+    if workers == 1 or len(jobs) == 1:
+        out = [_run_sample(j) for j in jobs]
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            out = list(ex.map(_run_sample, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+    return SweepResult(samples=tuple(out), tol_q=float(tol_q), tol_v=float(tol_v), t_end=float(t_end),
+                       wall_s=time.perf_counter() - start, open_loop=ctl is None)
