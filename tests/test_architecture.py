@@ -19,6 +19,7 @@ LAYERS = [
     {"api"},
     {"homotopy"},
     {"search"},
+    {"tracking"},
     {"paper"},
     {"__init__"},
     {"cli", "__main__"},

@@ -39,6 +39,10 @@ from pmoc_rs.homotopy import RouteResult, route  # noqa: E402  (homotopy routes 
 
 __all__ += ["route", "RouteResult"]
 
+from pmoc_rs.tracking import Controller, Trajectory, robustness, simulate, stabilize  # noqa: E402  (optimum to robot)
+
+__all__ += ["stabilize", "simulate", "robustness", "Controller", "Trajectory"]
+
 
 def __getattr__(name: str):
     """``pm.run_paper`` loads the paper harness (figures, GIFs, reports) only when asked for."""

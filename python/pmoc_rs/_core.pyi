@@ -98,6 +98,9 @@ class GridCore:
 
 # --- verification (dmoc, simulation mode) ---
 
+def dynamics_jacobian(
+    chain: ChainCore, q: NDArray[np.float64], v: NDArray[np.float64], u: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def simulate_step(
     chain: ChainCore, q0: list[float], p0: list[float], u: NDArray[np.float64], h: float, n: int,
     grid: str, metric: str, method: str, quadrature_points: int | None = None,

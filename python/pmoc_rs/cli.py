@@ -471,7 +471,104 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return EXIT_OK if result.best is not None else EXIT_NOT_CONVERGED
 
 
-_SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_search, _add_paper)
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number: {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def _add_track(sub) -> None:
+    from pmoc_rs import tracking
+
+    p = sub.add_parser("track", help="stabilize a solution (time-varying LQR) and test it under perturbations",
+                       description="Build the time-varying LQR of pmoc_rs.stabilize along a solution file and "
+                                   "simulate the closed loop on the true dynamics from a perturbed start on a "
+                                   "perturbed chain. Without --samples: every coordinate offset by +RAD, every "
+                                   "mass and inertia scaled by 1 + FRACTION; with it: seeded draws within those "
+                                   "sizes. Exit 0 when every sample ends within the tolerances at tf + SETTLE, "
+                                   "1 otherwise, 2 on bad input.")
+    p.add_argument("file", metavar="FILE.npz")
+    p.add_argument("--perturb", type=_non_negative_float, default=0.0, metavar="RAD",
+                   help="initial offset of every coordinate (default: 0)")
+    p.add_argument("--mass-error", type=_non_negative_float, default=0.0, metavar="FRACTION",
+                   help="relative error of every mass and inertia (default: 0)")
+    p.add_argument("--samples", type=_positive_int, default=None, metavar="N",
+                   help="N seeded draws within --perturb and --mass-error instead of the one corner case")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default: 0)")
+    p.add_argument("--settle", type=_non_negative_float, default=tracking.DEFAULT_SETTLE, metavar="S",
+                   help=f"seconds after tf at which the end state is judged (default: {tracking.DEFAULT_SETTLE:g})")
+    p.add_argument("--tol-q", type=_positive_float, default=tracking.DEFAULT_TOL_Q,
+                   help=f"largest final |q - q*| in rad (default: {tracking.DEFAULT_TOL_Q:g})")
+    p.add_argument("--tol-v", type=_positive_float, default=tracking.DEFAULT_TOL_V,
+                   help=f"largest final |v - v*| in rad/s (default: {tracking.DEFAULT_TOL_V:g})")
+    p.add_argument("--open-loop", action="store_true", help="no controller: the solution's forces as they are")
+    p.add_argument("--workers", type=_positive_int, default=None, help="processes (default: all cores)")
+    p.add_argument("--plot", metavar="FILE.png", help="the sweep (final error against perturbation size); "
+                   "with one sample, that run's tracking figure")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(handler=_cmd_track)
+
+
+def _cmd_track(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    import os
+
+    import numpy as np
+
+    from pmoc_rs import tracking
+    from pmoc_rs.solution import load
+
+    if not os.path.isfile(args.file):
+        raise BadInput(f"no such solution file: {args.file!r}")
+    if args.mass_error >= 1:
+        raise BadInput(f"--mass-error {args.mass_error!r} must be < 1 (masses stay positive)")
+    if args.seed < 0:
+        raise BadInput(f"--seed must be non-negative, got {args.seed}")
+    sol = load(args.file)
+    ctl = None if args.open_loop else tracking.stabilize(sol)
+    t_end = sol.tf + args.settle
+    res = tracking.robustness(sol, ctl, samples=args.samples, perturb=args.perturb, mass_error=args.mass_error,
+                              seed=args.seed, t_end=t_end, tol_q=args.tol_q, tol_v=args.tol_v,
+                              workers=args.workers, open_loop=args.open_loop)
+    if args.plot:
+        if args.samples is None:
+            s = res.samples[0]
+            x0 = np.concatenate([sol.q_at(0.0) + np.asarray(s.dq0), sol.v_at(0.0)])
+            plant = tracking.perturbed_chain(sol.chain, np.asarray(s.mass_scale))
+            tracking.simulate(sol, ctl, x0=x0, chain=plant, t_end=t_end).plot(args.plot)
+        else:
+            res.plot(args.plot)
+    ok = sum(s.ok for s in res.samples)
+    if args.json:
+        d = res.to_dict()
+        d.update(file=args.file, problem=sol.problem, perturb=args.perturb, mass_error=args.mass_error,
+                 seed=args.seed, settle=args.settle, controller="open loop" if ctl is None else "tvlqr")
+        if ctl is not None:
+            d["goal_gain"] = np.asarray(ctl.goal_gain).tolist()
+        out.write(json.dumps(d) + "\n")
+    else:
+        worst_q = max(s.error_q for s in res.samples)
+        worst_v = max(s.error_v for s in res.samples)
+        mode = "open loop" if ctl is None else "closed loop (time-varying LQR, then the goal's LQR)"
+        out.write(f"{sol.problem}: {mode}, {len(res.samples)} sample(s), perturb {args.perturb:g} rad, "
+                  f"mass error {args.mass_error:g}\n")
+        out.write(f"  within tolerance  {ok} of {len(res.samples)} (|q - q*| <= {args.tol_q:g}, "
+                  f"|v - v*| <= {args.tol_v:g} at t = {t_end:.4g})\n")
+        out.write(f"  worst final       |q - q*| {worst_q:.3g}, |v - v*| {worst_v:.3g}\n")
+        for s in res.samples:
+            if not s.ok and s.status != "ok":
+                out.write(f"  sample {s.index}: {s.status}\n")
+                break
+        out.write(f"  wall              {res.wall_s:.1f} s\n")
+    out.flush()
+    return EXIT_OK if res.all_ok else EXIT_NOT_CONVERGED
+
+
+_SUBCOMMANDS: Sequence[Callable] = (_add_solve, _add_verify, _add_search, _add_paper, _add_track)
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-__all__ = ["plot_solution", "plot_paper_figure"]
+__all__ = ["plot_solution", "plot_paper_figure", "plot_tracking", "plot_sweep"]
 
 _DENSE = 400
 
@@ -122,4 +122,101 @@ def plot_paper_figure(columns, path: Optional[Union[str, "os.PathLike[str]"]] = 
         fig.suptitle(title, fontsize="medium")
     if path is not None:
         fig.savefig(os.fspath(path), dpi=110)
+    return fig
+
+
+def plot_tracking(traj, path: Optional[Union[str, "os.PathLike[str]"]] = None, *, shots=None, ends=None,
+                  ends_nominal=None, title: Optional[str] = None):
+    """A simulated motion (:class:`pmoc_rs.tracking.Trajectory`): the tracking error ``x - x*`` of
+    every coordinate and velocity (log scale), the applied forces beside the nominal ones, and the
+    chain drawn at the times ``shots`` (link end points ``ends`` (k, n, 2) of the plant in colour,
+    ``ends_nominal`` of the nominal in grey; :meth:`Trajectory.plot` computes them).
+
+    Returns the ``matplotlib.figure.Figure``; written to ``path`` when given.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11.0, 6.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.6, 1.0))
+    ax_e = fig.add_subplot(grid[0, 0])
+    ax_u = fig.add_subplot(grid[1, 0], sharex=ax_e)
+    ax_c = fig.add_subplot(grid[:, 1])
+    n = traj.n_links
+    err = np.abs(traj.tracking_error())
+    for k in range(n):
+        ax_e.semilogy(traj.t, np.maximum(err[:, k], 1e-10), label=f"|q{k + 1} - q*|")
+    ax_e.semilogy(traj.t, np.maximum(np.max(err[:, n:], axis=1), 1e-10), "k:", label="max |v - v*|")
+    ax_e.set_ylabel("tracking error")
+    ax_e.legend(loc="best", fontsize="small")
+    act = np.flatnonzero(np.asarray(traj.chain.actuated, bool))
+    ctl = traj.controller
+    for k in act:
+        (line,) = ax_u.plot(traj.t, traj.u[:, k], label=f"u{k + 1} applied")
+        if ctl is not None:
+            nominal = np.array([ctl.u_nominal(float(t))[k] for t in traj.t])
+            ax_u.plot(traj.t, nominal, "--", color=line.get_color(), lw=0.9, label=f"u{k + 1} nominal")
+    if ctl is not None:
+        for ax in (ax_e, ax_u):
+            ax.axvline(ctl.tf, color="0.6", lw=0.8, zorder=0)
+    ax_u.set_xlabel("t")
+    ax_u.set_ylabel("generalized force")
+    ax_u.legend(loc="best", fontsize="small")
+    for ax in (ax_e, ax_u):
+        ax.grid(True, alpha=0.3)
+    shots = np.asarray(shots if shots is not None else [], dtype=float)
+    for j in range(shots.size if ends is not None else 0):
+        pts = np.vstack([[0.0, 0.0], ends[j]])
+        if ends_nominal is not None:
+            pn = np.vstack([[0.0, 0.0], ends_nominal[j]])
+            ax_c.plot(pn[:, 0], pn[:, 1], "-", color="0.8", lw=3, zorder=1)
+        ax_c.plot(pts[:, 0], pts[:, 1], "o-", color=(0.1, 0.3, 0.8, 0.25 + 0.75 * j / max(shots.size - 1, 1)),
+                  ms=3, lw=1.5, zorder=2, label=f"t = {shots[j]:.3g}" if j in (0, shots.size - 1) else None)
+    ax_c.set_aspect("equal")
+    ax_c.grid(True, alpha=0.3)
+    ax_c.legend(loc="best", fontsize="small")
+    ax_c.set_title("chain (grey: nominal)", fontsize="small")
+    eq, ev = traj.final_error
+    mode = "closed loop" if ctl is not None else "open loop"
+    fig.suptitle(title or f"{mode}: final |q - q*| = {eq:.3g}, |v - v*| = {ev:.3g} at t = {traj.tf:.4g}"
+                 + ("" if traj.success else f" [{traj.status}]"))
+    if path is not None:
+        fig.savefig(os.fspath(path), dpi=120)
+    return fig
+
+
+def plot_sweep(result, path: Optional[Union[str, "os.PathLike[str]"]] = None, *, title: Optional[str] = None):
+    """A robustness sweep (:class:`pmoc_rs.tracking.SweepResult`): each sample's final coordinate error
+    against its perturbation size, coloured by its mass error, with the tolerance drawn (the "funnel").
+
+    Returns the ``matplotlib.figure.Figure``; written to ``path`` when given.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    size = np.array([s.size for s in result.samples])
+    err = np.array([s.error_q if np.isfinite(s.error_q) else np.nan for s in result.samples])
+    mass = np.array([max(abs(x - 1.0) for x in s.mass_scale) for s in result.samples])
+    ok = np.array([s.ok for s in result.samples])
+    shown = np.where(np.isfinite(err), np.maximum(err, 1e-16), 1e3)
+    sc = ax.scatter(size[ok], shown[ok], c=mass[ok], marker="o", cmap="viridis", vmin=0, vmax=max(mass.max(), 1e-12),
+                    label="within tolerance")
+    if np.any(~ok):
+        ax.scatter(size[~ok], shown[~ok], c=mass[~ok], marker="x", cmap="viridis", vmin=0,
+                   vmax=max(mass.max(), 1e-12), label="outside (failed runs at 1e3)")
+    ax.axhline(result.tol_q, color="r", lw=0.8, ls="--", label=f"tolerance {result.tol_q:g} rad")
+    ax.set_yscale("log")
+    ax.set_xlabel("initial offset max |dq0|")
+    ax.set_ylabel(f"final max |q - q*| at t = {result.t_end:.4g}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    fig.colorbar(sc, ax=ax, label="mass error max |s - 1|")
+    fig.suptitle(title or f"{len(result.samples)} samples, {100 * result.fraction:.0f} % within tolerance"
+                 + (" (open loop)" if result.open_loop else ""))
+    if path is not None:
+        fig.savefig(os.fspath(path), dpi=120)
     return fig

@@ -483,7 +483,7 @@ class Trajectory:
 
     @property
     def final_error(self) -> Tuple[float, float]:
-        """``(max |q - q*|, max |v - v*|)`` at the last time (``inf`` after a failed integration)."""
+        """``(max |q - q*|, max |v - v*|)`` at the last time (``inf`` after a failed or lost run)."""
         if not self.success:
             return math.inf, math.inf
         n = self.n_links
@@ -497,8 +497,15 @@ class Trajectory:
     def plot(self, path=None, title: Optional[str] = None):
         """Tracking error, forces and the chain drawn (:func:`pmoc_rs.plotting.plot_tracking`)."""
         from pmoc_rs.plotting import plot_tracking
+        from pmoc_rs.verify import link_ends
 
-        return plot_tracking(self, path, title=title)
+        shots = np.linspace(self.t[0], self.tf, 7)
+        ends = link_ends(self.chain, self.q_at(shots))
+        nominal = None
+        if self.controller is not None:
+            qn = np.array([self.controller.x_nominal(float(t))[: self.n_links] for t in shots])
+            nominal = link_ends(self.chain, qn)
+        return plot_tracking(self, path, shots=shots, ends=ends, ends_nominal=nominal, title=title)
 
 
 def _bounds(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
@@ -535,7 +542,8 @@ def _noise_table(noise: Any, seed: Optional[int], act: np.ndarray, n: int, t_end
 
 def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, chain: Any = None,
              t_end: Optional[float] = None, noise: Any = None, seed: Optional[int] = None,
-             saturate: bool = True, rtol: float = RTOL, atol: float = ATOL) -> Trajectory:
+             saturate: bool = True, rtol: float = RTOL, atol: float = ATOL,
+             lost: Optional[float] = None) -> Trajectory:
     """The true nonlinear dynamics under the solution's forces (open loop) or a controller's law.
 
     Parameters
@@ -558,6 +566,11 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     rtol, atol : float
         DOP853 tolerances (default ``1e-10``); the integration restarts at every junction of the
         nominal's segments, at ``tf`` and at every noise hold, where the force may jump.
+
+    lost : float, optional
+        End the run, as ``status = "lost ..."``, once some coordinate is more than ``lost`` away from
+        the nominal (default: ``pi`` with a controller, never in open loop): a closed loop that far
+        off has failed, and integrating a whirling chain to 1e-10 only costs time.
 
     A failed integration (a singular mass matrix, an overflow) ends the trajectory there with
     ``status`` saying where; it does not raise.
@@ -592,6 +605,11 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     table = _noise_table(noise, seed, act, n, t_end)
     ctl = controller
     open_loop = None if ctl is not None else _OpenLoop(sol)
+    if lost is None:
+        lost = math.pi if ctl is not None else math.inf
+    lost = float(lost)
+    if not lost > 0:
+        raise ValueError(f"lost = {lost!r} must be positive")
 
     def nominal(t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         if ctl is not None:
@@ -632,8 +650,13 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
             acc = np.asarray(plant.forward_dynamics(s[:n], s[n:], u), float)
             return np.concatenate([s[n:], acc])
 
+        def away(t: float, s: np.ndarray, mid: float = mid) -> float:
+            return lost - float(np.max(np.abs(s[:n] - nominal(t, mid)[0][:n])))
+
+        away.terminal = True  # type: ignore[attr-defined]
         try:
-            r = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+            r = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+                          events=away if math.isfinite(lost) else None)
         except Exception as exc:  # singular mass matrix, overflow in the plant
             status = f"failed at t = {a:.4g}: {type(exc).__name__}: {exc}"
             break
@@ -642,8 +665,11 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
             break
         ts.append(r.t if not ts else r.t[1:])
         ys.append(r.y.T if not ys else r.y.T[1:])
-        dense.append((a, b, r.sol))
+        dense.append((a, float(r.t[-1]), r.sol))
         y = r.y[:, -1]
+        if r.status == 1:
+            status = f"lost at t = {r.t[-1]:.4g}: a coordinate is {lost:.3g} away from the nominal"
+            break
     if not ts:
         ts, ys = [np.array([0.0])], [y0[None, :]]
     t_all = np.concatenate(ts)
