@@ -189,6 +189,11 @@ class Controller:
         #: The largest relative difference, between interpolation points, of :meth:`gain` and :meth:`exact_gain`.
         self.gain_accuracy = 0.0
         self._gains = [_gain_piece(self, s) for s in range(len(self._pieces))]
+        # One interpolant per segment for what the control law needs at a time: the nominal
+        # (degree N - 1 <= m - 1, so represented exactly on the gain's m points) beside the gain.
+        self._joint = [_Piece(g.a, g.b, g.tau, g.w, np.hstack([np.array([p.at(float(t)) for t in g.a + (g.b - g.a)
+                                                                          * (g.tau + 1.0) / 2.0]), g.values]))
+                       for p, g in zip(self._pieces, self._gains)]
 
     def __reduce__(self):
         return (_rebuild_controller, (self.solution, self.Q, self.R, self.Qf, self.goal, self.goal_gain,
@@ -218,11 +223,10 @@ class Controller:
             K = np.zeros((n, 2 * n))
             K[self._act] = self.goal_gain
             return np.concatenate([self.goal.q, self.goal.v]), self.goal.u.copy(), K
-        s = self._piece(ref)
-        y = self._pieces[s].at(t)
+        y = self._joint[self._piece(ref)].at(t)
         K = np.zeros((n, 2 * n))
-        K[self._act] = self._gains[s].at(t).reshape(self._act.size, 2 * n)
-        return y[: 2 * n], np.where(self._act_mask, y[2 * n:], 0.0), K
+        K[self._act] = y[3 * n:].reshape(self._act.size, 2 * n)
+        return y[: 2 * n], np.where(self._act_mask, y[2 * n:3 * n], 0.0), K
 
     def exact_gain(self, t: float) -> np.ndarray:
         """``R^-1 B(t)^T P(t)`` (``(n, 2n)``) from the Riccati solution itself, without the interpolant
@@ -607,18 +611,20 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     if not lost > 0:
         raise ValueError(f"lost = {lost!r} must be positive")
 
+    last: List[Any] = [None, None]  # the latest (t, ref) and its nominal: the event asks again at a step's end
+
     def nominal(t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if ctl is not None:
-            return ctl._one(t, ref)
-        return open_loop.one(t, ref)
+        if last[0] == (t, ref):
+            return last[1]
+        out = ctl._one(t, ref) if ctl is not None else open_loop.one(t, ref)
+        last[0], last[1] = (t, ref), out
+        return out
 
     def law(t: float, x: np.ndarray, ref: Optional[float] = None) -> np.ndarray:
         ref = t if ref is None else ref
         xs, us, K = nominal(t, ref)
         u = us - K @ (x - xs)
-        u = np.where(act_mask, u, 0.0)
-        if bounds is not None:
-            u = np.where(act_mask, np.clip(u, bounds[0], bounds[1]), 0.0)
+        u = np.where(act_mask, u if bounds is None else np.clip(u, bounds[0], bounds[1]), 0.0)
         if table is not None:
             k = min(int(np.searchsorted(table[0], ref, side="right")) - 1, table[1].shape[0] - 1)
             u = u + table[1][max(k, 0)]
@@ -631,6 +637,7 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     if table is not None:
         cuts.update(float(x) for x in table[0] if x < t_end)
     times = sorted(cuts)
+    fd = plant._core.forward_dynamics  # shapes are checked here once: one state, n entries each
     ts: List[np.ndarray] = []
     ys: List[np.ndarray] = []
     dense: List[Tuple[float, float, Any]] = []
@@ -643,7 +650,7 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
 
         def rhs(t: float, s: np.ndarray, mid: float = mid) -> np.ndarray:
             u = law(t, s, mid)
-            acc = np.asarray(plant.forward_dynamics(s[:n], s[n:], u), float)
+            acc = fd(np.ascontiguousarray(s[:n]), np.ascontiguousarray(s[n:]), u)
             return np.concatenate([s[n:], acc])
 
         def away(t: float, s: np.ndarray, mid: float = mid) -> float:
