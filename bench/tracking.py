@@ -118,20 +118,27 @@ def _cartpole() -> None:
                    max_rounds=12, max_nodes=3000, time_budget=240)
     print(f"cart-pole minimum time: certified {sol.certified}, tf {sol.tf:.6g}, {sol.t.size} nodes, "
           f"{time.perf_counter() - t0:.0f} s\n")
-    print("tracking with 0.02 rad on both coordinates and every mass 5 % heavier, the force clipped to "
-          "|u| <= 5 (1 + margin)\n")
-    print("| margin | status | final max |q - q*| | final max |v - v*| | ok |\n|---|---|---|---|---|")
-    for margin in (0.0, 0.05, 0.1, 0.2, 0.5, 1.0, math.inf):
+    ctl0 = pm.stabilize(sol)
+    slow = ctl0.goal_eigenvalues[np.argmax(ctl0.goal_eigenvalues.real)]
+    print(f"goal LQR (Q = diag(10, 10, 1, 1), R = 1): slowest closed-loop eigenvalue {slow:.3g}\n")
+    print("tracking with 0.02 rad / m on both coordinates and every mass 5 % heavier, the force clipped to "
+          "|u| <= 5 (1 + margin); errors at tf + settle (cart x, pole angle)\n")
+    print("| margin | settle | status | max \\|u\\| | final \\|x - x*\\| | final \\|theta - theta*\\| | "
+          "final max \\|v - v*\\| | ok |\n|---|---|---|---|---|---|---|---|")
+    for margin in (0.0, 0.02, 0.05, 0.1, 0.2, math.inf):
         lim = 5.0 * (1 + margin)
         data = dict(sol.problem_data)
         data["u_bounds"] = [[-lim, -lim], [lim, lim]]
         s = dataclasses.replace(sol, problem_data=data)
         ctl = pm.stabilize(s)
         x0 = np.concatenate([s.q_at(0.0) + 0.02, s.v_at(0.0)])
-        traj = pm.simulate(s, ctl, x0=x0, chain=tracking.perturbed_chain(s.chain, 1.05))
-        eq, ev = traj.final_error
-        ok = eq <= tracking.DEFAULT_TOL_Q and ev <= tracking.DEFAULT_TOL_V
-        print(f"| {margin:g} | {traj.status[:40]} | {eq:.2e} | {ev:.2e} | {'yes' if ok else 'no'} |")
+        for settle in (3.0, 6.0):
+            traj = pm.simulate(s, ctl, x0=x0, chain=tracking.perturbed_chain(s.chain, 1.05), t_end=s.tf + settle)
+            e = traj.tracking_error()[-1] if traj.success else np.full(4, np.inf)
+            ok = traj.success and np.max(np.abs(e[:2])) <= tracking.DEFAULT_TOL_Q and \
+                np.max(np.abs(e[2:])) <= tracking.DEFAULT_TOL_V
+            print(f"| {margin:g} | {settle:g} | {traj.status[:40]} | {np.max(np.abs(traj.u[:, 0])):.3g} | "
+                  f"{abs(e[0]):.2e} | {abs(e[1]):.2e} | {np.max(np.abs(e[2:])):.2e} | {'yes' if ok else 'no'} |")
 
 
 def main() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +39,8 @@ def test_readme_python_blocks_run(tmp_path):
     blocks = _python_blocks((ROOT / "README.md").read_text())
     assert blocks
     code = "\n".join(blocks)
+    # The tracking block loads the main job's output (pmoc search acrobot --out acrobot.npz).
+    shutil.copy(ROOT / "tests" / "data" / "acrobot-search-best.npz", tmp_path / "acrobot.npz")
     # The README's search block uses the default 12 starts; keep it, but on a small problem budget.
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1500, cwd=tmp_path,
                        env=dict(os.environ, MPLBACKEND="Agg"))

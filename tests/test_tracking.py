@@ -221,6 +221,9 @@ def test_closed_loop_converges_where_the_open_loop_diverges(acrobot, acrobot_ctl
     assert np.max(np.abs(closed.q[-1] - [math.pi, 0.0])) <= 0.01
     opened = pm.simulate(acrobot, None, x0=x0, chain=heavy, t_end=acrobot.tf + 3.0)
     assert np.max(np.abs(opened.q[-1] - [math.pi, 0.0])) > 0.5
+    # The README's numbers: (1.7e-04, 1.5e-04) closed, 5.2 open.
+    assert f"{eq:.1e}" == "1.7e-04" and f"{ev:.1e}" == "1.5e-04"
+    assert f"{np.max(np.abs(opened.q[-1] - [math.pi, 0.0])):.1f}" == "5.2"
     # The accessors of a Solution, on the dense output.
     assert np.allclose(closed.q_at(closed.t[5]), closed.q[5], atol=1e-9)
     assert closed.u_at(np.array([1.0, 2.0])).shape == (2, 2)
@@ -304,3 +307,12 @@ def test_pmoc_track_exit_codes(tmp_path, capsys):
     bad.write_bytes(b"not a file")
     assert main(["track", str(bad)]) == 2
     assert "track" in capsys.readouterr().err
+
+
+def test_the_funnel_numbers_the_readme_quotes(acrobot, acrobot_ctl):
+    """README / docs/tracking.md: offsets up to 0.1 rad and equal 5 % mass errors are held; of 20 seeded
+    draws with independent mass errors up to 5 % per link (bench/tracking.py --only funnel), 55 % are."""
+    corner = pm.robustness(acrobot, acrobot_ctl, perturb=0.1, mass_error=0.05, workers=1)
+    assert corner.all_ok
+    draws = pm.robustness(acrobot, acrobot_ctl, samples=20, perturb=0.0, mass_error=0.05, seed=1)
+    assert draws.fraction == pytest.approx(0.55)
