@@ -28,6 +28,12 @@
 //! `I_i = m_i l_i^2 / 12`, and these *follow the lengths* inside [`Chain::lagrangian_t`], so that
 //! derivatives with respect to design lengths include the mass and inertia dependence.
 //! General mode ([`Chain::new`]): masses, centres of mass and inertias are fixed numbers.
+//!
+//! Viscous joint damping ([`Chain::with_damping`], default none): joint `i` feels the
+//! non-conservative generalized force `-b_i q_i'` (`b_i >= 0`) beside the control, so the
+//! Lagrange–d'Alembert equations read `d/dt L_v - L_q = u - B v`, `B = diag(b)`
+//! (docs/theory.md §4, "Damping"). It is not part of `L`: the transcriptions add `-B v` where
+//! they add `u`.
 
 use crate::error::{check_finite, Result};
 use crate::invalid;
@@ -82,6 +88,8 @@ pub struct Chain {
     actuated: Vec<bool>,
     gravity: f64,
     inertial: Inertial,
+    /// Viscous damping `b_i >= 0` per joint (all zero: undamped).
+    damping: Vec<f64>,
 }
 
 fn check_lengths(lengths: &[f64], joints: &[Joint]) -> Result<()> {
@@ -143,7 +151,8 @@ impl Chain {
         if !gravity.is_finite() {
             return invalid!("gravity = {gravity} is not finite");
         }
-        Ok(Chain { lengths, joints, actuated, gravity, inertial: Inertial::General { masses, com, inertia } })
+        let damping = vec![0.0; n];
+        Ok(Chain { lengths, joints, actuated, gravity, inertial: Inertial::General { masses, com, inertia }, damping })
     }
 
     /// The paper's chain of uniform slender rods, all joints revolute:
@@ -162,7 +171,37 @@ impl Chain {
         if !gravity.is_finite() {
             return invalid!("gravity = {gravity} is not finite");
         }
-        Ok(Chain { lengths, joints, actuated, gravity, inertial: Inertial::Rods { density } })
+        Ok(Chain { lengths, joints, actuated, gravity, inertial: Inertial::Rods { density }, damping: vec![0.0; n] })
+    }
+
+    /// The same chain with viscous joint damping `b` (one per joint, finite, `>= 0`): the joints
+    /// feel the generalized force `-b_i q_i'` beside `u` (module documentation). Errors name the
+    /// bad value.
+    /// ```
+    /// let c = pmoc_rs::mechanics::Chain::uniform_rods(vec![1.0], vec![true], 1.0, 1.0)?;
+    /// assert_eq!(c.with_damping(&[0.2])?.damping(), &[0.2]);
+    /// assert!(c.with_damping(&[-0.2]).is_err());
+    /// # Ok::<(), pmoc_rs::Error>(())
+    /// ```
+    pub fn with_damping(&self, damping: &[f64]) -> Result<Chain> {
+        check_len("damping", damping.len(), self.n_links())?;
+        for (i, &b) in damping.iter().enumerate() {
+            if !(b.is_finite() && b >= 0.0) {
+                return invalid!("damping[{i}] = {b} must be finite and >= 0");
+            }
+        }
+        Ok(Chain { damping: damping.to_vec(), ..self.clone() })
+    }
+
+    /// Viscous damping coefficients `b_i` per joint (zeros when undamped).
+    pub fn damping(&self) -> &[f64] {
+        &self.damping
+    }
+
+    /// `true` when some joint has nonzero damping (undamped chains skip every damping term, so
+    /// their results are bitwise those without the feature).
+    pub fn is_damped(&self) -> bool {
+        self.damping.iter().any(|&b| b != 0.0)
     }
 
     /// Number of links (= joints = coordinates).

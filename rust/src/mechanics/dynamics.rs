@@ -1,8 +1,9 @@
 //! Batched mechanical quantities of a [`Chain`]: energy, momentum, mass matrix, forward dynamics,
 //! and the blocks of the second-order derivatives (node-major arrays, `q[i*d + k]`).
 //!
-//! Euler–Lagrange with generalized forces `u`: `d/dt Lv = Lq + u`, i.e.
-//! `M(q) q'' = u + Lq - Lvq v` with `M = Lvv` (`(Lvq v)_k = sum_j d^2L/dv_k dq_j v_j`).
+//! Euler–Lagrange with generalized forces `u` and viscous joint damping `B = diag(b)`
+//! ([`Chain::damping`]): `d/dt Lv = Lq + u - B v`, i.e.
+//! `M(q) q'' = u - B v + Lq - Lvq v` with `M = Lvv` (`(Lvq v)_k = sum_j d^2L/dv_k dq_j v_j`).
 
 use crate::ad::upper_pairs;
 use super::chain::{Chain, Design};
@@ -76,8 +77,8 @@ pub fn mass_matrix(chain: &Chain, q: &[f64], out: &mut [f64]) -> Result<()> {
     Ok(())
 }
 
-/// Forward dynamics `q'' = M^{-1} (u + Lq - Lvq v)` at every node (`u`: `N d` generalized forces
-/// at all joints, used as given; `out`: `N d`). A mass matrix that is not numerically positive
+/// Forward dynamics `q'' = M^{-1} (u - B v + Lq - Lvq v)` at every node (`u`: `N d` generalized
+/// forces at all joints, used as given; `B` the chain's damping; `out`: `N d`). A mass matrix that is not numerically positive
 /// definite is `Err(Singular)` naming the node.
 pub fn forward_dynamics(chain: &Chain, q: &[f64], v: &[f64], u: &[f64], out: &mut [f64]) -> Result<()> {
     let design = Design::none();
@@ -91,12 +92,16 @@ pub fn forward_dynamics(chain: &Chain, q: &[f64], v: &[f64], u: &[f64], out: &mu
     let mut hess = vec![0.0; ny * ny];
     let mut mm = vec![0.0; d * d];
     let mut rhs = vec![0.0; d];
+    let b = chain.damping();
     for i in 0..n {
         let qi = &q[i * d..(i + 1) * d];
         let vi = &v[i * d..(i + 1) * d];
         second_order(chain, &design, qi, vi, &[], &mut lval, &mut grad, &mut hess)?;
         for k in 0..d {
             let mut r = u[i * d + k] + grad[k];
+            if b[k] != 0.0 {
+                r -= b[k] * vi[k];
+            }
             for j in 0..d {
                 r -= hess[(d + k) * ny + j] * vi[j];
                 mm[k * d + j] = hess[(d + k) * ny + d + j];

@@ -434,3 +434,86 @@ fn tip_positions_and_derivatives_match_joint_positions_and_finite_differences() 
         assert!(tip_second_order(&chain, &design, d, &q[..d], &p0, &mut x, &mut g, &mut h).is_err());
     }
 }
+
+#[test]
+fn damping_is_validated_and_kept() {
+    let c = Chain::uniform_rods(vec![1.0, 0.5], vec![false, true], 1.0, 1.0).unwrap();
+    assert_eq!(c.damping(), &[0.0, 0.0]);
+    assert!(!c.is_damped());
+    let msg = |r: crate::Result<Chain>| match r {
+        Err(crate::Error::InvalidArgument(m)) => m,
+        other => panic!("expected InvalidArgument, got {other:?}"),
+    };
+    assert!(msg(c.with_damping(&[0.1, -0.5])).contains("damping[1] = -0.5"));
+    assert!(msg(c.with_damping(&[f64::NAN, 0.5])).contains("damping[0] = NaN"));
+    assert!(msg(c.with_damping(&[f64::INFINITY, 0.5])).contains("damping[0] = inf"));
+    assert!(msg(c.with_damping(&[0.1])).contains("damping has 1 entries, expected 2"));
+    let cd = c.with_damping(&[0.1, 0.2]).unwrap();
+    assert!(cd.is_damped() && cd != c);
+    assert_eq!(cd.with_lengths(&[1.0, 0.7]).unwrap().damping(), &[0.1, 0.2]);
+}
+
+/// `forward_dynamics` with damping `B` is the undamped one minus `M^{-1} B v`, and the kernel
+/// of the `ode` rows (`accel_t`) agrees, on random states of every test chain.
+#[test]
+fn damped_forward_dynamics_subtracts_the_damping_acceleration() {
+    let mut rng = Rng(0x5eed_da3b);
+    for (c, _) in chains() {
+        let d = c.n_links();
+        let b = rng.vec(d, 0.0, 2.0);
+        let cd = c.with_damping(&b).unwrap();
+        let n = 5;
+        let (q, v, u) = (rng.vec(n * d, -2.0, 2.0), rng.vec(n * d, -2.0, 2.0), rng.vec(n * d, -1.0, 1.0));
+        let (mut a0, mut a1, mut mm) = (vec![0.0; n * d], vec![0.0; n * d], vec![0.0; n * d * d]);
+        forward_dynamics(&c, &q, &v, &u, &mut a0).unwrap();
+        forward_dynamics(&cd, &q, &v, &u, &mut a1).unwrap();
+        mass_matrix(&c, &q, &mut mm).unwrap();
+        for i in 0..n {
+            let bv: Vec<f64> = (0..d).map(|k| b[k] * v[i * d + k]).collect();
+            let corr = crate::linalg::cholesky_solve(&mm[i * d * d..(i + 1) * d * d], d, &bv).unwrap();
+            let want: Vec<f64> = (0..d).map(|k| a0[i * d + k] - corr[k]).collect();
+            assert!(rel_err(&a1[i * d..(i + 1) * d], &want) < 1e-12, "{:?}", c.joints());
+            let at = crate::transcription::local::accel_t(&cd, &q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d], &u[i * d..(i + 1) * d], cd.lengths()).unwrap();
+            assert!(rel_err(&at, &want) < 1e-11, "accel_t {:?}", c.joints());
+        }
+    }
+}
+
+/// Energy balance along a damped motion: `dE/dt = u . v - v^T B v`. The work is integrated as
+/// an extra state of the same RK4, so both sides carry the integrator's `O(dt^4)` error only.
+#[test]
+fn damped_energy_balance() {
+    let c = Chain::uniform_rods(vec![1.0, 0.8], vec![true, true], 1.0, 1.0).unwrap().with_damping(&[0.3, 0.5]).unwrap();
+    let d = 2;
+    let u_of = |t: f64| vec![0.2 * t.sin(), -0.1];
+    // y = (q, v, W), W' = (u - B v) . v
+    let rhs = |t: f64, y: &[f64]| -> Vec<f64> {
+        let mut a = vec![0.0; d];
+        let u = u_of(t);
+        forward_dynamics(&c, &y[..d], &y[d..2 * d], &u, &mut a).unwrap();
+        let power: f64 = (0..d).map(|k| (u[k] - c.damping()[k] * y[d + k]) * y[d + k]).sum();
+        [y[d..2 * d].to_vec(), a, vec![power]].concat()
+    };
+    let energy_of = |y: &[f64]| {
+        let mut e = [0.0];
+        energy(&c, &y[..d], &y[d..2 * d], &mut e).unwrap();
+        e[0]
+    };
+    let mut y = vec![1.0, -0.5, 0.3, 0.8, 0.0];
+    let (dt, steps) = (1e-3, 3000);
+    let e0 = energy_of(&y);
+    for s in 0..steps {
+        let t = s as f64 * dt;
+        let k1 = rhs(t, &y);
+        let y2: Vec<f64> = y.iter().zip(&k1).map(|(a, b)| a + 0.5 * dt * b).collect();
+        let k2 = rhs(t + 0.5 * dt, &y2);
+        let y3: Vec<f64> = y.iter().zip(&k2).map(|(a, b)| a + 0.5 * dt * b).collect();
+        let k3 = rhs(t + 0.5 * dt, &y3);
+        let y4: Vec<f64> = y.iter().zip(&k3).map(|(a, b)| a + dt * b).collect();
+        let k4 = rhs(t + dt, &y4);
+        y = (0..y.len()).map(|i| y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect();
+    }
+    let (de, work) = (energy_of(&y) - e0, y[2 * d]);
+    assert!(work < -0.05, "damping should dissipate: work {work}");
+    assert!((de - work).abs() < 1e-10, "E(T) - E(0) = {de} vs integral of u.v - v^T B v = {work}");
+}

@@ -16,6 +16,11 @@
 //! - design equalities `c . p = rhs`.
 //! The rows are in momentum units (not divided by `h`). Cost `J = sum_k h |u_{k,act}|^2`.
 //!
+//! Damping (docs/theory.md §4 "Damping"): a damped chain's force `-B v` joins the control in
+//! the forcing, with the step's velocity `v_k = (q_{k+1} - q_k)/h`:
+//! `f_k^- = f_k^+ = (h/2)(u_k - B v_k) = (h/2) u_k - (1/2) B (q_{k+1} - q_k)`. The damping part
+//! is linear in `Q` and free of `h`: constant Jacobian entries `+-b_i/2`, no Hessian term.
+//!
 //! Decision vector (node-major): `z = [Q ((K+1) d) | U (K n_act) | tf (if free) | p (n_p)]`.
 //!
 //! Derivatives: every row is a sum of the partial gradients `(D1 L_d, D2 L_d)` of the step
@@ -504,7 +509,11 @@ impl DmocNlp {
         for k in 0..kn {
             let g = &loc.g[k * nx..(k + 1) * nx];
             for i in 0..d {
-                let force = self.act_of[i].map_or(0.0, |a| half_h * z[l.ui(k, a)]);
+                let mut force = self.act_of[i].map_or(0.0, |a| half_h * z[l.ui(k, a)]);
+                let b = self.spec.chain.damping()[i];
+                if b != 0.0 {
+                    force -= 0.5 * b * (z[l.qi(k + 1, i)] - z[l.qi(k, i)]);
+                }
                 c[l.row_a(k, i)] += g[i] + force;
                 c[l.row_b(k, i)] += g[d + i] + force;
             }
@@ -556,8 +565,13 @@ impl DmocNlp {
         for k in 0..kn {
             for i in 0..d {
                 for (row, hrow) in [(l.row_a(k, i), i), (l.row_b(k, i), d + i)] {
+                    let b = self.spec.chain.damping()[i];
                     for c in 0..nx {
-                        let v = data.map_or(0.0, |(_, loc)| loc.h[k * nx * nx + hrow * nx + c]);
+                        let mut v = data.map_or(0.0, |(_, loc)| loc.h[k * nx * nx + hrow * nx + c]);
+                        // Damping forcing -(b_i/2)(q_{k+1,i} - q_{k,i}).
+                        if b != 0.0 && data.is_some() && (c == i || c == d + i) {
+                            v += if c == i { 0.5 * b } else { -0.5 * b };
+                        }
                         push(row, self.zx(k, c), v);
                     }
                     if let Some(a) = self.act_of[i] {
@@ -693,6 +707,48 @@ mod tests {
         for (s, &(design, free)) in [(false, false), (false, true), (true, true), (true, false)].iter().enumerate() {
             let nlp = DmocNlp::new(spec(design, free, 5)).unwrap();
             check(&nlp, 31 + s as u64);
+        }
+    }
+
+    #[test]
+    fn derivatives_with_damping_match_finite_differences() {
+        for (s, &(design, free)) in [(false, false), (false, true), (true, true), (true, false)].iter().enumerate() {
+            let mut sp = spec(design, free, 5);
+            sp.chain = sp.chain.with_damping(&[0.6, 0.0, 0.45]).unwrap();
+            let nlp = DmocNlp::new(sp).unwrap();
+            check(&nlp, 71 + s as u64);
+        }
+    }
+
+    /// The damped carriage `m x'' = u - b x'` (closed form): the forced DEL rows on the exact
+    /// solution are `O(h^3)` (midpoint rule), far below the damping force's share `h b v` that
+    /// an undamped DMOC would leave.
+    #[test]
+    fn rows_are_small_on_the_damped_carriage() {
+        let (m, b, u, v0, tf, k) = (2.0, 1.5, 0.8, -0.6, 1.7, 200);
+        let carriage = Chain::new(vec![0.0], vec![m], vec![0.0], vec![0.0], crate::mechanics::Joint::parse("P").unwrap(), vec![true], 1.0).unwrap();
+        let vinf = u / b;
+        let x = |t: f64| vinf * t + (v0 - vinf) * (m / b) * (1.0 - (-b * t / m).exp());
+        let h = tf / k as f64;
+        for damped in [true, false] {
+            let chain = if damped { carriage.with_damping(&[b]).unwrap() } else { carriage.clone() };
+            let sp = DmocSpec { chain, design: Design::none(), n_steps: k, q0: vec![0.0], v0: vec![v0], qf: vec![x(tf)], vf: vec![0.0], free_tf: false, tf, equalities: vec![] };
+            let nlp = DmocNlp::new(sp).unwrap();
+            let l = nlp.layout().clone();
+            let mut z = vec![0.0; l.n_vars()];
+            for j in 0..=k {
+                z[l.qi(j, 0)] = x(j as f64 * h);
+            }
+            for j in 0..k {
+                z[l.ui(j, 0)] = u;
+            }
+            let c = nlp.constraints(&z).unwrap();
+            let worst = c[..l.n_dynamics()].iter().fold(0.0_f64, |a, r| a.max(r.abs()));
+            if damped {
+                assert!(worst < 10.0 * h.powi(3), "damped DMOC rows {worst:e} on the exact solution (h = {h})");
+            } else {
+                assert!(worst > 0.1 * h * b * vinf.abs(), "undamped DMOC rows vanish ({worst:e}) on a damped solution");
+            }
         }
     }
 

@@ -13,7 +13,7 @@
 //! derivatives of `L` contracted with the multiplier direction (docs/theory.md §5).
 //!
 //! **ODE nodes** (`ode`). Local variables `x = (q (d), v (d), u_act (n_act), p)`; the function is
-//! the forward dynamics `a(x) = M(q)^{-1} (u + L_q - L_vq v)`. `M`, `L_q` and `L_vq v` are
+//! the forward dynamics `a(x) = M(q)^{-1} (u - B v + L_q - L_vq v)` (`B` the chain's damping). `M`, `L_q` and `L_vq v` are
 //! obtained from `L` alone, using that a chain's `L` is a quadratic form in `v` minus a potential:
 //! `M_jk = L(q, e_j + e_k) - L(q, e_j) - L(q, e_k) + L(q, 0)`,
 //! `(M(q) v)_j = L(q, v + e_j) - L(q, v) - L(q, e_j) + L(q, 0)`, and `L_vq v = d/de (M(q + e v) v)`.
@@ -208,7 +208,9 @@ fn lag<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], l: &
     chain.lagrangian_t(q, v, l)
 }
 
-/// Forward dynamics `M(q)^{-1} (u + L_q - L_vq v)` written once over the number type.
+/// Forward dynamics `M(q)^{-1} (u - B v + L_q - L_vq v)` written once over the number type
+/// (`B = diag(b)` the chain's viscous damping, docs/theory.md §4 "Damping"), so that every
+/// derivative of the `ode` rows includes the damping exactly.
 pub fn accel_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], u: &[T], len: &[T]) -> Result<Vec<T>> {
     let d = q.len();
     let zero = T::from(0.0);
@@ -234,12 +236,17 @@ pub fn accel_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[
             m[k * d + j] = mjk;
         }
     }
-    // b = u + L_q - L_vq v, with a nested Dual in the direction of q.
+    // b = u - B v + L_q - L_vq v, with a nested Dual in the direction of q.
     let dz = Dual::<T>::from_re(zero);
     let vd: Vec<Dual<T>> = v.iter().map(|&x| Dual::from_re(x)).collect();
     let ld: Vec<Dual<T>> = len.iter().map(|&x| Dual::from_re(x)).collect();
     let mut qd: Vec<Dual<T>> = q.iter().map(|&x| Dual::from_re(x)).collect();
     let mut b = u.to_vec();
+    for (j, &bj) in chain.damping().iter().enumerate() {
+        if bj != 0.0 {
+            b[j] -= v[j] * bj;
+        }
+    }
     for j in 0..d {
         qd[j].eps = T::from(1.0);
         b[j] += lag(chain, &qd, &vd, &ld).eps;

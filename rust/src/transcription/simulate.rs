@@ -11,7 +11,10 @@
 //! `G = (h/2) G_tau` (`gauss`, `lobatto` or `quadrature`, docs/theory.md §3); and for `galerkin`
 //! (docs/theory.md §7): points = `M` Gauss–Legendre points `x_m`, `A = A(x_m)`, `P_q = A`,
 //! `P_v = A D`, `Op_q = (h/2) A^T W`, `Op_v = D^T (h/2) A^T W` (so `R = grad S_M + G u`),
-//! `G` the Gauss metric. The step solves, for the unknowns `q_1 .. q_{N-1}`,
+//! `G` the Gauss metric. A damped chain's force joins the control, `G (u - B v)` with the nodal
+//! velocity `v = D Q` (docs/theory.md §4 "Damping"): `R` gains `-G_tau D_tau Q B` (the factors
+//! `h/2` and `2/h` cancel), linear in `Q`, so `dR/dQ` gains the constant blocks
+//! `-b_k G_tau D_tau`. The step solves, for the unknowns `q_1 .. q_{N-1}`,
 //! ```text
 //! R_0(Q) + p_0 = 0,   R_i(Q) = 0  (i = 1 .. N-2),      and sets  p_h = R_{N-1}(Q),
 //! ```
@@ -68,18 +71,22 @@ struct Rows {
     op_v: Mat,
     /// `G u` (N x d), fixed.
     gu: Mat,
+    /// `G_tau D_tau` (N x N) and the damping `b` (d) for a damped chain: `R -= G_tau D_tau Q B`.
+    damp: Option<(Mat, Vec<f64>)>,
     n_pts: usize,
 }
 
 impl Rows {
-    fn new(grid: &Grid, scheme: Scheme, h: f64, u: &Mat) -> Result<Rows> {
+    fn new(chain: &Chain, grid: &Grid, scheme: Scheme, h: f64, u: &Mat) -> Result<Rows> {
         // The reference weak form (transcription::weak_form) in physical time: P_v = (2/h) P_x,
         // Op_q (h/2), Op_v unchanged; the control enters through (h/2) G_tau.
         let (wf, g_u) = match scheme {
             Scheme::Pmoc(metric) => (WeakForm::metric(grid, metric), grid.metric(metric)),
             Scheme::Galerkin { points } => (WeakForm::galerkin(grid, points)?, grid.metric(MetricKind::Gauss)),
         };
+        let damp = chain.is_damped().then(|| (g_u.matmul(&grid.differentiation_matrix()), chain.damping().to_vec()));
         Ok(Rows {
+            damp,
             pq: wf.pq,
             pv: wf.px.scale(2.0 / h),
             op_q: wf.op_q.scale(0.5 * h),
@@ -102,7 +109,16 @@ impl Rows {
         second_order(chain, &Design::none(), &qp.data, &vp.data, &[], &mut l, &mut g, &mut hs)?;
         let fq = Mat::from_fn(m, d, |i, k| g[i * ny + k]);
         let fv = Mat::from_fn(m, d, |i, k| g[i * ny + d + k]);
-        let r = self.op_q.matmul(&fq).axpby(1.0, &self.op_v.matmul(&fv), 1.0).axpby(1.0, &self.gu, 1.0);
+        let mut r = self.op_q.matmul(&fq).axpby(1.0, &self.op_v.matmul(&fv), 1.0).axpby(1.0, &self.gu, 1.0);
+        if let Some((gd, b)) = &self.damp {
+            let dq = gd.matmul(q);
+            for i in 0..n {
+                for k in 0..d {
+                    let t = r.get(i, k) - b[k] * dq.get(i, k);
+                    r.set(i, k, t);
+                }
+            }
+        }
         let pq = |pt: usize, j: usize| match &self.pq {
             Some(a) => a.get(pt, j),
             None => f64::from(u8::from(pt == j)),
@@ -120,7 +136,10 @@ impl Rows {
                     let hh = &hs[pt * ny * ny..];
                     hh[(d + k) * ny + c] * pq(pt, j) + hh[(d + k) * ny + d + c] * self.pv.get(pt, j)
                 });
-                let blk = self.op_q.matmul(&t1).axpby(1.0, &self.op_v.matmul(&t2), 1.0);
+                let mut blk = self.op_q.matmul(&t1).axpby(1.0, &self.op_v.matmul(&t2), 1.0);
+                if let (Some((gd, b)), true) = (&self.damp, k == c) {
+                    blk = blk.axpby(1.0, gd, -b[k]);
+                }
                 for i in 0..n {
                     for j in 0..n {
                         jac.set(i * d + k, j * d + c, blk.get(i, j));
@@ -203,7 +222,7 @@ pub fn simulate_step(chain: &Chain, q0: &[f64], p0: &[f64], u: &[f64], h: f64, n
     check_finite("u", u)?;
     let g = Grid::new(n, grid)?;
     let um = Mat::from_vec(n, d, u.to_vec());
-    let rows = Rows::new(&g, scheme, h, &um)?;
+    let rows = Rows::new(chain, &g, scheme, h, &um)?;
     let mut m0 = vec![0.0; d * d];
     mass_matrix(chain, q0, &mut m0)?;
     let v0 = cholesky_solve(&m0, d, p0)?;
@@ -375,6 +394,48 @@ mod tests {
         let s = simulate_step(&c, &[1.0], &[0.0], &vec![0.0; 4], 3.0, 4, GridKind::ChebyshevLobatto, Scheme::Pmoc(MetricKind::Gauss)).unwrap();
         let det = s.jacobian[0] * s.jacobian[3] - s.jacobian[1] * s.jacobian[2];
         assert!((det - 1.0).abs() > 1e-4, "gauss det - 1 = {:e}", det - 1.0);
+    }
+
+    #[test]
+    fn damped_flow_jacobian_matches_finite_differences() {
+        let c = double().with_damping(&[0.4, 0.7]).unwrap();
+        let n = 7;
+        let u = control(n, 2);
+        for scheme in [Scheme::Pmoc(MetricKind::Gauss), Scheme::Pmoc(MetricKind::Quadrature), Scheme::Galerkin { points: 11 }] {
+            let x0 = [0.4, -0.3, 0.1, 0.2];
+            let run = |x: &[f64]| {
+                let s = simulate_step(&c, &x[..2], &x[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
+                [s.q_h, s.p_h].concat()
+            };
+            let s = simulate_step(&c, &x0[..2], &x0[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
+            let fd = crate::fd::jacobian(run, &x0, 1e-6);
+            for row in 0..4 {
+                for col in 0..4 {
+                    let (an, fd) = (s.jacobian[row * 4 + col], fd[row * 4 + col]);
+                    assert!((fd - an).abs() < 1e-7 * (1.0 + an.abs()), "damped {scheme:?} dPhi[{row},{col}] = {an} vs FD {fd}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn damped_pendulum_contracts_phase_volume_at_the_true_rate() {
+        // Pendulum (rod, M = 1/3 constant): q' = p / M, p' = -V'(q) - b p / M, so the flow's
+        // divergence is -b / M and det dPhi = exp(-b h / M) exactly; the symplectic schemes
+        // reproduce it to discretization accuracy (undamped they give 1). The step also agrees
+        // with a fine RK4 of the damped forward dynamics.
+        let (b, h, n) = (0.2, 1.0, 14);
+        let c = Chain::uniform_rods(vec![1.0], vec![true], 1.0, 1.0).unwrap().with_damping(&[b]).unwrap();
+        let want = (-b * h * 3.0).exp();
+        for scheme in [Scheme::Pmoc(MetricKind::Quadrature), Scheme::Galerkin { points: 21 }, Scheme::Pmoc(MetricKind::Gauss)] {
+            let s = simulate_step(&c, &[1.0], &[0.1], &vec![0.0; n], h, n, GridKind::LegendreLobatto, scheme).unwrap();
+            let det = s.jacobian[0] * s.jacobian[3] - s.jacobian[1] * s.jacobian[2];
+            assert!((det - want).abs() < 1e-7, "{scheme:?}: det dPhi = {det} vs exp(-b h / M) = {want}");
+        }
+        let s = simulate_step(&c, &[1.0], &[0.1], &vec![0.0; n], h, n, GridKind::LegendreLobatto, Scheme::Pmoc(MetricKind::Quadrature)).unwrap();
+        let g = Grid::new(n, GridKind::LegendreLobatto).unwrap();
+        let reference = rk4_guess(&c, &g, &[1.0], &[0.3], &Mat::zeros(n, 1), h).unwrap();
+        assert!((s.q_h[0] - reference.get(n - 1, 0)).abs() < 1e-9, "{} vs {}", s.q_h[0], reference.get(n - 1, 0));
     }
 
     #[test]

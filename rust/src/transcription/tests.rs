@@ -52,14 +52,14 @@ fn random_z(nlp: &Nlp, rng: &mut Lcg) -> Vec<f64> {
     z
 }
 
-fn check_derivatives(nlp: &Nlp, seed: u64) {
+fn check_derivatives(nlp: &Nlp, seed: u64) -> (f64, f64, f64) {
     let mut rng = Lcg(seed);
     let nc = nlp.layout().n_cons();
     let z = random_z(nlp, &mut rng);
     let lambda: Vec<f64> = (0..nc).map(|_| rng.range(-1.0, 1.0)).collect();
     let sigma = rng.range(0.5, 2.0);
     let name = format!("{:?} free_tf={} grid={:?}", nlp.spec().method, nlp.layout().free_tf, nlp.spec().grid);
-    check_nlp(nlp, &z, &lambda, sigma, &name);
+    check_nlp(nlp, &z, &lambda, sigma, &name)
 }
 
 const METHODS: [Method; 6] = [
@@ -260,6 +260,128 @@ fn batched_jacobian_kernel_matches_the_hyperdual_reference() {
             col.jacobian(&x, s, scale, &mut f1, &mut j1);
             assert!(rel_err(&jac[i * 2 * d * nx..(i + 1) * 2 * d * nx], &j1) < 1e-13);
             assert!(rel_err(&f[i * 2 * d..(i + 1) * 2 * d], &f1) < 1e-14);
+        }
+    }
+}
+
+/// The damped test chains: the acrobot, the three-link design chain, and a cart-pole (`"PR"`,
+/// general mode), each with unequal damping on every joint.
+fn damped_chains() -> Vec<(Chain, Design, GridKind)> {
+    let (a, ad) = acrobot();
+    let (t, td) = three_link_design();
+    let cp = Chain::new(vec![0.0, 1.0], vec![1.0, 0.3], vec![0.0, 0.5], vec![0.0, 0.02], crate::mechanics::Joint::parse("PR").unwrap(), vec![true, false], 1.0).unwrap();
+    vec![
+        (a.with_damping(&[0.7, 0.4]).unwrap(), ad, GridKind::ChebyshevLobatto),
+        (t.with_damping(&[0.3, 0.0, 0.9]).unwrap(), td, GridKind::LegendreGauss),
+        (cp.with_damping(&[0.8, 0.25]).unwrap(), Design::none(), GridKind::LegendreLobatto),
+    ]
+}
+
+#[test]
+fn derivatives_with_damping_match_finite_differences() {
+    // Every method, fixed and free tf, one and three segments, design lengths (three-link chain).
+    let mut worst = (0.0_f64, 0.0_f64, 0.0_f64);
+    for (m, &method) in METHODS.iter().enumerate() {
+        for (c, (chain, design, grid)) in damped_chains().into_iter().enumerate() {
+            for &free in &[true, false] {
+                for segments in [vec![0.0, 1.0], vec![0.0, 0.3, 0.55, 1.0]] {
+                    let mut s = spec(chain.clone(), design.clone(), method, grid, 5, free);
+                    s.segments = segments;
+                    let nlp = Nlp::new(s).unwrap();
+                    let e = check_derivatives(&nlp, 401 + 10 * m as u64 + c as u64);
+                    worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+                }
+            }
+        }
+    }
+    eprintln!("damped collocation NLPs: worst FD rel errors: jacobian {:.1e}, hessian {:.1e}, gradient {:.1e}", worst.0, worst.1, worst.2);
+}
+
+#[test]
+fn damping_changes_the_rows_and_zero_damping_changes_nothing() {
+    for &method in &METHODS {
+        let (c, d) = acrobot();
+        let plain = Nlp::new(spec(c.clone(), d.clone(), method, GridKind::ChebyshevLobatto, 6, true)).unwrap();
+        let zero = Nlp::new(spec(c.with_damping(&[0.0, 0.0]).unwrap(), d.clone(), method, GridKind::ChebyshevLobatto, 6, true)).unwrap();
+        let damped = Nlp::new(spec(c.with_damping(&[0.5, 0.0]).unwrap(), d, method, GridKind::ChebyshevLobatto, 6, true)).unwrap();
+        let z = random_z(&plain, &mut Lcg(17));
+        let lambda: Vec<f64> = (0..plain.layout().n_cons()).map(|i| (i as f64 * 0.37).sin()).collect();
+        // Bitwise the same without damping.
+        assert_eq!(plain.constraints(&z).unwrap(), zero.constraints(&z).unwrap(), "{method:?}");
+        assert_eq!(plain.jacobian(&z).unwrap(), zero.jacobian(&z).unwrap(), "{method:?}");
+        assert_eq!(plain.hessian(&z, 1.3, &lambda).unwrap(), zero.hessian(&z, 1.3, &lambda).unwrap(), "{method:?}");
+        // Damping on joint 0 moves only joint 0's dynamics rows.
+        let (a, b) = (plain.constraints(&z).unwrap(), damped.constraints(&z).unwrap());
+        let nd = plain.layout().n_dynamics();
+        let moved: Vec<usize> = (0..a.len()).filter(|&i| a[i] != b[i]).collect();
+        assert!(!moved.is_empty(), "{method:?}: damping did not change the rows");
+        assert!(moved.iter().all(|&i| i < nd), "{method:?}: damping changed non-dynamics rows {moved:?}");
+        if method != Method::Ode {
+            assert!(moved.iter().all(|&i| i % 2 == 0), "{method:?}: damping on joint 0 changed joint 1 rows {moved:?}");
+        }
+    }
+}
+
+#[test]
+fn pmoc_gauss_is_minus_g_times_dae_with_damping() {
+    // The identity of docs/theory.md §4 survives damping (both add -B v where u enters).
+    let (c, d) = acrobot();
+    let c = c.with_damping(&[0.6, 0.35]).unwrap();
+    let n = 9;
+    let pm = Nlp::new(spec(c.clone(), d.clone(), Method::Pmoc(MetricKind::Gauss), GridKind::ChebyshevLobatto, n, true)).unwrap();
+    let dae = Nlp::new(spec(c, d, Method::Dae, GridKind::ChebyshevLobatto, n, true)).unwrap();
+    let z = random_z(&pm, &mut Lcg(8));
+    let (rp, rd) = (pm.constraints(&z).unwrap(), dae.constraints(&z).unwrap());
+    let g = pm.grid().metric(MetricKind::Gauss);
+    let rd_mat = crate::linalg::Mat::from_vec(n, 2, rd[..2 * n].to_vec());
+    let e = rel_err(&rp[..2 * n], &g.matmul(&rd_mat).scale(-1.0).data);
+    assert!(e < 1e-12, "damped pmoc(gauss) vs -G dae: {e:e}");
+}
+
+/// A damped carriage `m x'' = u - b x'` under a constant force (closed form): every
+/// transcription's dynamics rows vanish on the exact solution to spectral accuracy, and would
+/// not if the damping term were missing or had the wrong sign or scale.
+#[test]
+fn rows_vanish_on_the_damped_carriage() {
+    let (m, b, u, v0, tf) = (2.0, 1.5, 0.8, -0.6, 1.7);
+    let carriage = Chain::new(vec![0.0], vec![m], vec![0.0], vec![0.0], crate::mechanics::Joint::parse("P").unwrap(), vec![true], 1.0).unwrap();
+    let vinf = u / b;
+    let x = |t: f64| vinf * t + (v0 - vinf) * (m / b) * (1.0 - (-b * t / m).exp());
+    let v = |t: f64| vinf + (v0 - vinf) * (-b * t / m).exp();
+    for &method in &METHODS {
+        // galerkin with its default ceil(3n/2) points at n = 18.
+        let method = if let Method::Galerkin { .. } = method { Method::Galerkin { points: 27 } } else { method };
+        for segments in [vec![0.0, 1.0], vec![0.0, 0.4, 1.0]] {
+            for damped in [true, false] {
+                let chain = if damped { carriage.with_damping(&[b]).unwrap() } else { carriage.clone() };
+                // pmoc(quadrature) on a Chebyshev grid is not consistent nodally (D^T W + W D != B,
+                // docs/theory.md §3), so it is checked on legendre-lobatto.
+                let grid = if method == Method::Pmoc(MetricKind::Quadrature) { GridKind::LegendreLobatto } else { GridKind::ChebyshevLobatto };
+                let mut s = spec(chain, Design::none(), method, grid, 18, false);
+                s.tf = tf;
+                s.segments = segments.clone();
+                s.q0 = vec![0.0];
+                s.v0 = vec![v0];
+                s.qf = vec![x(tf)];
+                s.vf = vec![v(tf)];
+                let nlp = Nlp::new(s).unwrap();
+                let l = nlp.layout().clone();
+                let mut z = vec![0.0; l.n_vars()];
+                for (g, f) in nlp.node_fractions().iter().enumerate() {
+                    z[l.qi(g, 0)] = x(f * tf);
+                    if l.has_velocity {
+                        z[l.vi(g, 0)] = v(f * tf);
+                    }
+                    z[l.ui(g, 0)] = u;
+                }
+                let c = nlp.constraints(&z).unwrap();
+                let worst = c.iter().fold(0.0_f64, |a, r| a.max(r.abs()));
+                if damped {
+                    assert!(worst < 1e-10, "{method:?} {segments:?}: max row {worst:e} on the exact damped solution");
+                } else {
+                    assert!(worst > 1e-2, "{method:?} {segments:?}: undamped rows vanish ({worst:e}) on a damped solution");
+                }
+            }
         }
     }
 }

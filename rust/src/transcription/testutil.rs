@@ -41,8 +41,8 @@ pub fn assert_unique(rows: &[usize], cols: &[usize], what: &str) {
 
 /// Checks the Jacobian, the Lagrangian Hessian (lower triangle, no duplicates) and the
 /// objective gradient of `nlp` at `z` against central differences (step `1e-6`):
-/// relative errors below `1e-6`, `1e-6` and `1e-7`.
-pub fn check_derivatives(nlp: &dyn NlpEval, z: &[f64], lambda: &[f64], sigma: f64, name: &str) {
+/// relative errors below `1e-6`, `1e-6` and `1e-7`; returns the three errors.
+pub fn check_derivatives(nlp: &dyn NlpEval, z: &[f64], lambda: &[f64], sigma: f64, name: &str) -> (f64, f64, f64) {
     let (nv, nc) = (z.len(), lambda.len());
     let (jr, jc) = nlp.jacobian_structure();
     assert_unique(jr, jc, "jacobian");
@@ -62,6 +62,7 @@ pub fn check_derivatives(nlp: &dyn NlpEval, z: &[f64], lambda: &[f64], sigma: f6
     let fdg = crate::fd::jacobian(|z| vec![nlp.objective(z).unwrap()], z, h);
     let e = rel_err(&jac, &fd);
     assert!(e < 1e-6, "{name}: Jacobian vs FD rel error {e:e}");
+    let e_jac = e;
     let (hr, hc) = nlp.hessian_structure();
     assert!(hr.iter().zip(hc).all(|(r, c)| r >= c), "{name}: Hessian entries above the diagonal");
     assert_unique(hr, hc, "hessian");
@@ -75,6 +76,8 @@ pub fn check_derivatives(nlp: &dyn NlpEval, z: &[f64], lambda: &[f64], sigma: f6
     // FD of the gradient of the Lagrangian is symmetric up to O(h^2).
     let e = rel_err(&full, &fdh);
     assert!(e < 1e-6, "{name}: Hessian vs FD rel error {e:e}");
+    let e_hess = e;
     let e = rel_err(&nlp.gradient(z).unwrap(), &fdg);
     assert!(e < 1e-7, "{name}: objective gradient vs FD rel error {e:e}");
+    (e_jac, e_hess, e)
 }

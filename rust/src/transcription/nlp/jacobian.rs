@@ -58,6 +58,13 @@ impl Nlp {
                 group.cols[ci].2 = Some((set.op_u.clone(), set.f));
             }
             let Some(jacs) = jacs else { continue };
+            // Damping: d(- sign Op_u D_tau Q B)/dQ, constant, into the (k, k) blocks.
+            if let Some(dm) = &set.damp {
+                for (k, &b) in self.spec.chain.damping().iter().enumerate() {
+                    let target = &mut group.cols[ci].1[k][k];
+                    *target = target.axpby(1.0, dm, -self.sign * b);
+                }
+            }
             let jac = &jacs[si];
             let m = set.n_pts;
             let dfdx = |pt: usize, row: usize, x: usize| jac[pt * 2 * d * nx + row * nx + x];

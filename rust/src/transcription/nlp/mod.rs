@@ -16,6 +16,13 @@
 //! - Design equalities `c . p = rhs`.
 //! Cost `J = (s/2) sum_i w_i sum_a U_ia^2`, `w` the grid's quadrature weights.
 //!
+//! Damping (docs/theory.md §4 "Damping"): a damped chain's force `-B v` enters every weak form
+//! where `u` does, `alpha(s) Op_u (u - B v)` with the nodal velocity `v = (2/(f s)) D_tau Q`
+//! (`pmoc`, `dae`, `galerkin`), i.e. the extra term `-sign Op_u D_tau Q B`: linear in `Q`,
+//! independent of `s` (the factors `s/2` and `2/s` cancel), so it adds constant `Q` entries to
+//! the Jacobian (inside the dense blocks already there) and nothing to the Hessian. `ode` gets it
+//! through the forward dynamics `a(q, V, u)`.
+//!
 //! Segments (hp, docs/theory.md §7): `K` segments of `n` nodes each, segment `k` covering the fraction
 //! `f_k` of `[0, tf]`; every row of a segment is the single-polynomial row with `s` replaced by
 //! `f_k s`. Junction rows: continuity of `q`, and momentum matching
@@ -214,10 +221,18 @@ impl Nlp {
                 )
             }
         };
+        let damped = spec.chain.is_damped();
         let mut sets = Vec::new();
         for seg in 0..n_seg {
             for (rq, rx, op_q, op_v, op_u, n_pts) in &seg_ops {
+                let damp = match op_u {
+                    Op::Zero => None,
+                    _ if !damped => None,
+                    Op::Identity => Some(dtau.clone()),
+                    Op::Dense(g) => Some(g.matmul(&dtau)),
+                };
                 sets.push(PointSet {
+                    damp,
                     n_pts: *n_pts,
                     seg,
                     f: frac[seg],
@@ -246,6 +261,7 @@ impl Nlp {
                         op_q: Op::Zero,
                         op_v: Op::Dense(Mat::from_vec(1, 1, vec![sgn])),
                         op_u: Op::Zero,
+                        damp: None,
                         row_base,
                         n_rows: 1,
                     });

@@ -74,7 +74,7 @@ impl Op {
 
 /// Points where `L` is evaluated: `q = R_q Q_seg`, `X = R_x Q_seg` on the nodes of one segment;
 /// row block `r` (coordinate `k`: constraint `row_base + r d + k`) gets `Op_q F_q + Op_v F_v`
-/// `+ alpha Op_u U_seg`.
+/// `+ alpha Op_u U_seg`, and with a damped chain `- sign Op_u D_tau Q_seg B` (`damp`).
 #[derive(Clone, Debug)]
 pub(super) struct PointSet {
     pub(super) n_pts: usize,
@@ -86,6 +86,10 @@ pub(super) struct PointSet {
     pub(super) op_q: Op,
     pub(super) op_v: Op,
     pub(super) op_u: Op,
+    /// `Op_u D_tau` (n_rows x n) when the chain is damped and `U` enters these rows: the
+    /// damping force `-B v` enters beside `u`, `alpha Op_u (-B v)` with `v = (2/(f s)) D_tau Q`,
+    /// i.e. `-sign Op_u D_tau Q B`, linear in `Q` and free of `s` (docs/theory.md §4 "Damping").
+    pub(super) damp: Option<Mat>,
     pub(super) row_base: usize,
     pub(super) n_rows: usize,
 }

@@ -54,6 +54,19 @@ impl Nlp {
                     Op::Zero => r,
                     _ => r.axpby(1.0, &set.op_u.apply(&self.u_seg(z, set.seg), set.n_rows), alpha),
                 };
+                // Damping: - sign Op_u D_tau Q B (see `PointSet::damp`).
+                let r = match &set.damp {
+                    None => r,
+                    Some(dm) => {
+                        let mut dq = dm.matmul(&self.seg_mat(z, 0, set.seg));
+                        for i in 0..set.n_rows {
+                            for (k, &b) in self.spec.chain.damping().iter().enumerate() {
+                                dq.set(i, k, -self.sign * b * dq.get(i, k));
+                            }
+                        }
+                        r.axpby(1.0, &dq, 1.0)
+                    }
+                };
                 for (o, x) in c[set.row_base..set.row_base + set.n_rows * d].iter_mut().zip(&r.data) {
                     *o += x;
                 }
