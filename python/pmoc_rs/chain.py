@@ -17,6 +17,11 @@ Conventions (the library's reading of the paper; see ``docs/problems.md``):
 - ``L = T - V``, ``T = sum_i m_i |c_i'|^2 / 2 + I_i phi_i'^2 / 2``, ``V = sum_i m_i g y(c_i)``.
 - Uniform rods (:meth:`Chain.uniform_rods`): ``m_i = density l_i``, ``com_i = l_i / 2``,
   ``I_i = m_i l_i^2 / 12``; these follow the lengths (also in design derivatives).
+- Viscous joint damping ``b_i >= 0`` (``damping``, default none): joint ``i`` feels the
+  generalized force ``-b_i q_i'`` beside the control, so the equations of motion are
+  ``d/dt L_v - L_q = u - B v`` with ``B = diag(b)`` (``docs/theory.md`` §4, "Damping"). It is not
+  part of ``L``: :meth:`Chain.lagrangian`, :meth:`Chain.energy` and the derivatives of ``L`` do not
+  see it; :meth:`Chain.forward_dynamics` and every transcription do.
 
 Shapes: every method takes one state (arrays of shape ``(n,)``) or ``N`` states (``(N, n)``)
 and answers with the matching leading shape. Derivative variables per state are
@@ -71,6 +76,13 @@ def _scalar(x: Any, name: str) -> float:
     return float(x)
 
 
+def _with_damping(core: Any, damping: Optional[ArrayLike]) -> Any:
+    """``core`` with viscous joint damping (``None``: unchanged, i.e. undamped)."""
+    if damping is None:
+        return core
+    return core.with_damping(_vector(damping, "damping"))
+
+
 def _vector(x: ArrayLike, name: str) -> list:
     try:
         arr = np.asarray(x, dtype=np.float64)
@@ -96,6 +108,9 @@ class Chain:
         (``[]`` = none). Default: all joints actuated.
     gravity : float
         Gravitational acceleration along ``-y`` (default 1, the paper's scaling).
+    damping : sequence of float, optional
+        Viscous joint damping ``b_i`` (finite, ``>= 0``, one per joint): the generalized force
+        ``-b_i q_i'`` acts at joint ``i`` beside the control. Default: none (all zero).
 
     Bad input raises ``ValueError`` naming the field and value. The object is immutable and
     picklable; :meth:`to_dict` gives the fields stored in a solution file.
@@ -112,6 +127,7 @@ class Chain:
         joint_types: Optional[str] = None,
         actuated: Any = None,
         gravity: float = 1.0,
+        damping: Optional[ArrayLike] = None,
     ) -> None:
         lengths_l = _vector(lengths, "lengths")
         n = len(lengths_l)
@@ -128,20 +144,25 @@ class Chain:
             _actuated_mask(actuated, n),
             _scalar(gravity, "gravity"),
         )
-        object.__setattr__(self, "_core", core)
+        object.__setattr__(self, "_core", _with_damping(core, damping))
 
     @classmethod
     def uniform_rods(
-        cls, lengths: ArrayLike, actuated: Any = None, density: float = 1.0, gravity: float = 1.0
+        cls,
+        lengths: ArrayLike,
+        actuated: Any = None,
+        density: float = 1.0,
+        gravity: float = 1.0,
+        damping: Optional[ArrayLike] = None,
     ) -> "Chain":
         """The paper's chain of uniform slender rods, all joints revolute (docs/problems.md):
         ``m_i = density l_i``, ``com_i = l_i / 2``, ``I_i = m_i l_i^2 / 12``, following the lengths.
-        ``actuated`` as in :class:`Chain` (default: all)."""
+        ``actuated`` and ``damping`` as in :class:`Chain` (default: all actuated, undamped)."""
         lengths_l = _vector(lengths, "lengths")
         core = _core.ChainCore.uniform_rods(
             lengths_l, _actuated_mask(actuated, len(lengths_l)), _scalar(density, "density"), _scalar(gravity, "gravity")
         )
-        return cls._wrap(core)
+        return cls._wrap(_with_damping(core, damping))
 
     @classmethod
     def _wrap(cls, core: Any) -> "Chain":
@@ -152,22 +173,25 @@ class Chain:
     @classmethod
     def from_dict(cls, fields: Dict[str, Any]) -> "Chain":
         """Inverse of :meth:`to_dict`. With ``density`` given (not None) a uniform-rod chain is
-        rebuilt; otherwise a general chain with the stored masses, com and inertia."""
+        rebuilt; otherwise a general chain with the stored masses, com and inertia. ``damping``
+        is optional (missing or None: undamped)."""
         density = fields.get("density")
+        damping = fields.get("damping")
         actuated = np.asarray(fields["actuated"], dtype=bool)
         if density is not None and not (isinstance(density, np.ndarray) and density.ndim == 0 and np.isnan(density)):
-            return cls.uniform_rods(fields["lengths"], actuated, float(density), float(fields["gravity"]))
+            return cls.uniform_rods(fields["lengths"], actuated, float(density), float(fields["gravity"]), damping)
         jt = fields.get("joint_types")
         if jt is not None and not isinstance(jt, str):
             jt = "".join(str(j) for j in np.asarray(jt).ravel().tolist())
         return cls(
-            fields["lengths"], fields["masses"], fields["com"], fields["inertia"], jt, actuated, float(fields["gravity"])
+            fields["lengths"], fields["masses"], fields["com"], fields["inertia"], jt, actuated, float(fields["gravity"]),
+            damping,
         )
 
     def to_dict(self) -> Dict[str, Any]:
         """The fields of a solution file (docs/problems.md): ``lengths, masses, com, inertia`` (n,),
-        ``gravity`` (), ``joint_types`` (n,) of ``"R"``/``"P"``, ``actuated`` (n,) bool; plus
-        ``density`` (float for uniform rods, else None)."""
+        ``gravity`` (), ``joint_types`` (n,) of ``"R"``/``"P"``, ``actuated`` (n,) bool,
+        ``damping`` (n,); plus ``density`` (float for uniform rods, else None)."""
         return {
             "lengths": self.lengths,
             "masses": self.masses,
@@ -176,6 +200,7 @@ class Chain:
             "gravity": self.gravity,
             "joint_types": np.array(list(self.joint_types)),
             "actuated": self.actuated,
+            "damping": self.damping,
             "density": self._core.rod_density,
         }
 
@@ -196,15 +221,16 @@ class Chain:
 
     def __repr__(self) -> str:
         d = self._core.rod_density
+        damping = f", damping={self.damping.tolist()}" if self.damped else ""
         if d is not None:
             return (
                 f"Chain.uniform_rods(lengths={self.lengths.tolist()}, actuated={self.actuated.tolist()}, "
-                f"density={d}, gravity={self.gravity})"
+                f"density={d}, gravity={self.gravity}{damping})"
             )
         return (
             f"Chain(lengths={self.lengths.tolist()}, masses={self.masses.tolist()}, com={self.com.tolist()}, "
             f"inertia={self.inertia.tolist()}, joint_types={self.joint_types!r}, "
-            f"actuated={self.actuated.tolist()}, gravity={self.gravity})"
+            f"actuated={self.actuated.tolist()}, gravity={self.gravity}{damping})"
         )
 
     # --- properties -------------------------------------------------------------------------
@@ -252,8 +278,24 @@ class Chain:
         d = self._core.rod_density
         return None if d is None else float(d)
 
+    @property
+    def damping(self) -> Array:
+        """Viscous joint damping ``b`` (n,): the force ``-b_i q_i'`` at joint ``i`` (zeros: undamped)."""
+        return np.array(self._core.damping, dtype=float)
+
+    @property
+    def damped(self) -> bool:
+        """Whether some joint has nonzero damping."""
+        return bool(np.any(self.damping != 0.0))
+
+    def with_damping(self, damping: Optional[ArrayLike]) -> "Chain":
+        """The same chain with other joint damping (``None``: undamped); ValueError naming a bad value."""
+        core = self._core if damping is not None else self._core.with_damping([0.0] * self.n_links)
+        return Chain._wrap(_with_damping(core, damping))
+
     def with_lengths(self, lengths: ArrayLike) -> "Chain":
-        """The same chain with other lengths (masses, com and inertias follow for uniform rods)."""
+        """The same chain with other lengths (masses, com and inertias follow for uniform rods;
+        the damping is kept)."""
         return Chain._wrap(self._core.with_lengths(_vector(lengths, "lengths")))
 
     # --- shapes -----------------------------------------------------------------------------
@@ -311,8 +353,8 @@ class Chain:
         return out.reshape(n, n) if single else out.reshape(-1, n, n)
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, u: ArrayLike) -> Array:
-        """Accelerations ``q'' = M(q)^{-1} (u + Lq - Lvq v)`` (Euler–Lagrange with generalized
-        forces ``u`` at every joint, used as given). A singular mass matrix raises
+        """Accelerations ``q'' = M(q)^{-1} (u - B v + Lq - Lvq v)`` (Lagrange–d'Alembert with
+        generalized forces ``u`` at every joint, used as given, and the chain's damping ``B``). A singular mass matrix raises
         :class:`pmoc_rs.ConvergenceError`."""
         qf, vf, single = self._pair(q, v)
         uf, single_u = self._states(u, "u")

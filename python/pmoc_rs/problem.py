@@ -335,6 +335,7 @@ class Problem:
             "chain": {"lengths": vec(c.lengths), "masses": vec(c.masses), "com": vec(c.com),
                       "inertia": vec(c.inertia), "joint_types": str(c.joint_types),
                       "actuated": [bool(a) for a in c.actuated], "gravity": num(c.gravity),
+                      "damping": vec(c.damping),
                       "density": None if c._core.rod_density is None else num(c._core.rod_density)},
             "q0": vec(self.q0), "v0": vec(self.v0), "qf": vec(self.qf), "vf": vec(self.vf),
             "tf_bounds": vec(self.tf_bounds), "design": [int(i) for i in self.design],
@@ -360,7 +361,8 @@ class Problem:
             ch = data["chain"]
             fields = {"lengths": arr(ch["lengths"]), "masses": arr(ch["masses"]), "com": arr(ch["com"]),
                       "inertia": arr(ch["inertia"]), "joint_types": ch["joint_types"],
-                      "actuated": ch["actuated"], "gravity": float(ch["gravity"]), "density": ch.get("density")}
+                      "actuated": ch["actuated"], "gravity": float(ch["gravity"]), "density": ch.get("density"),
+                      "damping": arr(ch.get("damping"))}
             chain = Chain.from_dict(fields)
             return cls(name=str(data["name"]), chain=chain, q0=arr(data["q0"]), v0=arr(data["v0"]),
                        qf=arr(data["qf"]), vf=arr(data["vf"]), tf_bounds=tuple(arr(data["tf_bounds"])),

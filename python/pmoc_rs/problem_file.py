@@ -11,6 +11,7 @@ typo never silently falls back to a default)::
     joint_types = "RR"                  # default: all revolute
     gravity = 1.0                       # default: 1
     density = 1.0                       # uniform rods only; default 1
+    damping = [0.1, 0.1]                # viscous joint damping b_i >= 0 (force -b_i q_i'); default none
     masses = [...]; com = [...]; inertia = [...]   # a general chain: all three
     [boundary]                          # nan leaves a coordinate free
     q0 = [0.0, 0.0]
@@ -66,7 +67,7 @@ MAX_FILE_BYTES = 1 << 20
 _TOP = {"name", "description", "chain", "boundary", "time", "bounds", "cost", "design", "path"}
 _PATH_KEYS = {"tip": {"kind", "link", "axis", "lower", "upper"}, "keep_out": {"kind", "link", "center", "radius"}}
 _TABLES = {
-    "chain": {"lengths", "actuated", "joint_types", "gravity", "density", "masses", "com", "inertia"},
+    "chain": {"lengths", "actuated", "joint_types", "gravity", "density", "masses", "com", "inertia", "damping"},
     "boundary": {"q0", "v0", "qf", "vf"},
     "time": {"tf"},
     "bounds": {"q", "v", "u"},
@@ -136,6 +137,12 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
     if not isinstance(joint_types, str) or len(joint_types) != d or set(joint_types) - {"R", "P"}:
         raise ValueError(f"chain.joint_types must be {d} letters R or P, got {joint_types!r}")
     gravity = _number("chain.gravity", ch.get("gravity", 1.0))
+    damping = None
+    if "damping" in ch:
+        damping = _numbers("chain.damping", ch["damping"], d)
+        bad = [(i, b) for i, b in enumerate(damping) if not (np.isfinite(b) and b >= 0.0)]
+        if bad:
+            raise ValueError(f"chain.damping[{bad[0][0]}] = {bad[0][1]!r} must be finite and >= 0")
     general = [k for k in ("masses", "com", "inertia") if k in ch]
     if general and len(general) < 3:
         raise ValueError(f"chain: masses, com and inertia go together (given: {', '.join(general)})")
@@ -144,13 +151,13 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
             raise ValueError("chain.density applies to uniform rods only, not with masses, com, inertia")
         chain = Chain(lengths, _numbers("chain.masses", ch["masses"], d), _numbers("chain.com", ch["com"], d),
                       _numbers("chain.inertia", ch["inertia"], d), joint_types=joint_types, actuated=actuated,
-                      gravity=gravity)
+                      gravity=gravity, damping=damping)
     else:
         if joint_types != "R" * d:
             raise ValueError(f"chain.joint_types {joint_types!r}: uniform rods are revolute; give masses, com, "
                              "inertia for prismatic joints")
         chain = Chain.uniform_rods(lengths, actuated=actuated, density=_number("chain.density", ch.get("density", 1.0)),
-                                   gravity=gravity)
+                                   gravity=gravity, damping=damping)
     b = data.get("boundary", {})
     bc = {}
     for key in ("q0", "v0", "qf", "vf"):
@@ -286,6 +293,8 @@ def dumps(problem: Problem) -> str:
         chain["density"] = float(density)
     else:
         chain.update(masses=_vec(c.masses), com=_vec(c.com), inertia=_vec(c.inertia))
+    if c.damped:
+        chain["damping"] = _vec(c.damping)
     data: Dict[str, Any] = {"name": problem.name}
     if problem.description:
         data["description"] = problem.description

@@ -416,7 +416,8 @@ def _fully_actuated(chain):
     types = chain.joint_types
     types = types if isinstance(types, str) else "".join(types)
     return Chain(list(chain.lengths), list(chain.masses), list(chain.com), list(chain.inertia),
-                    joint_types=types, actuated=[True] * int(chain.n_links), gravity=float(chain.gravity))
+                    joint_types=types, actuated=[True] * int(chain.n_links), gravity=float(chain.gravity),
+                    damping=chain.damping)
 
 
 def _straight_gravity_torque(chain) -> float:

@@ -251,7 +251,7 @@ class Solution:
     def save(self, path: Union[str, "os.PathLike[str]"]) -> None:
         """Write the ``.npz`` of ``docs/format.md`` to exactly ``path`` (no suffix is added).
 
-        Extra keys beyond the required ones: ``n``, ``params_names``, ``params_values``, ``guess``,
+        Extra keys beyond the required ones: ``damping``, ``n``, ``params_names``, ``params_values``, ``guess``,
         ``timings_json``, ``history_json``, ``refinement_json``, ``certified``, ``problem_json``
         (the whole problem), ``multipliers__NAME`` per multiplier group and, for hp solutions,
         ``segment_bounds``. The format: ``docs/format.md``. ``path`` may be a binary file object.
@@ -269,6 +269,7 @@ class Solution:
             "gravity": np.array(float(chain.gravity)),
             "joint_types": np.array(list(types), dtype=str),
             "actuated": np.asarray(chain.actuated, dtype=bool),
+            "damping": np.asarray(chain.damping, dtype=float),
             "problem": np.array(self.problem, dtype=str),
             "method": np.array(self.method, dtype=str),
             "grid": np.array(self.grid, dtype=str),
@@ -359,7 +360,7 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
     """Read a solution ``.npz`` (``docs/format.md`` format) back into a :class:`Solution`.
 
     The chain is rebuilt from the stored fields with ``pm.Chain(lengths, masses, com, inertia,
-    joint_types=..., actuated=..., gravity=...)``. Arrays come back bitwise equal. Files from
+    joint_types=..., actuated=..., gravity=..., damping=...)`` (no ``damping`` key: undamped). Arrays come back bitwise equal. Files from
     other writers need only the required keys (:data:`REQUIRED_KEYS`); ``n`` then defaults to the
     number of nodes per segment and ``params`` to empty.
 
@@ -405,7 +406,8 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
     chain = Chain([float(x) for x in f["lengths"]], [float(x) for x in f["masses"]],
                      [float(x) for x in f["com"]], [float(x) for x in f["inertia"]],
                      joint_types="".join(str(c) for c in f["joint_types"]),
-                     actuated=[bool(a) for a in f["actuated"]], gravity=float(f["gravity"]))
+                     actuated=[bool(a) for a in f["actuated"]], gravity=float(f["gravity"]),
+                     damping=[float(x) for x in f["damping"]] if "damping" in f else None)
     segment_bounds = f.get("segment_bounds")
     if "n" in f:
         n = int(f["n"])

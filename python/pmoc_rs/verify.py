@@ -24,16 +24,19 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     check that cannot fail, said as such). Soft final values (``goal_weights > 0``) are cost
     terms, not conditions: they are skipped here and their penalty is part of ``cost``.
 ``residual``
-    ``r(t) = M(q) (q'' - forward_dynamics(q, q', u)) = M q'' + c(q, q') + g(q) - u`` at the nodes
+    ``r(t) = M(q) (q'' - forward_dynamics(q, q', u)) = M q'' + c(q, q') + g(q) + B q' - u`` at the nodes
     and at ``n_check`` off-grid times (Gauss–Legendre points of every segment); absolute, and
     relative to ``scale = max|u| + max|g(q)|`` (``g(q) = -dL/dq(q, 0)``, over the check times).
+    ``B = diag(b)`` is the viscous joint damping of the solution's chain (``Solution.chain.damping``,
+    stored in the file), so a damped solution is judged by the damped equations, and by nothing
+    else: checked against the undamped chain it fails, and so does the converse.
 ``cost``
     ``integral_0^tf sum_a R_a u_a(t)^2 dt + time_weight * tf`` (the stored problem's weights;
     1 and 0 for older files) of the ``u`` interpolant by Gauss–Legendre quadrature with
     ``max(2 n + 8, 32)`` points per segment (exact for the polynomial), plus a soft goal's
     ``1/2 sum_i w_i (x_i(tf) - x_i^f)^2`` from the interpolant's end, against the stored cost.
 ``replay``
-    The true equations of motion integrated by SciPy's DOP853 (``rtol = atol = 1e-12``, restarted
+    The true (damped, when the chain is) equations of motion integrated by SciPy's DOP853 (``rtol = atol = 1e-12``, restarted
     at every segment bound) from the targets' ``(q0, v0)`` (for ``"nodes"``: ``(q(0), q'(0))``) under the
     interpolated control; the largest ``|q_sim(t) - q(t)|`` over the check times in ``[0, tf/2]``
     and in ``[0, tf]``, and the final-state errors ``|q_sim(tf) - qf|``, ``|v_sim(tf) - vf|``.

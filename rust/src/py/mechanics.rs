@@ -62,6 +62,17 @@ impl ChainCore {
         Ok(ChainCore { inner })
     }
 
+    /// The same chain with viscous joint damping `b` (finite, `>= 0`, one per joint).
+    fn with_damping(&self, py: Python<'_>, damping: Vec<f64>) -> PyResult<ChainCore> {
+        let inner = detach(py, || self.inner.with_damping(&damping))?;
+        Ok(ChainCore { inner })
+    }
+
+    #[getter]
+    fn damping(&self) -> Vec<f64> {
+        self.inner.damping().to_vec()
+    }
+
     #[getter]
     fn n_links(&self) -> usize {
         self.inner.n_links()
