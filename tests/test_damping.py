@@ -313,3 +313,23 @@ def test_bad_damping_in_a_problem_file(value, match, tmp_path, capsys):
     path.write_text(text)
     assert cli.main(["solve", str(path), "--quiet"]) == 2
     assert "chain.damping" in capsys.readouterr().err
+
+
+def test_time_scaled_warm_start_stays_exactly_feasible_with_damping(damped_solutions, damped_pendulum):
+    """``homotopy.rescaled``: with ``q~(t) = q(s t)``, ``v~ = s v(s t)`` and
+    ``u~ = s^2 u + (1 - s^2) g + (s - s^2) B v``, the damped forward dynamics give exactly
+    ``q~'' = s^2 q''(s t)`` (the damping force scales with ``s``, gravity with 1, the rest with ``s^2``)."""
+    from pmoc_rs.homotopy import rescaled
+
+    sol = damped_solutions["ode"]
+    tf_new = 5.0
+    s = sol.tf / tf_new
+    g = rescaled(sol, tf_new, damped_pendulum)
+    t = np.linspace(0.0, tf_new, 9)
+    c = sol.chain
+    old = c.forward_dynamics(sol.q_at(s * t), sol.v_at(s * t), sol.u_at(s * t))
+    new = c.forward_dynamics(g.q(t), g.v(t), g.u(t))
+    np.testing.assert_allclose(new, s * s * old, rtol=1e-12, atol=1e-12)
+    # On the nodes, too.
+    new_nodes = c.forward_dynamics(g.nodes["q"], g.nodes["v"], g.nodes["u"])
+    np.testing.assert_allclose(new_nodes, s * s * c.forward_dynamics(sol.q, sol.v, sol.u), rtol=1e-12, atol=1e-12)

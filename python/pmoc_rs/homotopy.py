@@ -43,7 +43,8 @@ the whole way first, halving on failure.
 ``tf <= T(lam) = (1 - lam) T0 + lam tf_max`` (``T0 = tf_start``, default twice the problem's
 ``tf_max``), with the step control of ``goal``. A solution whose ``tf`` is above the next bound
 is carried over time-scaled, ``q~(t) = q(s t)``, ``v~ = s v(s t)``, ``u~ = s^2 u(s t) +
-(1 - s^2) g(q(s t))`` on the actuated joints (``s = tf_old / tf_new``, ``g`` the gravity forces), so
+(1 - s^2) g(q(s t)) + (s - s^2) B v(s t)`` on the actuated joints (``s = tf_old / tf_new``, ``g``
+the gravity forces, ``B`` the chain's damping, which scales with one power of ``s``, not two), so
 that the boundary values stay met and an actuated chain's motion stays exactly feasible.
 
 ``design``. For problems with design lengths: the design is fixed at each point of a sweep
@@ -212,22 +213,25 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
     def v(t):
         return s * sol.v_at(np.asarray(t, float) * s)
 
-    def scaled_u(qq: np.ndarray, uu: np.ndarray) -> np.ndarray:
+    def scaled_u(qq: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
         zero = np.zeros_like(qq)
         grav = -np.einsum("kij,kj->ki", chain.mass_matrix(qq).reshape(-1, qq.shape[1], qq.shape[1]),
                           np.asarray(chain.forward_dynamics(qq, zero, zero)).reshape(qq.shape))
-        return np.where(act, s * s * uu + (1.0 - s * s) * grav, 0.0)
+        out = s * s * uu + (1.0 - s * s) * grav
+        if chain.damped:
+            out = out + (s - s * s) * chain.damping * vv
+        return np.where(act, out, 0.0)
 
     def u(t):
         x = np.asarray(t, float).reshape(-1)
         qq = np.atleast_2d(sol.q_at(x * s))
-        out = scaled_u(qq, np.atleast_2d(sol.u_at(x * s)))
+        out = scaled_u(qq, np.atleast_2d(sol.u_at(x * s)), np.atleast_2d(sol.v_at(x * s)))
         return out.reshape(np.shape(t) + (qq.shape[1],))
 
     params = np.array(list(sol.params.values()), dtype=float)
     # the node values too (the same mesh fractions at the scaled times), junction jumps of u kept
     nodes = {"t": np.asarray(sol.t, float) / s, "q": np.asarray(sol.q, float), "v": s * np.asarray(sol.v, float),
-             "u": scaled_u(np.asarray(sol.q, float), np.asarray(sol.u, float))}
+             "u": scaled_u(np.asarray(sol.q, float), np.asarray(sol.u, float), np.asarray(sol.v, float))}
     return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.problem} scaled to tf = {tf:.6g}",
                  nodes=nodes)
 
