@@ -398,24 +398,20 @@ def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
 def perturbed_chain(chain, mass_scale: Union[float, Sequence[float]] = 1.0,
                     damping: Optional[Sequence[float]] = None, lengths: Optional[Sequence[float]] = None):
     """``chain`` with every link's mass and inertia scaled by ``mass_scale`` (one factor, or one per
-    link; centres of mass kept), optionally other lengths (masses, centres and inertias then as
-    given, not re-derived from rods) and joint damping ``b`` (needs a chain model with damping)."""
+    link; centres of mass kept), optionally other joint damping ``b`` (default: the chain's own) and
+    other lengths (masses, centres and inertias then as given, not re-derived from rods).
+    A model error for :func:`simulate`; ``ValueError`` names a bad value."""
     from pmoc_rs.chain import Chain
 
     n = chain.n_links
-    s = np.broadcast_to(np.asarray(mass_scale, dtype=float), (n,)) if np.ndim(mass_scale) == 0 else \
-        np.asarray(mass_scale, dtype=float)
+    s = np.asarray(mass_scale, dtype=float)
+    s = np.full(n, float(s)) if s.ndim == 0 else s
     if s.shape != (n,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ValueError(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one per link ({n})")
+        raise ValueError(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one "
+                         f"per link ({n})")
     f = chain.to_dict()
-    kwargs: Dict[str, Any] = {}
-    if damping is not None:
-        kwargs["damping"] = damping
-    try:
-        return Chain(f["lengths"] if lengths is None else lengths, f["masses"] * s, f["com"], f["inertia"] * s,
-                     chain.joint_types, chain.actuated, chain.gravity, **kwargs)
-    except TypeError:
-        raise ValueError("damping: this chain model has no joint damping") from None
+    return Chain(f["lengths"] if lengths is None else lengths, f["masses"] * s, f["com"], f["inertia"] * s,
+                 chain.joint_types, chain.actuated, chain.gravity, chain.damping if damping is None else damping)
 
 
 # ----------------------------------------------------------------------------------------------
