@@ -3,7 +3,7 @@ simulation against a plain SciPy simulator that uses only the controller's nomin
 funnel of the acrobot's certified optimum (fraction of seeded perturbations that end at the goal),
 and the torque margin that tracking a saturated optimum (the minimum-time cart-pole) needs.
 
-    python bench/tracking.py [--only timing,funnel,weights,cartpole,drake] [--samples 20] [--workers 2]
+    python bench/tracking.py [--only timing,funnel,weights,cartpole,damping] [--samples 20] [--workers 2]
 
 Prints Markdown tables. The acrobot optimum is tests/data/acrobot-search-best.npz (`pmoc search
 acrobot`, cost 1.658478849); the cart-pole's is solved here as examples/cartpole_min_time.py does.
@@ -141,9 +141,22 @@ def _cartpole() -> None:
                   f"{abs(e[0]):.2e} | {abs(e[1]):.2e} | {np.max(np.abs(e[2:])):.2e} | {'yes' if ok else 'no'} |")
 
 
+def _damping() -> None:
+    sol = pm.load(ACROBOT)
+    ctl = pm.stabilize(sol)
+    print("the acrobot optimum (an undamped model) on plants with viscous damping b on both joints, no offset\n")
+    print("| b | closed loop | final max \\|q - q*\\| | open loop final max \\|q - q_f\\| |\n|---|---|---|---|")
+    for b in (0.001, 0.003, 0.01, 0.03, 0.1):
+        plant = tracking.perturbed_chain(sol.chain, 1.0, damping=[b, b])
+        closed = pm.simulate(sol, ctl, chain=plant)
+        opened = pm.simulate(sol, None, chain=plant, t_end=sol.tf + 3.0)
+        print(f"| {b:g} | {closed.status[:32]} | {closed.final_error[0]:.2e} | "
+              f"{np.abs(opened.q[-1] - [math.pi, 0.0]).max():.2f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--only", default="timing,funnel,weights,cartpole")
+    ap.add_argument("--only", default="timing,funnel,weights,cartpole,damping")
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
@@ -159,6 +172,9 @@ def main() -> None:
         print()
     if "cartpole" in parts:
         _cartpole()
+        print()
+    if "damping" in parts:
+        _damping()
 
 
 if __name__ == "__main__":

@@ -15,6 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 
 
+#: What the README's example table quotes, as the script prints it.
+QUOTED = {
+    "drake_acrobot": ("cost 42.81898457, tf 6, 504 nodes", "closed loop: |q - q*| 1.41e-05"),
+}
+
+
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_example_runs_certified(script, tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg")
@@ -22,6 +28,8 @@ def test_example_runs_certified(script, tmp_path):
                        env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "certified yes" in r.stdout
+    for expected in QUOTED.get(script.stem, ()):
+        assert expected in r.stdout, (expected, r.stdout[-1500:])
     pngs = list(tmp_path.glob("*.png"))
     npzs = list(tmp_path.glob("*.npz"))
     assert pngs and npzs and all(p.stat().st_size > 5000 for p in pngs)
