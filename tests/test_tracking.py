@@ -316,3 +316,16 @@ def test_the_funnel_numbers_the_readme_quotes(acrobot, acrobot_ctl):
     assert corner.all_ok
     draws = pm.robustness(acrobot, acrobot_ctl, samples=20, perturb=0.0, mass_error=0.05, seed=1)
     assert draws.fraction == pytest.approx(0.55)
+
+
+def test_a_passive_cart_cannot_be_held():
+    """The cart-double-pendulum preset's cart is passive on a frictionless rail: the horizontal momentum
+    never changes, so no gain holds the cart at its goal (a clear error, not a controller that drifts)."""
+    p = pm.problems.get("cart-double-pendulum")
+    base = _carriage_at_rest()
+    n = base.t.size
+    z = np.zeros((n, 3))
+    sol = dataclasses.replace(base, problem="cart-double-pendulum", chain=p.chain, q=np.tile(p.qf, (n, 1)), v=z, u=z,
+                              problem_data=p.to_dict())
+    with pytest.raises(ValueError, match=r"not stabilizable with the actuated joints \[1, 2\]"):
+        pm.stabilize(sol)

@@ -188,33 +188,35 @@ def plot_tracking(traj, path: Optional[Union[str, "os.PathLike[str]"]] = None, *
 
 def plot_sweep(result, path: Optional[Union[str, "os.PathLike[str]"]] = None, *, title: Optional[str] = None):
     """A robustness sweep (:class:`pmoc_rs.tracking.SweepResult`): each sample's final coordinate error
-    against its perturbation size, coloured by its mass error, with the tolerance drawn (the "funnel").
+    against its initial offset (left) and against the spread of its mass factors (right), with the tolerance drawn
+    (the "funnel"); samples outside it are crosses, runs that were lost sit at 1e3.
 
     Returns the ``matplotlib.figure.Figure``; written to ``path`` when given.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, 4.8), layout="constrained")
+    fig = Figure(figsize=(10.0, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    ax_q, ax_m = fig.subplots(1, 2, sharey=True)
     size = np.array([s.size for s in result.samples])
     err = np.array([s.error_q if np.isfinite(s.error_q) else np.nan for s in result.samples])
-    mass = np.array([max(abs(x - 1.0) for x in s.mass_scale) for s in result.samples])
+    # A common factor on every mass is nearly harmless (it scales M and gravity alike); what moves the
+    # passive dynamics is the spread of the factors.
+    ratio = np.array([max(s.mass_scale) / min(s.mass_scale) - 1.0 for s in result.samples])
     ok = np.array([s.ok for s in result.samples])
     shown = np.where(np.isfinite(err), np.maximum(err, 1e-16), 1e3)
-    sc = ax.scatter(size[ok], shown[ok], c=mass[ok], marker="o", cmap="viridis", vmin=0, vmax=max(mass.max(), 1e-12),
-                    label="within tolerance")
-    if np.any(~ok):
-        ax.scatter(size[~ok], shown[~ok], c=mass[~ok], marker="x", cmap="viridis", vmin=0,
-                   vmax=max(mass.max(), 1e-12), label="outside (failed runs at 1e3)")
-    ax.axhline(result.tol_q, color="r", lw=0.8, ls="--", label=f"tolerance {result.tol_q:g} rad")
-    ax.set_yscale("log")
-    ax.set_xlabel("initial offset max |dq0|")
-    ax.set_ylabel(f"final max |q - q*| at t = {result.t_end:.4g}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    fig.colorbar(sc, ax=ax, label="mass error max |s - 1|")
+    for ax, x, label in ((ax_q, size, "initial offset max |dq0| (rad)"),
+                         (ax_m, ratio, "mass-ratio error max(s) / min(s) - 1")):
+        ax.scatter(x[ok], shown[ok], marker="o", color="tab:blue", label="within tolerance")
+        if np.any(~ok):
+            ax.scatter(x[~ok], shown[~ok], marker="x", color="tab:red", label="outside (lost runs at 1e3)")
+        ax.axhline(result.tol_q, color="k", lw=0.8, ls="--", label=f"tolerance {result.tol_q:g} rad")
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.grid(True, alpha=0.3)
+    ax_q.set_ylabel(f"final max |q - q*| at t = {result.t_end:.4g}")
+    ax_q.legend(loc="best", fontsize="small")
     fig.suptitle(title or f"{len(result.samples)} samples, {100 * result.fraction:.0f} % within tolerance"
                  + (" (open loop)" if result.open_loop else ""))
     if path is not None:
