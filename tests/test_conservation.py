@@ -11,9 +11,12 @@ import pytest
 import pmoc_rs as pm
 from pmoc_rs.verify import dmoc_momentum_drift, momentum_drift
 
-# Feasibility to 1e-13: conservation holds on the feasible set, so it is measured only as well as
-# the constraints are met (Ipopt's default acceptable level would stop at 1e-2).
-OPTS = dict(guess="linear", tol=1e-10, constr_viol_tol=1e-13, acceptable_constr_viol_tol=1e-13, max_iter=1000)
+# Feasibility to 1e-12: conservation holds on the feasible set, so it is measured only as well as
+# the constraints are met (Ipopt's default acceptable level would stop at 1e-2). 1e-13 is at the
+# rounding floor of these rows: on an AMD EPYC machine (2026-12-16) pmoc-quadrature ended with
+# error_in_step_computation and galerkin with restoration_failed after 300-700 iterations, while
+# 1e-12 converges in 22 and 89 with momentum drifts of 1.5e-15 and 9.5e-16 (ends).
+OPTS = dict(guess="linear", tol=1e-10, constr_viol_tol=1e-12, acceptable_constr_viol_tol=1e-12, max_iter=1000)
 
 
 @pytest.fixture(scope="module")

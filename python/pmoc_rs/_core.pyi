@@ -7,7 +7,7 @@ from numpy.typing import NDArray
 from typing import final
 
 __all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "Layout", "NlpCore", "__version__",
-           "_panic_for_test", "barycentric_weights", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
+           "_panic_for_test", "barycentric_weights", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
            "interpolation_matrix", "simulate_step"]
 
 __version__: str

@@ -70,6 +70,12 @@ def _actuated_mask(actuated: Any, n: int) -> list:
     raise ValueError(f"actuated = {actuated!r} must be a sequence of bools or of 0-based joint indices")
 
 
+def _short(x: Any) -> str:
+    """``repr(x)`` cut to 80 characters (a 300-digit integer stays readable in a message)."""
+    r = repr(x)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
 def _scalar(x: Any, name: str) -> float:
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} = {x!r} must be a number")
@@ -304,8 +310,8 @@ class Chain:
         width = self.n_links if width is None else width
         try:
             arr = np.asarray(x, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"{name} is not an array of numbers: {x!r}") from e
+        except (TypeError, ValueError, OverflowError) as e:  # OverflowError: an int beyond float64
+            raise ValueError(f"{name} is not an array of float64 numbers: {_short(x)}") from e
         if arr.ndim == 1 and arr.shape[0] == width:
             return np.ascontiguousarray(arr), True
         if arr.ndim == 2 and arr.shape[1] == width:
