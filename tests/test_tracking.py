@@ -51,9 +51,20 @@ def _fd_jacobian(chain, q, v, u, h=1e-6):
 
 CHAINS = [
     pm.Chain.uniform_rods([1.0, 1.0], actuated=[False, True]),
-    pm.Chain([0.0, 1.0], [1.0, 0.1], [0.0, 0.5], [0.0, 0.1 / 12], "PR", [True, False], 9.81),
-    pm.Chain.uniform_rods([1.0, 0.7, 0.5], gravity=9.81),
+    pm.Chain([0.0, 1.0], [1.0, 0.1], [0.0, 0.5], [0.0, 0.1 / 12], "PR", [True, False], 9.81, damping=[0.3, 0.05]),
+    pm.Chain.uniform_rods([1.0, 0.7, 0.5], gravity=9.81, damping=[0.1, 0.2, 0.0]),
 ]
+
+
+def test_damping_enters_the_linearization_as_minus_the_inverse_mass_matrix_times_b():
+    damped = CHAINS[2]
+    plain = damped.with_damping(None)
+    q, v, u = np.array([0.3, -0.5, 1.1]), np.array([0.7, 0.2, -0.4]), np.array([0.1, 0.0, -0.2])
+    jd = _core.dynamics_jacobian(damped._core, q, v, u)[1].reshape(3, 9)
+    jp = _core.dynamics_jacobian(plain._core, q, v, u)[1].reshape(3, 9)
+    want = -np.linalg.solve(damped.mass_matrix(q), np.diag(damped.damping))
+    assert np.allclose(jd[:, 3:6] - jp[:, 3:6], want, atol=1e-12)
+    assert np.allclose(jd[:, 6:], jp[:, 6:], atol=1e-14)
 
 
 @settings(max_examples=40, deadline=None)
@@ -329,3 +340,35 @@ def test_a_passive_cart_cannot_be_held():
                               problem_data=p.to_dict())
     with pytest.raises(ValueError, match=r"not stabilizable with the actuated joints \[1, 2\]"):
         pm.stabilize(sol)
+
+
+
+def test_a_soft_goal_is_held_at_its_targets():
+    """A soft-goal optimum ends near, not at, its target; the controller holds the target."""
+    from pmoc_rs.homotopy import soft_goal_copy
+
+    p = soft_goal_copy(dataclasses.replace(pm.problems.get("pendulum"), tf_bounds=(4.0, 4.0)), 1e3)
+    sol = pm.solve(p, method="ode", n=20, guess="linear")
+    assert sol.success and abs(sol.v_at(sol.tf)[0]) > 1e-6  # not exactly at rest
+    ctl = pm.stabilize(sol)
+    assert np.allclose(ctl.x_nominal(sol.tf + 1.0), [math.pi, 0.0], atol=0)
+    traj = pm.simulate(sol, ctl)
+    assert traj.success and np.max(np.abs(traj.q[-1] - math.pi)) < 1e-3
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda s, c: pm.stabilize(s, Qf=np.eye(3)), "Qf has shape"),
+    (lambda s, c: pm.stabilize(s, Qf=-np.eye(4)), "Qf = .* positive semidefinite"),
+    (lambda s, c: pm.stabilize(s, Q={}), "Q = {} is not an array of numbers"),
+    (lambda s, c: pm.stabilize(s, Q="abc"), "Q = 'abc'"),
+    (lambda s, c: pm.simulate(s, c, x0="ab"), "x0 = 'ab'"),
+    (lambda s, c: pm.simulate(s, c, t_end="x"), "t_end = 'x'"),
+    (lambda s, c: pm.simulate(s, c, noise="abc"), "noise = 'abc'"),
+    (lambda s, c: pm.simulate(s, c, chain="x"), "chain must be a pmoc_rs.Chain"),
+    (lambda s, c: pm.simulate(s, c, noise=0.1, seed=-1), "seed = -1"),
+    (lambda s, c: tracking.perturbed_chain(s.chain, "abc"), "mass_scale = 'abc'"),
+    (lambda s, c: pm.simulate(dataclasses.replace(s, tf=9.0), c), "built for another solution"),
+])
+def test_bad_tracking_input_names_the_value(acrobot, acrobot_ctl, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(acrobot, acrobot_ctl)

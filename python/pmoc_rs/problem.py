@@ -330,13 +330,15 @@ class Problem:
             return None if a is None else [num(x) for x in np.asarray(a, dtype=float).reshape(-1)]
 
         c = self.chain
+        chain = {"lengths": vec(c.lengths), "masses": vec(c.masses), "com": vec(c.com),
+                 "inertia": vec(c.inertia), "joint_types": str(c.joint_types),
+                 "actuated": [bool(a) for a in c.actuated], "gravity": num(c.gravity),
+                 "density": None if c._core.rod_density is None else num(c._core.rod_density)}
+        if c.damped:  # only then: an undamped problem keeps the dict (and a search store's key) it had
+            chain["damping"] = vec(c.damping)
         return {
             "name": self.name, "description": self.description,
-            "chain": {"lengths": vec(c.lengths), "masses": vec(c.masses), "com": vec(c.com),
-                      "inertia": vec(c.inertia), "joint_types": str(c.joint_types),
-                      "actuated": [bool(a) for a in c.actuated], "gravity": num(c.gravity),
-                      "damping": vec(c.damping),
-                      "density": None if c._core.rod_density is None else num(c._core.rod_density)},
+            "chain": chain,
             "q0": vec(self.q0), "v0": vec(self.v0), "qf": vec(self.qf), "vf": vec(self.vf),
             "tf_bounds": vec(self.tf_bounds), "design": [int(i) for i in self.design],
             "design_bounds": [vec(b) for b in self.design_bounds],

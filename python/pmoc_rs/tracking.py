@@ -112,9 +112,15 @@ class _Goal:
 
 def _goal(sol) -> _Goal:
     """The goal state (free entries: the trajectory's final values) and the forces that hold it."""
-    from pmoc_rs.verify import _targets
+    from pmoc_rs.verify import _soft_goal, _targets
 
     _, _, _, qf, vf = _targets(sol)
+    d = sol.n_links
+    soft = _soft_goal(sol)
+    if soft is not None:  # a soft goal's targets are where the robot should end up: hold those
+        w, target = soft
+        qf = np.where(w[:d] > 0, target[:d], qf)
+        vf = np.where(w[d:] > 0, target[d:], vf)
     q_end, v_end = sol.q_at(sol.tf), sol.v_at(sol.tf)
     q = np.where(np.isnan(qf), q_end, qf).astype(float)
     v = np.where(np.isnan(vf), v_end, vf).astype(float)
@@ -134,11 +140,20 @@ def _goal(sol) -> _Goal:
     return _Goal(q=q, v=v, u=u)
 
 
-def _weights(Q: Any, R: Any, n: int, m: int) -> Tuple[np.ndarray, np.ndarray]:
+def _floats(x: Any, name: str) -> np.ndarray:
+    """``x`` as a float array, or a ValueError naming ``name`` and the value."""
+    try:
+        return np.asarray(x, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        r = repr(x)
+        raise ValueError(f"{name} = {r if len(r) <= 80 else r[:77] + '...'} is not an array of numbers") from None
+
+
+def _weights(Q: Any, R: Any, n: int, m: int, q_name: str = "Q") -> Tuple[np.ndarray, np.ndarray]:
     def square(x: Any, size: int, name: str, default: np.ndarray) -> np.ndarray:
         if x is None:
             return default
-        a = np.asarray(x, dtype=float)
+        a = _floats(x, name)
         if a.ndim == 1:
             a = np.diag(a)
         if a.shape != (size, size):
@@ -147,10 +162,10 @@ def _weights(Q: Any, R: Any, n: int, m: int) -> Tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"{name} = {a.tolist()} must be finite and symmetric")
         return 0.5 * (a + a.T)
 
-    Qm = square(Q, 2 * n, "Q", np.diag([10.0] * n + [1.0] * n))
+    Qm = square(Q, 2 * n, q_name, np.diag([10.0] * n + [1.0] * n))
     Rm = square(R, m, "R", np.eye(m))
     if np.min(np.linalg.eigvalsh(Qm)) < -1e-12:
-        raise ValueError(f"Q = {Qm.tolist()} must be positive semidefinite")
+        raise ValueError(f"{q_name} = {Qm.tolist()} must be positive semidefinite")
     if np.min(np.linalg.eigvalsh(Rm)) <= 0:
         raise ValueError(f"R = {Rm.tolist()} must be positive definite")
     return Qm, Rm
@@ -194,10 +209,6 @@ class Controller:
         self._joint = [_Piece(g.a, g.b, g.tau, g.w, np.hstack([np.array([p.at(float(t)) for t in g.a + (g.b - g.a)
                                                                           * (g.tau + 1.0) / 2.0]), g.values]))
                        for p, g in zip(self._pieces, self._gains)]
-
-    def __reduce__(self):
-        return (_rebuild_controller, (self.solution, self.Q, self.R, self.Qf, self.goal, self.goal_gain,
-                                      self.goal_eigenvalues, self._riccati, self._goal_riccati))
 
     @property
     def n_links(self) -> int:
@@ -313,10 +324,6 @@ def _gain_piece(ctl: "Controller", s: int) -> _Piece:
         m = 2 * m - 1
 
 
-def _rebuild_controller(sol, Q, R, Qf, goal, goal_gain, goal_eigenvalues, riccati, goal_riccati) -> Controller:
-    return Controller(sol, Q, R, Qf, goal, goal_gain, goal_eigenvalues, riccati, goal_riccati)
-
-
 def _solution(sol) -> Any:
     from pmoc_rs.solution import Solution, load
 
@@ -367,7 +374,7 @@ def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
     if not np.all(np.isfinite(S)) or np.max(eig.real) >= 0:
         raise ValueError(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
                          f"{act.tolist()} (closed-loop eigenvalue {eig[np.argmax(eig.real)]:.3g})")
-    P_end = S if Qf is None else _weights(Qf, None, n, act.size)[0]
+    P_end = S if Qf is None else _weights(Qf, None, n, act.size, q_name="Qf")[0]
     r_inv = np.linalg.inv(Rm)
     pieces = _pieces(sol)
     riccati: List[Any] = [None] * len(pieces)
@@ -404,7 +411,7 @@ def perturbed_chain(chain, mass_scale: Union[float, Sequence[float]] = 1.0,
     from pmoc_rs.chain import Chain
 
     n = chain.n_links
-    s = np.asarray(mass_scale, dtype=float)
+    s = _floats(mass_scale, "mass_scale")
     s = np.full(n, float(s)) if s.ndim == 0 else s
     if s.shape != (n,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
         raise ValueError(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one "
@@ -520,13 +527,13 @@ def _noise_table(noise: Any, seed: Optional[int], act: np.ndarray, n: int, t_end
     """Zero-order-hold torque noise: ``(times (k+1,), values (k, n))`` or None."""
     if noise is None:
         return None
-    if np.ndim(noise) == 0:
-        sigma, dt = float(noise), 0.05
-    else:
-        try:
+    try:
+        if np.ndim(noise) == 0:
+            sigma, dt = float(noise), 0.05
+        else:
             sigma, dt = (float(x) for x in noise)
-        except (TypeError, ValueError):
-            raise ValueError(f"noise = {noise!r} must be a standard deviation or (sigma, hold interval)") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"noise = {noise!r} must be a standard deviation or (sigma, hold interval)") from None
     if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(dt) and dt > 0):
         raise ValueError(f"noise = {noise!r}: sigma must be >= 0 and the hold interval > 0")
     k = max(1, int(math.ceil(t_end / dt)))
@@ -573,26 +580,38 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     """
     from scipy.integrate import solve_ivp
 
+    from pmoc_rs.chain import Chain
+
     sol = _solution(sol)
     plant = sol.chain if chain is None else chain
+    if not isinstance(plant, Chain):
+        raise ValueError(f"chain must be a pmoc_rs.Chain, got {type(plant).__name__}")
     n = sol.n_links
     if plant.n_links != n:
         raise ValueError(f"chain has {plant.n_links} links, the solution {n}")
     if controller is not None and not isinstance(controller, Controller):
         raise ValueError(f"controller must come from pmoc_rs.stabilize, got {type(controller).__name__}")
+    if controller is not None and controller.solution is not sol and not (
+            controller.tf == float(sol.tf) and np.array_equal(controller.solution.t, sol.t)
+            and np.array_equal(controller.solution.q, sol.q)):
+        raise ValueError(f"the controller was built for another solution (tf = {controller.tf!r}, "
+                         f"this one tf = {float(sol.tf)!r}): pass the solution it tracks")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"seed = {seed!r} must be a non-negative integer")
     tf = float(sol.tf)
     if t_end is None:
         t_end = tf + DEFAULT_SETTLE if controller is not None else tf
-    t_end = float(t_end)
+    te = _floats(t_end, "t_end")
+    t_end = float(te) if te.ndim == 0 else math.nan  # not a number: the check below names it
     if not (math.isfinite(t_end) and t_end > 0):
-        raise ValueError(f"t_end = {t_end!r} must be finite and positive")
+        raise ValueError(f"t_end = {te.tolist()!r} must be one finite positive number")
     for name, tol in (("rtol", rtol), ("atol", atol)):
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"{name} = {tol!r} must be positive")
     if x0 is None:
         y0 = np.concatenate([sol.q_at(0.0), sol.v_at(0.0)])
     else:
-        y0 = np.asarray(x0, dtype=float).reshape(-1)
+        y0 = _floats(x0, "x0").reshape(-1)
         if y0.shape != (2 * n,) or not np.all(np.isfinite(y0)):
             raise ValueError(f"x0 = {np.asarray(x0).tolist()} must be {2 * n} finite numbers (q, then v)")
     act_mask = np.asarray(plant.actuated, bool)

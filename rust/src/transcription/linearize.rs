@@ -68,7 +68,8 @@ mod tests {
             Chain::uniform_rods(vec![1.0, 0.7], vec![false, true], 1.0, 9.81).unwrap(),
             Chain::new(vec![0.0, 1.0, 0.5], vec![2.0, 0.5, 0.3], vec![0.0, 0.4, 0.25], vec![0.0, 0.05, 0.01],
                        Joint::parse("PRR").unwrap(), vec![true, false, true], 9.81).unwrap(),
-            Chain::uniform_rods(vec![1.0, 1.0, 1.0], vec![true, true, true], 1.0, 1.0).unwrap(),
+            Chain::uniform_rods(vec![1.0, 1.0, 1.0], vec![true, true, true], 1.0, 1.0).unwrap()
+                .with_damping(&[0.1, 0.3, 0.0]).unwrap(),
         ]
     }
 
