@@ -34,6 +34,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from pmoc_rs.verify import barycentric_at
+
 __all__ = ["Controller", "Trajectory", "SweepResult", "stabilize", "simulate", "robustness",
            "perturbed_chain", "DEFAULT_TOL_Q", "DEFAULT_TOL_V", "DEFAULT_SETTLE"]
 
@@ -63,14 +65,8 @@ class _Piece:
     values: np.ndarray  # (N, 3 n): q, v, u at the nodes
 
     def at(self, t: float) -> np.ndarray:
-        """``(q, v, u)`` of this piece's interpolants at ``t`` (barycentric formula; also at its ends)."""
-        x = 2.0 * (t - self.a) / (self.b - self.a) - 1.0
-        diff = x - self.tau
-        hit = np.flatnonzero(diff == 0.0)
-        if hit.size:
-            return self.values[hit[0]].copy()
-        c = self.w / diff
-        return (c @ self.values) / c.sum()
+        """The rows' interpolants at ``t`` (barycentric formula; also at the piece's ends)."""
+        return barycentric_at(self.a, self.b, self.tau, self.w, self.values, t)
 
 
 def _pieces(sol) -> List[_Piece]:

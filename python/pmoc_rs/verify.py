@@ -126,13 +126,20 @@ class _Piece:
 
     def u_at(self, t: float) -> np.ndarray:
         """The control interpolant at one time (barycentric formula, for the ODE right-hand side)."""
-        x = 2.0 * (t - self.a) / (self.b - self.a) - 1.0
-        diff = x - self.tau
-        hit = np.flatnonzero(diff == 0.0)
-        if hit.size:
-            return self.u[hit[0]]
-        c = self.w / diff
-        return (c @ self.u) / c.sum()
+        return barycentric_at(self.a, self.b, self.tau, self.w, self.u, t)
+
+
+def barycentric_at(a: float, b: float, tau: np.ndarray, w: np.ndarray, values: np.ndarray, t: float) -> np.ndarray:
+    """The interpolant of ``values`` (rows at the reference nodes ``tau`` of ``[a, b]``, barycentric
+    weights ``w``) at one time ``t``: the second barycentric formula, a node's row where ``t`` hits one.
+    One scalar time at a time, for right-hand sides (no matrix built)."""
+    x = 2.0 * (t - a) / (b - a) - 1.0
+    diff = x - tau
+    hit = np.flatnonzero(diff == 0.0)
+    if hit.size:
+        return values[hit[0]].copy()
+    c = w / diff
+    return (c @ values) / c.sum()
 
 
 def _pieces(sol) -> List[_Piece]:

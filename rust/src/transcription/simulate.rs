@@ -361,10 +361,13 @@ mod tests {
 
     #[test]
     fn flow_jacobian_matches_finite_differences() {
-        let c = double();
+        // Undamped and damped (the damping's -G B D_tau Q rows and their Jacobian).
         let n = 7;
         let u = control(n, 2);
-        for scheme in [Scheme::Pmoc(MetricKind::Gauss), Scheme::Pmoc(MetricKind::Quadrature), Scheme::Galerkin { points: 11 }] {
+        for (c, scheme) in [double(), double().with_damping(&[0.4, 0.7]).unwrap()].into_iter().flat_map(|c| {
+            [Scheme::Pmoc(MetricKind::Gauss), Scheme::Pmoc(MetricKind::Quadrature), Scheme::Galerkin { points: 11 }]
+                .map(|s| (c.clone(), s))
+        }) {
             let x0 = [0.4, -0.3, 0.1, 0.2];
             let run = |x: &[f64]| {
                 let s = simulate_step(&c, &x[..2], &x[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
@@ -375,7 +378,7 @@ mod tests {
             for row in 0..4 {
                 for col in 0..4 {
                     let (an, fd) = (s.jacobian[row * 4 + col], fd[row * 4 + col]);
-                    assert!((fd - an).abs() < 1e-7 * (1.0 + an.abs()), "{scheme:?} dPhi[{row},{col}] = {an} vs FD {fd}");
+                    assert!((fd - an).abs() < 1e-7 * (1.0 + an.abs()), "{scheme:?} (damping {:?}) dPhi[{row},{col}] = {an} vs FD {fd}", c.damping());
                 }
             }
         }
@@ -394,28 +397,6 @@ mod tests {
         let s = simulate_step(&c, &[1.0], &[0.0], &vec![0.0; 4], 3.0, 4, GridKind::ChebyshevLobatto, Scheme::Pmoc(MetricKind::Gauss)).unwrap();
         let det = s.jacobian[0] * s.jacobian[3] - s.jacobian[1] * s.jacobian[2];
         assert!((det - 1.0).abs() > 1e-4, "gauss det - 1 = {:e}", det - 1.0);
-    }
-
-    #[test]
-    fn damped_flow_jacobian_matches_finite_differences() {
-        let c = double().with_damping(&[0.4, 0.7]).unwrap();
-        let n = 7;
-        let u = control(n, 2);
-        for scheme in [Scheme::Pmoc(MetricKind::Gauss), Scheme::Pmoc(MetricKind::Quadrature), Scheme::Galerkin { points: 11 }] {
-            let x0 = [0.4, -0.3, 0.1, 0.2];
-            let run = |x: &[f64]| {
-                let s = simulate_step(&c, &x[..2], &x[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
-                [s.q_h, s.p_h].concat()
-            };
-            let s = simulate_step(&c, &x0[..2], &x0[2..], &u, 0.8, n, GridKind::ChebyshevLobatto, scheme).unwrap();
-            let fd = crate::fd::jacobian(run, &x0, 1e-6);
-            for row in 0..4 {
-                for col in 0..4 {
-                    let (an, fd) = (s.jacobian[row * 4 + col], fd[row * 4 + col]);
-                    assert!((fd - an).abs() < 1e-7 * (1.0 + an.abs()), "damped {scheme:?} dPhi[{row},{col}] = {an} vs FD {fd}");
-                }
-            }
-        }
     }
 
     #[test]
