@@ -65,6 +65,7 @@ def _cartpole_min_time():
                       u_bounds=([-5.0, -5.0], [5.0, 5.0]), effort_weights=[0.0], time_weight=1.0)
 
 
+@pytest.mark.slow
 def test_pure_minimum_time_certifies_with_bounds_everywhere():
     p = _cartpole_min_time()
     nodes_only = pm.solve(p, method="ode", n=16, segments=8, guess="linear")

@@ -109,6 +109,7 @@ def test_fixed_design_copy_checks_the_point():
         fixed_design_copy(p, [0.01, 0.99])
 
 
+@pytest.mark.slow
 def test_design_route_frees_each_certified_fixed_design():
     from pmoc_rs.homotopy import fixed_design_copy
 
@@ -135,6 +136,7 @@ def test_design_route_frees_each_certified_fixed_design():
         assert near.certified and near.cost > sol.cost
 
 
+@pytest.mark.slow
 def test_rescaled_motion_of_an_actuated_chain_is_exactly_feasible():
     from pmoc_rs.homotopy import rescaled
 

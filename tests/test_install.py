@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # fresh virtual environments and pip resolutions
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

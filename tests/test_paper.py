@@ -15,6 +15,7 @@ from pmoc_rs import cli, paper
 from pmoc_rs._ipopt import INTERRUPTED, STATUS_NAMES
 from pmoc_rs.animate import animate_solution, joint_positions
 
+
 #: Every status a solve can report: Ipopt's, from the one table the library keeps, and ours.
 IPOPT_STATUSES = set(STATUS_NAMES.values()) | {INTERRUPTED}
 
@@ -28,6 +29,7 @@ def quick(tmp_path_factory):
     return code, out, data
 
 
+@pytest.mark.slow  # the quick paper run: ~40 s
 def test_quick_writes_every_file(quick):
     code, out, data = quick
     assert code == 0
@@ -41,6 +43,7 @@ def test_quick_writes_every_file(quick):
     assert (out / "anim-acrobot.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 
 
+@pytest.mark.slow  # the quick paper run: ~40 s
 def test_quick_has_the_search_column(quick):
     _, out, data = quick
     assert set(data["search"]) == set(paper.PAPER_PROBLEMS)
@@ -54,6 +57,7 @@ def test_quick_has_the_search_column(quick):
     assert "certified (pmoc search)" in md and "## Certified (pmoc search)" in md
 
 
+@pytest.mark.slow  # the quick paper run: ~40 s
 def test_every_run_has_a_status_and_a_consistent_certificate(quick):
     _, _, data = quick
     cfg = data["meta"]["config"]
@@ -79,6 +83,7 @@ def test_every_run_has_a_status_and_a_consistent_certificate(quick):
         assert r["success"] == (s in ("solve_succeeded", "solved_to_acceptable_level"))
 
 
+@pytest.mark.slow  # the quick paper run: ~40 s
 def test_results_md_has_the_expected_columns(quick):
     _, out, data = quick
     text = (out / "results.md").read_text()
@@ -95,6 +100,7 @@ def test_results_md_has_the_expected_columns(quick):
             assert r["status"] in text
 
 
+@pytest.mark.slow  # the quick paper run: ~40 s
 def test_saved_best_solution_reverifies_to_the_reported_certificate(quick):
     _, out, data = quick
     b = data["best"]["acrobot"]

@@ -125,6 +125,7 @@ def test_retry_mesh_never_repeats_a_mesh_from_the_same_anchor():
     assert _retry_mesh(sol, mesh, set(), 1e-6, 2000, 10**9, 16) is None
 
 
+@pytest.mark.slow
 def test_rejected_rounds_are_never_repeated_and_the_end_is_certified():
     # Measured (acrobot, tf <= 20, ode 24 x 4 from paper): round 4 reaches residual 2.2e-6 at
     # cost 0.35798; every finer mesh from it jumps to a cheaper branch (0.3307 split, 0.3278 p,

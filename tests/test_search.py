@@ -137,6 +137,7 @@ def test_a_failing_run_does_not_take_the_search_down():
     assert all(x["status"] == "maximum_iterations_exceeded" and "Ipopt" in x["reason"] for x in r.runs)
 
 
+@pytest.mark.slow
 def test_acrobot_finds_the_cheapest_known_optimum():
     # random:4 reaches 1.658479 (docs/theory.md's cheapest certified acrobot optimum).
     r = pm.search("acrobot", guesses=["random:2", "random:4"], starts=2, workers=2, time_budget=300)
@@ -182,6 +183,7 @@ def _rows(path):
         return 0
 
 
+@pytest.mark.slow
 def test_killed_search_resumes_from_the_store(tmp_path):
     store = tmp_path / "killed.sqlite"
     proc = subprocess.Popen(_cli("search", "pendulum", "--starts", "40", "--workers", "1", "--store",
@@ -264,6 +266,7 @@ def cluster():
         yield c
 
 
+@pytest.mark.cluster
 def test_dask_executor_equals_serial(cluster, pendulum_serial):
     with distributed.Client(cluster) as client:
         r = pm.search("pendulum", starts=6, executor=client.get_executor())
@@ -271,16 +274,19 @@ def test_dask_executor_equals_serial(cluster, pendulum_serial):
     assert all(x["worker"].startswith(("tcp://", "inproc://")) for x in r.runs)
 
 
+@pytest.mark.cluster
 def test_dask_scheduler_address(cluster, pendulum_serial):
     r = pm.search("pendulum", starts=6, scheduler=cluster.scheduler_address)
     assert comparable(r.runs) == comparable(pendulum_serial.runs)
 
 
+@pytest.mark.cluster
 def test_dask_bad_scheduler():
     with pytest.raises(ValueError, match="tcp://127.0.0.1:9"):
         pm.search("pendulum", starts=1, scheduler="tcp://127.0.0.1:9")
 
 
+@pytest.mark.cluster
 def test_dask_worker_killed_mid_search(cluster):
     """One worker is killed (SIGKILL) while runs are in flight: Dask reruns its task elsewhere
     (its nanny restarts the worker) and the result equals the local pool's."""
