@@ -296,8 +296,8 @@ class Chain:
 
     def with_damping(self, damping: Optional[ArrayLike]) -> "Chain":
         """The same chain with other joint damping (``None``: undamped); ValueError naming a bad value."""
-        core = self._core if damping is not None else self._core.with_damping([0.0] * self.n_links)
-        return Chain._wrap(_with_damping(core, damping))
+        b = [0.0] * self.n_links if damping is None else _vector(damping, "damping")
+        return Chain._wrap(self._core.with_damping(b))
 
     def with_lengths(self, lengths: ArrayLike) -> "Chain":
         """The same chain with other lengths (masses, com and inertias follow for uniform rods;

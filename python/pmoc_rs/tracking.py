@@ -80,6 +80,12 @@ def _pieces(sol) -> List[_Piece]:
     return out
 
 
+def _piece_index(starts: np.ndarray, t: float) -> int:
+    """The piece that ``t`` falls in, ``starts`` the start times of the pieces after the first
+    (a junction belongs to the piece on its right)."""
+    return int(np.searchsorted(starts, t, side="right")) if starts.size else 0
+
+
 def _linearize(chain, q: np.ndarray, v: np.ndarray, u: np.ndarray, act: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """``(A (2n x 2n), B (2n x m))`` of ``x' = (v, a(q, v, u))`` at one state (exact derivatives)."""
     from pmoc_rs import _core
@@ -199,19 +205,19 @@ class Controller:
         self._act_mask = np.isin(np.arange(self._n), self._act)
         #: The largest relative difference, between interpolation points, of :meth:`gain` and :meth:`exact_gain`.
         self.gain_accuracy = 0.0
-        self._gains = [_gain_piece(self, s) for s in range(len(self._pieces))]
+        gains = [_gain_piece(self, s) for s in range(len(self._pieces))]
         # One interpolant per segment for what the control law needs at a time: the nominal
         # (degree N - 1 <= m - 1, so represented exactly on the gain's m points) beside the gain.
         self._joint = [_Piece(g.a, g.b, g.tau, g.w, np.hstack([np.array([p.at(float(t)) for t in g.a + (g.b - g.a)
                                                                           * (g.tau + 1.0) / 2.0]), g.values]))
-                       for p, g in zip(self._pieces, self._gains)]
+                       for p, g in zip(self._pieces, gains)]
 
     @property
     def n_links(self) -> int:
         return self._n
 
     def _piece(self, t: float) -> int:
-        return int(np.searchsorted(self._inner, t, side="right")) if self._inner.size else 0
+        return _piece_index(self._inner, t)
 
     def _check(self, t: Any) -> Tuple[np.ndarray, bool]:
         arr = np.asarray(t, dtype=float)
@@ -717,8 +723,7 @@ class _OpenLoop:
         ref = t if ref is None else ref
         if ref > self.tf:
             return self.goal[0], self.goal[1], self.zero
-        s = int(np.searchsorted(self.inner, ref, side="right")) if self.inner.size else 0
-        y = self.pieces[s].at(t)
+        y = self.pieces[_piece_index(self.inner, ref)].at(t)
         return y[: 2 * self.n], y[2 * self.n:], self.zero
 
 
