@@ -11,7 +11,7 @@ import pmoc_rs
 LAYERS = [
     {"_core", "_ipopt", "chain", "grid", "quadrature", "animate", "plotting"},
     {"problem", "problem_file"},
-    {"solution"},
+    {"solution", "switching"},
     {"problems"},
     {"solve"},
     {"verify"},

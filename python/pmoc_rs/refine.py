@@ -51,7 +51,8 @@ from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
-from pmoc_rs.solve import MAX_HULL_NODES, segment_fractions, solve_once
+from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
+from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
 from pmoc_rs.verify import BOUND_TOL, bound_violation_profile, residual_profile, verify
 
 __all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRATEGIES"]
@@ -63,6 +64,11 @@ _JUMP = 10.0
 #: least _ROUND_FLOOR_S seconds), within the budget.
 _ROUND_FACTOR = 3.0
 _ROUND_FLOOR_S = 20.0
+#: At most this many switch rounds (moving boundaries put onto a new switching structure).
+MAX_SWITCH_ROUNDS = 3
+#: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
+#: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
+CHECK_MAX_NODES = 600
 
 
 def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
@@ -92,6 +98,16 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
             out.append(0.5 * (b[i] + b[i + 1]))
         out.append(b[i + 1])
     return n, out
+
+
+def _carry_phases(old: Sequence[float], phases: Any, new: Sequence[float]) -> Any:
+    """The phase of each segment of ``new`` (a refinement of ``old``): its parent's."""
+    if phases is None:
+        return None
+    old = np.asarray(old, dtype=float)
+    mids = 0.5 * (np.asarray(new[:-1], dtype=float) + np.asarray(new[1:], dtype=float))
+    parent = np.clip(np.searchsorted(old, mids) - 1, 0, len(phases) - 1)
+    return [int(phases[i]) for i in parent]
 
 
 def _mesh_key(n: int, bounds: Sequence[float]) -> Tuple[int, Tuple[float, ...]]:
@@ -150,8 +166,12 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     rounds: List[Dict[str, Any]] = []
     own_wall = "max_wall_time" not in solve_kwargs
 
-    def run(n_: int, bounds_: List[float], guess_: Any):
+    def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None):
         kw = dict(solve_kwargs)
+        if phases_ is not None:
+            # Moving boundaries: the bounds kept exactly and the KKT conditions tight, so the
+            # switches are found to the digits the cost is reported to (unless the caller says).
+            kw = {**POLISH_OPTIONS, **kw, "phases": phases_}
         if own_wall:
             left = time_budget - (time.perf_counter() - start)
             # A warm-started round that will converge does so in a fraction of the time the
@@ -170,10 +190,17 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     anchor: Tuple[float, Any, int] = best
     anchor_mesh: Tuple[int, List[float]] = (n, list(bounds))
     tried: set = set()  # meshes tried from the anchor
+    phases: Any = None  # the phase of each segment once boundaries move (switch rounds)
+    switch_rounds = 0
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
+        # Switches inside segments: the next round moves boundaries onto them (module notes).
+        inner = (interior_switches(sol.arcs, sol.tf, sol.segment_bounds)
+                 if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS else [])
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
+                       "phases": None if phases is None else int(max(phases)) + 1,
+                       "switches": [float(x) for x in switch_times(sol.arcs, sol.tf)] if method != "dmoc" else [],
                        "cost": float(sol.cost), "residual_rel": float(cert.residual_rel),
                        "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
                        "status": sol.status, "success": bool(sol.success), "certified": certified,
@@ -189,7 +216,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             best = (float(cert.residual_rel), sol, r)
         if sol.success and cert.residual_rel < anchor[0]:
             anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
-        if certified:
+        if certified and not inner:
             rounds[-1]["stop"] = "certified"
             break
         if interrupt_requested() or sol.status == INTERRUPTED:
@@ -201,8 +228,23 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if time.perf_counter() - start > time_budget:
             rounds[-1]["stop"] = f"budget: {time_budget:g} s"
             break
+        if inner:
+            # The switching structure: phase boundaries at the switches, moving; warm-started.
+            switch_rounds += 1
+            new_bounds, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
+            rounds[-1]["next"] = f"switches: {len(inner)} inside segments, {max(new_phases) + 1} phases"
+            if n * (len(new_bounds) - 1) > max_nodes:
+                rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
+                break
+            bounds, phases = new_bounds, new_phases
+            anchor, anchor_mesh, tried = (math.inf, None, -1), (n, list(bounds)), set()
+            sol = run(n, bounds, sol, phases)
+            continue
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
+        if phases is not None and sol.segment_bounds is not None:
+            bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]  # where they moved to
+            bounds[0], bounds[-1] = 0.0, 1.0
         base = sol
         if rejected:
             tried.add(_mesh_key(n, bounds))
@@ -226,15 +268,42 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break
+        phases = _carry_phases(bounds if base is sol else anchor_mesh[1], phases, new_bounds)
         n, bounds = new_n, new_bounds
-        sol = run(n, bounds, base)
+        sol = run(n, bounds, base, phases)
     interrupted = rounds[-1].get("stop") == "interrupted"
     if not rounds[-1]["certified"] and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]
         rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
+    uncertainty, check_s = None, 0.0
+    if rounds[-1]["certified"] and not interrupted:
+        uncertainty, how, check_s = _cost_uncertainty(sol, rounds, n, bounds, phases, run,
+                                                      time_budget - (time.perf_counter() - start), max_n)
+        rounds[-1]["cost_check"] = how
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.
     timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
-               "refine_iterations": float(sum(r["iterations"] for r in rounds))}
+               "refine_iterations": float(sum(r["iterations"] for r in rounds)), "cost_check_s": check_s}
     extra = {"status": INTERRUPTED, "success": False} if interrupted else {}
     return dataclasses.replace(sol, guess=first_guess, certified=rounds[-1]["certified"], refinement=rounds,
-                               timings=timings, **extra)
+                               timings=timings, cost_uncertainty=uncertainty, **extra)
+
+
+def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: List[float], phases: Any,
+                      run: Any, time_left: float, max_n: int) -> Tuple[Any, str, float]:
+    """The a-posteriori estimate of a certified cost's discretization error (module notes, "How
+    accurate the cost is"): ``(estimate or None, how, seconds)``."""
+    t0 = time.perf_counter()
+    if sol.t.size <= CHECK_MAX_NODES and time_left > 1.0:
+        if phases is not None and sol.segment_bounds is not None:
+            bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
+            bounds[0], bounds[-1] = 0.0, 1.0
+        m = n + max(2, int(math.ceil(n / 4)))
+        if m <= max_n:
+            check = run(m, bounds, sol, phases)
+            if check.success:
+                return abs(float(check.cost) - float(sol.cost)), f"re-solved with n = {m}", time.perf_counter() - t0
+    # Otherwise the last converged round before the returned one (a coarser mesh: an over-estimate).
+    prev = [r for r in rounds[:-1] if r["success"]]
+    if prev:
+        return abs(float(prev[-1]["cost"]) - float(sol.cost)), f"round {prev[-1]['round']}", time.perf_counter() - t0
+    return None, "none", time.perf_counter() - t0

@@ -91,6 +91,12 @@ class Solution:
         Whether :func:`pmoc_rs.verify` passed (set by ``solve(refine=True)``; ``None`` otherwise).
     refinement : list of dict
         The rounds of ``solve(refine=True)``.
+    cost_uncertainty : float or None
+        The estimated discretization error of ``cost`` (absolute; ``pmoc_rs.refine``, "How
+        accurate the cost is"), set by ``solve(refine=True)`` on a certified result; ``None``
+        when not estimated.
+    arcs : list of pmoc_rs.switching.Arc
+        The switching structure (computed on access): where each box bound is active.
     """
 
     problem: str
@@ -121,6 +127,15 @@ class Solution:
     #: The whole problem that was solved (:meth:`pmoc_rs.Problem.to_dict`): boundary values, bounds,
     #: cost weights. ``pmoc_rs.verify`` judges the solution by it; ``None`` in files written before it.
     problem_data: Optional[Dict[str, Any]] = None
+    #: The estimated discretization error of ``cost`` (absolute), or None (not estimated).
+    cost_uncertainty: Optional[float] = None
+
+    @property
+    def arcs(self) -> List[Any]:
+        """Where each box bound is active and the switch times (:func:`pmoc_rs.switching.arcs`)."""
+        from pmoc_rs.switching import arcs
+
+        return arcs(self)
 
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float)
@@ -142,6 +157,11 @@ class Solution:
         self.iterations = int(self.iterations)
         self.success = bool(self.success)
         self.params = {str(k): float(x) for k, x in self.params.items()}
+        if self.cost_uncertainty is not None:
+            cu = float(self.cost_uncertainty)
+            if not (cu >= 0.0):
+                raise ValueError(f"cost_uncertainty must be >= 0 (or None), got {self.cost_uncertainty!r}")
+            self.cost_uncertainty = cu
         if self.segment_bounds is not None:
             b = np.asarray(self.segment_bounds, dtype=float)
             if b.ndim != 1 or b.size < 2 or np.any(np.diff(b) <= 0):
@@ -241,6 +261,8 @@ class Solution:
             "segments": None if self.segment_bounds is None else int(self.segment_bounds.size - 1),
             "timings": timings,
             "certified": self.certified,
+            "cost_uncertainty": None if self.cost_uncertainty is None else _finite_or_none(self.cost_uncertainty),
+            "arcs": [a.to_dict() for a in self.arcs],
             "refinement": [{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in r.items()}
                            for r in self.refinement],
         }
@@ -252,7 +274,7 @@ class Solution:
         """Write the ``.npz`` of ``docs/format.md`` to exactly ``path`` (no suffix is added).
 
         Extra keys beyond the required ones: ``damping``, ``n``, ``params_names``, ``params_values``, ``guess``,
-        ``timings_json``, ``history_json``, ``refinement_json``, ``certified``, ``problem_json``
+        ``timings_json``, ``history_json``, ``refinement_json``, ``certified``, ``cost_uncertainty``, ``problem_json``
         (the whole problem), ``multipliers__NAME`` per multiplier group and, for hp solutions,
         ``segment_bounds``. The format: ``docs/format.md``. ``path`` may be a binary file object.
         """
@@ -287,6 +309,8 @@ class Solution:
             "refinement_json": np.array(json.dumps(self.refinement), dtype=str),
             "certified": np.array("" if self.certified is None else str(bool(self.certified)), dtype=str),
         }
+        if self.cost_uncertainty is not None:
+            data["cost_uncertainty"] = np.array(float(self.cost_uncertainty), dtype=float)
         if self.problem_data is not None:
             data["problem_json"] = np.array(json.dumps(self.problem_data), dtype=str)
         for name, value in self.multipliers.items():
@@ -426,10 +450,12 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
         raise ValueError("problem_json is not an object")
     cert_text = _str(f["certified"]) if "certified" in f else ""
     certified = None if cert_text == "" else cert_text == "True"
+    cost_uncertainty = float(f["cost_uncertainty"]) if "cost_uncertainty" in f else None
     return Solution(problem=_str(f["problem"]), method=_str(f["method"]), grid=_str(f["grid"]),
                     metric=_str(f["metric"]), n=n, t=f["t"], q=f["q"], v=f["v"], u=f["u"],
                     tf=float(f["tf"]), params=params, chain=chain, cost=float(f["cost"]),
                     iterations=int(f["iterations"]), status=_str(f["status"]),
                     success=_flag(f["success"], "success"), timings=timings, multipliers=multipliers,
                     guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
-                    history=history, certified=certified, refinement=refinement, problem_data=problem_data)
+                    history=history, certified=certified, refinement=refinement, problem_data=problem_data,
+                    cost_uncertainty=cost_uncertainty)

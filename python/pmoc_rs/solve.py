@@ -27,7 +27,8 @@ from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS"]
+__all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS", "BOUNDED_OPTIONS",
+           "POLISH_OPTIONS", "MIN_PHASE_SCALE", "check_phases"]
 
 #: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
 #: segments: the start is the guess's node values, exactly), unless the caller sets them.
@@ -43,6 +44,25 @@ __all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OP
 #: defaults went from cost 0.868 to 172 and hit its time cap; with these options every round
 #: re-converged in 9-16 iterations and the reach certified in 39 s.
 WARM_START_OPTIONS = {"bound_push": 1e-9, "bound_frac": 1e-9, "mu_init": 1e-6}
+
+#: Ipopt options of a solve with finite box bounds or path constraints, unless the caller sets
+#: them. Ipopt relaxes every bound by ``bound_relax_factor`` (1e-8 by default) and lets the nodes
+#: of an active arc scatter inside that sliver; the interpolant between them then oscillates, and
+#: its second derivative, amplified by ``n^4``, leaves the certificate's off-grid residual at
+#: 1e-5..9e-4 even where the mesh is exactly right (measured: Breakwell, l = 0.1, ode and pmoc,
+#: 8 and 16 nodes per segment with junctions at the switches 0.3 and 0.7). Without the relaxation
+#: the same solves certify at residual <= 2e-12 and cost 4.4444444 + 3e-8 (``docs/switches.md``).
+BOUNDED_OPTIONS = {"bound_relax_factor": 0.0}
+
+#: Ipopt options of the polish solve of a mesh whose boundaries move onto the switches
+#: (:mod:`pmoc_rs.refine`): the bounds kept exactly and the KKT conditions to 1e-12, so the cost is
+#: the discrete optimum's to ~1e-12 (Breakwell: |J - 4/(9 l)| = 4e-13; the double integrator's
+#: minimum time 2 + 2e-12).
+POLISH_OPTIONS = {"bound_relax_factor": 0.0, "tol": 1e-12}
+
+#: The smallest a phase of moving segment boundaries may shrink to, as a fraction of its nominal
+#: duration (``phases=``; ``docs/theory.md``, moving segment boundaries).
+MIN_PHASE_SCALE = 0.01
 
 
 def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> bool:
@@ -170,9 +190,10 @@ def check_memory(problem: Problem, method: str, n: int, n_segments: int,
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                quadrature_points: Optional[int] = None,
                segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None,
-               bounds: str = "nodes") -> Any:
+               bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError).
-    ``bounds="everywhere"`` adds the Bernstein rows of :class:`HullCore` (box bounds between the nodes)."""
+    ``bounds="everywhere"`` adds the Bernstein rows of :class:`HullCore` (box bounds between the nodes);
+    ``phases`` (one entry per segment, :func:`check_phases`) lets the phase boundaries move."""
     bounds = _check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise ValueError(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
@@ -190,8 +211,11 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
             raise ValueError("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
                              f"effort_weights {problem.effort_weights.tolist()} / time_weight "
                              f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
+        if phases is not None:
+            raise ValueError("phases (moving segment boundaries) do not apply to method 'dmoc' (uniform steps)")
         return _dmoc_core(problem, n, segments)
-    core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments)
+    phases = check_phases(phases, len(segment_fractions(segments)) - 1)
+    core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments, phases)
     if problem.soft_goal:
         core = SoftGoalCore(core, problem)
     if problem.path_constraints:
@@ -201,15 +225,35 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
     return core
 
 
+def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[List[int]]:
+    """``phases`` validated: one phase index per segment, starting at 0, each next one equal or
+    one more (contiguous runs of segments); None stays None (fixed boundaries)."""
+    if phases is None:
+        return None
+    if isinstance(phases, (str, bytes)) or not isinstance(phases, Sequence):
+        raise ValueError(f"phases must be a sequence of phase indices, one per segment, got {phases!r}")
+    out = []
+    for x in phases:
+        if isinstance(x, bool) or not isinstance(x, numbers.Integral):
+            raise ValueError(f"phases must hold integers, got {x!r} in {list(phases)!r}")
+        out.append(int(x))
+    if len(out) != n_segments:
+        raise ValueError(f"phases has {len(out)} entries for {n_segments} segment(s): {out}")
+    if out[0] != 0 or any(b - a not in (0, 1) for a, b in zip(out, out[1:])):
+        raise ValueError(f"phases must start at 0 and rise by 0 or 1 from one segment to the next, got {out}")
+    return out
+
+
 def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
-              quadrature_points: Optional[int], segments: Any) -> Any:
+              quadrature_points: Optional[int], segments: Any, phases: Optional[List[int]] = None) -> Any:
     lo, hi = problem.tf_bounds
     fixed = {k: np.nan_to_num(getattr(problem, k), nan=0.0).tolist() for k in ("q0", "v0", "qf", "vf")}
     return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
                          fixed["q0"], fixed["v0"], fixed["qf"], fixed["vf"], problem.free_tf, float(lo),
                          [(list(c), float(r)) for c, r in problem.design_equalities],
                          quadrature_points, segment_fractions(segments),
-                         [float(x) for x in problem.effort_weights], float(problem.time_weight))
+                         [float(x) for x in problem.effort_weights], float(problem.time_weight),
+                         **({} if phases is None else {"phases": phases}))
 
 
 def _free_names(problem: Problem) -> str:
@@ -484,7 +528,12 @@ class SoftGoalCore:
         half = 0.5 * float(bounds[-1] - bounds[-2])
         scaled = (soft >= d) & (not lay.has_velocity)
         self._alpha = np.where(scaled, half, 0.0)  # 0: a plain row (sigma = 1)
-        self._tf_col = int(lay.tf) if lay.free_tf else -1
+        # The last segment's time scale: its phase's unknown with moving boundaries, else tf.
+        scale = getattr(lay, "scale", None)
+        if scale is not None:
+            self._tf_col = int(scale) + int(lay.phases[-1])
+        else:
+            self._tf_col = int(lay.tf) if lay.free_tf else -1
         self._tf_fixed = float(problem.tf_bounds[0])
         jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
         # The Jacobian entries of each soft row: (positions in the value array, columns, where tf is).
@@ -583,6 +632,8 @@ def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
     z = np.zeros(lay.n_vars)
     act = list(core.actuated_indices)
     z = _set_tf_and_params(z, lay, problem, tf, guess)
+    if getattr(lay, "scale", None) is not None:
+        z[lay.scale:lay.scale + lay.n_phases] = tf  # the nominal mesh: every phase at scale tf
     later = []
     for b in lay.blocks.values():
         f = getattr(guess, b.name)
@@ -644,6 +695,14 @@ def variable_bounds(core: Any, problem: Problem) -> tuple:
         lb[lay.tf], ub[lay.tf] = problem.tf_bounds
     for r, (a, b_) in enumerate(problem.design_bounds):
         lb[lay.p + r], ub[lay.p + r] = a, b_
+    if getattr(lay, "scale", None) is not None:
+        # Phase p's duration is S_p times its nominal share of tf: at least MIN_PHASE_SCALE of
+        # it (at the smallest tf), at most all of the largest tf.
+        frac = np.diff(np.asarray(lay.segment_bounds, dtype=float))
+        share = np.bincount(np.asarray(lay.phases, dtype=np.int64), weights=frac, minlength=lay.n_phases)
+        lo_tf, hi_tf = problem.tf_bounds
+        lb[lay.scale:lay.scale + lay.n_phases] = MIN_PHASE_SCALE * lo_tf
+        ub[lay.scale:lay.scale + lay.n_phases] = hi_tf / share
     return lb, ub
 
 
@@ -669,6 +728,7 @@ def solve_once(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
                segments: Union[None, int, Sequence[float]] = None,
                progress: Optional[Callable[[Dict[str, float]], None]] = None,
                memory_limit: Optional[float] = None, bounds: str = "nodes",
+               phases: Optional[Sequence[int]] = None,
                **ipopt_options: Any) -> Solution:
     """One transcription solved once by Ipopt, no refinement: the layer below
     :mod:`pmoc_rs.refine`. The public :func:`pmoc_rs.solve` (``pmoc_rs.api``) documents every
@@ -677,14 +737,14 @@ def solve_once(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
 
     with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
         return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
-                           progress, ipopt_options, memory_limit, bounds)
+                           progress, ipopt_options, memory_limit, bounds, phases)
 
 
 def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, metric: str, guess: Any,
                 hessian: str, quadrature_points: Optional[int], segments: Any,
                 progress: Optional[Callable[[Dict[str, float]], None]],
                 ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None,
-                bounds: str = "nodes") -> Solution:
+                bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Solution:
     t_start = time.perf_counter()
     if not isinstance(problem, Problem):
         from pmoc_rs import problems as _problems
@@ -711,7 +771,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
     core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points,
-                      segments, memory_limit, bounds)
+                      segments, memory_limit, bounds, phases)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -740,6 +800,8 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         _at_own_nodes(guess, b.name, tf0 * np.asarray(b.times)) is not None for b in core.layout.blocks.values())
     if _same_mesh(guess, method, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
+    if inequalities:
+        ipopt_options = {**BOUNDED_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
     lengths = np.asarray(problem.chain.lengths, dtype=float).copy()
@@ -753,6 +815,19 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
             "equalities": res.mult_g[lay.equalities:lay.n_cons],
             "path": res.mult_g[lay.n_cons:hull_row], "hull": res.mult_g[hull_row:],
             "lower": res.mult_x_L, "upper": res.mult_x_U}
+    # Per node and joint, the box bounds' multipliers (upper minus lower: > 0 pressing on the
+    # upper bound), for the switching structure (pmoc_rs.switching).
+    if method != "dmoc":
+        act = list(core.actuated_indices)
+        signed = res.mult_x_U - res.mult_x_L
+        for b in lay.blocks.values():
+            m = np.zeros((b.rows, lay.n_links))
+            vals = signed[b.offset:b.stop].reshape(b.rows, b.width)
+            if b.name == "u":
+                m[:, act] = vals
+            else:
+                m[:] = vals
+            mult[f"{b.name}_bound"] = m
     total = time.perf_counter() - t_start
     return Solution(
         problem=problem.name, method=method, grid=out.get("grid", grid), metric=metric if method == "pmoc" else "-",

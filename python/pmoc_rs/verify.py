@@ -62,7 +62,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ["verify", "Certificate", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
+__all__ = ["verify", "Certificate", "cost_digits", "format_cost", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix"]
 
 #: Largest boundary-condition error a certified solution may have.
@@ -247,6 +247,16 @@ class Certificate:
     bound_violation: float
     certified: bool
     reasons: List[str] = field(default_factory=list)
+    #: The estimated discretization error of the stored cost (absolute), as the solution file
+    #: carries it (``Solution.cost_uncertainty``; NaN when the file has none).
+    cost_uncertainty: float = math.nan
+    #: The switching structure (``Solution.arcs`` as dicts): where each box bound is active.
+    arcs: List[Dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def cost_digits(self) -> Optional[int]:
+        """Significant digits of the stored cost that the uncertainty allows (None: unknown)."""
+        return cost_digits(self.cost_stored, self.cost_uncertainty)
 
     def to_dict(self) -> Dict[str, Any]:
         """A JSON-able dict (non-finite numbers become ``None``)."""
@@ -266,7 +276,13 @@ class Certificate:
             + ", ".join(f"{k} {g(v)}" for k, v in self.boundary.items()) + ")",
             f"  bounds     worst violation {g(self.bound_violation)} (q, q', u and path constraints at the check times)",
             f"  cost       stored {self.cost_stored:.10g}, recomputed {self.cost_recomputed:.10g} (diff {g(self.cost_error)})",
+            "  accuracy   " + (f"cost {format_cost(self.cost_stored, self.cost_uncertainty)} "
+                               f"(uncertainty {g(self.cost_uncertainty)}: {self.cost_digits} significant digits)"
+                               if math.isfinite(self.cost_uncertainty) else "cost uncertainty not estimated (not in the file)"),
         ]
+        if self.arcs:
+            lines.append("  switches   " + "; ".join(
+                f"{a['kind']}[{a['joint']}] {a['side']} on [{a['start']:.6g}, {a['end']:.6g}]" for a in self.arcs))
         if self.replay:
             lines.append(f"  replay     max |dq| {g(self.replay_half)} on [0, tf/2], {g(self.replay_full)} on [0, tf]; "
                          f"final |q - qf| {g(self.replay_final_q)}, |v - vf| {g(self.replay_final_v)} (integration: {self.replay_status}; the replay is reported, not required)")
@@ -412,6 +428,22 @@ def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: 
     return status, q_check, y[:d], y[d:]
 
 
+def cost_digits(cost: float, uncertainty: float) -> Optional[int]:
+    """The number of significant digits of ``cost`` that ``uncertainty`` leaves (at least 1,
+    at most 15; None when the uncertainty is unknown)."""
+    if not (math.isfinite(uncertainty) and math.isfinite(cost)):
+        return None
+    if cost == 0.0 or uncertainty <= 0.0:
+        return 15
+    return int(min(15, max(1, math.floor(math.log10(abs(cost) / uncertainty)))))
+
+
+def format_cost(cost: float, uncertainty: float) -> str:
+    """``cost`` to the digits its uncertainty allows (all 10 when unknown)."""
+    digits = cost_digits(cost, uncertainty)
+    return f"{cost:.{10 if digits is None else digits}g}"
+
+
 def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000, tol: float = 1e-6,
            replay: bool = True) -> Certificate:
     """The certificate of a solution (or of the path of a solution ``.npz``).
@@ -518,7 +550,9 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         cost_recomputed=cost, cost_error=abs(cost - float(sol.cost)), replay=bool(replay),
         replay_start=start, replay_status=rep["status"], replay_half=rep["half"], replay_full=rep["full"],
         replay_final_q=rep["fq"], replay_final_v=rep["fv"], bound_violation=viol, certified=not reasons,
-        reasons=reasons)
+        reasons=reasons,
+        cost_uncertainty=math.nan if sol.cost_uncertainty is None else float(sol.cost_uncertainty),
+        arcs=[a.to_dict() for a in sol.arcs])
 
 
 # --------------------------------------------------------------------------------------------

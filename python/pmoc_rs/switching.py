@@ -1,0 +1,203 @@
+"""The switching structure of a solution: where each box bound is active, and the switch times.
+
+A bound is *active* at a node when its bound multiplier, recorded by the solve, is not
+negligible (above :data:`MULT_TOL` times the largest multiplier of its kind) and the node's value
+is near the bound (within :data:`MULT_GAP_TOL`, relative to ``max(1, |bound|)``); for a solution
+without recorded multipliers, when the value is within :data:`GAP_TOL` of it. The multiplier is
+the sharp test (measured, ``docs/switches.md``): a barrier method leaves an inactive node's
+multiplier at ``mu / slack``, 1e-12..1e-8 at convergence, an active one at 1e-4..1e2 (the double
+integrator's nodes next to its switch: 9e-4 against 9e-9), while the gap of an active node is only
+as small as the barrier's slack (3e-6 there) and a node where a state constraint is entered
+tangentially has a small gap but a negligible multiplier.
+
+An :class:`Arc` is a maximal run of active nodes in time order (both copies of a junction node
+are kept: on a mesh whose junction sits on a switch, the left copy is on one arc, the right one
+on the next). Its ends are estimated halfway between its outermost active nodes and their
+inactive neighbours, with half that gap as the uncertainty: the refinement puts moving segment
+boundaries there (:mod:`pmoc_rs.refine`), and the solver then moves them onto the switches
+(``docs/theory.md``, moving segment boundaries). Arcs touching ``t = 0`` or ``t = tf`` start or
+end there exactly.
+
+A run that stops one node short of ``t = 0`` or ``t = tf`` is taken to reach it (the end nodes'
+forces are the least determined unknowns: measured, the double integrator's last node at
+``u = -0.86`` with multiplier 2e-8 inside an arc on ``u = -1``).
+
+Only box bounds are analysed here (``q``, ``u``, and ``v`` where the method has velocity
+unknowns); path constraints are reported by the certificate's bound check, not as arcs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+__all__ = ["Arc", "arcs", "switch_times", "interior_switches", "switch_mesh", "GAP_TOL", "MULT_TOL", "MULT_GAP_TOL"]
+
+#: Without recorded multipliers: a node is on a bound when within this gap of it, times ``max(1, |bound|)``.
+GAP_TOL = 1e-6
+#: With multipliers: a node is on a bound when its multiplier exceeds this fraction of the largest
+#: of its kind ...
+MULT_TOL = 1e-5
+#: ... and it is within this gap of the bound, times ``max(1, |bound|)``.
+MULT_GAP_TOL = 1e-4
+
+
+@dataclass(frozen=True)
+class Arc:
+    """One arc on which a box bound is active.
+
+    ``kind``: ``"q"``, ``"v"`` or ``"u"``; ``joint``: 0-based joint index; ``side``: ``"lower"``
+    or ``"upper"``; ``bound``: the bound's value; ``start``/``end``: the estimated switch times
+    (seconds), with ``start_uncertainty``/``end_uncertainty`` (0 at ``t = 0`` and ``t = tf``);
+    ``nodes``: how many nodes are active."""
+
+    kind: str
+    joint: int
+    side: str
+    bound: float
+    start: float
+    end: float
+    start_uncertainty: float
+    end_uncertainty: float
+    nodes: int
+
+    def to_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+    def __str__(self) -> str:
+        return (f"{self.kind}[{self.joint}] on its {self.side} bound {self.bound:g} over "
+                f"[{self.start:.6g}, {self.end:.6g}] ({self.nodes} nodes)")
+
+
+def _boxes(problem_data: Optional[Dict[str, Any]], method: str, d: int) -> Dict[str, tuple]:
+    if not problem_data:
+        return {}
+    out = {}
+    for kind in ("q", "v", "u"):
+        box = problem_data.get(f"{kind}_bounds")
+        if box is None or (kind == "v" and method != "ode"):
+            continue
+        lo, hi = (np.asarray([float(x) for x in b], dtype=float) for b in box)  # "inf" strings parse
+        if lo.size == d:
+            out[kind] = (lo, hi)
+    return out
+
+
+def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
+         mult_gap_tol: float = MULT_GAP_TOL) -> List[Arc]:
+    """The arcs of ``solution`` (a :class:`~pmoc_rs.Solution`) on which a box bound of its
+    problem is active, sorted by start time (see the module notes)."""
+    t = np.asarray(solution.t, dtype=float)
+    d = int(solution.q.shape[1])
+    boxes = _boxes(getattr(solution, "problem_data", None), solution.method, d)
+    if solution.method == "dmoc" or not boxes:
+        return []
+    tu = t
+    tf = float(solution.tf)
+    act = [bool(a) for a in solution.chain.actuated]
+    sb = getattr(solution, "segment_bounds", None)
+    junctions = np.zeros(0) if sb is None else np.asarray(sb, dtype=float)[1:-1]
+    out: List[Arc] = []
+    for kind, (lo, hi) in boxes.items():
+        values = np.asarray(getattr(solution, kind), dtype=float)
+        mult = solution.multipliers.get(f"{kind}_bound") if solution.multipliers else None
+        mult = None if mult is None else np.asarray(mult, dtype=float)
+        if mult is not None and mult.shape != solution.q.shape:
+            mult = None
+        for j in range(d):
+            if kind == "u" and not act[j]:
+                continue
+            for side, b, sign in (("lower", lo[j], -1.0), ("upper", hi[j], 1.0)):
+                if not math.isfinite(b):
+                    continue
+                gap = sign * (b - values[:, j])  # >= 0 inside the box
+                if mult is None:
+                    on = gap <= gap_tol * max(1.0, abs(b))
+                else:
+                    lam = sign * mult[:, j]  # the side's multiplier, >= 0
+                    scale = float(np.max(np.abs(mult[:, j]))) if mult.size else 0.0
+                    on = (lam > mult_tol * max(scale, 1e-300)) & (gap <= mult_gap_tol * max(1.0, abs(b)))
+                out.extend(_runs(kind, j, side, float(b), tu, on, tf, junctions))
+    return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
+
+
+def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.ndarray, tf: float,
+          junctions: np.ndarray) -> List[Arc]:
+    """The runs of ``on`` as arcs; an outermost active node at a segment junction is the switch
+    itself (a mesh whose boundaries moved onto the switches), otherwise the switch is put halfway
+    to the inactive neighbour."""
+    def at_junction(x: float) -> bool:
+        return junctions.size > 0 and float(np.min(np.abs(junctions - x))) <= 1e-9 * max(1.0, tf)
+
+    out = []
+    i, m = 0, t.size
+    while i < m:
+        if not on[i]:
+            i += 1
+            continue
+        k = i
+        while k + 1 < m and on[k + 1]:
+            k += 1
+        # The end nodes' controls are the least determined of all (a collocation end row is all
+        # that holds them): a run that stops one node short of an end is taken to reach it.
+        if i == 1:
+            i = 0
+        if k == m - 2:
+            k = m - 1
+        if i == 0:
+            start, du = float(t[0]), 0.0
+        elif at_junction(t[i]) or t[i] == t[i - 1]:
+            start, du = float(t[i]), 0.5 * (t[i] - t[i - 2 if t[i] == t[i - 1] and i >= 2 else i - 1])
+        else:
+            start, du = 0.5 * (t[i - 1] + t[i]), 0.5 * (t[i] - t[i - 1])
+        if k == m - 1:
+            end, de = float(t[-1]), 0.0
+        elif at_junction(t[k]) or t[k + 1] == t[k]:
+            end, de = float(t[k]), 0.5 * (t[k + 2 if t[k + 1] == t[k] and k + 2 < m else k + 1] - t[k])
+        else:
+            end, de = 0.5 * (t[k] + t[k + 1]), 0.5 * (t[k + 1] - t[k])
+        out.append(Arc(kind, joint, side, bound, float(start), float(end), float(du), float(de), k - i + 1))
+        i = k + 1
+    return out
+
+
+def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float = 1e-3) -> tuple:
+    """The mesh whose phase boundaries are the switch times of ``found``: ``(bounds, phases)``,
+    bounds as fractions of ``tf``; each phase gets ``max(1, round(length * n_segments))`` equal
+    segments (the current density). Switches closer than ``min_gap`` (fraction) to each other or to
+    an end are taken once / dropped."""
+    cuts = [0.0]
+    for x in switch_times(found, tf):
+        f = x / tf
+        if f - cuts[-1] > min_gap and 1.0 - f > min_gap:
+            cuts.append(f)
+    cuts.append(1.0)
+    bounds, phases = [0.0], []
+    for p, (a, b) in enumerate(zip(cuts, cuts[1:])):
+        k = max(1, int(round((b - a) * n_segments)))
+        bounds.extend(a + (b - a) * (i + 1) / k for i in range(k))
+        phases.extend([p] * k)
+    bounds[-1] = 1.0
+    return bounds, phases
+
+
+def switch_times(found: Sequence[Arc], tf: float, merge: float = 1e-9) -> List[float]:
+    """The interior switch times of ``found`` (arc ends strictly inside ``(0, tf)``), ascending,
+    times closer than ``merge * tf`` taken once."""
+    times = sorted(x for a in found for x in (a.start, a.end) if 0.0 < x < tf)
+    out: List[float] = []
+    for x in times:
+        if not out or x - out[-1] > merge * tf:
+            out.append(x)
+    return out
+
+
+def interior_switches(found: Sequence[Arc], tf: float, segment_bounds: Optional[np.ndarray],
+                      rel: float = 1e-6) -> List[float]:
+    """The switch times of ``found`` that do not sit on a segment boundary (within ``rel * tf``)
+    and fall strictly inside a segment: what a mesh with moving boundaries would move onto."""
+    b = np.asarray([0.0, tf] if segment_bounds is None else segment_bounds, dtype=float)
+    return [x for x in switch_times(found, tf) if float(np.min(np.abs(b - x))) > rel * tf]
