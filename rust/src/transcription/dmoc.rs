@@ -345,6 +345,10 @@ impl DmocNlp {
                 Block { name: "u", offset: l.u(), rows: k, width: l.n_act, times: (0..k).map(|i| (i as f64 + 0.5) / k as f64).collect() },
             ],
             tf: l.free_tf.then(|| l.tf()),
+            // No segments to move.
+            scale: None,
+            n_phases: 0,
+            phases: vec![],
             p: l.p(),
             n_design: l.n_design,
             n_vars: l.n_vars(),

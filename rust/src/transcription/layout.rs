@@ -2,21 +2,23 @@
 //!
 //! Decision vector `z` (all blocks node-major):
 //! ```text
-//! z = [ Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (1 if free) | p (n_p) ]
+//! z = [ Q (N*d) | V (N*d, ode only) | U (N*n_act) | tf (1 if free) | S (n_phases) | p (n_p) ]
 //! ```
 //! `Q[i*d + k] = q_k(t_i)`, `U[i*n_act + a]` the force on the `a`-th actuated joint at node `i`.
 //! With `K` segments of `n` nodes each, nodes are numbered segment by segment (`i = seg*n + j`),
 //! a junction time appearing once in each of its two segments.
+//! `S` are the time scales of the phases when the segment boundaries move (`n_phases = 0`
+//! otherwise): segment `k` of phase `phase(k)` lasts `f_k S_{phase(k)}` (see `nlp`'s module doc).
 //!
 //! Constraint rows:
 //! ```text
 //! c = [ dynamics (N*d; ode: kinematics N*d then dynamics N*d) | junctions ((K-1)*2d)
-//!     | boundary (4d) | design equalities ]
+//!     | boundary (4d) | design equalities | durations (1 when the boundaries move) ]
 //! ```
 //! Junction `j` (between segments `j` and `j+1`): `d` rows of continuity of `q`, then `d` rows of
 //! momentum matching (`ode`: continuity of `V`).
 //! Boundary rows, per coordinate `k`: `q(0)`, `v(0)`, `q(tf)`, `v(tf)` in that order (block of
-//! `d` each).
+//! `d` each). The durations row (moving boundaries only): `sum_k f_k S_{phase(k)} - tf = 0`.
 
 /// Offsets and sizes of every block of `z` and of `c`.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,6 +33,8 @@ pub struct Layout {
     pub has_velocity: bool,
     pub free_tf: bool,
     pub n_eq: usize,
+    /// Number of phase time scales `S` (0: the segment boundaries are fixed fractions of `tf`).
+    pub n_phases: usize,
 }
 
 impl Layout {
@@ -50,9 +54,13 @@ impl Layout {
     pub fn tf(&self) -> usize {
         self.u() + self.n_nodes * self.n_act
     }
+    /// Start of the phase time scales `S` (`n_phases` entries; none when the boundaries are fixed).
+    pub fn scale(&self) -> usize {
+        self.tf() + usize::from(self.free_tf)
+    }
     /// Start of `p`.
     pub fn p(&self) -> usize {
-        self.tf() + usize::from(self.free_tf)
+        self.scale() + self.n_phases
     }
     pub fn n_vars(&self) -> usize {
         self.p() + self.n_design
@@ -74,8 +82,12 @@ impl Layout {
     pub fn equalities(&self) -> usize {
         self.boundary() + 4 * self.n_links
     }
-    pub fn n_cons(&self) -> usize {
+    /// The durations row (only with `n_phases > 0`).
+    pub fn durations(&self) -> usize {
         self.equalities() + self.n_eq
+    }
+    pub fn n_cons(&self) -> usize {
+        self.durations() + usize::from(self.n_phases > 0)
     }
 
     #[inline]
@@ -120,6 +132,12 @@ pub struct DecisionLayout {
     pub grid: &'static str,
     pub blocks: Vec<Block>,
     pub tf: Option<usize>,
+    /// Start of the phase time scales `S` (None when the segment boundaries are fixed).
+    pub scale: Option<usize>,
+    /// Number of phase time scales (0 when the boundaries are fixed).
+    pub n_phases: usize,
+    /// The phase of every segment (empty when the boundaries are fixed).
+    pub phases: Vec<usize>,
     pub p: usize,
     pub n_design: usize,
     pub n_vars: usize,
@@ -127,9 +145,11 @@ pub struct DecisionLayout {
     pub n_act: usize,
     pub n_segments: usize,
     pub nodes_per_segment: usize,
-    /// Segment (or step) bounds as fractions of `tf`, `[0, ..., 1]`.
+    /// Segment (or step) bounds as fractions of `tf`, `[0, ..., 1]` (the nominal ones when the
+    /// boundaries move: the blocks' `times` are those at `S_p = tf`).
     pub segment_bounds: Vec<f64>,
-    /// `(name, first row, count)`: `dynamics`, `junctions`, `boundary`, `equalities`.
+    /// `(name, first row, count)`: `dynamics`, `junctions`, `boundary`, `equalities`, and
+    /// `durations` (1 row) when the boundaries move.
     pub rows: Vec<(&'static str, usize, usize)>,
     pub n_cons: usize,
 }
@@ -160,8 +180,8 @@ mod tests {
 
     #[test]
     fn blocks_tile_the_vector_without_gaps() {
-        for &(has_v, free) in &[(false, false), (false, true), (true, true)] {
-            let l = Layout { n_nodes: 5, n_segments: 1, nodes_per_segment: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1 };
+        for &(has_v, free, n_phases) in &[(false, false, 0), (false, true, 0), (true, true, 0), (false, false, 2), (true, true, 3)] {
+            let l = Layout { n_nodes: 5, n_segments: 1, nodes_per_segment: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1, n_phases };
             let mut seen = vec![0u8; l.n_vars()];
             for i in 0..5 {
                 for k in 0..3 {
@@ -175,11 +195,15 @@ mod tests {
             if free {
                 seen[l.tf()] += 1;
             }
+            for ph in 0..n_phases {
+                seen[l.scale() + ph] += 1;
+            }
             for r in 0..2 {
                 seen[l.p() + r] += 1;
             }
             assert!(seen.iter().all(|&c| c == 1), "{seen:?}");
-            assert_eq!(l.n_cons(), l.n_dynamics() + 12 + 1);
+            assert_eq!(l.n_cons(), l.n_dynamics() + 12 + 1 + usize::from(n_phases > 0));
+            assert_eq!(l.durations(), l.n_dynamics() + 12 + 1);
         }
     }
 }

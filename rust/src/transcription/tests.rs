@@ -1,7 +1,7 @@
 //! Derivative checks of every transcription against central finite differences, structure
 //! checks, and the identity `pmoc(gauss) = -G_tau dae` (docs/theory.md §4).
 
-use super::testutil::{check_derivatives as check_nlp, rel_err, Lcg};
+use super::testutil::{assert_unique, check_derivatives as check_nlp, dense, rel_err, Lcg};
 use super::*;
 use crate::mechanics::chain::{Chain, Design};
 use crate::spectral::{GridKind, MetricKind};
@@ -37,6 +37,7 @@ fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, 
         segments: vec![0.0, 1.0],
         effort_weights: vec![],
         time_weight: 0.0,
+        phases: vec![],
     }
 }
 
@@ -49,6 +50,10 @@ fn random_z(nlp: &Nlp, rng: &mut Lcg) -> Vec<f64> {
     for r in 0..l.n_design {
         z[l.p() + r] = rng.range(0.3, 0.7);
     }
+    // Phase scales (moving boundaries only): distinct, positive.
+    for ph in 0..l.n_phases {
+        z[l.scale() + ph] = rng.range(1.5, 3.0);
+    }
     z
 }
 
@@ -58,7 +63,7 @@ fn check_derivatives(nlp: &Nlp, seed: u64) -> (f64, f64, f64) {
     let z = random_z(nlp, &mut rng);
     let lambda: Vec<f64> = (0..nc).map(|_| rng.range(-1.0, 1.0)).collect();
     let sigma = rng.range(0.5, 2.0);
-    let name = format!("{:?} free_tf={} grid={:?}", nlp.spec().method, nlp.layout().free_tf, nlp.spec().grid);
+    let name = format!("{:?} free_tf={} grid={:?} phases={:?}", nlp.spec().method, nlp.layout().free_tf, nlp.spec().grid, nlp.spec().phases);
     check_nlp(nlp, &z, &lambda, sigma, &name)
 }
 
@@ -384,4 +389,328 @@ fn rows_vanish_on_the_damped_carriage() {
             }
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Moving segment boundaries (per-phase time scales).
+
+/// The moving-boundary test problems: `(name, spec)` over every method, for phases `phases`
+/// and segments `segments`: the three-link chain with design lengths (Legendre–Gauss grid), a
+/// fully actuated chain with effort and time weights, and two damped chains.
+fn moving_specs(phases: &[usize], segments: &[f64], free: bool) -> Vec<Spec> {
+    let mut out = vec![];
+    for &method in &METHODS {
+        let (c, d) = three_link_design();
+        out.push(spec(c, d, method, GridKind::LegendreGauss, 5, free));
+        let c = Chain::uniform_rods(vec![1.0, 0.5, 0.5], vec![true, true, true], 1.0, 1.0).unwrap();
+        let mut sp = spec(c, Design::none(), method, GridKind::ChebyshevLobatto, 5, free);
+        sp.effort_weights = vec![7.5, 0.0, 1.3];
+        sp.time_weight = 0.45;
+        out.push(sp);
+        for (chain, design, grid) in damped_chains().into_iter().take(2) {
+            let mut sp = spec(chain, design, method, grid, 5, free);
+            sp.time_weight = 0.2;
+            out.push(sp);
+        }
+    }
+    for sp in out.iter_mut() {
+        sp.segments = segments.to_vec();
+        sp.phases = phases.to_vec();
+    }
+    out
+}
+
+const MOVING_CASES: [(&[usize], &[f64]); 2] = [(&[0, 0, 1], &[0.0, 0.3, 0.55, 1.0]), (&[0, 0, 1, 2], &[0.0, 0.2, 0.45, 0.7, 1.0])];
+
+#[test]
+fn moving_boundaries_derivatives_match_finite_differences() {
+    // Every method, 3 segments in 2 phases and 4 in 3, free and fixed tf, design lengths,
+    // effort/time weights, damping; random distinct S_p.
+    let mut worst = (0.0_f64, 0.0_f64, 0.0_f64);
+    let mut count = 0;
+    for (c, (phases, segments)) in MOVING_CASES.iter().enumerate() {
+        for &free in &[true, false] {
+            for (i, sp) in moving_specs(phases, segments, free).into_iter().enumerate() {
+                let nlp = Nlp::new(sp).unwrap();
+                let l = nlp.layout();
+                assert_eq!(l.n_phases, phases.last().unwrap() + 1);
+                let e = check_derivatives(&nlp, 501 + 100 * c as u64 + i as u64);
+                worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
+                count += 1;
+                // The S columns are really there: every phase's scale has Jacobian and Hessian entries.
+                let (jr, jc) = nlp.jacobian_structure();
+                for ph in 0..l.n_phases {
+                    let col = l.scale() + ph;
+                    assert!(jc.iter().zip(jr).filter(|(&c, _)| c == col).count() > 1, "no Jacobian entries of S_{ph}");
+                }
+                // Outside the durations row, the tf column is gone (moving: rows depend on S only).
+                if l.free_tf {
+                    let rows: Vec<usize> = jr.iter().zip(jc).filter(|(_, &c)| c == l.tf()).map(|(&r, _)| r).collect();
+                    assert_eq!(rows, vec![l.durations()]);
+                }
+                // No Hessian entry couples two different phase scales.
+                let (hr, hc) = nlp.hessian_structure();
+                let is_s = |x: usize| (l.scale()..l.scale() + l.n_phases).contains(&x);
+                assert!(hr.iter().zip(hc).all(|(&r, &c)| !(is_s(r) && is_s(c) && r != c)));
+            }
+        }
+    }
+    eprintln!("moving boundaries ({count} NLPs): worst FD rel errors: jacobian {:.1e}, hessian {:.1e}, gradient {:.1e}", worst.0, worst.1, worst.2);
+}
+
+/// Column map from a moving NLP's `z` to a fixed-boundary NLP's: `Q`, `V`, `U` and `p` map to
+/// themselves; the phase scales map to the fixed NLP's `tf` when `s_to_tf`, else nowhere; the
+/// moving `tf` maps nowhere.
+fn moving_col_map(lm: &Layout, lf: &Layout, s_to_tf: bool) -> Vec<Option<usize>> {
+    (0..lm.n_vars())
+        .map(|c| {
+            if c < lm.tf() {
+                Some(c)
+            } else if c >= lm.p() {
+                Some(lf.p() + (c - lm.p()))
+            } else if c >= lm.scale() {
+                s_to_tf.then(|| lf.tf())
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Compares `a` (moving, `nr x nva`) with `b` (fixed, `nr_b x nvb`) on the rows `< rows` and the
+/// mapped columns; returns the relative error.
+fn mapped_err(a: &[f64], nva: usize, b: &[f64], nvb: usize, rows: &[Option<usize>], cols: &[Option<usize>]) -> f64 {
+    let (mut x, mut y) = (vec![], vec![]);
+    for (r, rb) in rows.iter().enumerate() {
+        let Some(rb) = rb else { continue };
+        for (c, cb) in cols.iter().enumerate() {
+            if let Some(cb) = cb {
+                x.push(a[r * nva + c]);
+                y.push(b[rb * nvb + cb]);
+            }
+        }
+    }
+    rel_err(&x, &y)
+}
+
+fn dense_jacobian(nlp: &Nlp, z: &[f64]) -> Vec<f64> {
+    let (r, c) = nlp.jacobian_structure();
+    dense(r, c, &nlp.jacobian(z).unwrap(), nlp.layout().n_cons(), nlp.layout().n_vars())
+}
+
+fn dense_hessian(nlp: &Nlp, z: &[f64], sigma: f64, lambda: &[f64]) -> Vec<f64> {
+    let nv = nlp.layout().n_vars();
+    let (r, c) = nlp.hessian_structure();
+    let lower = dense(r, c, &nlp.hessian(z, sigma, lambda).unwrap(), nv, nv);
+    let mut full = lower.clone();
+    for a in 0..nv {
+        for b in 0..a {
+            full[b * nv + a] = lower[a * nv + b];
+        }
+    }
+    full
+}
+
+#[test]
+fn moving_boundaries_equal_the_fixed_nlp_at_the_actual_bounds() {
+    // At scales S, the moving NLP is the fixed-boundary NLP with segments = the bounds implied
+    // by S and tf = sum_k f_k S_{phase(k)}: same rows, objective (up to the time term), and
+    // Jacobian / Hessian values on the Q, V, U and p columns; same velocities and node times.
+    let mut worst = 0.0_f64;
+    for (c, (phases, segments)) in MOVING_CASES.iter().enumerate() {
+        for &free in &[true, false] {
+            for (i, sp) in moving_specs(phases, segments, free).into_iter().enumerate() {
+                let moving = Nlp::new(sp.clone()).unwrap();
+                let lm = moving.layout().clone();
+                let mut rng = Lcg(901 + 100 * c as u64 + i as u64);
+                let z = random_z(&moving, &mut rng);
+                let bounds = moving.segment_bounds(&z).unwrap();
+                let total: f64 = (0..lm.n_segments).map(|k| (segments[k + 1] - segments[k]) * z[lm.scale() + phases[k]]).sum();
+                let mut fs = sp.clone();
+                fs.phases = vec![];
+                fs.segments = bounds.clone();
+                fs.free_tf = false;
+                fs.tf = total;
+                let fixed = Nlp::new(fs).unwrap();
+                let lf = fixed.layout().clone();
+                let zf: Vec<f64> = z[..lm.tf()].iter().chain(&z[lm.p()..]).copied().collect();
+                assert_eq!(zf.len(), lf.n_vars());
+                let name = format!("{:?} phases={phases:?} free={free} case {i}", sp.method);
+                // Rows.
+                let (cm, cf) = (moving.constraints(&z).unwrap(), fixed.constraints(&zf).unwrap());
+                assert_eq!(cm.len(), cf.len() + 1);
+                let e = rel_err(&cm[..cf.len()], &cf);
+                assert!(e < 1e-12, "{name}: rows differ by {e:e}");
+                worst = worst.max(e);
+                let t_m = if free { z[lm.tf()] } else { sp.tf };
+                assert!((cm[lm.durations()] - (total - t_m)).abs() < 1e-13, "{name}: durations row");
+                // Objective (the time terms differ: tw T vs tw * total).
+                let (jm, jf) = (moving.objective(&z).unwrap(), fixed.objective(&zf).unwrap());
+                let e = ((jm - sp.time_weight * t_m) - (jf - sp.time_weight * total)).abs() / jf.abs().max(1.0);
+                assert!(e < 1e-12, "{name}: objective {jm} vs {jf}: {e:e}");
+                worst = worst.max(e);
+                let cols = moving_col_map(&lm, &lf, false);
+                let (gm, gf) = (moving.gradient(&z).unwrap(), fixed.gradient(&zf).unwrap());
+                let e = mapped_err(&gm, lm.n_vars(), &gf, lf.n_vars(), &[Some(0)], &cols);
+                assert!(e < 1e-12, "{name}: gradient {e:e}");
+                // Jacobian on the mapped columns of the common rows.
+                let rows: Vec<Option<usize>> = (0..lm.n_cons()).map(|r| (r < lf.n_cons()).then_some(r)).collect();
+                let (dm, df) = (dense_jacobian(&moving, &z), dense_jacobian(&fixed, &zf));
+                let e = mapped_err(&dm, lm.n_vars(), &df, lf.n_vars(), &rows, &cols);
+                assert!(e < 1e-12, "{name}: Jacobian {e:e}");
+                worst = worst.max(e);
+                // Hessian (the durations row is linear: its multiplier does not matter).
+                let lambda: Vec<f64> = (0..lm.n_cons()).map(|_| rng.range(-1.0, 1.0)).collect();
+                let sigma = 1.3;
+                let hm = dense_hessian(&moving, &z, sigma, &lambda);
+                let hf = dense_hessian(&fixed, &zf, sigma, &lambda[..lf.n_cons()]);
+                let e = mapped_err(&hm, lm.n_vars(), &hf, lf.n_vars(), &cols, &cols);
+                assert!(e < 1e-12, "{name}: Hessian {e:e}");
+                worst = worst.max(e);
+                // Velocities and the nodes' times.
+                let e = rel_err(&moving.velocities(&z).unwrap(), &fixed.velocities(&zf).unwrap());
+                assert!(e < 1e-12, "{name}: velocities {e:e}");
+                let (vm, vf) = (moving.node_values(&z).unwrap(), fixed.node_values(&zf).unwrap());
+                assert!(rel_err(&vm.times, &vf.times) < 1e-14, "{name}: node times");
+                assert_eq!(vm.segment_bounds, bounds);
+                assert_ne!(vm.segment_bounds, segments.to_vec(), "{name}: the bounds did not move");
+                // The decision layout keeps the nominal times (for initial guesses at S = tf).
+                let dl = moving.decision_layout();
+                assert_eq!(dl.block("q").unwrap().times, moving.node_fractions());
+                assert_eq!(dl.segment_bounds, segments.to_vec());
+            }
+        }
+    }
+    eprintln!("moving vs fixed at the actual bounds: worst rel difference {worst:.1e}");
+}
+
+#[test]
+fn moving_with_one_phase_at_tf_is_the_nominal_nlp() {
+    // phases all 0 and S_0 = tf: the rows, Jacobian and Hessian (S_0's column standing for
+    // tf's) and the objective equal the fixed-boundary NLP's.
+    let mut worst = 0.0_f64;
+    let mut bitwise = true;
+    for &free in &[true, false] {
+        for (i, sp) in moving_specs(&[0, 0, 0], &[0.0, 0.3, 0.55, 1.0], free).into_iter().enumerate() {
+            let moving = Nlp::new(sp.clone()).unwrap();
+            let mut fs = sp.clone();
+            fs.phases = vec![];
+            let fixed = Nlp::new(fs).unwrap();
+            let (lm, lf) = (moving.layout().clone(), fixed.layout().clone());
+            assert_eq!(lm.n_phases, 1);
+            let mut rng = Lcg(1301 + i as u64);
+            let mut z = random_z(&moving, &mut rng);
+            let tf = if free { z[lm.tf()] } else { sp.tf };
+            z[lm.scale()] = tf;
+            let mut zf: Vec<f64> = z[..lm.tf()].to_vec();
+            if free {
+                zf.push(tf);
+            }
+            zf.extend_from_slice(&z[lm.p()..]);
+            let name = format!("{:?} free={free} case {i}", sp.method);
+            let (cm, cf) = (moving.constraints(&z).unwrap(), fixed.constraints(&zf).unwrap());
+            bitwise &= cm[..cf.len()] == cf[..];
+            let e = rel_err(&cm[..cf.len()], &cf);
+            assert!(e < 1e-14, "{name}: rows {e:e}");
+            assert!(cm[lm.durations()].abs() < 1e-14 * tf);
+            let (jm, jf) = (moving.objective(&z).unwrap(), fixed.objective(&zf).unwrap());
+            assert!((jm - jf).abs() <= 1e-14 * jf.abs().max(1.0), "{name}: objective {jm} vs {jf}");
+            let cols = moving_col_map(&lm, &lf, free);
+            let (gm, gf) = (moving.gradient(&z).unwrap(), fixed.gradient(&zf).unwrap());
+            let mut gm_tf = gm.clone();
+            if free {
+                // d/dtf of the fixed cost = d/dS_0 + d/dtf of the moving one.
+                gm_tf[lm.scale()] += gm[lm.tf()];
+            }
+            let e = mapped_err(&gm_tf, lm.n_vars(), &gf, lf.n_vars(), &[Some(0)], &cols);
+            assert!(e < 1e-14, "{name}: gradient {e:e}");
+            let rows: Vec<Option<usize>> = (0..lm.n_cons()).map(|r| (r < lf.n_cons()).then_some(r)).collect();
+            let (dm, df) = (dense_jacobian(&moving, &z), dense_jacobian(&fixed, &zf));
+            let e = mapped_err(&dm, lm.n_vars(), &df, lf.n_vars(), &rows, &cols);
+            assert!(e < 1e-14, "{name}: Jacobian {e:e}");
+            worst = worst.max(e);
+            let lambda: Vec<f64> = (0..lm.n_cons()).map(|_| rng.range(-1.0, 1.0)).collect();
+            let hm = dense_hessian(&moving, &z, 0.7, &lambda);
+            let hf = dense_hessian(&fixed, &zf, 0.7, &lambda[..lf.n_cons()]);
+            let e = mapped_err(&hm, lm.n_vars(), &hf, lf.n_vars(), &cols, &cols);
+            assert!(e < 1e-14, "{name}: Hessian {e:e}");
+            worst = worst.max(e);
+        }
+    }
+    eprintln!("one phase at S_0 = tf vs the nominal NLP: worst rel difference {worst:.1e}; rows bitwise equal: {bitwise}");
+}
+
+#[test]
+fn bad_phases_are_errors() {
+    let segments = vec![0.0, 0.3, 0.55, 1.0];
+    for (phases, needle) in [
+        (vec![0, 0], "got 2"),
+        (vec![0, 0, 1, 1], "got 4"),
+        (vec![1, 1, 2], "phases[0] = 1"),
+        (vec![0, 2, 2], "phases[1] = 2"),
+        (vec![0, 1, 0], "phases[2] = 0"),
+        (vec![0, 1, 3], "phases[2] = 3"),
+    ] {
+        let mut s = spec(acrobot().0, Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 6, true);
+        s.segments = segments.clone();
+        s.phases = phases.clone();
+        match Nlp::new(s) {
+            Err(crate::Error::InvalidArgument(m)) => assert!(m.contains(needle), "{phases:?}: {m}"),
+            other => panic!("{phases:?}: expected an error, got {:?}", other.map(|_| ())),
+        }
+    }
+    // Valid: one phase per segment, one phase for all.
+    for phases in [vec![0, 1, 2], vec![0, 0, 0], vec![0, 1, 1]] {
+        let mut s = spec(acrobot().0, Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 6, true);
+        s.segments = segments.clone();
+        s.phases = phases;
+        Nlp::new(s).unwrap();
+    }
+}
+
+#[test]
+fn moving_structures_layout_and_scale_checks() {
+    for (phases, segments) in MOVING_CASES {
+        for &free in &[true, false] {
+            for sp in moving_specs(phases, segments, free) {
+                let nlp = Nlp::new(sp.clone()).unwrap();
+                let l = nlp.layout().clone();
+                let (jr, jc) = nlp.jacobian_structure();
+                assert_unique(jr, jc, "moving jacobian");
+                let (hr, hc) = nlp.hessian_structure();
+                assert_unique(hr, hc, "moving hessian");
+                assert!(hr.iter().zip(hc).all(|(r, c)| r >= c));
+                // The decision layout describes S and the durations row.
+                let dl = nlp.decision_layout();
+                assert_eq!(dl.scale, Some(l.scale()));
+                assert_eq!(dl.n_phases, l.n_phases);
+                assert_eq!(dl.phases, phases.to_vec());
+                assert_eq!(dl.p, l.scale() + l.n_phases);
+                assert_eq!(dl.tf, free.then(|| l.tf()));
+                assert_eq!(dl.row_start("durations"), l.durations());
+                assert_eq!(dl.rows.last(), Some(&("durations", l.n_cons() - 1, 1)));
+                assert_eq!(dl.n_vars, l.n_vars());
+                // A non-positive phase scale is rejected by every evaluation.
+                let mut z = random_z(&nlp, &mut Lcg(3));
+                z[l.scale() + l.n_phases - 1] = 0.0;
+                let msg = |r: crate::Result<()>| match r {
+                    Err(crate::Error::InvalidArgument(m)) => m,
+                    other => panic!("expected an error, got {other:?}"),
+                };
+                let m = msg(nlp.objective(&z).map(|_| ()));
+                assert!(m.contains(&format!("S_{}", l.n_phases - 1)), "{m}");
+                msg(nlp.gradient(&z).map(|_| ()));
+                msg(nlp.constraints(&z).map(|_| ()));
+                msg(nlp.jacobian(&z).map(|_| ()));
+                msg(nlp.hessian(&z, 1.0, &vec![0.0; l.n_cons()]).map(|_| ()));
+                msg(nlp.node_values(&z).map(|_| ()));
+            }
+        }
+    }
+    // Without phases nothing changes in the layout.
+    let nlp = Nlp::new(spec(acrobot().0, Design::none(), Method::Dae, GridKind::ChebyshevLobatto, 6, true)).unwrap();
+    let dl = nlp.decision_layout();
+    assert_eq!((dl.scale, dl.n_phases, dl.phases.len()), (None, 0, 0));
+    assert_eq!(dl.row_start("durations"), dl.n_cons);
+    assert_eq!(nlp.layout().p(), nlp.layout().tf() + 1);
 }

@@ -21,7 +21,7 @@ impl Nlp {
     pub(super) fn local_jac<'a>(&self, loc: &'a Local) -> Result<&'a Vec<Vec<f64>>> {
         let r = loc.jac.get_or_init(|| {
             let z = &loc.z;
-            let (s, p) = (self.s(z), self.p(z));
+            let p = self.p(z);
             let col = self.colloc();
             let (d, nx) = (self.d(), col.n_x());
             self.sets
@@ -29,7 +29,7 @@ impl Nlp {
                 .map(|set| {
                     let (qp, xp) = self.set_points(z, set);
                     let mut jac = vec![0.0; set.n_pts * 2 * d * nx];
-                    col.jacobian_batch(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut jac)?;
+                    col.jacobian_batch(&self.spec.design, &qp.data, &xp.data, self.seg_s(z, set.seg), set.f, p, &mut jac)?;
                     Ok(jac)
                 })
                 .collect()
@@ -50,18 +50,20 @@ impl Nlp {
         if !(s > 0.0) {
             return invalid!("tf = {s} must be positive");
         }
+        self.check_scales(z)?;
         let p = self.p(z);
         let col = self.colloc();
         let nx = col.n_x();
         let mut sets = Vec::with_capacity(self.sets.len());
         for set in &self.sets {
+            let s = self.seg_s(z, set.seg);
             let (qp, xp) = self.set_points(z, set);
             let mut xs = vec![0.0; set.n_pts * nx];
             for m in 0..set.n_pts {
                 let x = &mut xs[m * nx..(m + 1) * nx];
                 x[..d].copy_from_slice(qp.row(m));
                 x[d..2 * d].copy_from_slice(xp.row(m));
-                if self.layout.free_tf {
+                if col.free_tf {
                     x[2 * d] = s;
                 }
                 x[nx - p.len()..].copy_from_slice(p);

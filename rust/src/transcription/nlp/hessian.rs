@@ -19,19 +19,24 @@ impl Nlp {
 
     /// The Hessian of the collocation rows, weighted by `lambda`: per segment the dense
     /// `(n d) x (n d)` block of `Q_seg`; the cross terms of every `Q` with the extra variables
-    /// `e = [s (if free), p]` (`N d x n_e`); and the `n_e x n_e` block.
+    /// `e = [s slots ([`Nlp::s_slots`]: tf if free, or the phase scales), p]` (`N d x n_e`); and
+    /// the `n_e x n_e` block.
     pub(super) fn colloc_hessian(&self, z: &[f64], lambda: &[f64], loc: &Local) -> (Vec<Mat>, Mat, Mat) {
         let (d, n) = (self.d(), self.n());
         let col = self.colloc();
         let nx = col.n_x();
-        let ne = usize::from(self.layout.free_tf) + self.layout.n_design;
-        let s = self.s(z);
+        let ns = self.s_slots().len();
+        let ne = ns + self.layout.n_design;
+        // The set's local extras x[2d..] = (s if an unknown, p) as extra indices e.
+        let has_s = usize::from(col.free_tf);
         let nseg = self.layout.n_segments;
         let mut qq = vec![Mat::zeros(n * d, n * d); nseg];
         let mut qe = Mat::zeros(self.layout.n_nodes * d, ne);
         let mut ee = Mat::zeros(ne, ne);
         for (set, (xs, _)) in self.sets.iter().zip(&loc.sets) {
             let m = set.n_pts;
+            let s = self.seg_s(z, set.seg);
+            let emap = |le: usize| if le < has_s { self.slot_of(set.seg) } else { ns + le - has_s };
             let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
             let mu = set.op_q.apply_t(&lam, m);
             let nu = set.op_v.apply_t(&lam, m);
@@ -77,8 +82,8 @@ impl Nlp {
                         }
                     }
                 }
-                for e in 0..ne {
-                    let xe = 2 * d + e;
+                for le in 0..nx - 2 * d {
+                    let (xe, e) = (2 * d + le, emap(le));
                     let gq: Vec<f64> = (0..m).map(|pt| hx(pt, k, xe)).collect();
                     let gx: Vec<f64> = (0..m).map(|pt| hx(pt, d + k, xe)).collect();
                     let v1 = match &set.rq {
@@ -93,9 +98,10 @@ impl Nlp {
                     }
                 }
             }
-            for ea in 0..ne {
-                for eb in 0..ne {
-                    let t: f64 = (0..m).map(|pt| hx(pt, 2 * d + ea, 2 * d + eb)).sum();
+            for la in 0..nx - 2 * d {
+                for lb in 0..nx - 2 * d {
+                    let t: f64 = (0..m).map(|pt| hx(pt, 2 * d + la, 2 * d + lb)).sum();
+                    let (ea, eb) = (emap(la), emap(lb));
                     let t = ee.get(ea, eb) + t;
                     ee.set(ea, eb, t);
                 }
@@ -116,12 +122,15 @@ impl Nlp {
             }
             vals.push(v);
         };
-        let (s, sigma) = data.map(|(z, sg, _, _)| (self.s(z), sg)).unwrap_or((1.0, 0.0));
+        let sigma = data.map(|(_, sg, _, _)| sg).unwrap_or(0.0);
+        // Segment `seg`'s s (1 for the structure).
+        let s_at = |seg: usize| data.map(|(z, ..)| self.seg_s(z, seg)).unwrap_or(1.0);
         if self.spec.method == Method::Ode {
-            self.emit_ode_hessian(data, s, sigma, &mut push);
+            self.emit_ode_hessian(data, sigma, &mut push);
         } else {
-            let free = usize::from(l.free_tf);
-            let ne = free + np;
+            let slots = self.s_slots();
+            let ns = slots.len();
+            let ne = ns + np;
             let hes = data.map(|(z, _, lambda, loc)| self.colloc_hessian(z, lambda, loc));
             // Q blocks per segment (lower triangle).
             for seg in 0..nseg {
@@ -134,7 +143,7 @@ impl Nlp {
             }
             for g in 0..nn {
                 for a_ in 0..na {
-                    push(l.ui(g, a_), l.ui(g, a_), sigma * s * self.wn[g] * self.r[a_]);
+                    push(l.ui(g, a_), l.ui(g, a_), sigma * s_at(self.seg_of(g)) * self.wn[g] * self.r[a_]);
                 }
             }
             // U-s: d/ds of alpha(s) Op_u U, and the cost.
@@ -159,21 +168,29 @@ impl Nlp {
                 }
                 m
             });
+            let zcol = |e: usize| if e < ns { slots[e] } else { l.p() + (e - ns) };
+            // The Q (and U) entries of an s slot: only its segments' (a row depends on one s).
+            let in_slot = |e: usize, seg: usize| e >= ns || self.slot_of(seg) == e;
             for e in 0..ne {
-                let ze = if e < free { l.tf() } else { l.p() + (e - free) };
+                let ze = zcol(e);
                 for a in 0..nn * d {
-                    push(ze, a, hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0));
+                    if in_slot(e, a / (n * d)) {
+                        push(ze, a, hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0));
+                    }
                 }
-                if e < free {
-                    for g in 0..nn {
+                if e < ns {
+                    for g in (0..nn).filter(|&g| in_slot(e, self.seg_of(g))) {
                         for a_ in 0..na {
-                            push(l.tf(), l.ui(g, a_), mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0));
+                            push(ze, l.ui(g, a_), mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0));
                         }
                     }
                 }
                 for e2 in 0..=e {
-                    let ze2 = if e2 < free { l.tf() } else { l.p() + (e2 - free) };
-                    push(ze, ze2, hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0));
+                    // Two different phase scales never meet in one row.
+                    if e < ns && e2 != e {
+                        continue;
+                    }
+                    push(ze, zcol(e2), hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0));
                 }
             }
         }

@@ -9,7 +9,10 @@ pub(super) struct RowGroup {
     pub(super) n_rows: usize,
     /// `(segment, blocks[k][l], op_u and f if the segment's U enters these rows)`.
     pub(super) cols: Vec<(usize, Vec<Vec<Mat>>, Option<(Op, f64)>)>,
-    pub(super) s: Mat,
+    /// Per `s` unknown the rows depend on, `(column of z, entries)`: `tf` when free, or with
+    /// moving boundaries the phase scale of each segment in the group (a momentum junction's
+    /// rows can span two phases).
+    pub(super) s: Vec<(usize, Mat)>,
     pub(super) p: Vec<Mat>,
 }
 
@@ -40,7 +43,7 @@ impl Nlp {
                         row_base: set.row_base,
                         n_rows: set.n_rows,
                         cols: vec![],
-                        s: Mat::zeros(set.n_rows, d),
+                        s: vec![],
                         p: vec![Mat::zeros(set.n_rows, d); np],
                     });
                     groups.len() - 1
@@ -57,6 +60,14 @@ impl Nlp {
             if !matches!(set.op_u, Op::Zero) {
                 group.cols[ci].2 = Some((set.op_u.clone(), set.f));
             }
+            // The set's s column (created in the structure walk too).
+            let si_ = self.s_col(set.seg).map(|c| match group.s.iter().position(|e| e.0 == c) {
+                Some(i) => i,
+                None => {
+                    group.s.push((c, Mat::zeros(set.n_rows, d)));
+                    group.s.len() - 1
+                }
+            });
             let Some(jacs) = jacs else { continue };
             // Damping: d(- sign Op_u D_tau Q B)/dQ, constant, into the (k, k) blocks.
             if let Some(dm) = &set.damp {
@@ -85,8 +96,8 @@ impl Nlp {
                     *target = target.axpby(1.0, &blk, 1.0);
                 }
                 let mut extra: Vec<(usize, &mut Mat)> = Vec::new();
-                if self.layout.free_tf {
-                    extra.push((2 * d, &mut group.s));
+                if let Some(i) = si_ {
+                    extra.push((2 * d, &mut group.s[i].1));
                 }
                 for (r, pc) in group.p.iter_mut().enumerate() {
                     extra.push((nx - np + r, pc));
@@ -110,7 +121,8 @@ impl Nlp {
     pub(super) fn emit_jacobian(&self, data: Option<(&[f64], &Local)>, rows: &mut Vec<usize>, cols: &mut Vec<usize>, vals: &mut Vec<f64>) {
         let l = &self.layout;
         let (d, n, np, nseg) = (self.d(), self.n(), l.n_design, l.n_segments);
-        let s = data.map(|(z, _)| self.s(z)).unwrap_or(1.0);
+        // Segment `seg`'s s (1 for the structure).
+        let s_at = |seg: usize| data.map(|(z, _)| self.seg_s(z, seg)).unwrap_or(1.0);
         let mut push = |r: usize, c: usize, v: f64| {
             if data.is_none() {
                 rows.push(r);
@@ -120,7 +132,7 @@ impl Nlp {
         };
         let val = |f: &dyn Fn() -> f64| if data.is_some() { f() } else { 0.0 };
         if self.spec.method == Method::Ode {
-            self.emit_ode_jacobian(data, s, &mut push);
+            self.emit_ode_jacobian(data, &mut push);
         } else {
             let jacs = match data {
                 Some((_, loc)) => Some(self.local_jac(loc).expect("checked in jacobian()")),
@@ -138,7 +150,7 @@ impl Nlp {
                                 }
                             }
                             let Some((op_u, f)) = op_u else { continue };
-                            let alpha = self.sign * 0.5 * s * f;
+                            let alpha = self.sign * 0.5 * s_at(*seg) * f;
                             for (a_, _) in self.act.iter().enumerate().filter(|(_, &ka)| ka == k) {
                                 match op_u {
                                     Op::Identity => push(row, l.ui(seg * n + r, a_), alpha),
@@ -151,18 +163,18 @@ impl Nlp {
                                 }
                             }
                         }
-                        if l.free_tf {
+                        for (col, sm) in &group.s {
                             let v = val(&|| {
                                 let z = data.unwrap().0;
-                                let mut t = group.s.get(r, k);
-                                for (seg, _, op_u) in &group.cols {
+                                let mut t = sm.get(r, k);
+                                for (seg, _, op_u) in group.cols.iter().filter(|c| self.s_col(c.0) == Some(*col)) {
                                     if let Some((op_u, f)) = op_u {
                                         t += 0.5 * self.sign * f * op_u.apply(&self.u_seg(z, *seg), group.n_rows).get(r, k);
                                     }
                                 }
                                 t
                             });
-                            push(row, l.tf(), v);
+                            push(row, *col, v);
                         }
                         for pr in 0..np {
                             push(row, l.p() + pr, group.p[pr].get(r, k));
@@ -213,8 +225,8 @@ impl Nlp {
                     for &j in nzd {
                         push(r, l.qi(base + j, k), lrowd[j]);
                     }
-                    if l.free_tf {
-                        push(r, l.tf(), -0.5 * f * target);
+                    if let Some(col) = self.s_col(base / n) {
+                        push(r, col, -0.5 * f * target);
                     }
                 }
             }
@@ -222,6 +234,16 @@ impl Nlp {
         for (e, (coef, _)) in self.spec.equalities.iter().enumerate() {
             for r in 0..np {
                 push(l.equalities() + e, l.p() + r, coef[r]);
+            }
+        }
+        if self.moving() {
+            // Durations: sum_k f_k S_{phase(k)} - tf.
+            if l.free_tf {
+                push(l.durations(), l.tf(), -1.0);
+            }
+            for ph in 0..l.n_phases {
+                let f: f64 = (0..nseg).filter(|&k| self.phase[k] == ph).map(|k| self.frac[k]).sum();
+                push(l.durations(), l.scale() + ph, f);
             }
         }
     }

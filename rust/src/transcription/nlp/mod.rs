@@ -101,6 +101,11 @@ pub struct Spec {
     pub effort_weights: Vec<f64>,
     /// Weight of `tf` in the cost (`>= 0`; 0 for minimum effort).
     pub time_weight: f64,
+    /// The phase of every segment when the segment boundaries move (empty: they are the fixed
+    /// fractions `segments` of `tf`). One entry per segment, `phases[0] = 0`, each next entry
+    /// equal to the previous one or one more; phase `p` gets a time scale unknown `S_p` and
+    /// segment `k` lasts `f_k S_{phases[k]}` (see the module doc).
+    pub phases: Vec<usize>,
 }
 
 /// One transcribed NLP.
@@ -116,8 +121,10 @@ pub struct Nlp {
     wn: Vec<f64>,
     /// Effort weights per actuated joint.
     r: Vec<f64>,
-    /// Segment fractions `f_seg` and starts `b_seg` (fractions of `tf`).
+    /// Segment fractions `f_seg` (of `tf`).
     frac: Vec<f64>,
+    /// The phase of every segment (empty: the boundaries are fixed).
+    phase: Vec<usize>,
     l0: Vec<f64>,
     lf: Vec<f64>,
     l0d: Vec<f64>,
@@ -155,6 +162,23 @@ impl Nlp {
         }
         let n_seg = b.len() - 1;
         let frac: Vec<f64> = b.windows(2).map(|w| w[1] - w[0]).collect();
+        let ph = &spec.phases;
+        if !ph.is_empty() {
+            if ph.len() != n_seg {
+                return invalid!("phases needs one entry per segment ({n_seg}), got {} ({ph:?})", ph.len());
+            }
+            if ph[0] != 0 {
+                return invalid!("phases must start at 0, got phases[0] = {} ({ph:?})", ph[0]);
+            }
+            if let Some(k) = (1..n_seg).find(|&k| ph[k] != ph[k - 1] && ph[k] != ph[k - 1] + 1) {
+                return invalid!(
+                    "phases must be contiguous runs 0, 1, 2, ... (each entry the previous one or one more), got phases[{k}] = {} after {} ({ph:?})",
+                    ph[k],
+                    ph[k - 1]
+                );
+            }
+        }
+        let n_phases = ph.last().map(|&x| x + 1).unwrap_or(0);
         let n = spec.n_nodes;
         let min_nodes = 4;
         if n < min_nodes {
@@ -194,6 +218,7 @@ impl Nlp {
             has_velocity: spec.method == Method::Ode,
             free_tf: spec.free_tf,
             n_eq: spec.equalities.len(),
+            n_phases,
         };
         let wn: Vec<f64> = frac.iter().flat_map(|&fk| w.iter().map(move |wi| wi * fk)).collect();
         // The segment operators of each method.
@@ -268,6 +293,7 @@ impl Nlp {
                 }
             }
         }
+        let phase = spec.phases.clone();
         let mut nlp = Nlp {
             spec,
             layout,
@@ -277,6 +303,7 @@ impl Nlp {
             dtau,
             w,
             wn,
+            phase,
             frac,
             l0,
             lf,
@@ -321,14 +348,39 @@ impl Nlp {
     pub fn cost_weights(&self) -> &[f64] {
         &self.w
     }
-    /// Every node's time as a fraction of `tf`, segment by segment.
+    /// Every node's time as a fraction of `tf`, segment by segment (the nominal fractions
+    /// `segments` when the boundaries move).
     pub fn node_fractions(&self) -> Vec<f64> {
-        let b = &self.spec.segments;
+        self.fractions_in(&self.spec.segments)
+    }
+    /// Every node's time as a fraction, for the segment bounds `b`.
+    fn fractions_in(&self, b: &[f64]) -> Vec<f64> {
         (0..self.layout.n_segments)
             .flat_map(|k| self.grid.nodes().iter().map(move |tau| b[k] + (b[k + 1] - b[k]) * (tau + 1.0) / 2.0))
             .collect()
     }
-    /// Nodal velocities (N x d, node-major): `V` for `ode`, else `(2 / (f tf)) D_tau Q` per segment.
+    /// The segment bounds at `z` as fractions of the total `T_z = sum_k f_k S_{phase(k)}` (the
+    /// nominal `segments` when the boundaries are fixed).
+    pub fn segment_bounds(&self, z: &[f64]) -> Result<Vec<f64>> {
+        self.check_z(z)?;
+        if !self.moving() {
+            return Ok(self.spec.segments.clone());
+        }
+        self.check_scales(z)?;
+        let nseg = self.layout.n_segments;
+        let mut b = vec![0.0; nseg + 1];
+        for k in 0..nseg {
+            b[k + 1] = b[k] + self.frac[k] * self.seg_s(z, k);
+        }
+        let total = b[nseg];
+        for x in b.iter_mut() {
+            *x /= total;
+        }
+        b[nseg] = 1.0;
+        Ok(b)
+    }
+    /// Nodal velocities (N x d, node-major): `V` for `ode`, else `(2 / (f tf)) D_tau Q` per segment
+    /// (`f S_p` for `f tf` when the boundaries move).
     pub fn velocities(&self, z: &[f64]) -> Result<Vec<f64>> {
         self.check_z(z)?;
         if self.layout.has_velocity {
@@ -336,15 +388,15 @@ impl Nlp {
         }
         self.q_derivative(z)
     }
-    /// `(2 / (f tf)) D_tau Q` per segment (N x d): the derivative of the interpolant of `Q`.
+    /// `(2 / (f tf)) D_tau Q` per segment (N x d): the derivative of the interpolant of `Q`
+    /// (`tf` replaced by the segment's phase scale `S_p` when the boundaries move).
     pub fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>> {
         self.check_z(z)?;
         let (d, n) = (self.d(), self.n());
-        let s = self.s(z);
         let mut out = Vec::with_capacity(self.layout.n_nodes * d);
         for seg in 0..self.layout.n_segments {
             let q = self.seg_mat(z, 0, seg);
-            out.extend(self.dtau.matmul(&q).scale(2.0 / (self.frac[seg] * s)).data);
+            out.extend(self.dtau.matmul(&q).scale(2.0 / (self.frac[seg] * self.seg_s(z, seg))).data);
         }
         debug_assert_eq!(out.len(), n * self.layout.n_segments * d);
         Ok(out)
@@ -364,6 +416,9 @@ impl Nlp {
             grid: self.grid.kind().name(),
             blocks,
             tf: l.free_tf.then(|| l.tf()),
+            scale: self.moving().then(|| l.scale()),
+            n_phases: l.n_phases,
+            phases: self.phase.clone(),
             p: l.p(),
             n_design: l.n_design,
             n_vars: l.n_vars(),
@@ -372,25 +427,34 @@ impl Nlp {
             n_segments: l.n_segments,
             nodes_per_segment: l.nodes_per_segment,
             segment_bounds: self.spec.segments.clone(),
-            rows: vec![
-                ("dynamics", 0, l.n_dynamics()),
-                ("junctions", l.junctions(), l.boundary() - l.junctions()),
-                ("boundary", l.boundary(), 4 * d),
-                ("equalities", l.equalities(), l.n_eq),
-            ],
+            rows: {
+                let mut rows = vec![
+                    ("dynamics", 0, l.n_dynamics()),
+                    ("junctions", l.junctions(), l.boundary() - l.junctions()),
+                    ("boundary", l.boundary(), 4 * d),
+                    ("equalities", l.equalities(), l.n_eq),
+                ];
+                if self.moving() {
+                    rows.push(("durations", l.durations(), 1));
+                }
+                rows
+            },
             n_cons: l.n_cons(),
         }
     }
-    /// The nodes' trajectory: times, `Q`, the velocities ([`Nlp::velocities`]) and `U`.
+    /// The nodes' trajectory: times, `Q`, the velocities ([`Nlp::velocities`]) and `U`. When the
+    /// boundaries move, the times and the segment bounds are the actual ones at `z`, as
+    /// fractions of `T_z = sum_k f_k S_{phase(k)}` ([`Nlp::segment_bounds`]).
     pub fn node_values(&self, z: &[f64]) -> Result<NodeValues> {
         let l = &self.layout;
+        let bounds = self.segment_bounds(z)?;
         let v = self.velocities(z)?;
         Ok(NodeValues {
-            times: self.node_fractions(),
+            times: self.fractions_in(&bounds),
             q: z[l.q()..l.q() + l.n_nodes * l.n_links].to_vec(),
             v,
             u: z[l.u()..l.u() + l.n_nodes * l.n_act].to_vec(),
-            segment_bounds: self.spec.segments.clone(),
+            segment_bounds: bounds,
         })
     }
     pub fn jacobian_structure(&self) -> (&[usize], &[usize]) {
@@ -413,12 +477,62 @@ impl Nlp {
         }
         check_finite("z", z)
     }
+    /// `tf`: the unknown when free, else the constant.
     fn s(&self, z: &[f64]) -> f64 {
         if self.layout.free_tf {
             z[self.layout.tf()]
         } else {
             self.spec.tf
         }
+    }
+    /// Whether the segment boundaries move (phase time scales among the unknowns).
+    fn moving(&self) -> bool {
+        self.layout.n_phases > 0
+    }
+    /// The `s` of segment `seg`'s rows: its phase scale `S_{phase(seg)}` when the boundaries
+    /// move, else `tf`.
+    fn seg_s(&self, z: &[f64], seg: usize) -> f64 {
+        if self.moving() {
+            z[self.layout.scale() + self.phase[seg]]
+        } else {
+            self.s(z)
+        }
+    }
+    /// The column of `z` that is segment `seg`'s `s` (None: a constant, fixed `tf`).
+    fn s_col(&self, seg: usize) -> Option<usize> {
+        if self.moving() {
+            Some(self.layout.scale() + self.phase[seg])
+        } else {
+            self.layout.free_tf.then(|| self.layout.tf())
+        }
+    }
+    /// The columns of the segments' `s` unknowns ("slots"): `S_0 .. S_{P-1}` when the boundaries
+    /// move, `[tf]` when `tf` is free, else none; segment `seg` uses slot [`Nlp::slot_of`].
+    fn s_slots(&self) -> Vec<usize> {
+        if self.moving() {
+            (0..self.layout.n_phases).map(|p| self.layout.scale() + p).collect()
+        } else if self.layout.free_tf {
+            vec![self.layout.tf()]
+        } else {
+            vec![]
+        }
+    }
+    fn slot_of(&self, seg: usize) -> usize {
+        if self.moving() {
+            self.phase[seg]
+        } else {
+            0
+        }
+    }
+    /// Rejects a `z` with some phase scale `S_p <= 0` (nothing to check when the boundaries are fixed).
+    fn check_scales(&self, z: &[f64]) -> Result<()> {
+        for p in 0..self.layout.n_phases {
+            let sp = z[self.layout.scale() + p];
+            if !(sp > 0.0) {
+                return invalid!("the time scale S_{p} = {sp} of phase {p} must be positive");
+            }
+        }
+        Ok(())
     }
     fn p<'z>(&self, z: &'z [f64]) -> &'z [f64] {
         &z[self.layout.p()..self.layout.n_vars()]
@@ -441,7 +555,8 @@ impl Nlp {
         u
     }
     fn colloc(&self) -> Collocation<'_> {
-        Collocation { chain: &self.spec.chain, links: self.spec.design.links(), sign: self.sign, free_tf: self.layout.free_tf }
+        // With moving boundaries every set's `s` is an unknown (its phase scale), even at fixed tf.
+        Collocation { chain: &self.spec.chain, links: self.spec.design.links(), sign: self.sign, free_tf: self.layout.free_tf || self.moving() }
     }
     fn ode_node(&self) -> OdeNode<'_> {
         OdeNode { chain: &self.spec.chain, links: self.spec.design.links(), act: &self.act }

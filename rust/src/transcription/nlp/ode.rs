@@ -9,14 +9,14 @@ use super::*;
 
 impl Nlp {
     /// The `2 N d` dynamics rows of `ode` into `c` (`a`: the forward dynamics at every node).
-    pub(super) fn ode_dynamics_rows(&self, z: &[f64], s: f64, a: &[f64], c: &mut [f64]) {
+    pub(super) fn ode_dynamics_rows(&self, z: &[f64], a: &[f64], c: &mut [f64]) {
         let l = &self.layout;
         let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
     let nn = l.n_nodes;
     for seg in 0..nseg {
         let (qm, vm) = (self.seg_mat(z, 0, seg), self.seg_mat(z, l.v(), seg));
         let (dq, dv) = (self.dtau.matmul(&qm), self.dtau.matmul(&vm));
-        let h = 0.5 * s * self.frac[seg];
+        let h = 0.5 * self.seg_s(z, seg) * self.frac[seg];
         for i in 0..n {
             let g = seg * n + i;
             for k in 0..d {
@@ -28,7 +28,7 @@ impl Nlp {
     }
 
     /// The Jacobian entries of the `ode` dynamics rows, in the fixed order (`data = None`: the structure).
-    pub(super) fn emit_ode_jacobian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], &Local)>, s: f64, push: &mut P) {
+    pub(super) fn emit_ode_jacobian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], &Local)>, push: &mut P) {
         let l = &self.layout;
         let (d, n, np) = (self.d(), self.n(), l.n_design);
         let val = |f: &dyn Fn() -> f64| if data.is_some() { f() } else { 0.0 };
@@ -44,23 +44,25 @@ impl Nlp {
         }
         None => (&[][..], &empty, &empty),
     };
+    // Segment `seg`'s s (1 for the structure).
+    let s_at = |seg: usize| if data.is_some() { self.seg_s(z, seg) } else { 1.0 };
     for g in 0..nn {
         let (seg, i) = (self.seg_of(g), g % n);
-        let h = 0.5 * s * self.frac[seg];
+        let h = 0.5 * s_at(seg) * self.frac[seg];
         for k in 0..d {
             let row = g * d + k;
             for j in 0..n {
                 push(row, l.qi(seg * n + j, k), val(&|| self.dtau.get(i, j)));
             }
             push(row, l.vi(g, k), -h);
-            if l.free_tf {
-                push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * z[l.vi(g, k)]));
+            if let Some(col) = self.s_col(seg) {
+                push(row, col, val(&|| -0.5 * self.frac[seg] * z[l.vi(g, k)]));
             }
         }
     }
     for g in 0..nn {
         let (seg, i) = (self.seg_of(g), g % n);
-        let h = 0.5 * s * self.frac[seg];
+        let h = 0.5 * s_at(seg) * self.frac[seg];
         for k in 0..d {
             let row = nn * d + g * d + k;
             let da = |x: usize| jac[g * d * nx + k * nx + x];
@@ -79,8 +81,8 @@ impl Nlp {
             for a_ in 0..na {
                 push(row, l.ui(g, a_), val(&|| -h * da(2 * d + a_)));
             }
-            if l.free_tf {
-                push(row, l.tf(), val(&|| -0.5 * self.frac[seg] * a[g * d + k]));
+            if let Some(col) = self.s_col(seg) {
+                push(row, col, val(&|| -0.5 * self.frac[seg] * a[g * d + k]));
             }
             for r in 0..np {
                 push(row, l.p() + r, val(&|| -h * da(2 * d + na + r)));
@@ -91,7 +93,7 @@ impl Nlp {
 
     /// The Hessian entries of the `ode` rows and of the cost on the `ode` unknowns (lower triangle,
     /// fixed order; `data = None`: the structure).
-    pub(super) fn emit_ode_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, s: f64, sigma: f64, push: &mut P) {
+    pub(super) fn emit_ode_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, sigma: f64, push: &mut P) {
         let l = &self.layout;
         let (d, np, na) = (self.d(), l.n_design, self.act.len());
         let nn = l.n_nodes;
@@ -144,13 +146,18 @@ impl Nlp {
         }
     }
     let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
-    let hf = |g: usize| 0.5 * s * self.frac[self.seg_of(g)];
+    // Node g's s (1 for the structure).
+    let s_of = |g: usize| match data {
+        Some((z, ..)) => self.seg_s(z, self.seg_of(g)),
+        None => 1.0,
+    };
+    let hf = |g: usize| 0.5 * s_of(g) * self.frac[self.seg_of(g)];
     for g in 0..nn {
         for a in 0..nl {
             for b in 0..=a {
                 let mut v = -hf(g) * hv(g, a, b);
                 if a == b && a >= 2 * d {
-                    v += sigma * s * self.wn[g] * self.r[a - 2 * d];
+                    v += sigma * s_of(g) * self.wn[g] * self.r[a - 2 * d];
                 }
                 push(zidx(g, a), zidx(g, b), v);
             }
@@ -160,8 +167,10 @@ impl Nlp {
         Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
         None => (&[][..], &[][..], &Vec::new()),
     };
-    if l.free_tf {
+    let slots = self.s_slots();
+    if !slots.is_empty() {
         for g in 0..nn {
+            let col = self.s_col(self.seg_of(g)).expect("an s unknown");
             let f = self.frac[self.seg_of(g)];
             for x in 0..nl {
                 let v = if data.is_some() {
@@ -176,7 +185,7 @@ impl Nlp {
                 } else {
                     0.0
                 };
-                push(l.tf(), zidx(g, x), v);
+                push(col, zidx(g, x), v);
             }
         }
     }
@@ -186,9 +195,11 @@ impl Nlp {
                 push(l.p() + r, zidx(g, x), -hf(g) * hv(g, nl + r, x));
             }
         }
-        if l.free_tf {
+        // (p_r, s): one entry per slot, summed over the nodes of its segments.
+        for (slot, &col) in slots.iter().enumerate() {
             let v = if data.is_some() {
                 (0..nn)
+                    .filter(|&g| self.slot_of(self.seg_of(g)) == slot)
                     .map(|g| {
                         let f = self.frac[self.seg_of(g)];
                         (0..d).map(|k| -0.5 * f * lambda[nn * d + g * d + k] * jac[g * d * nx + k * nx + nl + r]).sum::<f64>()
@@ -197,7 +208,7 @@ impl Nlp {
             } else {
                 0.0
             };
-            push(l.p() + r, l.tf(), v);
+            push(l.p() + r, col, v);
         }
         for t in 0..=r {
             let v: f64 = (0..nn).map(|g| -hf(g) * hv(g, nl + r, nl + t)).sum();
