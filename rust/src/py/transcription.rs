@@ -45,7 +45,7 @@ pub(super) fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResul
 #[pymethods]
 impl NlpCore {
     #[new]
-    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None, effort_weights=None, time_weight=0.0))]
+    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None, effort_weights=None, time_weight=0.0, phases=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -66,6 +66,7 @@ impl NlpCore {
         segments: Option<Vec<f64>>,
         effort_weights: Option<Vec<f64>>,
         time_weight: f64,
+        phases: Option<Vec<usize>>,
     ) -> PyResult<NlpCore> {
         let chain = chain.inner.clone();
         let inner = detach(py, move || {
@@ -74,7 +75,8 @@ impl NlpCore {
             let design = Design::new(&chain, design)?;
             let segments = segments.unwrap_or_else(|| vec![0.0, 1.0]);
             let effort_weights = effort_weights.unwrap_or_default();
-            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight })
+            let phases = phases.unwrap_or_default();
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight, phases })
         })?;
         NlpCore::wrap(py, inner)
     }
@@ -235,6 +237,14 @@ pub struct LayoutPy {
     tf: Option<usize>,
     #[pyo3(get)]
     p: usize,
+    /// Start of the phase time scales `S` (None when the segment boundaries are fixed), their
+    /// number, and the phase of every segment (empty when fixed).
+    #[pyo3(get)]
+    scale: Option<usize>,
+    #[pyo3(get)]
+    n_phases: usize,
+    #[pyo3(get)]
+    phases: Vec<usize>,
     /// First row of each row block, and the number of dynamics rows.
     #[pyo3(get)]
     n_dynamics: usize,
@@ -244,6 +254,9 @@ pub struct LayoutPy {
     boundary: usize,
     #[pyo3(get)]
     equalities: usize,
+    /// The durations row `sum_k f_k S_{phase(k)} - tf` (= n_cons when the boundaries are fixed).
+    #[pyo3(get)]
+    durations: usize,
     #[pyo3(get)]
     segment_bounds: Vec<f64>,
     block_list: Vec<BlockPy>,
@@ -287,10 +300,14 @@ impl From<&DecisionLayout> for LayoutPy {
             u: start("u").unwrap_or(0),
             tf: l.tf,
             p: l.p,
+            scale: l.scale,
+            n_phases: l.n_phases,
+            phases: l.phases.clone(),
             n_dynamics: l.rows.iter().find(|r| r.0 == "dynamics").map(|r| r.2).unwrap_or(0),
             junctions: l.row_start("junctions"),
             boundary: l.row_start("boundary"),
             equalities: l.row_start("equalities"),
+            durations: l.row_start("durations"),
             segment_bounds: l.segment_bounds.clone(),
             block_list: l
                 .blocks

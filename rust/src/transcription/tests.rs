@@ -704,6 +704,7 @@ fn moving_structures_layout_and_scale_checks() {
                 msg(nlp.jacobian(&z).map(|_| ()));
                 msg(nlp.hessian(&z, 1.0, &vec![0.0; l.n_cons()]).map(|_| ()));
                 msg(nlp.node_values(&z).map(|_| ()));
+                msg(nlp.q_derivative(&z).map(|_| ()));
             }
         }
     }

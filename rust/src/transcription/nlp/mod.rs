@@ -14,7 +14,7 @@
 //! - Boundary: `l(-1) q = q0`, `l(-1) D_tau q = (s/2) v0`, `l(1) q = qf`, `l(1) D_tau q = (s/2) vf`
 //!   (`ode`: `l V = v`), so every boundary row is linear in `(q, s)`.
 //! - Design equalities `c . p = rhs`.
-//! Cost `J = (s/2) sum_i w_i sum_a U_ia^2`, `w` the grid's quadrature weights.
+//! Cost `J = (s/2) sum_i w_i sum_a R_a U_ia^2 + time_weight * s`, `w` the grid's quadrature weights.
 //!
 //! Damping (docs/theory.md §4 "Damping"): a damped chain's force `-B v` enters every weak form
 //! where `u` does, `alpha(s) Op_u (u - B v)` with the nodal velocity `v = (2/(f s)) D_tau Q`
@@ -28,6 +28,22 @@
 //! `f_k s`. Junction rows: continuity of `q`, and momentum matching
 //! `L_v(end of k) - L_v(start of k+1) = 0` (`ode`: continuity of `V`). Jacobian and Hessian
 //! blocks are per segment, so their size grows linearly in `K`.
+//!
+//! Moving segment boundaries (`Spec::phases` non-empty; docs/theory.md §7): segment `k` belongs
+//! to phase `phase(k)` (`phases[0] = 0`, each next entry the previous one or one more) and phase
+//! `p` has a time-scale unknown `S_p > 0` in `z` (after `tf`, before `p`: [`Layout::scale`]).
+//! Segment `k` lasts `f_k S_{phase(k)}` and **every row of segment `k` is the row above with `s`
+//! replaced by `S_{phase(k)}`** (the dynamics rows of its point sets or `ode` nodes, its side of a
+//! momentum junction, and the boundary velocity rows: first / last segment). The Collocation
+//! kernel then always carries `s` among its local variables (its `free_tf` flag), and the
+//! Jacobian/Hessian entries that go to the `tf` column for fixed boundaries go to the segment's
+//! phase column. Cost: `J = sum_g (S_{phase(seg(g))}/2) wn_g sum_a R_a U_ga^2 + time_weight * T`,
+//! and one extra row after the design equalities, `durations`: `sum_k f_k S_{phase(k)} - T = 0`,
+//! `T` the `tf` unknown when free, else `spec.tf` (so `tf` enters only this row and the cost's
+//! time term). With every `S_p = tf` the NLP is the fixed-boundary one. No row depends on two
+//! phase scales jointly (a momentum junction between two phases is a sum of one-side terms), so
+//! the Hessian has no `(S_p, S_q)` entry for `p != q`, and `(Q, S_p)`, `(U, S_p)` entries only for
+//! the segments of phase `p`.
 //!
 //! All collocation-type methods share one engine (docs/theory.md §5): rows are sums over *point sets*
 //! of `Op_q F_q + Op_v F_v`, `F = (alpha(s) L_q, L_v)` evaluated at points whose `(q, X)` are
@@ -94,7 +110,8 @@ pub struct Spec {
     pub tf: f64,
     /// Linear equalities on the design lengths: `(coefficients, rhs)`.
     pub equalities: Vec<(Vec<f64>, f64)>,
-    /// Segment bounds as fractions of `tf`: `[0, ..., 1]` (`[0, 1]` for one polynomial).
+    /// Segment bounds as fractions of `tf`: `[0, ..., 1]` (`[0, 1]` for one polynomial); with
+    /// `phases`, the nominal fractions `f_k` (the bounds at `S_p = tf`).
     pub segments: Vec<f64>,
     /// Cost weights `R_a >= 0`, one per actuated joint (empty: all 1):
     /// `J = integral sum_a R_a u_a^2 dt + time_weight * tf`.
@@ -392,6 +409,7 @@ impl Nlp {
     /// (`tf` replaced by the segment's phase scale `S_p` when the boundaries move).
     pub fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>> {
         self.check_z(z)?;
+        self.check_scales(z)?;
         let (d, n) = (self.d(), self.n());
         let mut out = Vec::with_capacity(self.layout.n_nodes * d);
         for seg in 0..self.layout.n_segments {
