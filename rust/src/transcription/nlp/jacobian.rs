@@ -61,7 +61,7 @@ impl Nlp {
                 group.cols[ci].2 = Some((set.op_u.clone(), set.f));
             }
             // The set's s column (created in the structure walk too).
-            let si_ = self.s_col(set.seg).map(|c| match group.s.iter().position(|e| e.0 == c) {
+            let s_entry = self.s_col(set.seg).map(|c| match group.s.iter().position(|e| e.0 == c) {
                 Some(i) => i,
                 None => {
                     group.s.push((c, Mat::zeros(set.n_rows, d)));
@@ -96,7 +96,7 @@ impl Nlp {
                     *target = target.axpby(1.0, &blk, 1.0);
                 }
                 let mut extra: Vec<(usize, &mut Mat)> = Vec::new();
-                if let Some(i) = si_ {
+                if let Some(i) = s_entry {
                     extra.push((2 * d, &mut group.s[i].1));
                 }
                 for (r, pc) in group.p.iter_mut().enumerate() {
