@@ -166,12 +166,18 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     rounds: List[Dict[str, Any]] = []
     own_wall = "max_wall_time" not in solve_kwargs
 
-    def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None):
+    def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False):
         kw = dict(solve_kwargs)
+        if polish:
+            kw = {**POLISH_OPTIONS, **kw}
         if phases_ is not None:
             # Moving boundaries: the bounds kept exactly and the KKT conditions tight, so the
-            # switches are found to the digits the cost is reported to (unless the caller says).
+            # switches are found to the digits the cost is reported to (unless the caller says);
+            # the box bounds on the whole interpolant, else the boundaries move to where the
+            # polynomials can cut the corners between the nodes (module notes).
             kw = {**POLISH_OPTIONS, **kw, "phases": phases_}
+            if n_ <= MAX_HULL_NODES:
+                kw["bounds"] = "everywhere"
         if own_wall:
             left = time_budget - (time.perf_counter() - start)
             # A warm-started round that will converge does so in a fraction of the time the
@@ -195,9 +201,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
-        # Switches inside segments: the next round moves boundaries onto them (module notes).
-        inner = (interior_switches(sol.arcs, sol.tf, sol.segment_bounds)
-                 if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS else [])
+        # Switches inside segments, or a switching structure that differs from the phases (a
+        # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
+        inner: List[float] = []
+        if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS:
+            inner = interior_switches(sol.arcs, sol.tf, sol.segment_bounds)
+            if not inner and phases is not None:
+                _, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
+                if new_phases[-1] != phases[-1]:
+                    inner = switch_times(sol.arcs, sol.tf)
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
                        "phases": None if phases is None else int(max(phases)) + 1,
                        "switches": [float(x) for x in switch_times(sol.arcs, sol.tf)] if method != "dmoc" else [],
@@ -232,7 +244,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
             new_bounds, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
-            rounds[-1]["next"] = f"switches: {len(inner)} inside segments, {max(new_phases) + 1} phases"
+            rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
             if n * (len(new_bounds) - 1) > max_nodes:
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
                 break
@@ -276,6 +288,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         sol = best[1]
         rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
     uncertainty, check_s = None, 0.0
+    if rounds[-1]["certified"] and not interrupted and phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
+        # Active bounds on a fixed mesh: the bounds kept exactly and the KKT conditions to 1e-12
+        # (a warm start on the same mesh: a few iterations), kept when it certifies too.
+        polished = run(n, bounds, sol, None, polish=True)
+        if polished.success and verify(polished, tol=certify_tol, n_check=n_check, replay=False).certified:
+            rounds[-1]["polished"] = {"cost": float(polished.cost), "iterations": int(polished.iterations)}
+            sol = polished
     if rounds[-1]["certified"] and not interrupted:
         uncertainty, how, check_s = _cost_uncertainty(sol, rounds, n, bounds, phases, run,
                                                       time_budget - (time.perf_counter() - start), max_n)
@@ -299,7 +318,7 @@ def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: Li
             bounds[0], bounds[-1] = 0.0, 1.0
         m = n + max(2, int(math.ceil(n / 4)))
         if m <= max_n:
-            check = run(m, bounds, sol, phases)
+            check = run(m, bounds, sol, phases, polish=bool(sol.arcs))
             if check.success:
                 return abs(float(check.cost) - float(sol.cost)), f"re-solved with n = {m}", time.perf_counter() - t0
     # Otherwise the last converged round before the returned one (a coarser mesh: an over-estimate).

@@ -2,7 +2,9 @@
 
 A bound is *active* at a node when its bound multiplier, recorded by the solve, is not
 negligible (above :data:`MULT_TOL` times the largest multiplier of its kind) and the node's value
-is near the bound (within :data:`MULT_GAP_TOL`, relative to ``max(1, |bound|)``); for a solution
+is near the bound (within :data:`MULT_GAP_TOL`, relative to ``max(1, |bound|)``), or when it sits
+on the bound to :data:`SIT_TOL` (with ``bounds="everywhere"`` the rows between the nodes may carry
+the force and leave the nodal multiplier at ~0); for a solution
 without recorded multipliers, when the value is within :data:`GAP_TOL` of it. The multiplier is
 the sharp test (measured, ``docs/switches.md``): a barrier method leaves an inactive node's
 multiplier at ``mu / slack``, 1e-12..1e-8 at convergence, an active one at 1e-4..1e2 (the double
@@ -34,7 +36,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["Arc", "arcs", "switch_times", "interior_switches", "switch_mesh", "GAP_TOL", "MULT_TOL", "MULT_GAP_TOL"]
+__all__ = ["Arc", "arcs", "switch_times", "interior_switches", "switch_mesh", "GAP_TOL", "MULT_TOL", "MULT_GAP_TOL", "SIT_TOL"]
 
 #: Without recorded multipliers: a node is on a bound when within this gap of it, times ``max(1, |bound|)``.
 GAP_TOL = 1e-6
@@ -43,6 +45,8 @@ GAP_TOL = 1e-6
 MULT_TOL = 1e-5
 #: ... and it is within this gap of the bound, times ``max(1, |bound|)``.
 MULT_GAP_TOL = 1e-4
+#: A node this close to a bound (times ``max(1, |bound|)``) is on it whatever its multiplier.
+SIT_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -120,8 +124,26 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
                     lam = sign * mult[:, j]  # the side's multiplier, >= 0
                     scale = float(np.max(np.abs(mult[:, j]))) if mult.size else 0.0
                     on = (lam > mult_tol * max(scale, 1e-300)) & (gap <= mult_gap_tol * max(1.0, abs(b)))
+                    # A node held on the bound by the rows between the nodes (bounds="everywhere":
+                    # the Bernstein rows carry the force, the nodal multiplier is ~0) sits on it.
+                    on |= np.abs(gap) <= SIT_TOL * max(1.0, abs(b))
+                    # Two runs with only near-bound nodes between them are one arc: a state
+                    # constraint's multiplier is a measure with atoms at the entry and exit and no
+                    # density inside (Breakwell: u = 0 on the arc), so the arc's inner nodes sit
+                    # within the barrier's slack (2e-8 measured) with multipliers ~1e-7 of the atoms'.
+                    on = _bridge(on, gap <= mult_gap_tol * max(1.0, abs(b)))
                 out.extend(_runs(kind, j, side, float(b), tu, on, tf, junctions))
     return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
+
+
+def _bridge(on: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """``on`` with every stretch of ``near`` nodes between two ``on`` nodes switched on too."""
+    out = on.copy()
+    idx = np.flatnonzero(on)
+    for a, b in zip(idx, idx[1:]):
+        if b > a + 1 and np.all(near[a + 1:b]):
+            out[a + 1:b] = True
+    return out
 
 
 def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.ndarray, tf: float,
@@ -167,14 +189,18 @@ def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.
 def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float = 1e-3) -> tuple:
     """The mesh whose phase boundaries are the switch times of ``found``: ``(bounds, phases)``,
     bounds as fractions of ``tf``; each phase gets ``max(1, round(length * n_segments))`` equal
-    segments (the current density). Switches closer than ``min_gap`` (fraction) to each other or to
-    an end are taken once / dropped."""
-    cuts = [0.0]
+    segments (the current density). Switches closer than ``min_gap`` (fraction) to each other are
+    one switch at their midpoint (a bang-bang jump: the phase between a mesh's two copies of it
+    collapsed to its smallest size, measured 4e-4 tf on the double integrator), and those closer
+    to an end are dropped."""
+    groups: List[List[float]] = []
     for x in switch_times(found, tf):
         f = x / tf
-        if f - cuts[-1] > min_gap and 1.0 - f > min_gap:
-            cuts.append(f)
-    cuts.append(1.0)
+        if groups and f - groups[-1][-1] <= min_gap:
+            groups[-1].append(f)
+        else:
+            groups.append([f])
+    cuts = [0.0] + [0.5 * (g[0] + g[-1]) for g in groups if min_gap < 0.5 * (g[0] + g[-1]) < 1.0 - min_gap] + [1.0]
     bounds, phases = [0.0], []
     for p, (a, b) in enumerate(zip(cuts, cuts[1:])):
         k = max(1, int(round((b - a) * n_segments)))

@@ -1,0 +1,142 @@
+"""Optima with switches (issue 21): the switching structure, moving segment boundaries, the
+refinement that puts them on the switches, and the cost's uncertainty, against closed forms.
+
+Closed forms (Bryson & Ho, *Applied Optimal Control*, 1975, §3.11; docs/switches.md):
+- Breakwell: x'' = u, x(0) = 0, x'(0) = 1, x(1) = 0, x'(1) = -1, x <= l, J = int u^2 / 2.
+  For l <= 1/6 the bound is active on [3 l, 1 - 3 l] and J = 4 / (9 l); for 1/6 <= l <= 1/4 it
+  is touched at t = 1/2 only (u linear on each half, x(1/2) = l, x'(1/2) = 0: ``breakwell_cost``);
+  for l >= 1/4 it is inactive and J = 2.
+- Double integrator, minimum time: x'' = u, |u| <= 1, from x = -1 at rest to 0 at rest:
+  bang-bang with the switch at t = 1, tf = 2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import pmoc_rs as pm
+from pmoc_rs.problem_file import loads
+from pmoc_rs.switching import Arc, arcs, interior_switches, switch_mesh, switch_times
+
+CARRIAGE = """
+[chain]
+joint_types = "P"
+lengths = [1.0]
+masses = [1.0]
+com = [0.0]
+inertia = [0.0]
+gravity = 0.0
+"""
+
+
+def breakwell(l: float) -> pm.Problem:
+    return loads(f"""name = "breakwell-{l:g}"
+{CARRIAGE}
+[boundary]
+q0 = [0.0]
+v0 = [1.0]
+qf = [0.0]
+vf = [-1.0]
+[time]
+tf = 1.0
+[bounds]
+q = [[-inf], [{l!r}]]
+[cost]
+effort_weights = [0.5]
+""")
+
+
+def breakwell_cost(l: float) -> float:
+    """Bryson & Ho's closed form of the Breakwell problem's optimal cost."""
+    if l <= 1.0 / 6.0:
+        return 4.0 / (9.0 * l)
+    if l <= 0.25:
+        # The bound is touched at t = 1/2 only; by symmetry x'(1/2) = 0, and on [0, 1/2]
+        # u = a + b t (the costate jumps at the touch point only): x(0) = 0, x'(0) = 1,
+        # x(1/2) = l, x'(1/2) = 0 fix a and b; J = 2 int_0^1/2 u^2 / 2 exactly.
+        h = 0.5
+        # x = t + a t^2 / 2 + b t^3 / 6; x'(h) = 1 + a h + b h^2 / 2 = 0; x(h) = h + a h^2/2 + b h^3/6 = l
+        m = np.array([[h, h * h / 2.0], [h * h / 2.0, h ** 3 / 6.0]])
+        a, b = np.linalg.solve(m, [-1.0, l - h])
+        return 2.0 * 0.5 * (a * a * h + a * b * h * h + b * b * h ** 3 / 3.0)
+    return 2.0
+
+
+def double_integrator() -> pm.Problem:
+    return loads(f"""name = "double-integrator-min-time"
+{CARRIAGE}
+[boundary]
+q0 = [-1.0]
+v0 = [0.0]
+qf = [0.0]
+vf = [0.0]
+[time]
+tf = [0.5, 10.0]
+[bounds]
+u = [[-1.0], [1.0]]
+[cost]
+effort_weights = [0.0]
+time_weight = 1.0
+""")
+
+
+def test_breakwell_closed_form_pieces_agree():
+    # Independent check of the touch-point formula: continuity with the arc case at l = 1/6
+    # and with the free case at l = 1/4.
+    assert breakwell_cost(1.0 / 6.0 - 1e-12) == pytest.approx(breakwell_cost(1.0 / 6.0 + 1e-12), rel=1e-9)
+    assert breakwell_cost(0.25 - 1e-12) == pytest.approx(2.0, rel=1e-9)
+
+
+def test_arcs_of_a_bang_bang_solution_with_the_switch_on_a_junction():
+    sol = pm.solve(double_integrator(), method="pmoc", n=8, segments=4, guess="linear", print_level=0)
+    found = sol.arcs
+    assert [(a.kind, a.side) for a in found] == [("u", "upper"), ("u", "lower")]
+    assert found[0].start == 0.0 and found[1].end == pytest.approx(sol.tf)
+    # The switch sits on the junction at tf / 2: its copies belong to the two arcs.
+    assert found[0].end == pytest.approx(sol.tf / 2, abs=1e-12) == found[1].start
+    assert interior_switches(found, sol.tf, sol.segment_bounds) == []
+
+
+def test_arcs_of_a_switch_inside_a_segment_are_estimated_within_a_node_gap():
+    sol = pm.solve(double_integrator(), method="ode", n=8, segments=[0.0, 0.4, 1.0], guess="linear", print_level=0)
+    found = [a for a in sol.arcs if a.kind == "u"]
+    assert {a.side for a in found} == {"upper", "lower"}
+    inner = interior_switches(found, sol.tf, sol.segment_bounds)
+    assert inner, "the switch inside the second segment is reported"
+    # The true switch of this (unresolved) solution lies between the two arcs.
+    up = next(a for a in found if a.side == "upper")
+    lo = next(a for a in found if a.side == "lower")
+    assert up.end < lo.start
+
+
+def test_arcs_of_a_state_constrained_optimum():
+    sol = pm.solve(breakwell(0.1), method="ode", n=8, segments=4, guess="linear", print_level=0)
+    found = sol.arcs
+    assert len(found) == 1 and found[0].kind == "q" and found[0].side == "upper"
+    # Bryson-Ho: active on [0.3, 0.7]; this unresolved mesh (junctions 0.25, 0.5, 0.75) sees it
+    # within a node gap of the ends.
+    a = found[0]
+    assert abs(a.start - 0.3) <= a.start_uncertainty + 0.03 and abs(a.end - 0.7) <= a.end_uncertainty + 0.03
+
+
+def test_no_bounds_no_arcs_and_dicts_are_json():
+    sol = pm.solve("pendulum", method="pmoc", n=12, guess="linear", print_level=0)
+    assert sol.arcs == []
+    sol = pm.solve(double_integrator(), method="pmoc", n=8, segments=2, guess="linear", print_level=0)
+    import json
+
+    json.dumps(sol.to_dict())
+    assert all(isinstance(a, Arc) for a in sol.arcs)
+
+
+def test_switch_mesh_puts_phase_boundaries_on_the_switches():
+    found = [Arc("u", 0, "upper", 1.0, 0.0, 0.8, 0.0, 0.05, 5), Arc("u", 0, "lower", -1.0, 1.2, 2.0, 0.05, 0.0, 5)]
+    bounds, phases = switch_mesh(found, 2.0, 4)
+    assert switch_times(found, 2.0) == [0.8, 1.2]
+    for x in (0.4, 0.6):
+        assert any(abs(b - x) < 1e-15 for b in bounds)
+    assert phases[0] == 0 and phases[-1] == 2 and len(phases) == len(bounds) - 1
+    assert all(b - a in (0, 1) for a, b in zip(phases, phases[1:]))
