@@ -140,3 +140,125 @@ def test_switch_mesh_puts_phase_boundaries_on_the_switches():
         assert any(abs(b - x) < 1e-15 for b in bounds)
     assert phases[0] == 0 and phases[-1] == 2 and len(phases) == len(bounds) - 1
     assert all(b - a in (0, 1) for a, b in zip(phases, phases[1:]))
+
+
+# ------------------------------------------------------------------------------------------
+# Moving boundaries through the Python wrappers (soft goal, hull rows, path rows), exact
+# ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["ode", "pmoc", "dae", "galerkin"])
+def test_wrapped_cores_with_moving_phases_have_exact_derivatives(method):
+    from dataclasses import replace
+
+    from conftest import check_derivatives
+    from pmoc_rs.solve import HullCore, SoftGoalCore, build_core
+
+    rng = np.random.default_rng(11)
+    p = pm.problems.get("pendulum")
+    p = replace(p, goal_weights=[0.0, 2.0], u_bounds=(np.array([-1.5]), np.array([1.5])),
+                q_bounds=(np.array([-4.0]), np.array([4.0])))
+    core = build_core(p, method, 6, "chebyshev-lobatto", "gauss", None, [0.0, 0.3, 0.55, 1.0], None,
+                      "everywhere", phases=[0, 1, 1])
+    assert isinstance(core, HullCore) and isinstance(core._core, SoftGoalCore)
+    lay = core.layout
+    assert lay.n_phases == 2 and lay.scale is not None
+    z = 0.3 * rng.normal(size=core.n_vars)
+    z[lay.tf] = 4.0
+    z[lay.scale:lay.scale + 2] = [3.1, 4.6]
+    assert check_derivatives(core, z, rng.normal(size=core.n_cons)) > 1e-3
+
+
+def test_phases_are_checked_and_dmoc_refuses_them():
+    with pytest.raises(ValueError, match="phases has 2 entries for 3 segment"):
+        pm.solve(double_integrator(), method="ode", n=6, segments=3, phases=[0, 1])
+    with pytest.raises(ValueError, match="rise by 0 or 1"):
+        pm.solve(double_integrator(), method="ode", n=6, segments=3, phases=[0, 2, 2])
+    with pytest.raises(ValueError, match="integers"):
+        pm.solve(double_integrator(), method="ode", n=6, segments=2, phases=[0, 1.5])
+    with pytest.raises(ValueError, match="dmoc"):
+        pm.solve("pendulum", method="dmoc", n=6, phases=[0])
+
+
+def test_moving_boundaries_land_on_the_switch():
+    """A mesh whose middle junction starts at 0.8 tf: with phases the junction moves onto the
+    bang-bang switch at t = 1 (tf = 2) and the minimum time is exact; fixed, it is not."""
+    from pmoc_rs.solve import POLISH_OPTIONS
+
+    fixed = pm.solve(double_integrator(), method="ode", n=8, segments=[0.0, 0.4, 1.0], guess="linear", print_level=0)
+    moving = pm.solve(double_integrator(), method="ode", n=8, segments=[0.0, 0.4, 1.0], phases=[0, 1],
+                      guess=fixed, bounds="everywhere", print_level=0, **POLISH_OPTIONS)
+    assert fixed.success and moving.success
+    assert abs(fixed.tf - 2.0) > 1e-3
+    assert abs(moving.tf - 2.0) < 1e-10
+    assert moving.segment_bounds[1] == pytest.approx(1.0, abs=1e-6)
+    assert pm.verify(moving).certified
+
+
+# ------------------------------------------------------------------------------------------
+# The goals: closed forms through solve(refine=True)
+# ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["ode", "pmoc"])
+@pytest.mark.parametrize("bounds", ["nodes", "everywhere"])
+@pytest.mark.parametrize("l", [0.1, 0.13, 0.2])
+def test_breakwell_is_certified_at_its_closed_form(method, bounds, l):
+    exact = breakwell_cost(l)
+    sol = pm.solve(breakwell(l), method=method, n=8, segments=4, guess="linear", refine=True,
+                   time_budget=60, bounds=bounds, print_level=0)
+    assert sol.certified
+    assert abs(sol.cost - exact) <= 1e-8 * exact
+    # The estimate is honest: at least the true error, and it allows the digits claimed.
+    assert sol.cost_uncertainty is not None
+    assert abs(sol.cost - exact) <= max(10.0 * sol.cost_uncertainty, 1e-12 * exact)
+    cert = pm.verify(sol)
+    assert cert.cost_digits is not None and cert.cost_digits >= 8
+    if l < 1.0 / 6.0:  # an arc on [3 l, 1 - 3 l]
+        (arc,) = sol.arcs
+        assert arc.kind == "q" and arc.side == "upper"
+        assert arc.start == pytest.approx(3 * l, abs=1e-4) and arc.end == pytest.approx(1 - 3 * l, abs=1e-4)
+
+
+@pytest.mark.parametrize("method", ["ode", "pmoc"])
+@pytest.mark.parametrize("segments", [4, 3, [0.0, 0.4, 1.0]])
+def test_double_integrator_minimum_time_is_exact(method, segments):
+    sol = pm.solve(double_integrator(), method=method, n=8, segments=segments, guess="linear", refine=True,
+                   time_budget=60, print_level=0)
+    assert sol.certified
+    assert abs(sol.tf - 2.0) <= 1e-10
+    up, lo = sol.arcs
+    assert (up.side, lo.side) == ("upper", "lower")
+    assert up.end == pytest.approx(1.0, abs=1e-6) and lo.start == pytest.approx(1.0, abs=1e-6)
+
+
+def test_the_uncertainty_and_arcs_travel_in_the_file_and_the_cli(tmp_path, capsys):
+    import json
+
+    from pmoc_rs.cli import main
+
+    sol = pm.solve(breakwell(0.1), method="ode", n=8, segments=4, guess="linear", refine=True,
+                   time_budget=60, print_level=0)
+    path = tmp_path / "bw.npz"
+    sol.save(path)
+    back = pm.load(path)
+    assert back.cost_uncertainty == sol.cost_uncertainty
+    assert [a.to_dict() for a in back.arcs] == [a.to_dict() for a in sol.arcs]
+    cert = pm.verify(back)
+    assert cert.cost_uncertainty == sol.cost_uncertainty
+    assert "significant digits" in cert.summary() and "switches" in cert.summary()
+    capsys.readouterr()
+    code = main(["verify", str(path), "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0 and data["cost_uncertainty"] == pytest.approx(sol.cost_uncertainty)
+    assert data["arcs"][0]["kind"] == "q" and data["arcs"][0]["start"] == pytest.approx(0.3, abs=1e-4)
+
+
+def test_a_cost_without_an_estimate_says_so():
+    sol = pm.solve(breakwell(0.1), method="ode", n=8, segments=4, guess="linear", print_level=0)
+    assert sol.cost_uncertainty is None
+    cert = pm.verify(sol)
+    assert math.isnan(cert.cost_uncertainty) and cert.cost_digits is None
+    assert "not estimated" in cert.summary()
+    with pytest.raises(ValueError, match="cost_uncertainty"):
+        import dataclasses
+
+        dataclasses.replace(sol, cost_uncertainty=-1.0)

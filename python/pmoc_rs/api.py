@@ -24,6 +24,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
           max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
           memory_limit: Optional[float] = None, bounds: str = "nodes",
+          phases: Optional[Sequence[int]] = None,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -63,6 +64,12 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
         coefficients on every segment (:class:`pmoc_rs.solve.HullCore`; needs ``n <= 24`` per segment). The
         certificate checks the bounds between the nodes either way; ``"everywhere"`` is what
         certifies a bang-bang (pure minimum-time) optimum, whose node-bounded polynomials overshoot.
+    phases : sequence of int, optional
+        Moving segment boundaries (``docs/theory.md`` §7, moving segment boundaries): one phase
+        index per segment (0, then equal or one more each segment); the boundaries between phases
+        are unknowns (each phase at least ``solve.MIN_PHASE_SCALE`` of its nominal length), the
+        segments of a phase keep their proportions. ``refine=True`` sets them itself where the
+        solution has switches (:mod:`pmoc_rs.refine`); not for ``dmoc``.
     on_round : callable, optional
         With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
         soon as that round is certified or not.
@@ -92,7 +99,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
                              max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
                              hessian=hessian, quadrature_points=quadrature_points,
                              progress=progress, on_round=on_round, memory_limit=memory_limit,
-                             bounds=bounds, **ipopt_options)
+                             bounds=bounds, phases=phases, **ipopt_options)
         return solve_once(problem, method, n, grid, metric, guess, hessian=hessian,
                           quadrature_points=quadrature_points, segments=segments, progress=progress,
-                          memory_limit=memory_limit, bounds=bounds, **ipopt_options)
+                          memory_limit=memory_limit, bounds=bounds, phases=phases, **ipopt_options)

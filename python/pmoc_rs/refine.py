@@ -161,6 +161,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     if not (time_budget > 0):
         raise ValueError(f"time_budget must be positive, got {time_budget!r}")
     max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
+    phases: Any = solve_kwargs.pop("phases", None)  # the phase of each segment once boundaries move
     start = time.perf_counter()
     bounds = segment_fractions(segments)
     rounds: List[Dict[str, Any]] = []
@@ -188,7 +189,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         return solve_once(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
                           segments=bounds_, **kw)
 
-    sol = run(n, bounds, guess)
+    sol = run(n, bounds, guess, phases)
     first_guess = sol.guess
     best: Tuple[float, Any, int] = (math.inf, None, -1)  # the round returned when none certifies
     # The anchor: the round jumps are measured against and retries restart from (the best round,
@@ -196,7 +197,6 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     anchor: Tuple[float, Any, int] = best
     anchor_mesh: Tuple[int, List[float]] = (n, list(bounds))
     tried: set = set()  # meshes tried from the anchor
-    phases: Any = None  # the phase of each segment once boundaries move (switch rounds)
     switch_rounds = 0
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
