@@ -35,6 +35,21 @@ worst segments split (``h``), every segment split. When all of those jumped too,
 finer meshes agree on and the refinement follows it (the rejected round becomes the reference).
 The rounds record ``rejected`` and, after a rejection, ``next`` (what the next round does).
 
+Switches (``docs/theory.md`` §7, switches and the cost's accuracy): after every converged round the
+arcs of its active box bounds are read off (:mod:`pmoc_rs.switching`). When a switch lies inside a
+segment, or the switching structure differs from the current phases, the next round is a *switch
+round* (at most ``MAX_SWITCH_ROUNDS``): phase boundaries at the switches, moving, the bounds kept
+on the whole interpolant (``bounds="everywhere"`` up to 24 nodes per segment), Ipopt polished
+(:data:`pmoc_rs.solve.POLISH_OPTIONS`), warm-started. A certified round with switches inside its
+segments is not the end: its cost is off by the kink's error (Breakwell with the bounds everywhere:
+4.446163 for 4.444444). Later splits keep each new segment in its parent's phase, and the phase
+bounds where the solver moved them.
+
+A certified result gets ``cost_uncertainty``: a bounded one on a fixed mesh is first polished on
+its own mesh (bounds exact, tolerance 1e-12; kept when it certifies too), then re-solved with a
+quarter more nodes per segment (at most 600 nodes; else the previous converged round's cost is the
+comparison) and ``cost_uncertainty = |J - J_check|``; ``refinement[-1]["cost_check"]`` says which.
+
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
 seconds of wall time (each warm-started round's Ipopt gets ``max_wall_time`` = the remaining time,
 but at most 3 times what all earlier rounds took (at least 20 s), unless the caller sets it); whichever ends first, the result says plainly that it is not certified, and it
