@@ -79,7 +79,8 @@ def test_pure_minimum_time_certifies_with_bounds_everywhere():
     u = sol.u_at(np.linspace(0.0, sol.tf, 20001))[:, 0]
     assert np.max(np.abs(u)) <= 5.0 + 1e-9
     # A sufficient condition costs a little time: on the same mesh, from the same point, the
-    # node-bounded optimum is no slower, and only slightly faster.
-    same = pm.solve(p, method="ode", n=sol.n, segments=sol.segment_bounds / sol.tf, guess=sol)
+    # node-bounded optimum is no slower, and only slightly faster (both to Ipopt's tol 1e-12: the
+    # result is polished, pmoc_rs.refine).
+    same = pm.solve(p, method="ode", n=sol.n, segments=sol.segment_bounds / sol.tf, guess=sol, tol=1e-12)
     assert same.success and same.tf <= sol.tf + 1e-9 and sol.tf - same.tf < 1e-3
     assert sol.multipliers["hull"].size > 0 and np.max(np.abs(sol.multipliers["hull"])) > 0

@@ -17,10 +17,26 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 
 
-#: What the README's example table quotes, as the script prints it.
+#: What the README quotes beyond its example table, as the script prints it.
 QUOTED = {
-    "drake_acrobot": ("cost 42.81898457, tf 6, 504 nodes", "closed loop: |q - q*| 1.41e-05"),
+    "drake_acrobot": ("closed loop: |q - q*| 1.41e-05",),
 }
+
+
+def readme_table() -> dict:
+    """The README's example table: per script stem, the strings its output must contain (the
+    quoted cost as printed, ``cost X``, and ``N nodes``), so no quoted number drifts."""
+    rows = {}
+    for line in (ROOT / "README.md").read_text().splitlines():
+        m = re.match(r"\| `(\w+)\.py` \|.*\| yes \| ([0-9.]+) \| ([0-9.]+) \| (\d+) \| [0-9.]+ s \|$", line)
+        if m:
+            rows[m.group(1)] = (f"cost {m.group(2)}", f"{m.group(4)} nodes")
+    return rows
+
+
+def test_the_readme_table_names_every_example_once():
+    rows = readme_table()
+    assert sorted(rows) == sorted(p.stem for p in EXAMPLES)
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
@@ -30,7 +46,7 @@ def test_example_runs_certified(script, tmp_path):
                        env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "certified yes" in r.stdout
-    for expected in QUOTED.get(script.stem, ()):
+    for expected in QUOTED.get(script.stem, ()) + readme_table()[script.stem]:
         assert expected in r.stdout, (expected, r.stdout[-1500:])
     pngs = list(tmp_path.glob("*.png"))
     npzs = list(tmp_path.glob("*.npz"))

@@ -75,12 +75,18 @@ __all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRAT
 STRATEGIES = ("auto", "h", "p")
 #: A converged round whose residual exceeds this many times the best round's is rejected.
 _JUMP = 10.0
+#: ... unless it stays below this fraction of the tolerance (a jump from 1e-13 to 5e-12 is round-off).
+_JUMP_FLOOR = 1e-2
 #: A warm-started round gets at most this many times the time of all rounds before it (and at
 #: least _ROUND_FLOOR_S seconds), within the budget.
 _ROUND_FACTOR = 3.0
 _ROUND_FLOOR_S = 20.0
 #: At most this many switch rounds (moving boundaries put onto a new switching structure).
 MAX_SWITCH_ROUNDS = 3
+#: ... taken only from a round whose relative residual is at most this (a coarser round's arcs are
+#: fragments: measured on a minimum-time 2-link arm at 4 x 8 nodes, residual 2.6e-2, 13 switches of
+#: which most were node noise; at 4 x 12, residual 4e-3, the structure of the finer meshes).
+SWITCH_RESIDUAL = 1e-2
 #: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
 #: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
 CHECK_MAX_NODES = 600
@@ -213,13 +219,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     anchor_mesh: Tuple[int, List[float]] = (n, list(bounds))
     tried: set = set()  # meshes tried from the anchor
     switch_rounds = 0
+    last_switch = -1  # the round index of the last switch round
+    anchor_phases: Any = phases
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
         inner: List[float] = []
-        if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS:
+        if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
             inner = interior_switches(sol.arcs, sol.tf, sol.segment_bounds)
             if not inner and phases is not None:
                 _, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
@@ -237,12 +245,14 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # A round that did not converge, or whose residual jumped far above the best so far,
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the anchor (the best round) in a way not tried from it yet (module notes).
-        rejected = anchor[1] is not None and (not sol.success or cert.residual_rel > _JUMP * anchor[0])
+        rejected = anchor[1] is not None and (not sol.success or (
+            not certified and cert.residual_rel > max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol)))
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
         if sol.success and cert.residual_rel < anchor[0]:
             anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
+            anchor_phases = phases
         if certified and not inner:
             rounds[-1]["stop"] = "certified"
             break
@@ -255,7 +265,11 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if time.perf_counter() - start > time_budget:
             rounds[-1]["stop"] = f"budget: {time_budget:g} s"
             break
-        if inner:
+        if rejected and last_switch == r:
+            # A switch round the solver could not settle (the structure of a coarse round's
+            # fragments): back to the anchor, refined the usual way, and no more switch rounds.
+            switch_rounds = MAX_SWITCH_ROUNDS
+        if inner and not rejected:
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
             new_bounds, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
@@ -264,8 +278,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
                 break
             bounds, phases = new_bounds, new_phases
-            anchor, anchor_mesh, tried = (math.inf, None, -1), (n, list(bounds)), set()
             sol = run(n, bounds, sol, phases)
+            last_switch = r + 1
             continue
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
@@ -287,6 +301,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 # Every other way from the anchor jumped as well: the jump is what finer meshes
                 # agree on, so the refinement follows it from this round.
                 anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
+                anchor_phases = phases
                 rounds[-1]["next"] = "follow this round (every retry from the anchor jumped too)"
         if base is sol:
             new_n, new_bounds = _refined_mesh(sol, n, bounds, strategy, certify_tol, n_check, max_n)
@@ -295,7 +310,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if new_n * (len(new_bounds) - 1) > max_nodes:
             rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
             break
-        phases = _carry_phases(bounds if base is sol else anchor_mesh[1], phases, new_bounds)
+        phases = (_carry_phases(bounds, phases, new_bounds) if base is sol
+                  else _carry_phases(anchor_mesh[1], anchor_phases, new_bounds))
         n, bounds = new_n, new_bounds
         sol = run(n, bounds, base, phases)
     interrupted = rounds[-1].get("stop") == "interrupted"

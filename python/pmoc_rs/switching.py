@@ -47,6 +47,9 @@ MULT_TOL = 1e-5
 MULT_GAP_TOL = 1e-4
 #: A node this close to a bound (times ``max(1, |bound|)``) is on it whatever its multiplier.
 SIT_TOL = 1e-9
+#: Two arcs of one bound less than this fraction of tf apart, or about two node gaps, are one
+#: (broken by a node or two off the bound, e.g. a junction's copy).
+MERGE_GAP = 1e-3
 
 
 @dataclass(frozen=True)
@@ -181,7 +184,13 @@ def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.
             end, de = float(t[k]), 0.5 * (t[k + 2 if t[k + 1] == t[k] and k + 2 < m else k + 1] - t[k])
         else:
             end, de = 0.5 * (t[k] + t[k + 1]), 0.5 * (t[k + 1] - t[k])
-        out.append(Arc(kind, joint, side, bound, float(start), float(end), float(du), float(de), k - i + 1))
+        arc = Arc(kind, joint, side, bound, float(start), float(end), float(du), float(de), k - i + 1)
+        if out and arc.start - out[-1].end <= max(MERGE_GAP * tf, 2.0 * (out[-1].end_uncertainty + arc.start_uncertainty)):
+            # Broken only by a node or two off the bound (at a junction, or node noise): one arc.
+            prev = out.pop()
+            arc = Arc(kind, joint, side, bound, prev.start, arc.end, prev.start_uncertainty, arc.end_uncertainty,
+                      prev.nodes + arc.nodes)
+        out.append(arc)
         i = k + 1
     return out
 
@@ -210,10 +219,11 @@ def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float
     return bounds, phases
 
 
-def switch_times(found: Sequence[Arc], tf: float, merge: float = 1e-9) -> List[float]:
-    """The interior switch times of ``found`` (arc ends strictly inside ``(0, tf)``), ascending,
-    times closer than ``merge * tf`` taken once."""
-    times = sorted(x for a in found for x in (a.start, a.end) if 0.0 < x < tf)
+def switch_times(found: Sequence[Arc], tf: float, merge: float = 1e-9, min_nodes: int = 2) -> List[float]:
+    """The interior switch times of ``found`` (arc ends strictly inside ``(0, tf)``) of the arcs
+    with at least ``min_nodes`` active nodes (a single node on a bound is no arc to resolve),
+    ascending, times closer than ``merge * tf`` taken once."""
+    times = sorted(x for a in found if a.nodes >= min_nodes for x in (a.start, a.end) if 0.0 < x < tf)
     out: List[float] = []
     for x in times:
         if not out or x - out[-1] > merge * tf:

@@ -250,6 +250,8 @@ class Certificate:
     #: The estimated discretization error of the stored cost (absolute), as the solution file
     #: carries it (``Solution.cost_uncertainty``; NaN when the file has none).
     cost_uncertainty: float = math.nan
+    #: The replay restarted from the trajectory on every interval of at most tf/16 (NaN: not run).
+    replay_restarted: float = math.nan
     #: The switching structure (``Solution.arcs`` as dicts): where each box bound is active.
     arcs: List[Dict[str, Any]] = field(default_factory=list)
 
@@ -286,6 +288,7 @@ class Certificate:
         if self.replay:
             lines.append(f"  replay     max |dq| {g(self.replay_half)} on [0, tf/2], {g(self.replay_full)} on [0, tf]; "
                          f"final |q - qf| {g(self.replay_final_q)}, |v - vf| {g(self.replay_final_v)} (integration: {self.replay_status}; the replay is reported, not required)")
+            lines.append(f"  restarted  max |dq| {g(self.replay_restarted)} (restarted from the trajectory every <= tf/16)")
         if self.reasons:
             lines.append("  fails      " + "; ".join(self.reasons))
         return "\n".join(lines)
@@ -428,6 +431,45 @@ def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: 
     return status, q_check, y[:d], y[d:]
 
 
+#: The restarted replay's intervals: the segments, each cut into pieces of at most this fraction of tf.
+RESTART_FRACTION = 1.0 / 16.0
+
+
+def _replay_restarted(sol, pieces: List[_Piece], t_check: np.ndarray, q_check: np.ndarray) -> float:
+    """The true dynamics integrated (DOP853) from the trajectory's own ``(q, q')`` at the start of
+    every interval (each segment cut into pieces of at most ``RESTART_FRACTION tf``), under the
+    interpolated control; the largest ``|q_sim - q|`` at the check times. What the residual
+    predicts locally, without the growth ``e^(lambda t)`` of a whole-horizon replay near an
+    unstable equilibrium (module notes)."""
+    from scipy.integrate import solve_ivp
+
+    chain = sol.chain
+    d = sol.n_links
+    worst = 0.0
+    for p in pieces:
+        k = max(1, int(math.ceil((p.b - p.a) / (RESTART_FRACTION * sol.tf) - 1e-9)))
+        edges = p.a + (p.b - p.a) * np.arange(k + 1) / k
+        at = p.matrix(edges)
+        qs, vs = at @ p.q, at @ p.qd
+
+        def rhs(t: float, y: np.ndarray, p: _Piece = p) -> np.ndarray:
+            return np.concatenate([y[d:], np.asarray(chain.forward_dynamics(y[:d], y[d:], p.u_at(t)), float)])
+
+        for i in range(k):
+            a, b = edges[i], edges[i + 1]
+            try:
+                r = solve_ivp(rhs, (a, b), np.concatenate([qs[i], vs[i]]), method="DOP853", rtol=_RTOL,
+                              atol=_ATOL, dense_output=True)
+            except Exception:  # singular mass matrix, overflow
+                return math.inf
+            if r.status < 0 or not np.all(np.isfinite(r.y[:, -1])):
+                return math.inf
+            pick = (t_check >= a) & (t_check <= b)
+            if np.any(pick):
+                worst = max(worst, float(np.max(np.abs(r.sol(t_check[pick])[:d].T - q_check[pick]))))
+    return worst
+
+
 def cost_digits(cost: float, uncertainty: float) -> Optional[int]:
     """The number of significant digits of ``cost`` that ``uncertainty`` leaves (at least 1,
     at most 15; None when the uncertainty is unknown)."""
@@ -512,7 +554,8 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         cost += 0.5 * float(np.sum(soft[0] * miss * miss))
 
     # Replay.
-    rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan}
+    rep = {"status": "not run", "half": math.nan, "full": math.nan, "fq": math.nan, "fv": math.nan,
+           "restarted": math.nan}
     start = "-"
     if replay:
         if source in ("preset", "problem"):
@@ -527,7 +570,8 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         dev = np.where(np.isnan(dev), np.inf, dev)
         half = tc <= 0.5 * sol.tf
         rep = {"status": status, "half": float(np.max(dev[half])) if np.any(half) else math.nan,
-               "full": float(np.max(dev)), "fq": _target_error(q_end, qf), "fv": _target_error(v_end, vf)}
+               "full": float(np.max(dev)), "fq": _target_error(q_end, qf), "fv": _target_error(v_end, vf),
+               "restarted": _replay_restarted(sol, pieces, tc, ev["q"])}
         if status != "ok":
             rep["fq"] = rep["fv"] = math.inf
 
@@ -550,7 +594,7 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         cost_recomputed=cost, cost_error=abs(cost - float(sol.cost)), replay=bool(replay),
         replay_start=start, replay_status=rep["status"], replay_half=rep["half"], replay_full=rep["full"],
         replay_final_q=rep["fq"], replay_final_v=rep["fv"], bound_violation=viol, certified=not reasons,
-        reasons=reasons,
+        reasons=reasons, replay_restarted=rep["restarted"],
         cost_uncertainty=math.nan if sol.cost_uncertainty is None else float(sol.cost_uncertainty),
         arcs=[a.to_dict() for a in sol.arcs])
 
