@@ -67,6 +67,8 @@ def test_readme_python_blocks_run(tmp_path):
     code = "\n".join(blocks)
     # The tracking block loads the main job's output (pmoc search acrobot --out acrobot.npz).
     shutil.copy(ROOT / "tests" / "data" / "acrobot-search-best.npz", tmp_path / "acrobot.npz")
+    # The blocks read problem files as a user in the repository's root would: examples/NAME.toml.
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
     # The README's search block uses the default 12 starts; keep it, but on a small problem budget.
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1500, cwd=tmp_path,
                        env=dict(os.environ, MPLBACKEND="Agg"))

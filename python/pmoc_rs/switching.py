@@ -203,7 +203,7 @@ def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float
     collapsed to its smallest size, measured 4e-4 tf on the double integrator), and those closer
     to an end are dropped."""
     groups: List[List[float]] = []
-    for x in switch_times(found, tf):
+    for x in _jump_times(found, tf):
         f = x / tf
         if groups and f - groups[-1][-1] <= min_gap:
             groups[-1].append(f)
@@ -217,6 +217,26 @@ def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float
         phases.extend([p] * k)
     bounds[-1] = 1.0
     return bounds, phases
+
+
+def _jump_times(found: Sequence[Arc], tf: float, min_nodes: int = 2) -> List[float]:
+    """The switch times with every bang-bang jump taken once: an arc of a force or coordinate
+    followed, less than two node gaps later, by an arc of the same one on its other bound meets it
+    at the midpoint (the nodes between are the unresolved jump, not an arc off the bounds)."""
+    kept = [a for a in found if a.nodes >= min_nodes]
+    times = set(switch_times(kept, tf))
+    by: Dict[tuple, List[Arc]] = {}
+    for a in kept:
+        by.setdefault((a.kind, a.joint), []).append(a)
+    for arcs_ in by.values():
+        arcs_.sort(key=lambda a: a.start)
+        for p, q in zip(arcs_, arcs_[1:]):
+            gap = q.start - p.end
+            if p.side != q.side and 0.0 <= gap <= max(1e-3 * tf, 2.0 * (p.end_uncertainty + q.start_uncertainty)):
+                times.discard(p.end)
+                times.discard(q.start)
+                times.add(0.5 * (p.end + q.start))
+    return sorted(times)
 
 
 def switch_times(found: Sequence[Arc], tf: float, merge: float = 1e-9, min_nodes: int = 2) -> List[float]:
