@@ -58,6 +58,21 @@ warm-started from the last step, until a step certifies, the mesh would exceed `
 or the budget ends. Where adaptive refinement follows error estimates from one unresolved
 optimum to the next, this route lets every part of the motion gain resolution at once.
 
+``limits``. For problems with finite input bounds. The first step solves the problem with its input
+bounds removed (``limits_start = inf``, the default) or widened by the factor ``limits_start``
+(:func:`limits_copy`: ``[lo, hi]`` scaled about 0 when it contains 0, else about its midpoint);
+every other bound, the goal and the horizon stay. From its certified optimum ``u*`` the route
+takes the factor ``f0 = max(1, max_t, j f_j(u*(t)))`` at which the bounds just hold ``u*``
+(checked on the nodes and a fine grid), and tightens ``f(lam) = f0^(1 - lam)`` from 1 (the
+relaxed optimum is feasible) to ``lam = 1`` (the true bounds) with the step control of ``goal``
+(first step ``limits_step``, default 1: the whole way first); when ``f0 = 1`` the relaxed optimum
+already meets the true bounds and one warm-started solve of the true problem ends the route. The
+factor shrinks on every accepted step, so the path tightens monotonically. Why it works: from a
+cold start the bounded problem's restoration phase must find a motion that pumps within the
+limits at once (on the torque-limited pendulum Ipopt ends ``infeasible_problem_detected``
+instead); without the bounds the same start converges to a pumping motion, which the bounds then
+only have to shape (measured in ``docs/routes.md``).
+
 ``tf`` on the way: each step's final time is free within the problem's bounds, as in the problem
 (``horizon``: within the step's bounds).
 """
@@ -76,9 +91,10 @@ from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution
 
 __all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy", "horizon_copy",
-           "fixed_design_copy", "design_points", "rescaled"]
+           "fixed_design_copy", "design_points", "rescaled", "limits_copy", "has_input_bounds",
+           "limits_factor"]
 
-ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design", "resolution")
+ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design", "resolution", "limits")
 
 
 @dataclass
@@ -133,6 +149,62 @@ def horizon_copy(problem: Problem, tf_max: float) -> Problem:
     lo, _ = problem.tf_bounds
     t = float(tf_max)
     return replace(problem, name=f"{problem.name}@tf<={t:.4g}", tf_bounds=(min(lo, t), t))
+
+
+def has_input_bounds(problem: Problem) -> bool:
+    """Whether an actuated joint of ``problem`` has a finite input bound (the ``limits`` route's domain)."""
+    if problem.u_bounds is None:
+        return False
+    act = np.asarray(problem.chain.actuated, bool)
+    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
+    return bool(np.any(np.isfinite(lo[act])) or np.any(np.isfinite(hi[act])))
+
+
+def _limits_centre(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The point the ``limits`` route scales the bounds about: 0 where ``[lo, hi]`` contains it,
+    else the midpoint (the finite end where the other is infinite)."""
+    with np.errstate(invalid="ignore"):
+        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.where(np.isfinite(lo), lo, hi))
+    return np.where((lo <= 0.0) & (hi >= 0.0), 0.0, mid)
+
+
+def limits_copy(problem: Problem, factor: float) -> Problem:
+    """``problem`` with its finite input bounds widened by ``factor >= 1`` about their centre
+    (0 when the interval contains it, else its midpoint); ``factor = inf`` removes them.
+    ``factor = 1`` returns ``problem`` itself."""
+    f = float(factor)
+    if not f >= 1.0:
+        raise ValueError(f"a limits factor must be >= 1, got {factor!r}")
+    if problem.u_bounds is None or f == 1.0:
+        return problem
+    if math.isinf(f):
+        return replace(problem, name=f"{problem.name}+limits(off)", u_bounds=None)
+    lo, hi = (np.asarray(b, float).reshape(-1).copy() for b in problem.u_bounds)
+    c = _limits_centre(lo, hi)
+    with np.errstate(invalid="ignore"):
+        lo2 = np.where(np.isfinite(lo), c + f * (lo - c), lo)
+        hi2 = np.where(np.isfinite(hi), c + f * (hi - c), hi)
+    return replace(problem, name=f"{problem.name}+limits(x{f:.4g})", u_bounds=(lo2, hi2))
+
+
+def limits_factor(sol: Solution, problem: Problem, samples: int = 2001) -> float:
+    """The smallest factor ``f >= 1`` for which ``limits_copy(problem, f)``'s input bounds hold
+    ``sol``'s control (on its nodes and ``samples`` points of ``[0, tf]``)."""
+    if problem.u_bounds is None:
+        return 1.0
+    act = np.asarray(problem.chain.actuated, bool)
+    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
+    u = np.vstack([np.asarray(sol.u, float).reshape(-1, act.size),
+                   np.asarray(sol.u_at(np.linspace(0.0, float(sol.tf), samples)), float).reshape(-1, act.size)])
+    c = _limits_centre(lo, hi)
+    f = 1.0
+    for j in np.flatnonzero(act):
+        d = u[:, j] - c[j]
+        if np.isfinite(hi[j]) and hi[j] > c[j]:
+            f = max(f, float(np.max(d)) / (hi[j] - c[j]))
+        if np.isfinite(lo[j]) and lo[j] < c[j]:
+            f = max(f, float(np.max(-d)) / (c[j] - lo[j]))
+    return f
 
 
 def fixed_design_copy(problem: Problem, lengths: Sequence[float]) -> Problem:
@@ -242,6 +314,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
           step_budget: float = 200.0, certify_tol: float = 1e-6, goal_step: float = 0.25,
           rho_start: float = 1.0, rho_end: float = 1e6, tf_start: Optional[float] = None,
           designs: Optional[Sequence[Sequence[float]]] = None, sweep: int = 5,
+          limits_start: float = math.inf, limits_step: float = 1.0,
           on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
     """Follow the route ``kind`` to ``problem`` (see the module notes).
 
@@ -250,7 +323,9 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
     ``step_budget``: seconds per step; ``time_budget``: seconds for the route; ``tf_start``: the
     first final-time bound (``horizon``, default twice the problem's); ``designs`` or ``sweep``:
-    the fixed design points, or how many to spread (``design``). ``guess``:
+    the fixed design points, or how many to spread (``design``); ``limits_start``: the first
+    step's input-bound factor (``inf``: the bounds removed), ``limits_step``: the first step in
+    ``lam`` after it (``limits``). ``guess``:
     default ``"rest"`` for ``soft-goal`` (a motion that satisfies the dynamics when the start is
     an equilibrium), else ``"paper"``. Other options go to every :func:`pmoc_rs.solve`
     (``max_nodes``, Ipopt options...).
@@ -281,6 +356,15 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
             tf_start > prob.tf_bounds[0] and tf_start != prob.tf_bounds[1]):
         raise ValueError(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
                          f"and exceed its lower bound {prob.tf_bounds[0]:g}")
+    if not (isinstance(limits_start, (int, float)) and not isinstance(limits_start, bool)
+            and limits_start > 1.0):
+        raise ValueError(f"limits_start must be a factor > 1 (inf removes the bounds), got {limits_start!r}")
+    if not (isinstance(limits_step, (int, float)) and not isinstance(limits_step, bool)
+            and math.isfinite(limits_step) and 0.0 < limits_step <= 1.0):
+        raise ValueError(f"limits_step must be in (0, 1], got {limits_step!r}")
+    if kind == "limits" and not has_input_bounds(prob):
+        raise ValueError(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
+                         "the limits route tightens them (use 'direct')")
     if kind == "resolution" and method == "dmoc":
         raise ValueError("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
     if kind == "design" and designs is not None and not len(designs):
@@ -295,6 +379,10 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
     opts.setdefault("max_rounds", 12)
+    if kind == "limits" and method != "dmoc":
+        # the bounds between the nodes too: an active arc's polynomial overshoots a nodal bound
+        # (measured: the cart-pole with |F| <= 10 certified in 23 s with it, not in 120 s without)
+        opts.setdefault("bounds", "everywhere")
     path: List[Dict[str, Any]] = []
 
     def left() -> float:
@@ -338,6 +426,9 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
                                   path, t0)
         if kind == "design":
             return _design_route(prob, fixed, points, run, mesh, left, g0, n, segments, path, t0)
+        if kind == "limits":
+            return _limits_route(prob, run, mesh, left, g0, n, segments, float(limits_start), float(limits_step),
+                                 min_step * 0.1, step_budget, path, t0)
         if kind == "resolution":
             return _resolution_route(prob, run, mesh, left, g0, n, segments, int(opts["max_nodes"]), path, t0)
         if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
@@ -552,21 +643,29 @@ def _horizon_route(prob: Problem, run: Callable, mesh: Callable, left: Callable,
 def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solution, Problem], Any],
                start: Any, run: Callable, mesh: Callable, left: Callable, n: int, segments: Any,
                first_step: float, min_step: float, path: List[Dict[str, Any]], t0: float,
-               first_failed: str, parameter: Callable[[float], float] = float) -> RouteResult:
+               first_failed: str, parameter: Callable[[float], float] = float,
+               first_done: Optional[Solution] = None, step_budget: Optional[float] = None) -> RouteResult:
     """A homotopy in ``lam`` from 0 to 1 over the problems ``at(lam)`` (``at(1)`` the true one),
     each step warm-started from ``carry(last certified step, next problem)``; the step control of
     the module notes (halve on failure, grow by half on success, to at most
-    ``max(0.5, first_step)``)."""
-    last: Optional[Solution] = None
-    lam, h, target = 0.0, float(first_step), 0.0
+    ``max(0.5, first_step)``). ``first_done``: a certified solution of ``at(0)`` already in hand
+    (the route then starts at ``lam = first_step``). ``step_budget``: when given, a warm-started
+    step gets ``min(step_budget, max(20 s, 5 x the last passing step's time))``, as in the
+    ``log10 w`` routes, so failures fail fast (else every step may use ``step_budget``)."""
+    last: Optional[Solution] = first_done
+    lam, h, target = 0.0, float(first_step), (0.0 if first_done is None else min(float(first_step), 1.0))
+    last_ok_s = _seconds(first_done) if first_done is not None else math.nan
     stop = ""
     while True:
         stop = _halt(left)
         if stop:
             break
         p = at(target)
+        budget = None
+        if step_budget is not None and last is not None and math.isfinite(last_ok_s):
+            budget = min(step_budget, max(20.0, 5.0 * last_ok_s))
         sol = run(p, start if last is None else carry(last, p), n if last is None else last.n,
-                  segments if last is None else mesh(last), parameter(target))
+                  segments if last is None else mesh(last), parameter(target), budget)
         if last is None and not sol.certified and sol.success and left() > 2.0:
             # The first step converged but its refinement ran out of time: refine on from it.
             path[-1]["accepted"] = False
@@ -577,6 +676,7 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
         path[-1]["accepted"] = bool(sol.certified)
         if sol.certified:
             last, lam = sol, target
+            last_ok_s = path[-1].get("time_s", math.nan) if path else math.nan
             if lam >= 1.0:
                 stop = "reached the true problem"
                 break
@@ -594,6 +694,40 @@ def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solut
     done = last is not None and lam >= 1.0
     return RouteResult(kind, last if done else None, bool(done), path, stop, time.perf_counter() - t0,
                        last, None if last is None else parameter(lam))
+
+
+def _limits_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
+                  segments: Any, start: float, first_step: float, min_step: float, step_budget: float,
+                  path: List[Dict[str, Any]], t0: float) -> RouteResult:
+    """The input bounds relaxed (removed for ``start = inf``), then tightened to the true ones
+    (module notes, ``limits``)."""
+    relaxed = limits_copy(prob, start)
+    sol = run(relaxed, guess, n, segments, start)
+    if not sol.certified and sol.success and sol.status != INTERRUPTED and left() > 2.0:
+        # converged, but the refinement ran out of time: refine on from it
+        path[-1]["accepted"] = False
+        sol = run(relaxed, sol, sol.n, mesh(sol), start)
+    path[-1]["accepted"] = bool(sol.certified)
+    if sol.status == INTERRUPTED or not sol.certified:
+        stop = "interrupted" if sol.status == INTERRUPTED else "the first (relaxed) step did not certify"
+        return RouteResult("limits", None, False, path, stop, time.perf_counter() - t0, None, None)
+    f0 = limits_factor(sol, prob)
+    path[-1]["needs"] = f0  # the factor at which the bounds just hold the relaxed optimum
+    f0 = min(f0, start) if math.isfinite(start) else f0
+
+    def factor(lam: float) -> float:
+        return 1.0 if lam >= 1.0 else float(f0 ** (1.0 - lam))
+
+    def at(lam: float) -> Problem:
+        return limits_copy(prob, factor(lam))
+
+    # f0 = 1: the relaxed optimum meets the true bounds; the true problem is the next (and only)
+    # step, and a failure there has nothing to halve
+    inside = f0 <= 1.0 + 1e-12
+    return _lam_route("limits", at, lambda last, p: last, sol, run, mesh, left, n, segments,
+                      1.0 if inside else first_step, 1.0 if inside else min_step, path, t0,
+                      "the first (relaxed) step did not certify", parameter=factor, first_done=sol,
+                      step_budget=step_budget)
 
 
 def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray], run: Callable,
