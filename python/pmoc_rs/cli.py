@@ -352,9 +352,10 @@ def _add_search(sub) -> None:
                         "to random:A, ..., random:B (e.g. random:1..20)")
     p.add_argument("--methods", default=",".join(_search_default_methods()),
                    help="comma-separated methods crossed with the guesses (default: %(default)s)")
-    p.add_argument("--routes", default="direct",
+    p.add_argument("--routes", default=None,
                    help="comma-separated: direct and/or homotopy routes "
-                        f"{', '.join(r for r in _route_names() if r != 'direct')} (default: direct)")
+                        f"{', '.join(r for r in _route_names() if r != 'direct')} (default: limits,direct "
+                        "for a problem with finite input bounds, else direct)")
     p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT; TLS from Dask's own config)")
@@ -428,7 +429,12 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         raise BadInput(f"--seed must be non-negative, got {args.seed}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     guesses = None if args.guesses is None else _expand_guesses(args.guesses)
-    routes = [r.strip() for r in args.routes.split(",") if r.strip()]
+    if args.routes is None:
+        from pmoc_rs.search import default_routes
+
+        routes = list(default_routes(problem))
+    else:
+        routes = [r.strip() for r in args.routes.split(",") if r.strip()]
     starts = args.starts
     if guesses is not None and "--starts" not in (args.argv or []):
         starts = len(guesses) * len(methods) * len(routes)

@@ -64,12 +64,23 @@ from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution, load
 
-__all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS", "DEFAULT_SOLVE"]
+__all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS", "DEFAULT_SOLVE",
+           "default_routes", "BOUNDED_ROUTES"]
 
 #: Methods of the default search. Measured on the acrobot (n = 24, 4 segments, refine, 40 s a
 #: run, starts paper, linear, random:1..12): ``ode`` certified 12 of 14, ``pmoc`` 4 of 14 and
 #: never the cheapest optimum; see docs/search.md.
 DEFAULT_METHODS: Tuple[str, ...] = ("ode",)
+
+#: Routes of the default search of a problem with finite input bounds (``routes=None``):
+#: ``limits`` (the bounds removed, then tightened: :mod:`pmoc_rs.homotopy`) crossed with the
+#: same starts ``direct``, ``limits`` first. Measured (docs/routes.md, "limits"): on the
+#: torque-limited pendulum (|u| <= 2) every direct start from ``linear`` ends
+#: ``infeasible_problem_detected`` and the limits route certifies 9.229282 in 10 s; on the
+#: cart-pole with |F| <= 10 both certify, limits the cheaper optimum (62.277 against 62.797). The
+#: direct runs stay because they are cheaper where they work and reach other optima; problems
+#: without input bounds keep ``("direct",)``.
+BOUNDED_ROUTES: Tuple[str, ...] = ("limits", "direct")
 
 #: The solve options of every run unless the caller overrides them.
 DEFAULT_SOLVE: Dict[str, Any] = {"n": 24, "segments": 4, "refine": True, "certify_tol": 1e-6,
@@ -515,6 +526,14 @@ class _ProgressLine:
 # The search
 # --------------------------------------------------------------------------------------------
 
+def default_routes(problem: Problem) -> Tuple[str, ...]:
+    """The routes of a search that names none: :data:`BOUNDED_ROUTES` for a problem with finite
+    input bounds on an actuated joint, else ``("direct",)``."""
+    from pmoc_rs.homotopy import has_input_bounds
+
+    return BOUNDED_ROUTES if has_input_bounds(problem) else ("direct",)
+
+
 def _resolve_problem(problem: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
     from pmoc_rs import problems
 
@@ -533,7 +552,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
            scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
            time_budget: float = 600.0, run_budget: float = DEFAULT_RUN_BUDGET,
            methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
-           routes: Sequence[str] = ("direct",),
+           routes: Optional[Sequence[str]] = None,
            patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
            progress: Optional[TextIO] = None, on_record: Optional[Callable[[Dict[str, Any]], None]] = None,
            **solve_options: Any) -> SearchResult:
@@ -564,9 +583,11 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         Methods to cross with the guesses (default :data:`DEFAULT_METHODS`).
     guesses : sequence of str, optional
         Explicit guess specs instead of the default sequence.
-    routes : sequence of str
+    routes : sequence of str, optional
         ``"direct"`` (solve and refine) and/or homotopy routes of :mod:`pmoc_rs.homotopy`
-        (``"goal"``, ``"actuation"``), crossed with guesses and methods.
+        (``"goal"``, ``"actuation"``, ``"limits"``...), crossed with guesses and methods. Default
+        (:func:`default_routes`): ``("limits", "direct")`` for a problem with finite input
+        bounds, else ``("direct",)``.
     patience : int, optional
         Stop once the best certified cost has not improved for this many runs (in run order).
     replay_tol : float
@@ -585,6 +606,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     """
     t_start = time.perf_counter()
     prob = _resolve_problem(problem)
+    routes = default_routes(prob) if routes is None else tuple(routes)
     if starts is None:  # every given guess x method x route, else 12 runs
         starts = 12 if guesses is None else max(1, len(list(guesses)) * len(list(methods)) * len(list(routes)))
     specs = run_specs(starts, seed, methods, guesses, routes)
