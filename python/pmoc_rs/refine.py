@@ -188,7 +188,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     rounds: List[Dict[str, Any]] = []
     own_wall = "max_wall_time" not in solve_kwargs
 
-    def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False):
+    def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False,
+            cap: Any = None):
         kw = dict(solve_kwargs)
         if polish:
             kw = {**POLISH_OPTIONS, **kw}
@@ -205,8 +206,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             # A warm-started round that will converge does so in a fraction of the time the
             # rounds so far took; one that wanders off is cut early, rejected and retried.
             spent = sum(r["time_s"] for r in rounds)
-            cap = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
-            kw["max_wall_time"] = max(1.0, cap)
+            limit = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
+            kw["max_wall_time"] = max(1.0, limit if cap is None else min(limit, cap))
         return solve_once(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
                           segments=bounds_, **kw)
 
@@ -322,7 +323,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     if rounds[-1]["certified"] and not interrupted and phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
         # Active bounds on a fixed mesh: the bounds kept exactly and the KKT conditions to 1e-12
         # (a warm start on the same mesh: a few iterations), kept when it certifies too.
-        polished = run(n, bounds, sol, None, polish=True)
+        polished = run(n, bounds, sol, None, polish=True, cap=_check_cap(rounds))
         if polished.success and verify(polished, tol=certify_tol, n_check=n_check, replay=False).certified:
             rounds[-1]["polished"] = {"cost": float(polished.cost), "iterations": int(polished.iterations)}
             sol = polished
@@ -338,22 +339,30 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                                timings=timings, cost_uncertainty=uncertainty, **extra)
 
 
+def _check_cap(rounds: List[Dict[str, Any]]) -> float:
+    """Seconds for a polish or check solve: half of what the rounds took, at least 5 s."""
+    return max(5.0, 0.5 * sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
+
+
 def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: List[float], phases: Any,
                       run: Any, time_left: float, max_n: int) -> Tuple[Any, str, float]:
     """The a-posteriori estimate of a certified cost's discretization error (module notes, "How
     accurate the cost is"): ``(estimate or None, how, seconds)``."""
     t0 = time.perf_counter()
+    # The stored cost is the nodal quadrature's; the certificate integrates the interpolant densely.
+    # Their difference is part of what is not known about the cost.
+    floor = float(verify(sol, replay=False).cost_error)
     if sol.t.size <= CHECK_MAX_NODES and time_left > 1.0:
         if phases is not None and sol.segment_bounds is not None:
             bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
             bounds[0], bounds[-1] = 0.0, 1.0
         m = n + max(2, int(math.ceil(n / 4)))
         if m <= max_n:
-            check = run(m, bounds, sol, phases, polish=bool(sol.arcs))
+            check = run(m, bounds, sol, phases, polish=bool(sol.arcs), cap=_check_cap(rounds))
             if check.success:
-                return abs(float(check.cost) - float(sol.cost)), f"re-solved with n = {m}", time.perf_counter() - t0
+                return max(abs(float(check.cost) - float(sol.cost)), floor), f"re-solved with n = {m}", time.perf_counter() - t0
     # Otherwise the last converged round before the returned one (a coarser mesh: an over-estimate).
     prev = [r for r in rounds[:-1] if r["success"]]
     if prev:
-        return abs(float(prev[-1]["cost"]) - float(sol.cost)), f"round {prev[-1]['round']}", time.perf_counter() - t0
+        return max(abs(float(prev[-1]["cost"]) - float(sol.cost)), floor), f"round {prev[-1]['round']}", time.perf_counter() - t0
     return None, "none", time.perf_counter() - t0

@@ -45,8 +45,10 @@ __all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OP
 #: re-converged in 9-16 iterations and the reach certified in 39 s.
 WARM_START_OPTIONS = {"bound_push": 1e-9, "bound_frac": 1e-9, "mu_init": 1e-6}
 
-#: Ipopt options of a solve with finite box bounds or path constraints, unless the caller sets
-#: them. Ipopt relaxes every bound by ``bound_relax_factor`` (1e-8 by default) and lets the nodes
+#: Ipopt options of a solve with finite box bounds, unless the caller sets them (path
+#: constraints keep Ipopt's default: measured, the 5-link reach around a keep-out circle then
+#: certifies at 0.9581081; with these options its refinement ended uncertified at 0.9673, the
+#: circle grazed by 1.5e-6 between the nodes). Ipopt relaxes every bound by ``bound_relax_factor`` (1e-8 by default) and lets the nodes
 #: of an active arc scatter inside that sliver; the interpolant between them then oscillates, and
 #: its second derivative, amplified by ``n^4``, leaves the certificate's off-grid residual at
 #: 1e-5..9e-4 even where the mesh is exactly right (measured: Breakwell, l = 0.1, ode and pmoc,
@@ -800,7 +802,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         _at_own_nodes(guess, b.name, tf0 * np.asarray(b.times)) is not None for b in core.layout.blocks.values())
     if _same_mesh(guess, method, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
-    if inequalities:
+    if _bounded_blocks(core, problem):
         ipopt_options = {**BOUNDED_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)

@@ -41,6 +41,14 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     interpolated control; the largest ``|q_sim(t) - q(t)|`` over the check times in ``[0, tf/2]``
     and in ``[0, tf]``, and the final-state errors ``|q_sim(tf) - qf|``, ``|v_sim(tf) - vf|``.
 
+``replay_restarted``
+    The same integration restarted from the trajectory's own ``(q(a), q'(a))`` at the start of
+    every interval ``[a, b]`` (the segments, each cut into pieces of at most ``tf/16``), the largest
+    ``|q_sim - q|`` at the check times: what the residual does locally, without the growth
+    ``e^(lambda t)`` of a whole-horizon replay near an unstable equilibrium (measured: a certified
+    28 s torque-limited pendulum pumping motion replays 7.3e-3 off on ``[0, tf/2]`` and 12.6 on
+    ``[0, tf]``, restarted 8.8e-8).
+
 ``bounds``
     The worst violation of the stored problem's box bounds on ``q``, ``q'``, ``u`` and of its
     path constraints (a tip coordinate outside its bounds, a tip inside a keep-out circle, in
@@ -48,7 +56,8 @@ Certificate fields (all maxima are over joints and times; angles in radians):
 
 ``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``),
 every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`) and no bound or path constraint is
-violated by more than ``1e-6`` (:data:`BOUND_TOL`). The replay and the cost check are
+violated by more than ``1e-6`` (:data:`BOUND_TOL`), and, when the replay is run, the restarted
+replay is within ``1e-5`` (:data:`RESTART_TOL`). The whole-horizon replay and the cost check are
 reported, not required: a chaotic system can amplify a certified residual of ``1e-7`` into a
 visible replay drift, and that is information, not a contradiction.
 """
@@ -62,7 +71,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ["verify", "Certificate", "cost_digits", "format_cost", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
+__all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix"]
 
 #: Largest boundary-condition error a certified solution may have.
@@ -433,6 +442,8 @@ def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: 
 
 #: The restarted replay's intervals: the segments, each cut into pieces of at most this fraction of tf.
 RESTART_FRACTION = 1.0 / 16.0
+#: Largest restarted-replay deviation of a certified solution (when the replay is run).
+RESTART_TOL = 1e-5
 
 
 def _replay_restarted(sol, pieces: List[_Piece], t_check: np.ndarray, q_check: np.ndarray) -> float:
@@ -585,6 +596,9 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     if not bnd_err <= BOUNDARY_TOL:
         worst = max(bnd, key=bnd.get)
         reasons.append(f"boundary error {bnd_err:.2e} ({worst}) > {BOUNDARY_TOL:.0e}")
+    if replay and not rep["restarted"] <= RESTART_TOL:
+        reasons.append(f"restarted replay off by {rep['restarted']:.2e} (> {RESTART_TOL:.0e}): the control does "
+                       "not produce the trajectory under the true dynamics")
     return Certificate(
         problem=sol.problem, method=sol.method, grid=sol.grid, metric=sol.metric, n=sol.n,
         n_nodes=int(sol.t.size), n_segments=len(pieces), tf=sol.tf, tol=float(tol), boundary_source=source,
