@@ -17,8 +17,12 @@ from pmoc_rs.plotting import plot_solution
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 problem = pm.problems.load(Path(__file__).with_name("torque_limited_pendulum.toml"))
-res = pm.route(problem, "limits", method="ode", n=16, segments=4, guess="linear", time_budget=120)
-print(f"route limits: {res.stop}, {len(res.path)} steps, {res.wall_s:.1f} s")
+# From linear (tf = 5 and a straight line) the route ends at a local optimum with fewer swings;
+# from rest (tf at its upper bound) at the cheapest one known, which pmoc search also finds first.
+other = pm.route(problem, "limits", method="ode", n=16, segments=4, guess="linear", time_budget=120)
+res = pm.route(problem, "limits", method="ode", n=16, segments=4, guess="rest", time_budget=120)
+print(f"route limits from linear: {other.stop}, cost {other.solution.cost:.6g}, tf {other.solution.tf:.6g}")
+print(f"route limits from rest: {res.stop}, {len(res.path)} steps, {res.wall_s:.1f} s")
 sol = res.solution
 assert sol is not None, res.stop
 cert = pm.verify(sol)

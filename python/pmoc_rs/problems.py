@@ -513,6 +513,11 @@ def parse_guess_spec(spec: Union[str, "os.PathLike[str]", object]) -> Tuple[str,
     raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
 
 
+def has_paper_guess(problem: Problem) -> bool:
+    """Whether the ``paper`` guess of ``problem`` is its own (else it falls back to ``linear``)."""
+    return problem.preset in _PAPER and problem.n_links == get(problem.preset).n_links
+
+
 def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object] = "paper") -> Guess:
     """A deterministic, grid-free initial guess for ``problem`` (forms: module docstring).
 

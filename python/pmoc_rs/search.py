@@ -110,11 +110,13 @@ _SCHEMA = 1
 
 def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHODS,
               guesses: Optional[Sequence[str]] = None,
-              routes: Sequence[str] = ("direct",)) -> List[Dict[str, Any]]:
+              routes: Sequence[str] = ("direct",), first_guess: str = "paper") -> List[Dict[str, Any]]:
     """The first ``starts`` runs, in order: ``{"index", "guess", "method", "route"}`` each
     (guess-major, then method, then route).
 
-    ``guesses`` default: ``paper``, ``linear``, then ``random:seed+1``, ``random:seed+2``, ...
+    ``guesses`` default: ``first_guess`` (``paper``; the search passes ``rest`` for a problem
+    without a paper guess of its own, whose ``paper`` would repeat ``linear``), ``linear``, then
+    ``random:seed+1``, ``random:seed+2``, ...
     """
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
         raise ValueError(f"starts must be a positive integer, got {starts!r}")
@@ -144,7 +146,7 @@ def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHO
                              f"x {len(routes)} routes given")
     else:
         per = -(-int(starts) // (len(methods) * len(routes)))
-        pool = ["paper", "linear"] + [f"random:{int(seed) + k}" for k in range(1, max(per - 1, 0) + 1)]
+        pool = [first_guess, "linear"] + [f"random:{int(seed) + k}" for k in range(1, max(per - 1, 0) + 1)]
     specs = []
     for g in pool:
         for m in methods:
@@ -623,7 +625,12 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     routes = default_routes(prob) if routes is None else tuple(routes)
     if starts is None:  # every given guess x method x route, else 12 runs
         starts = 12 if guesses is None else max(1, len(list(guesses)) * len(list(methods)) * len(list(routes)))
-    specs = run_specs(starts, seed, methods, guesses, routes)
+    # A problem without a paper guess of its own starts from rest with tf at its upper bound
+    # instead (measured: the torque-limited pendulum's unbounded optimum from rest, cost 2.9532 at
+    # tf = 30 with |u| <= 0.60, against 9.2293 or 18.33 from linear at n = 16 or 24).
+    from pmoc_rs.problems import has_paper_guess
+
+    specs = run_specs(starts, seed, methods, guesses, routes, "paper" if has_paper_guess(prob) else "rest")
     for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
         _check_positive(name, value)
     if patience is not None:
