@@ -221,16 +221,22 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     tried: set = set()  # meshes tried from the anchor
     switch_rounds = 0
     last_switch = -1  # the round index of the last switch round
+    best_certified: Tuple[float, Any, int] = (math.inf, None, -1)
+    round_phases: Dict[int, Any] = {id(sol): phases}  # the phases each round's solution was solved with
     anchor_phases: Any = phases
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
         certified = bool(cert.certified and sol.success)
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
+        # On a fixed mesh any switch counts (an arc that ends on a junction may be a switch smeared
+        # over the next segment: bounds="everywhere" makes the polynomial leave the bound a whole
+        # segment early); on a phased mesh only a change of the structure (the number of phases).
         inner: List[float] = []
         if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
-            inner = interior_switches(sol.arcs, sol.tf, sol.segment_bounds)
-            if not inner and phases is not None:
+            if phases is None:
+                inner = switch_times(sol.arcs, sol.tf)
+            else:
                 _, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
                 if new_phases[-1] != phases[-1]:
                     inner = switch_times(sol.arcs, sol.tf)
@@ -246,11 +252,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # A round that did not converge, or whose residual jumped far above the best so far,
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the anchor (the best round) in a way not tried from it yet (module notes).
-        rejected = anchor[1] is not None and (not sol.success or (
-            not certified and cert.residual_rel > max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol)))
+        jump = cert.residual_rel > (certify_tol if last_switch == r else max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol))
+        rejected = anchor[1] is not None and (not sol.success or (not certified and jump))
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
+        if certified and best_certified[1] is None:
+            best_certified = (float(cert.residual_rel), sol, r)
+        elif certified and last_switch == r:
+            best_certified = (float(cert.residual_rel), sol, r)  # a certified switch round supersedes
         if sol.success and cert.residual_rel < anchor[0]:
             anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
             anchor_phases = phases
@@ -280,6 +290,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 break
             bounds, phases = new_bounds, new_phases
             sol = run(n, bounds, sol, phases)
+            round_phases[id(sol)] = phases
             last_switch = r + 1
             continue
         # Split where the residual or a bound violation between the nodes is worst (both in
@@ -315,27 +326,38 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                   else _carry_phases(anchor_mesh[1], anchor_phases, new_bounds))
         n, bounds = new_n, new_bounds
         sol = run(n, bounds, base, phases)
+        round_phases[id(sol)] = phases
     interrupted = rounds[-1].get("stop") == "interrupted"
-    if not rounds[-1]["certified"] and not interrupted and best[1] is not None and best[1] is not sol:
+    certified_end = bool(rounds[-1]["certified"])
+    if not certified_end and not interrupted and best_certified[1] is not None:
+        # A certified round followed by switch rounds that did not certify: the certified one.
+        sol, certified_end = best_certified[1], True
+        rounds[-1]["stop"] += f"; returned round {best_certified[2]} (certified)"
+    elif not certified_end and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]
         rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
     uncertainty, check_s = None, 0.0
-    if rounds[-1]["certified"] and not interrupted and phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
+    sol_phases = round_phases.get(id(sol), phases)
+    if certified_end and not interrupted and sol_phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
         # Active bounds on a fixed mesh: the bounds kept exactly and the KKT conditions to 1e-12
         # (a warm start on the same mesh: a few iterations), kept when it certifies too.
-        polished = run(n, bounds, sol, None, polish=True, cap=_check_cap(rounds))
+        own = [0.0, 1.0] if sol.segment_bounds is None else [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
+        own[0], own[-1] = 0.0, 1.0
+        polished = run(int(sol.n), own, sol, None, polish=True, cap=_check_cap(rounds))
         if polished.success and verify(polished, tol=certify_tol, n_check=n_check, replay=False).certified:
             rounds[-1]["polished"] = {"cost": float(polished.cost), "iterations": int(polished.iterations)}
             sol = polished
-    if rounds[-1]["certified"] and not interrupted:
-        uncertainty, how, check_s = _cost_uncertainty(sol, rounds, n, bounds, phases, run,
-                                                      time_budget - (time.perf_counter() - start), max_n)
+    if certified_end and not interrupted:
+        polished_tol = POLISH_OPTIONS["tol"] if (sol_phases is not None or "polished" in rounds[-1]) else 1e-8
+        uncertainty, how, check_s = _cost_uncertainty(sol, rounds, n, bounds, sol_phases, run,
+                                                      time_budget - (time.perf_counter() - start), max_n,
+                                                      float(solve_kwargs.get("tol", polished_tol)))
         rounds[-1]["cost_check"] = how
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.
     timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
                "refine_iterations": float(sum(r["iterations"] for r in rounds)), "cost_check_s": check_s}
     extra = {"status": INTERRUPTED, "success": False} if interrupted else {}
-    return dataclasses.replace(sol, guess=first_guess, certified=rounds[-1]["certified"], refinement=rounds,
+    return dataclasses.replace(sol, guess=first_guess, certified=certified_end, refinement=rounds,
                                timings=timings, cost_uncertainty=uncertainty, **extra)
 
 
@@ -345,24 +367,35 @@ def _check_cap(rounds: List[Dict[str, Any]]) -> float:
 
 
 def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: List[float], phases: Any,
-                      run: Any, time_left: float, max_n: int) -> Tuple[Any, str, float]:
+                      run: Any, time_left: float, max_n: int, ipopt_tol: float) -> Tuple[Any, str, float]:
     """The a-posteriori estimate of a certified cost's discretization error (module notes, "How
     accurate the cost is"): ``(estimate or None, how, seconds)``."""
     t0 = time.perf_counter()
     # The stored cost is the nodal quadrature's; the certificate integrates the interpolant densely.
     # Their difference is part of what is not known about the cost.
     floor = float(verify(sol, replay=False).cost_error)
+    if sol.arcs:
+        # Active bounds: the barrier leaves the cost off by about Ipopt's tolerance (measured: the
+        # double integrator's tf 2 + 2.9e-8 at tol 1e-8, 2 + 3e-12 at 1e-12), whatever the mesh.
+        floor = max(floor, 10.0 * ipopt_tol * max(1.0, abs(float(sol.cost))))
+    n = int(sol.n)
+    if sol.segment_bounds is not None:
+        bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
+        bounds[0], bounds[-1] = 0.0, 1.0
+    # Switches left inside segments converge algebraically (error ~ n^-1): a difference between n
+    # and m nodes is then only (1 - n/m) of the error, so it is scaled up by 1 / (1 - n/m).
+    unresolved = bool(switch_times(sol.arcs, sol.tf) if phases is None
+                      else interior_switches(sol.arcs, sol.tf, sol.segment_bounds))
     if sol.t.size <= CHECK_MAX_NODES and time_left > 1.0:
-        if phases is not None and sol.segment_bounds is not None:
-            bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
-            bounds[0], bounds[-1] = 0.0, 1.0
         m = n + max(2, int(math.ceil(n / 4)))
         if m <= max_n:
             check = run(m, bounds, sol, phases, polish=bool(sol.arcs), cap=_check_cap(rounds))
             if check.success:
-                return max(abs(float(check.cost) - float(sol.cost)), floor), f"re-solved with n = {m}", time.perf_counter() - t0
-    # Otherwise the last converged round before the returned one (a coarser mesh: an over-estimate).
-    prev = [r for r in rounds[:-1] if r["success"]]
+                diff = abs(float(check.cost) - float(sol.cost)) / ((1.0 - n / m) if unresolved else 1.0)
+                return max(diff, floor), f"re-solved with n = {m}", time.perf_counter() - t0
+    # Otherwise a converged round on a coarser mesh (fewer nodes: an over-estimate when the costs
+    # converge); none: not estimated.
+    prev = [r for r in rounds if r["success"] and r["n_nodes"] < sol.t.size]
     if prev:
         return max(abs(float(prev[-1]["cost"]) - float(sol.cost)), floor), f"round {prev[-1]['round']}", time.perf_counter() - t0
     return None, "none", time.perf_counter() - t0

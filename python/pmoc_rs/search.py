@@ -281,12 +281,12 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                 sol = solve(problem, method=spec["method"], guess=spec["guess"], **opts)
             else:
                 sol = _via_route(problem, spec, opts)
-            cert = _certify(sol, certify_tol)
-            replay_ok = _replay_ok(cert, replay_tol)
+            cert = _certify(sol, certify_tol, replay_tol)
+            replay_ok = _replay_ok(cert)
             # Resolved by the residual but the replay drifts (the replay integrates the error over
             # [0, tf/2]): refine on, warm-started on the same mesh, with a tighter residual target.
             tighter = certify_tol
-            while (opts.get("refine") and sol.success and cert.certified and not replay_ok
+            while (opts.get("refine") and sol.success and _resolved(cert) and not replay_ok
                    and tighter > certify_tol * 0.5 and run_end - time.perf_counter() > _MIN_RUN_S):
                 tighter *= 0.1
                 fractions = None
@@ -301,16 +301,17 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                 nxt.refinement = list(sol.refinement or []) + list(nxt.refinement or [])
                 nxt.guess = sol.guess
                 sol = nxt
-                cert = _certify(sol, certify_tol)
-                replay_ok = _replay_ok(cert, replay_tol)
+                cert = _certify(sol, certify_tol, replay_tol)
+                replay_ok = _replay_ok(cert)
         rounds = sol.refinement or []
         certified = bool(sol.success and cert.certified and replay_ok)
+        if not replay_ok:
+            cert.reasons[:] = [r for r in cert.reasons if not r.startswith(_RESTART_REASON)]
         reason = "; ".join(cert.reasons)
         if not sol.success:
             reason = f"Ipopt: {sol.status}" + (f"; {reason}" if reason else "")
         if cert.replay and cert.replay_status != "not run" and not replay_ok:
-            reason += ("; " if reason else "") + (f"replay {cert.replay_half:.2e} on [0, tf/2] and restarted "
-                                                  f"{cert.replay_restarted:.2e}, both > {replay_tol:.0e}")
+            reason += ("; " if reason else "") + f"restarted replay {cert.replay_restarted:.2e} > {replay_tol:.0e}"
         if rounds and "stop" in rounds[-1] and not certified:
             reason += ("; " if reason else "") + str(rounds[-1]["stop"])
         rec.update(status=sol.status, success=bool(sol.success), certified=certified,
@@ -346,17 +347,27 @@ def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> 
     return res.solution
 
 
-def _replay_ok(cert: Any, tol: float) -> bool:
+#: How the certificate words a failed restarted replay.
+_RESTART_REASON = "restarted replay"
+
+
+def _resolved(cert: Any) -> bool:
+    """The certificate passed but for the restarted replay (residual, boundary, bounds)."""
+    return all(r.startswith(_RESTART_REASON) for r in cert.reasons)
+
+
+def _replay_ok(cert: Any) -> bool:
     """The replay condition of a certified run: the replay restarted from the trajectory on every
     interval of at most tf/16 (``Certificate.replay_restarted``) within ``tol``. The whole-horizon
     replay is reported, not required: near an unstable equilibrium it grows like ``e^(lambda t)``
     whatever the residual (measured: the torque-limited pendulum's certified 28 s pumping motion,
     residual 5e-7, replays 7.3e-3 off on [0, tf/2] and 12.6 on [0, tf], restarted 8.8e-8; the
     acrobot's 2.118611 optimum: 1.4e-6 on [0, tf/2], restarted 2.3e-8)."""
-    return bool(math.isfinite(cert.replay_restarted) and cert.replay_restarted <= tol)
+    return bool(math.isfinite(cert.replay_restarted)
+                and not any(r.startswith(_RESTART_REASON) for r in cert.reasons))
 
 
-def _certify(sol: Solution, tol: float) -> Any:
+def _certify(sol: Solution, tol: float, replay_tol: float) -> Any:
     """The certificate, with the replay only where the residual passed: replaying an unresolved
     trajectory of a 3-link chain can take DOP853 minutes and tells nothing new (its replay is
     then reported as not run, ``nan``)."""
@@ -364,7 +375,7 @@ def _certify(sol: Solution, tol: float) -> Any:
 
     cert = verify(sol, tol=tol, replay=False)
     if sol.success and cert.certified:
-        cert = verify(sol, tol=tol, replay=True)
+        cert = verify(sol, tol=tol, replay=True, replay_tol=replay_tol)
     return cert
 
 

@@ -123,6 +123,9 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
                 gap = sign * (b - values[:, j])  # >= 0 inside the box
                 if mult is None:
                     on = gap <= gap_tol * max(1.0, abs(b))
+                    # Inner nodes of a state-constrained arc sit a barrier's slack off (7.6e-6
+                    # measured, Breakwell l = 0.1 at tol 1e-8): bridged as below, more tightly.
+                    on = _bridge(on, gap <= 10.0 * gap_tol * max(1.0, abs(b)))
                 else:
                     lam = sign * mult[:, j]  # the side's multiplier, >= 0
                     scale = float(np.max(np.abs(mult[:, j]))) if mult.size else 0.0

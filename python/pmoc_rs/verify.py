@@ -442,7 +442,8 @@ def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: 
 
 #: The restarted replay's intervals: the segments, each cut into pieces of at most this fraction of tf.
 RESTART_FRACTION = 1.0 / 16.0
-#: Largest restarted-replay deviation of a certified solution (when the replay is run).
+#: Largest restarted-replay deviation of a certified solution (when the replay is run), relative
+#: to ``max(1, max |q|)`` (angles in radians, lengths in the problem's unit).
 RESTART_TOL = 1e-5
 
 
@@ -498,7 +499,7 @@ def format_cost(cost: float, uncertainty: float) -> str:
 
 
 def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000, tol: float = 1e-6,
-           replay: bool = True) -> Certificate:
+           replay: bool = True, replay_tol: float = None) -> Certificate:
     """The certificate of a solution (or of the path of a solution ``.npz``).
 
     Parameters
@@ -510,6 +511,9 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
         Largest relative off-grid residual of a certified solution.
     replay : bool
         Also integrate the true dynamics under the control (DOP853) and compare.
+    replay_tol : float, optional
+        Largest restarted-replay deviation of a certified solution, relative to
+        ``max(1, max |q|)`` (default :data:`RESTART_TOL`).
 
     Raises
     ------
@@ -596,8 +600,9 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     if not bnd_err <= BOUNDARY_TOL:
         worst = max(bnd, key=bnd.get)
         reasons.append(f"boundary error {bnd_err:.2e} ({worst}) > {BOUNDARY_TOL:.0e}")
-    if replay and not rep["restarted"] <= RESTART_TOL:
-        reasons.append(f"restarted replay off by {rep['restarted']:.2e} (> {RESTART_TOL:.0e}): the control does "
+    r_tol = (RESTART_TOL if replay_tol is None else float(replay_tol)) * max(1.0, float(np.max(np.abs(sol.q))))
+    if replay and not rep["restarted"] <= r_tol:
+        reasons.append(f"restarted replay off by {rep['restarted']:.2e} (> {r_tol:.1e}): the control does "
                        "not produce the trajectory under the true dynamics")
     return Certificate(
         problem=sol.problem, method=sol.method, grid=sol.grid, metric=sol.metric, n=sol.n,
