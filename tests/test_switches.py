@@ -262,3 +262,38 @@ def test_a_cost_without_an_estimate_says_so():
         import dataclasses
 
         dataclasses.replace(sol, cost_uncertainty=-1.0)
+
+
+# ------------------------------------------------------------------------------------------
+# Long motions: the restarted replay; the search's first guess
+# ------------------------------------------------------------------------------------------
+
+def test_a_long_pumping_motion_passes_the_restarted_replay_not_the_whole_one():
+    """The torque-limited pendulum's 28 s local optimum (from linear): resolved, but the replay
+    from the start drifts by e^(3.1 t); restarted from the trajectory it stays within 1e-7. A
+    control that does not belong to the trajectory fails the restarted replay."""
+    import dataclasses
+    from pathlib import Path
+
+    p = pm.problems.load(Path(__file__).resolve().parents[1] / "examples" / "torque_limited_pendulum.toml")
+    res = pm.route(p, "limits", method="ode", n=16, segments=4, guess="linear", time_budget=120)
+    sol = res.solution
+    assert res.certified and sol.tf > 20.0
+    cert = pm.verify(sol)
+    assert cert.replay_half > 1e-4  # the whole-horizon replay drifts
+    assert cert.replay_restarted < 1e-6 and cert.certified
+    wrong = dataclasses.replace(sol, u=sol.u * 1.001)
+    bad = pm.verify(wrong)
+    assert not bad.certified
+    assert bad.replay_restarted > 10 * cert.replay_restarted
+
+
+def test_the_search_starts_from_rest_without_a_paper_guess():
+    from pmoc_rs.problems import has_paper_guess
+    from pmoc_rs.search import run_specs
+
+    assert has_paper_guess(pm.problems.get("acrobot"))
+    assert not has_paper_guess(breakwell(0.1))
+    specs = run_specs(4, routes=("direct",), methods=("ode",), first_guess="rest")
+    assert [s["guess"] for s in specs] == ["rest", "linear", "random:1", "random:2"]
+    assert run_specs(2, methods=("ode",))[0]["guess"] == "paper"
