@@ -121,6 +121,15 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
     return n, out
 
 
+def _own_bounds(sol: Any, bounds: Sequence[float], phases: Any) -> List[float]:
+    """The segment bounds (fractions) of ``sol``'s mesh: where they moved to with phases."""
+    if phases is None or sol.segment_bounds is None:
+        return [float(x) for x in bounds]
+    own = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
+    own[0], own[-1] = 0.0, 1.0
+    return own
+
+
 def _carry_phases(old: Sequence[float], phases: Any, new: Sequence[float]) -> Any:
     """The phase of each segment of ``new`` (a refinement of ``old``): its parent's."""
     if phases is None:
@@ -252,7 +261,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # A round that did not converge, or whose residual jumped far above the best so far,
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the anchor (the best round) in a way not tried from it yet (module notes).
-        jump = cert.residual_rel > (certify_tol if last_switch == r else max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol))
+        # A switch round changed the structure: its residual is no jump from the anchor's.
+        jump = last_switch != r and cert.residual_rel > max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol)
         rejected = anchor[1] is not None and (not sol.success or (not certified and jump))
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
@@ -261,8 +271,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             best_certified = (float(cert.residual_rel), sol, r)
         elif certified and last_switch == r:
             best_certified = (float(cert.residual_rel), sol, r)  # a certified switch round supersedes
-        if sol.success and cert.residual_rel < anchor[0]:
-            anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
+        if sol.success and (cert.residual_rel < anchor[0] or last_switch == r):
+            anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, _own_bounds(sol, bounds, phases)), set()
             anchor_phases = phases
         if certified and not inner:
             rounds[-1]["stop"] = "certified"
@@ -312,7 +322,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             else:
                 # Every other way from the anchor jumped as well: the jump is what finer meshes
                 # agree on, so the refinement follows it from this round.
-                anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, list(bounds)), set()
+                anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, _own_bounds(sol, bounds, phases)), set()
                 anchor_phases = phases
                 rounds[-1]["next"] = "follow this round (every retry from the anchor jumped too)"
         if base is sol:
@@ -362,8 +372,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
 
 
 def _check_cap(rounds: List[Dict[str, Any]]) -> float:
-    """Seconds for a polish or check solve: half of what the rounds took, at least 5 s."""
-    return max(5.0, 0.5 * sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
+    """Seconds for a polish or check solve: what the rounds took, at least 10 s."""
+    return max(10.0, sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
 
 
 def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: List[float], phases: Any,
