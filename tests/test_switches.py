@@ -297,3 +297,14 @@ def test_the_search_starts_from_rest_without_a_paper_guess():
     specs = run_specs(4, routes=("direct",), methods=("ode",), first_guess="rest")
     assert [s["guess"] for s in specs] == ["rest", "linear", "random:1", "random:2"]
     assert run_specs(2, methods=("ode",))[0]["guess"] == "paper"
+
+
+def test_a_touch_point_hidden_inside_a_segment_is_not_claimed_exact():
+    """Breakwell l = 0.2 on 5 x 6 nodes with the bounds everywhere: the touch at t = 1/2 falls
+    inside a segment, no node touches the bound (no arcs), and the result certifies 7e-3 above
+    the optimum. The Bernstein rows of that segment press, so the uncertainty says so."""
+    sol = pm.solve(breakwell(0.2), method="ode", n=6, segments=5, guess="linear", refine=True,
+                   time_budget=60, bounds="everywhere", print_level=0)
+    err = abs(sol.cost - breakwell_cost(0.2))
+    assert sol.certified and err > 1e-3
+    assert sol.cost_uncertainty is not None and sol.cost_uncertainty >= err

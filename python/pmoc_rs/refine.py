@@ -371,6 +371,24 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                                timings=timings, cost_uncertainty=uncertainty, **extra)
 
 
+def _hidden_switches(sol: Any) -> bool:
+    """Whether a segment's Bernstein rows press on a bound while none of its nodes is on it (a
+    touch point or a smeared switch inside the segment, invisible to the nodal arcs: measured,
+    Breakwell l = 0.2 on 5 x 6 nodes with the bounds everywhere certifies 7.1e-3 off, no arcs)."""
+    per = sol.multipliers.get("hull_segments") if sol.multipliers else None
+    if per is None or not np.size(per) or not np.max(per) > 0:
+        return False
+    b = np.asarray([0.0, sol.tf] if sol.segment_bounds is None else sol.segment_bounds, dtype=float)
+    if np.size(per) != b.size - 1:
+        return False
+    found = sol.arcs
+    for k in np.flatnonzero(np.asarray(per) > 1e-5 * float(np.max(per))):
+        a, e = b[k], b[k + 1]
+        if not any(arc.start < e and arc.end > a for arc in found):
+            return True
+    return False
+
+
 def _check_cap(rounds: List[Dict[str, Any]]) -> float:
     """Seconds for a polish or check solve: what the rounds took, at least 10 s."""
     return max(10.0, sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
@@ -395,7 +413,7 @@ def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: Li
     # Switches left inside segments converge algebraically (error ~ n^-1): a difference between n
     # and m nodes is then only (1 - n/m) of the error, so it is scaled up by 1 / (1 - n/m).
     unresolved = bool(switch_times(sol.arcs, sol.tf) if phases is None
-                      else interior_switches(sol.arcs, sol.tf, sol.segment_bounds))
+                      else interior_switches(sol.arcs, sol.tf, sol.segment_bounds)) or _hidden_switches(sol)
     if sol.t.size <= CHECK_MAX_NODES and time_left > 1.0:
         m = n + max(2, int(math.ceil(n / 4)))
         if m <= max_n:

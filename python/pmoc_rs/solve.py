@@ -458,7 +458,7 @@ class HullCore:
         b = np.asarray(gc.bernstein_matrix(), dtype=float)
         keep = np.arange(1, m - 1) if gc.has_endpoints else np.arange(m)
         b = b[keep]
-        rows, cols, vals, lo, hi = [], [], [], [], []
+        rows, cols, vals, lo, hi, segs = [], [], [], [], [], []
         r = 0
         for _, off, w, blo, bhi in _bounded_blocks(core, problem):
             for c in range(w):
@@ -472,6 +472,7 @@ class HullCore:
                     vals.append(b.reshape(-1))
                     lo.append(np.full(keep.size, blo[c]))
                     hi.append(np.full(keep.size, bhi[c]))
+                    segs.append(np.full(keep.size, seg))
                     r += keep.size
         self.first_row = int(core.n_cons)
         self.n_cons = self.first_row + r
@@ -479,6 +480,10 @@ class HullCore:
         hr, hc, hv = cat(rows, np.int64), cat(cols, np.int64), cat(vals, float)
         self._a = sparse.csr_matrix((hv, (hr, hc)), shape=(r, int(lay.n_vars)))
         self._lo, self._hi = cat(lo, float), cat(hi, float)
+        #: The segment of every Bernstein row (for the switching structure: a segment whose rows
+        #: press while none of its nodes does holds a switch or a touch point inside it).
+        self.row_segments = cat(segs, np.int64)
+        self.n_segments = k
         coo = self._a.tocoo()
         jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
         self._js = (np.concatenate([jr, self.first_row + coo.row.astype(np.int64)]),
@@ -811,12 +816,18 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
     lay = core.layout
     nd = lay.n_dynamics
-    hull_row = next((w.first_row for w in _wrappers(core) if isinstance(w, HullCore)), res.mult_g.size)
+    hull = next((w for w in _wrappers(core) if isinstance(w, HullCore)), None)
+    hull_row = res.mult_g.size if hull is None else hull.first_row
     mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay.boundary],
             "boundary": res.mult_g[lay.boundary:lay.equalities],
             "equalities": res.mult_g[lay.equalities:lay.n_cons],
             "path": res.mult_g[lay.n_cons:hull_row], "hull": res.mult_g[hull_row:],
             "lower": res.mult_x_L, "upper": res.mult_x_U}
+    if hull is not None and hull.row_segments.size:
+        # Per segment, the largest Bernstein-row multiplier.
+        per = np.zeros(hull.n_segments)
+        np.maximum.at(per, hull.row_segments, np.abs(res.mult_g[hull_row:hull_row + hull.row_segments.size]))
+        mult["hull_segments"] = per
     # Per node and joint, the box bounds' multipliers (upper minus lower: > 0 pressing on the
     # upper bound), for the switching structure (pmoc_rs.switching).
     if method != "dmoc":
