@@ -121,13 +121,21 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
     return n, out
 
 
+def _fractions(sol: Any) -> List[float]:
+    """``sol``'s segment bounds as fractions of its tf, the ends exactly 0 and 1 (where the
+    bounds moved to, for a solve with phases)."""
+    if sol.segment_bounds is None:
+        return [0.0, 1.0]
+    own = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
+    own[0], own[-1] = 0.0, 1.0
+    return own
+
+
 def _own_bounds(sol: Any, bounds: Sequence[float], phases: Any) -> List[float]:
     """The segment bounds (fractions) of ``sol``'s mesh: where they moved to with phases."""
     if phases is None or sol.segment_bounds is None:
         return [float(x) for x in bounds]
-    own = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
-    own[0], own[-1] = 0.0, 1.0
-    return own
+    return _fractions(sol)
 
 
 def _carry_phases(old: Sequence[float], phases: Any, new: Sequence[float]) -> Any:
@@ -232,10 +240,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     last_switch = -1  # the round index of the last switch round
     best_certified: Tuple[float, Any, int] = (math.inf, None, -1)
     round_phases: Dict[int, Any] = {id(sol): phases}  # the phases each round's solution was solved with
+    round_certs: Dict[int, Any] = {}  # the certificate (without replay) of each round's solution
     anchor_phases: Any = phases
     for r in range(max_rounds + 1):
         cert = verify(sol, tol=certify_tol, n_check=n_check, replay=False)
+        round_certs[id(sol)] = cert
         certified = bool(cert.certified and sol.success)
+        found = sol.arcs  # [] for dmoc
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
         # On a fixed mesh any switch counts (an arc that ends on a junction may be a switch smeared
@@ -243,15 +254,14 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # segment early); on a phased mesh only a change of the structure (the number of phases).
         inner: List[float] = []
         if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
+            switches = switch_times(found, sol.tf)
             if phases is None:
-                inner = switch_times(sol.arcs, sol.tf)
-            else:
-                _, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
-                if new_phases[-1] != phases[-1]:
-                    inner = switch_times(sol.arcs, sol.tf)
+                inner = switches
+            elif switch_mesh(found, sol.tf, len(bounds) - 1)[1][-1] != phases[-1]:
+                inner = switches
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
                        "phases": None if phases is None else int(max(phases)) + 1,
-                       "switches": [float(x) for x in switch_times(sol.arcs, sol.tf)] if method != "dmoc" else [],
+                       "switches": [float(x) for x in switch_times(found, sol.tf)],
                        "cost": float(sol.cost), "residual_rel": float(cert.residual_rel),
                        "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
                        "status": sol.status, "success": bool(sol.success), "certified": certified,
@@ -293,7 +303,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if inner and not rejected:
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
-            new_bounds, new_phases = switch_mesh(sol.arcs, sol.tf, len(bounds) - 1)
+            new_bounds, new_phases = switch_mesh(found, sol.tf, len(bounds) - 1)
             rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
             if n * (len(new_bounds) - 1) > max_nodes:
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
@@ -305,9 +315,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             continue
         # Split where the residual or a bound violation between the nodes is worst (both in
         # units of their tolerance).
-        if phases is not None and sol.segment_bounds is not None:
-            bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]  # where they moved to
-            bounds[0], bounds[-1] = 0.0, 1.0
+        bounds = _own_bounds(sol, bounds, phases)  # where they moved to
         base = sol
         if rejected:
             tried.add(_mesh_key(n, bounds))
@@ -351,15 +359,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     if certified_end and not interrupted and sol_phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
         # Active bounds on a fixed mesh: the bounds kept exactly and the KKT conditions to 1e-12
         # (a warm start on the same mesh: a few iterations), kept when it certifies too.
-        own = [0.0, 1.0] if sol.segment_bounds is None else [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
-        own[0], own[-1] = 0.0, 1.0
-        polished = run(int(sol.n), own, sol, None, polish=True, cap=_check_cap(rounds))
-        if polished.success and verify(polished, tol=certify_tol, n_check=n_check, replay=False).certified:
+        polished = run(int(sol.n), _fractions(sol), sol, None, polish=True, cap=_check_cap(rounds))
+        polished_cert = verify(polished, tol=certify_tol, n_check=n_check, replay=False) if polished.success else None
+        if polished_cert is not None and polished_cert.certified:
             rounds[-1]["polished"] = {"cost": float(polished.cost), "iterations": int(polished.iterations)}
             sol = polished
+            round_certs[id(sol)] = polished_cert
     if certified_end and not interrupted:
         polished_tol = POLISH_OPTIONS["tol"] if (sol_phases is not None or "polished" in rounds[-1]) else 1e-8
-        uncertainty, how, check_s = _cost_uncertainty(sol, rounds, n, bounds, sol_phases, run,
+        uncertainty, how, check_s = _cost_uncertainty(sol, round_certs[id(sol)], rounds, sol_phases, run,
                                                       time_budget - (time.perf_counter() - start), max_n,
                                                       float(solve_kwargs.get("tol", polished_tol)))
         rounds[-1]["cost_check"] = how
@@ -371,7 +379,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                                timings=timings, cost_uncertainty=uncertainty, **extra)
 
 
-def _hidden_switches(sol: Any) -> bool:
+def _hidden_switches(sol: Any, found: Sequence[Any]) -> bool:
     """Whether a segment's Bernstein rows press on a bound while none of its nodes is on it (a
     touch point or a smeared switch inside the segment, invisible to the nodal arcs: measured,
     Breakwell l = 0.2 on 5 x 6 nodes with the bounds everywhere certifies 7.1e-3 off, no arcs)."""
@@ -381,7 +389,6 @@ def _hidden_switches(sol: Any) -> bool:
     b = np.asarray([0.0, sol.tf] if sol.segment_bounds is None else sol.segment_bounds, dtype=float)
     if np.size(per) != b.size - 1:
         return False
-    found = sol.arcs
     for k in np.flatnonzero(np.asarray(per) > 1e-5 * float(np.max(per))):
         a, e = b[k], b[k + 1]
         if not any(arc.start < e and arc.end > a for arc in found):
@@ -394,30 +401,28 @@ def _check_cap(rounds: List[Dict[str, Any]]) -> float:
     return max(10.0, sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
 
 
-def _cost_uncertainty(sol: Any, rounds: List[Dict[str, Any]], n: int, bounds: List[float], phases: Any,
+def _cost_uncertainty(sol: Any, cert: Any, rounds: List[Dict[str, Any]], phases: Any,
                       run: Any, time_left: float, max_n: int, ipopt_tol: float) -> Tuple[Any, str, float]:
     """The a-posteriori estimate of a certified cost's discretization error (module notes, "How
     accurate the cost is"): ``(estimate or None, how, seconds)``."""
     t0 = time.perf_counter()
     # The stored cost is the nodal quadrature's; the certificate integrates the interpolant densely.
     # Their difference is part of what is not known about the cost.
-    floor = float(verify(sol, replay=False).cost_error)
-    if sol.arcs:
+    floor = float(cert.cost_error)
+    found = sol.arcs
+    if found:
         # Active bounds: the barrier leaves the cost off by about Ipopt's tolerance (measured: the
         # double integrator's tf 2 + 2.9e-8 at tol 1e-8, 2 + 3e-12 at 1e-12), whatever the mesh.
         floor = max(floor, 10.0 * ipopt_tol * max(1.0, abs(float(sol.cost))))
-    n = int(sol.n)
-    if sol.segment_bounds is not None:
-        bounds = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
-        bounds[0], bounds[-1] = 0.0, 1.0
+    n, bounds = int(sol.n), _fractions(sol)
     # Switches left inside segments converge algebraically (error ~ n^-1): a difference between n
     # and m nodes is then only (1 - n/m) of the error, so it is scaled up by 1 / (1 - n/m).
-    unresolved = bool(switch_times(sol.arcs, sol.tf) if phases is None
-                      else interior_switches(sol.arcs, sol.tf, sol.segment_bounds)) or _hidden_switches(sol)
+    unresolved = bool(switch_times(found, sol.tf) if phases is None
+                      else interior_switches(found, sol.tf, sol.segment_bounds)) or _hidden_switches(sol, found)
     if sol.t.size <= CHECK_MAX_NODES and time_left > 1.0:
         m = n + max(2, int(math.ceil(n / 4)))
         if m <= max_n:
-            check = run(m, bounds, sol, phases, polish=bool(sol.arcs), cap=_check_cap(rounds))
+            check = run(m, bounds, sol, phases, polish=bool(found), cap=_check_cap(rounds))
             if check.success:
                 diff = abs(float(check.cost) - float(sol.cost)) / ((1.0 - n / m) if unresolved else 1.0)
                 return max(diff, floor), f"re-solved with n = {m}", time.perf_counter() - t0

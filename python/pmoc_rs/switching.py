@@ -102,7 +102,6 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
     boxes = _boxes(getattr(solution, "problem_data", None), solution.method, d)
     if solution.method == "dmoc" or not boxes:
         return []
-    tu = t
     tf = float(solution.tf)
     act = [bool(a) for a in solution.chain.actuated]
     sb = getattr(solution, "segment_bounds", None)
@@ -121,24 +120,25 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
                 if not math.isfinite(b):
                     continue
                 gap = sign * (b - values[:, j])  # >= 0 inside the box
+                size = max(1.0, abs(b))
                 if mult is None:
-                    on = gap <= gap_tol * max(1.0, abs(b))
+                    on = gap <= gap_tol * size
                     # Inner nodes of a state-constrained arc sit a barrier's slack off (7.6e-6
                     # measured, Breakwell l = 0.1 at tol 1e-8): bridged as below, more tightly.
-                    on = _bridge(on, gap <= 10.0 * gap_tol * max(1.0, abs(b)))
+                    on = _bridge(on, gap <= 10.0 * gap_tol * size)
                 else:
                     lam = sign * mult[:, j]  # the side's multiplier, >= 0
                     scale = float(np.max(np.abs(mult[:, j]))) if mult.size else 0.0
-                    on = (lam > mult_tol * max(scale, 1e-300)) & (gap <= mult_gap_tol * max(1.0, abs(b)))
+                    on = (lam > mult_tol * max(scale, 1e-300)) & (gap <= mult_gap_tol * size)
                     # A node held on the bound by the rows between the nodes (bounds="everywhere":
                     # the Bernstein rows carry the force, the nodal multiplier is ~0) sits on it.
-                    on |= np.abs(gap) <= SIT_TOL * max(1.0, abs(b))
+                    on |= np.abs(gap) <= SIT_TOL * size
                     # Two runs with only near-bound nodes between them are one arc: a state
                     # constraint's multiplier is a measure with atoms at the entry and exit and no
                     # density inside (Breakwell: u = 0 on the arc), so the arc's inner nodes sit
                     # within the barrier's slack (2e-8 measured) with multipliers ~1e-7 of the atoms'.
-                    on = _bridge(on, gap <= mult_gap_tol * max(1.0, abs(b)))
-                out.extend(_runs(kind, j, side, float(b), tu, on, tf, junctions))
+                    on = _bridge(on, gap <= mult_gap_tol * size)
+                out.extend(_runs(kind, j, side, float(b), t, on, tf, junctions))
     return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
 
 

@@ -408,6 +408,13 @@ def _cost_weights(sol, n_act: int) -> Tuple[np.ndarray, float]:
     return r, float(data.get("time_weight", 0.0))
 
 
+def _flow(chain, d: int, p: _Piece):
+    """The first-order right-hand side ``(q', v')`` of the true dynamics under ``p``'s control."""
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        return np.concatenate([y[d:], np.asarray(chain.forward_dynamics(y[:d], y[d:], p.u_at(t)), float)])
+    return rhs
+
+
 def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: np.ndarray
             ) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     """DOP853 per segment; returns (status, q at t_check (nan after a failure), q(tf), v(tf))."""
@@ -419,10 +426,7 @@ def _replay(sol, pieces: List[_Piece], q0: np.ndarray, v0: np.ndarray, t_check: 
     q_check = np.full((t_check.size, d), np.nan)
     status = "ok"
     for p in pieces:
-        def rhs(t: float, s: np.ndarray, p: _Piece = p) -> np.ndarray:
-            acc = np.asarray(chain.forward_dynamics(s[:d], s[d:], p.u_at(t)), float)
-            return np.concatenate([s[d:], acc])
-
+        rhs = _flow(chain, d, p)
         try:
             r = solve_ivp(rhs, (p.a, p.b), y, method="DOP853", rtol=_RTOL, atol=_ATOL, dense_output=True)
         except Exception as exc:  # singular mass matrix, overflow: the replay failed
@@ -463,9 +467,7 @@ def _replay_restarted(sol, pieces: List[_Piece], t_check: np.ndarray, q_check: n
         edges = p.a + (p.b - p.a) * np.arange(k + 1) / k
         at = p.matrix(edges)
         qs, vs = at @ p.q, at @ p.qd
-
-        def rhs(t: float, y: np.ndarray, p: _Piece = p) -> np.ndarray:
-            return np.concatenate([y[d:], np.asarray(chain.forward_dynamics(y[:d], y[d:], p.u_at(t)), float)])
+        rhs = _flow(chain, d, p)
 
         for i in range(k):
             a, b = edges[i], edges[i + 1]
