@@ -76,7 +76,11 @@ def test_dynamics_jacobian_matches_finite_differences(k, x):
     x = np.array(x[: 3 * n])
     q, v, u = x[:n], x[n:2 * n], x[2 * n:]
     a, jac = _core.dynamics_jacobian(chain._core, q, v, u)
-    assert np.allclose(a, chain.forward_dynamics(q, v, u), rtol=1e-12, atol=1e-12)
+    # Two float computations of M^-1 (...) (dual-number sweeps, the forward dynamics): they agree to
+    # round-off of the largest entry, not of each one (measured: 1.9e-12 on an entry of 0.37 beside
+    # one of 43, a hypothesis example that failed rtol = atol = 1e-12 entry-wise).
+    b = chain.forward_dynamics(q, v, u)
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(b)))))
     want = _fd_jacobian(chain, q, v, u)
     err = np.max(np.abs(jac.reshape(n, 3 * n) - want) / (1 + np.abs(want)))
     assert err < 1e-6, err
