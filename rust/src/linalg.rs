@@ -213,6 +213,46 @@ pub fn cholesky(a: &[f64], n: usize) -> Result<Vec<f64>> {
     Ok(l)
 }
 
+/// [`cholesky`] into a caller's buffer (`l`: `n^2`, overwritten; no allocation).
+pub fn cholesky_into(a: &[f64], n: usize, l: &mut [f64]) -> Result<()> {
+    l[..n * n].iter_mut().for_each(|x| *x = 0.0);
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= l[j * n + k] * l[j * n + k];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return Err(Error::Singular(format!("matrix is not positive definite (pivot {j} = {d:e})")));
+        }
+        let d = d.sqrt();
+        l[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            l[i * n + j] = s / d;
+        }
+    }
+    Ok(())
+}
+
+/// [`cholesky_apply`] in place: `y <- (L L^T)^{-1} y` (no allocation).
+pub fn cholesky_apply_in(l: &[f64], n: usize, y: &mut [f64]) {
+    for i in 0..n {
+        for k in 0..i {
+            y[i] -= l[i * n + k] * y[k];
+        }
+        y[i] /= l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            y[i] -= l[k * n + i] * y[k];
+        }
+        y[i] /= l[i * n + i];
+    }
+}
+
 /// Solves `L L^T x = b` with a factor from [`cholesky`].
 pub fn cholesky_apply(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
     let mut y = b.to_vec();

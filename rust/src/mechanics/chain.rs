@@ -286,7 +286,7 @@ impl Chain {
     /// As [`Chain::energies_t`], with the real parts of the link angles' sines and cosines given
     /// (`trig[i] = (sin phi_i, cos phi_i)` at the real parts of `q`, see [`Chain::trig`]), so
     /// that derivative sweeps do not recompute them: with `phi = phi_0 + delta`, `delta` nilpotent
-    /// (`delta^(k+1) = 0` for a number type of order `k <= 3`),
+    /// (`delta^(k+1) = 0` for a number type of order `k <= 4`),
     /// `sin phi = s_0 (1 - delta^2/2) + c_0 (delta - delta^3/6)`,
     /// `cos phi = c_0 (1 - delta^2/2) - s_0 (delta - delta^3/6)` exactly.
     #[inline]
@@ -301,7 +301,7 @@ impl Chain {
         var: &[bool],
         trig: &[(f64, f64)],
     ) -> (T, T) {
-        if T::NDERIV > 3 {
+        if T::NDERIV > 4 {
             return self.energies_impl(q, v, lengths, Some(var), |_, phi: T| phi.sin_cos());
         }
         self.energies_impl(q, v, lengths, Some(var), |i, phi: T| {
@@ -311,7 +311,9 @@ impl Chain {
                 return (T::from(s0), T::from(c0));
             }
             let d2 = delta * delta;
-            let (cd, sd) = if T::NDERIV >= 3 {
+            let (cd, sd) = if T::NDERIV >= 4 {
+                (T::from(1.0) - d2 * 0.5 + d2 * d2 * (1.0 / 24.0), delta - d2 * delta * (1.0 / 6.0))
+            } else if T::NDERIV >= 3 {
                 (T::from(1.0) - d2 * 0.5, delta - d2 * delta * (1.0 / 6.0))
             } else {
                 (T::from(1.0) - d2 * 0.5, delta)

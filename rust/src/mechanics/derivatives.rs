@@ -21,7 +21,7 @@ use super::chain::{Chain, Design};
 use crate::ad::{upper_pairs, Inputs, Seed2};
 use crate::error::{check_finite, Result};
 use crate::invalid;
-use num_dual::{Dual64, DualNum, HyperDual64, HyperHyperDual64};
+use num_dual::{Dual, Dual64, DualNum, HyperDual, HyperDual64, HyperHyperDual64};
 
 /// Checked batch dimensions: `(n_nodes, d, n_p)`.
 pub(crate) fn batch_dims(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64]) -> Result<(usize, usize, usize)> {
@@ -269,6 +269,140 @@ pub fn second_and_third(
         });
         for c in 2 * d..ny {
             wk.slot(c).eps3 = 0.0;
+        }
+    }
+    Ok(())
+}
+
+/// The second-order adjoint data of the forward dynamics at `N` nodes (docs/theory.md §4,
+/// "Derivatives of the forward dynamics"). For directions `mu` and accelerations `a` (`d` per
+/// node, node-major, held fixed):
+/// - `out_psi` (`N n_y^2`): the Hessian over `y = (q, v, p)` of
+///   `psi(y) = mu . (L_q - L_vq v - L_vv a)`, the Euler–Lagrange residual at frozen `q'' = a`
+///   weighted by `mu`;
+/// - `out_n` (`N d n_y`, row-major per node): `N_kj = d (M(q, p) mu)_k / d y_j` (zero on the `v`
+///   columns, since `M = L_vv` does not depend on `v`).
+///
+/// With `mu = M^{-1} lambda` and `A = da/dy` the Hessian of `lambda . a` over `y` is
+/// `Psi - N^T A - A^T N`.
+///
+/// How: `N` and `D_mu M` (the derivative of `M` along `q' = mu`) by `Dual64` sweeps of `M`
+/// (polarization of the kinetic energy, one sweep per `(q, p)` input). `psi` is quadratic in `v`,
+/// `psi = v^T (D_mu M) v / 2 - v^T N_q v + (terms without v)`, so its `v`-`v` block is
+/// `D_mu M - N_q - N_q^T` without a sweep. The other pairs (a `(q, p)` input with any input) by one
+/// `HyperDual64` sweep each; inside it the two directional derivatives
+/// `mu . L_q = d/de L(q + e mu, v)` (a nested `Dual`) and
+/// `mu . (L_vq v + L_vv a) = d^2/de1 de2 L(q + e2 v, v + e1 mu + e2 a)` (a nested `HyperDual`).
+/// One workspace per call; no allocation per node.
+#[allow(clippy::too_many_arguments)]
+pub fn adjoint_second(
+    chain: &Chain,
+    design: &Design,
+    q: &[f64],
+    v: &[f64],
+    p: &[f64],
+    mu: &[f64],
+    a: &[f64],
+    out_psi: &mut [f64],
+    out_n: &mut [f64],
+) -> Result<()> {
+    let (n, d, n_p) = batch_dims(chain, design, q, v, p)?;
+    let ny = 2 * d + n_p;
+    check_out("mu", mu.len(), n * d)?;
+    check_out("a", a.len(), n * d)?;
+    check_finite("mu", mu)?;
+    check_finite("a", a)?;
+    check_out("out_psi", out_psi.len(), n * ny * ny)?;
+    check_out("out_n", out_n.len(), n * d * ny)?;
+    type O = HyperDual64;
+    let zero = O::from(0.0);
+    let mut w = Work::<O>::new(chain, design, p);
+    let nl = w.l.len();
+    let mut q1 = vec![Dual::<O>::from_re(zero); d];
+    let mut v1 = vec![Dual::<O>::from_re(zero); d];
+    let mut l1 = vec![Dual::<O>::from_re(zero); nl];
+    let mut q2 = vec![HyperDual::<O>::from_re(zero); d];
+    let mut v2 = vec![HyperDual::<O>::from_re(zero); d];
+    let mut l2 = vec![HyperDual::<O>::from_re(zero); nl];
+    // First-order buffers for M's derivatives: M(q + e dq, p + e dp) by polarization.
+    let mut qm = vec![Dual64::from(0.0); d];
+    let mut em = vec![Dual64::from(0.0); d];
+    let mut lm = vec![Dual64::from(0.0); nl];
+    let mut kj = vec![Dual64::from(0.0); d];
+    let mut dm = vec![0.0; d * d];
+    let is_v = |b: usize| (d..2 * d).contains(&b);
+    for i in 0..n {
+        w.load(&q[i * d..(i + 1) * d], &v[i * d..(i + 1) * d]);
+        let (mi, ai) = (&mu[i * d..(i + 1) * d], &a[i * d..(i + 1) * d]);
+        let psi = &mut out_psi[i * ny * ny..(i + 1) * ny * ny];
+        let nm = &mut out_n[i * d * ny..(i + 1) * d * ny];
+        nm.iter_mut().for_each(|x| *x = 0.0);
+        // dM along one input direction (column `col` of y, or q along mu when `col == None`),
+        // into `dm`; `M = kinetic energy's polarization` (quadratic in the velocity).
+        let mut dmass = |col: Option<usize>, dm: &mut [f64]| {
+            for k in 0..d {
+                qm[k] = Dual64::new(q[i * d + k], if col.is_none() { mi[k] } else if col == Some(k) { 1.0 } else { 0.0 });
+            }
+            for j in 0..nl {
+                lm[j] = Dual64::from(w.l[j].re);
+            }
+            if let Some(c) = col.filter(|&c| c >= 2 * d) {
+                lm[w.links[c - 2 * d]].eps = 1.0;
+            }
+            for j in 0..d {
+                em[j] = Dual64::from(1.0);
+                kj[j] = chain.energies_trig_t(&qm, &em, &lm, &w.var, &w.trig).0;
+                dm[j * d + j] = 2.0 * kj[j].eps;
+                for k in 0..j {
+                    em[k] = Dual64::from(1.0);
+                    let kjk = chain.energies_trig_t(&qm, &em, &lm, &w.var, &w.trig).0;
+                    em[k] = Dual64::from(0.0);
+                    let x = (kjk - kj[j] - kj[k]).eps;
+                    dm[j * d + k] = x;
+                    dm[k * d + j] = x;
+                }
+                em[j] = Dual64::from(0.0);
+            }
+        };
+        for c in (0..d).chain(2 * d..ny) {
+            dmass(Some(c), &mut dm);
+            for l in 0..d {
+                nm[l * ny + c] = (0..d).map(|k| dm[l * d + k] * mi[k]).sum();
+            }
+        }
+        // The v-v block: psi = v^T (D_mu M) v / 2 - v^T N_q v + (terms without v).
+        dmass(None, &mut dm);
+        for l in 0..d {
+            for m in 0..d {
+                psi[(d + l) * ny + d + m] = dm[l * d + m] - nm[l * ny + m] - nm[m * ny + l];
+            }
+        }
+        // The pairs with a (q, p) input first: one hyper-dual sweep each.
+        for ia in (0..d).chain(2 * d..ny) {
+            w.slot(ia).eps1 = 1.0;
+            for ib in 0..ny {
+                if !is_v(ib) && ib < ia {
+                    continue;
+                }
+                w.slot(ib).eps2 = 1.0;
+                for j in 0..nl {
+                    l1[j] = Dual::from_re(w.l[j]);
+                    l2[j] = HyperDual::from_re(w.l[j]);
+                }
+                for k in 0..d {
+                    q1[k] = Dual::new(w.q[k], O::from(mi[k]));
+                    v1[k] = Dual::from_re(w.v[k]);
+                    q2[k] = HyperDual::new(w.q[k], zero, w.v[k], zero);
+                    v2[k] = HyperDual::new(w.v[k], O::from(mi[k]), O::from(ai[k]), zero);
+                }
+                let (k1, p1) = chain.energies_trig_t(&q1, &v1, &l1, &w.var, &w.trig);
+                let (k2, p2) = chain.energies_trig_t(&q2, &v2, &l2, &w.var, &w.trig);
+                let h = (k1 - p1).eps.eps1eps2 - (k2 - p2).eps1eps2.eps1eps2;
+                psi[ia * ny + ib] = h;
+                psi[ib * ny + ia] = h;
+                w.slot(ib).eps2 = 0.0;
+            }
+            w.slot(ia).eps1 = 0.0;
         }
     }
     Ok(())

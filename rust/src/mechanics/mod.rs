@@ -6,7 +6,7 @@ pub mod derivatives;
 pub mod dynamics;
 
 pub use chain::{Chain, Design, Joint};
-pub use derivatives::{first_order, second_and_third, second_order, third_contracted, tip_second_order};
+pub use derivatives::{adjoint_second, first_order, second_and_third, second_order, third_contracted, tip_second_order};
 pub use dynamics::{derivatives, energy, forward_dynamics, lagrangian, mass_matrix, momentum, Derivatives};
 
 #[cfg(test)]

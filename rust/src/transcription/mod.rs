@@ -5,6 +5,7 @@
 
 pub mod layout;
 pub mod local;
+pub mod ode_kernel;
 pub mod nlp;
 pub mod dmoc;
 pub mod simulate;

@@ -11,8 +11,21 @@ pub(super) struct Local {
     /// Per point set `dF/dx` (n_pts x 2d x n_x), computed on the first Jacobian call at `z`
     /// (Ipopt evaluates the constraints several times per Jacobian).
     pub(super) jac: OnceLock<Result<Vec<Vec<f64>>>>,
-    /// ODE: per node `x`, `a`, `da/dx`.
-    pub(super) ode: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
+    /// ODE: per node `x`, `a`, the factor of `M` and `da/dx` on first use.
+    pub(super) ode: Option<OdeData>,
+}
+
+/// The `ode` nodes' local data at one `z` (node-major).
+#[derive(Debug)]
+pub(super) struct OdeData {
+    /// `x = (q, v, u_act, p)` per node (`N n_x`).
+    pub(super) xs: Vec<f64>,
+    /// The forward dynamics `a` (`N d`).
+    pub(super) a: Vec<f64>,
+    /// Lower Cholesky factors of the mass matrices (`N d^2`).
+    pub(super) chol: Vec<f64>,
+    /// `da/dx` (`N d n_x`), computed on the first Jacobian or Hessian call at `z`.
+    pub(super) jac: OnceLock<Result<Vec<f64>>>,
 }
 
 
@@ -33,6 +46,22 @@ impl Nlp {
                     Ok(jac)
                 })
                 .collect()
+        });
+        r.as_ref().map_err(|e| e.clone())
+    }
+
+    /// `da/dx` of every `ode` node at `loc.z` (computed once per point, nodes on threads).
+    pub(super) fn ode_jac<'a>(&self, loc: &'a Local) -> Result<&'a Vec<f64>> {
+        let od = loc.ode.as_ref().expect("ode data");
+        let r = od.jac.get_or_init(|| {
+            let node = self.ode_node();
+            let (d, nx) = (self.d(), node.n_x());
+            let parts = chunked(self.layout.n_nodes, 32, |lo, hi| {
+                let mut jac = vec![0.0; (hi - lo) * d * nx];
+                node.jacobians_batch(&od.xs[lo * nx..hi * nx], &od.a[lo * d..hi * d], &od.chol[lo * d * d..hi * d * d], &mut jac)?;
+                Ok(jac)
+            })?;
+            Ok(parts.concat())
         });
         r.as_ref().map_err(|e| e.clone())
     }
@@ -77,8 +106,6 @@ impl Nlp {
             let nx = node.n_x();
             let nn = self.layout.n_nodes;
             let mut xs = vec![0.0; nn * nx];
-            let mut a = vec![0.0; nn * d];
-            let mut jac = vec![0.0; nn * d * nx];
             for g in 0..nn {
                 let x = &mut xs[g * nx..(g + 1) * nx];
                 for k in 0..d {
@@ -89,9 +116,17 @@ impl Nlp {
                     x[2 * d + a_] = z[self.layout.ui(g, a_)];
                 }
                 x[2 * d + self.act.len()..].copy_from_slice(p);
-                node.jacobian(x, &mut a[g * d..(g + 1) * d], &mut jac[g * d * nx..(g + 1) * d * nx])?;
             }
-            Some((xs, a, jac))
+            let parts = chunked(nn, 128, |lo, hi| {
+                let (mut a, mut chol) = (vec![0.0; (hi - lo) * d], vec![0.0; (hi - lo) * d * d]);
+                node.values_batch(&xs[lo * nx..hi * nx], &mut a, &mut chol).map_err(|e| match e {
+                    Error::Singular(m) => Error::Singular(format!("{m} (a node in {lo}..{hi})")),
+                    other => other,
+                })?;
+                Ok((a, chol))
+            })?;
+            let (a, chol): (Vec<Vec<f64>>, Vec<Vec<f64>>) = parts.into_iter().unzip();
+            Some(OdeData { xs, a: a.concat(), chol: chol.concat(), jac: OnceLock::new() })
         } else {
             None
         };

@@ -12,6 +12,9 @@ impl Nlp {
         check_finite("lambda", lambda)?;
         check_finite("obj_factor", &[sigma])?;
         let loc = self.local(z)?;
+        if self.spec.method == Method::Ode {
+            self.ode_jac(&loc)?;
+        }
         let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.hess_rows.len()));
         self.emit_hessian(Some((z, sigma, lambda, &loc)), &mut r, &mut c, &mut v);
         Ok(v)

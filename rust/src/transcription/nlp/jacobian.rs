@@ -21,7 +21,9 @@ impl Nlp {
     /// Jacobian values in the order of [`Nlp::jacobian_structure`].
     pub fn jacobian(&self, z: &[f64]) -> Result<Vec<f64>> {
         let loc = self.local(z)?;
-        if self.spec.method != Method::Ode {
+        if self.spec.method == Method::Ode {
+            self.ode_jac(&loc)?;
+        } else {
             self.local_jac(&loc)?;
         }
         let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.jac_rows.len()));

@@ -38,10 +38,7 @@ impl Nlp {
     let nn = l.n_nodes;
     let empty = Vec::new();
     let (z, a, jac) = match data {
-        Some((z, loc)) => {
-            let (_, a, jac) = loc.ode.as_ref().expect("ode data");
-            (z, a, jac)
-        }
+        Some((z, loc)) => (z, &loc.ode.as_ref().expect("ode data").a, self.ode_jac(loc).expect("checked in jacobian()")),
         None => (&[][..], &empty, &empty),
     };
     // Segment `seg`'s s (1 for the structure).
@@ -111,41 +108,28 @@ impl Nlp {
             l.p() + (x - nl)
         }
     };
-    let mut hs: Vec<Vec<f64>> = Vec::new();
+    let mut hs: Vec<f64> = Vec::new();
     if let Some((_, _, lambda, loc)) = data {
-        let (xs, _, _) = loc.ode.as_ref().expect("ode data");
-        hs = vec![vec![0.0; nx * nx]; nn];
-        // One node's block: the Hessian of lambda . a(x) by hyper-dual sweeps through the
-        // forward dynamics, ~10x a collocation node's cost; nodes are independent, so
-        // they are spread over threads (each writes only its own blocks: deterministic).
-        let block = |g: usize, hl: &mut Vec<f64>| {
-            let lam = &lambda[nn * d + g * d..nn * d + (g + 1) * d];
-            // An Err would mean a singular mass matrix where the Jacobian succeeded;
-            // never panic on it: Ipopt sees NaN and reports an invalid number.
-            if node.hessian(&xs[g * nx..(g + 1) * nx], lam, hl).is_err() {
-                hl.iter_mut().for_each(|x| *x = f64::NAN);
+        let od = loc.ode.as_ref().expect("ode data");
+        let jac = self.ode_jac(loc).expect("checked in hessian()");
+        // The nodes' blocks (ode_kernel: the adjoint form of the Hessian of lambda . a), spread
+        // over threads; each node's block depends on that node alone (deterministic).
+        let lam = &lambda[nn * d..2 * nn * d];
+        let parts = chunked(nn, 8, |lo, hi| {
+            let mut h = vec![0.0; (hi - lo) * nx * nx];
+            // An Err would mean a singular mass matrix where the values succeeded; never
+            // panic on it: Ipopt sees NaN and reports an invalid number.
+            if node
+                .hessians_batch(&od.xs[lo * nx..hi * nx], &od.a[lo * d..hi * d], &od.chol[lo * d * d..hi * d * d], &jac[lo * d * nx..hi * d * nx], &lam[lo * d..hi * d], &mut h)
+                .is_err()
+            {
+                h.iter_mut().for_each(|x| *x = f64::NAN);
             }
-        };
-        let threads = crate::linalg::threads_for(nn * nx * nx, 5000);
-        if threads <= 1 {
-            for (g, hl) in hs.iter_mut().enumerate() {
-                block(g, hl);
-            }
-        } else {
-            let chunk = nn.div_ceil(threads);
-            std::thread::scope(|scope| {
-                for (c, part) in hs.chunks_mut(chunk).enumerate() {
-                    let block = &block;
-                    scope.spawn(move || {
-                        for (i, hl) in part.iter_mut().enumerate() {
-                            block(c * chunk + i, hl);
-                        }
-                    });
-                }
-            });
-        }
+            Ok(h)
+        });
+        hs = parts.map(|p| p.concat()).unwrap_or_else(|_| vec![f64::NAN; nn * nx * nx]);
     }
-    let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g][a * nx + b] } else { 0.0 };
+    let hv = |g: usize, a: usize, b: usize| if data.is_some() { hs[g * nx * nx + a * nx + b] } else { 0.0 };
     // Node g's s (1 for the structure).
     let s_of = |g: usize| match data {
         Some((z, ..)) => self.seg_s(z, self.seg_of(g)),
@@ -164,7 +148,7 @@ impl Nlp {
         }
     }
     let (z, lambda, jac) = match data {
-        Some((z, _, lambda, loc)) => (z, lambda, &loc.ode.as_ref().unwrap().2),
+        Some((z, _, lambda, loc)) => (z, lambda, self.ode_jac(loc).expect("checked in hessian()")),
         None => (&[][..], &[][..], &Vec::new()),
     };
     let slots = self.s_slots();

@@ -72,8 +72,8 @@ impl Nlp {
         let l = &self.layout;
         let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
         let mut c = vec![0.0; l.n_cons()];
-        if let Some((_, a, _)) = &loc.ode {
-            self.ode_dynamics_rows(z, a, &mut c);
+        if let Some(od) = &loc.ode {
+            self.ode_dynamics_rows(z, &od.a, &mut c);
         } else {
             for (set, (_, f)) in self.sets.iter().zip(&loc.sets) {
                 let m = set.n_pts;
