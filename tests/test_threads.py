@@ -1,5 +1,5 @@
-"""The ode Hessian's per-node blocks are spread over threads (``PMOC_THREADS`` caps them): the
-result must not depend on the number of threads, bit for bit."""
+"""The ode nodes' values, Jacobians and Hessian blocks are spread over threads (``PMOC_THREADS``
+caps them): the results must not depend on the number of threads, bit for bit."""
 
 import os
 
@@ -24,3 +24,19 @@ def test_ode_hessian_is_the_same_on_any_number_of_threads(monkeypatch):
     assert np.all(np.isfinite(out["1"])) and np.any(out["1"] != 0)
     monkeypatch.setenv("PMOC_THREADS", "not a number")  # ignored: the default
     assert np.array_equal(np.asarray(core.hessian(z, 0.8, lam)), out["1"])
+
+
+def test_ode_values_and_jacobian_are_the_same_on_any_number_of_threads(monkeypatch):
+    """A fresh NLP per thread count, so that no cached point hides a difference."""
+    rng = np.random.default_rng(8)
+    out = {}
+    for t in ("1", "2"):
+        monkeypatch.setenv("PMOC_THREADS", t)
+        core = build_core(pm.problems.get("3crobot"), "ode", 16, "chebyshev-lobatto", "gauss", None, 40, None)
+        z = 0.2 * np.random.default_rng(8).normal(size=core.n_vars)
+        z[core.layout.tf] = 6.0
+        lam = np.random.default_rng(9).normal(size=core.n_cons)
+        out[t] = [np.asarray(core.constraints(z)), np.asarray(core.jacobian(z)), np.asarray(core.hessian(z, 0.5, lam))]
+    for a, b in zip(out["1"], out["2"]):
+        assert np.array_equal(a, b)
+    assert all(np.all(np.isfinite(a)) for a in out["1"])

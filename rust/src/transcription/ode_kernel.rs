@@ -357,3 +357,4 @@ mod tests {
         assert!(node.values_batch(&[0.3, 0.1], &mut a, &mut c).is_err());
     }
 }
+
