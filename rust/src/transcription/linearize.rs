@@ -1,8 +1,8 @@
 //! The linearization of the forward dynamics along a trajectory (docs/tracking.md): the exact
 //! first derivatives of `a(q, v, u) = M(q)^{-1} (u - B v + L_q - L_vq v)` (`B` the joint damping,
 //! when the chain has any) with respect to the coordinates, the velocities and the generalized
-//! forces on **all** joints, by one `Dual64` sweep per variable through the same generic
-//! [`accel_t`] that the `ode` transcription differentiates. The state-space matrices of
+//! forces on **all** joints, by the kernels of the `ode` transcription
+//! ([`OdeNode::jacobians_batch`]: `A = M^{-1} d(r - M a)/dx`, docs/theory.md §4). The state-space matrices of
 //! `x = (q, v)`, `x' = (v, a)` follow as
 //! ```text
 //! A = [[0, I], [a_q, a_v]],   B = [[0], [a_u S]]   (S selects the actuated joints),
@@ -45,14 +45,17 @@ pub fn dynamics_jacobian(chain: &Chain, q: &[f64], v: &[f64], u: &[f64]) -> Resu
     let nx = node.n_x();
     debug_assert_eq!(nx, 3 * d);
     let mut a = vec![0.0; n * d];
+    let mut chol = vec![0.0; n * d * d];
     let mut jac = vec![0.0; n * d * nx];
-    let mut x = vec![0.0; nx];
+    let mut xs = vec![0.0; n * nx];
     for i in 0..n {
+        let x = &mut xs[i * nx..(i + 1) * nx];
         x[..d].copy_from_slice(&q[i * d..(i + 1) * d]);
         x[d..2 * d].copy_from_slice(&v[i * d..(i + 1) * d]);
         x[2 * d..].copy_from_slice(&u[i * d..(i + 1) * d]);
-        node.jacobian(&x, &mut a[i * d..(i + 1) * d], &mut jac[i * d * nx..(i + 1) * d * nx])?;
     }
+    node.values_batch(&xs, &mut a, &mut chol)?;
+    node.jacobians_batch(&xs, &a, &chol, &mut jac)?;
     Ok((a, jac))
 }
 
