@@ -4,6 +4,7 @@ caps them): the results must not depend on the number of threads, bit for bit.""
 import os
 
 import numpy as np
+import pytest
 
 import pmoc_rs as pm
 from pmoc_rs.solve import build_core
@@ -26,13 +27,15 @@ def test_ode_hessian_is_the_same_on_any_number_of_threads(monkeypatch):
     assert np.array_equal(np.asarray(core.hessian(z, 0.8, lam)), out["1"])
 
 
-def test_ode_values_and_jacobian_are_the_same_on_any_number_of_threads(monkeypatch):
-    """A fresh NLP per thread count, so that no cached point hides a difference."""
-    rng = np.random.default_rng(8)
+@pytest.mark.parametrize("method,segments", [("ode", 40), ("pmoc", 40), ("dae", 40), ("pmoc", None), ("galerkin", 12)])
+def test_values_jacobian_and_hessian_are_the_same_on_any_number_of_threads(monkeypatch, method, segments):
+    """A fresh NLP per thread count, so that no cached point hides a difference; points of the
+    collocation sets are split over threads across set boundaries, ode nodes by ranges."""
     out = {}
     for t in ("1", "2"):
         monkeypatch.setenv("PMOC_THREADS", t)
-        core = build_core(pm.problems.get("3crobot"), "ode", 16, "chebyshev-lobatto", "gauss", None, 40, None)
+        n = 64 if segments is None else 16
+        core = build_core(pm.problems.get("3crobot"), method, n, "chebyshev-lobatto", "gauss", None, segments, None)
         z = 0.2 * np.random.default_rng(8).normal(size=core.n_vars)
         z[core.layout.tf] = 6.0
         lam = np.random.default_rng(9).normal(size=core.n_cons)

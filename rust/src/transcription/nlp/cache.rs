@@ -37,15 +37,29 @@ impl Nlp {
             let p = self.p(z);
             let col = self.colloc();
             let (d, nx) = (self.d(), col.n_x());
-            self.sets
-                .iter()
-                .map(|set| {
-                    let (qp, xp) = self.set_points(z, set);
-                    let mut jac = vec![0.0; set.n_pts * 2 * d * nx];
-                    col.jacobian_batch(&self.spec.design, &qp.data, &xp.data, self.seg_s(z, set.seg), set.f, p, &mut jac)?;
-                    Ok(jac)
-                })
-                .collect()
+            let pts: Vec<(Mat, Mat)> = self.sets.iter().map(|set| self.set_points(z, set)).collect();
+            let mut offs = vec![0usize];
+            for set in &self.sets {
+                offs.push(offs.last().unwrap() + set.n_pts);
+            }
+            let total = *offs.last().unwrap();
+            // The points of all sets in consecutive ranges over threads; a range covers parts
+            // of one or more sets, each done by one batched call (points are independent).
+            let parts = chunked(total, 32, |lo, hi| {
+                let mut out = vec![0.0; (hi - lo) * 2 * d * nx];
+                let mut gp = lo;
+                while gp < hi {
+                    let si = offs.partition_point(|&o| o <= gp) - 1;
+                    let (set, (qp, xp)) = (&self.sets[si], &pts[si]);
+                    let (a, b) = (gp - offs[si], (hi - offs[si]).min(set.n_pts));
+                    let o = (gp - lo) * 2 * d * nx;
+                    col.jacobian_batch(&self.spec.design, &qp.data[a * d..b * d], &xp.data[a * d..b * d], self.seg_s(z, set.seg), set.f, p, &mut out[o..o + (b - a) * 2 * d * nx])?;
+                    gp += b - a;
+                }
+                Ok(out)
+            })?;
+            let all = parts.concat();
+            Ok((0..self.sets.len()).map(|si| all[offs[si] * 2 * d * nx..offs[si + 1] * 2 * d * nx].to_vec()).collect())
         });
         r.as_ref().map_err(|e| e.clone())
     }

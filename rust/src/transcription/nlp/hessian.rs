@@ -36,17 +36,39 @@ impl Nlp {
         let mut qq = vec![Mat::zeros(n * d, n * d); nseg];
         let mut qe = Mat::zeros(self.layout.n_nodes * d, ne);
         let mut ee = Mat::zeros(ne, ne);
-        for (set, (xs, _)) in self.sets.iter().zip(&loc.sets) {
-            let m = set.n_pts;
-            let s = self.seg_s(z, set.seg);
-            let emap = |le: usize| if le < has_s { self.slot_of(set.seg) } else { ns + le - has_s };
-            let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
-            let mu = set.op_q.apply_t(&lam, m);
-            let nu = set.op_v.apply_t(&lam, m);
-            let mut hl = vec![0.0; m * nx * nx];
-            for pt in 0..m {
-                col.hessian(&xs[pt * nx..(pt + 1) * nx], s, set.f, mu.row(pt), nu.row(pt), &mut hl[pt * nx * nx..(pt + 1) * nx * nx]);
+        // The multiplier directions of every set's points, then the points' Hessian blocks over
+        // threads (the bulk of the work; each block depends on its point alone, so the result
+        // does not depend on the number of threads).
+        let dirs: Vec<(Mat, Mat)> = self
+            .sets
+            .iter()
+            .map(|set| {
+                let lam = Mat::from_vec(set.n_rows, d, lambda[set.row_base..set.row_base + set.n_rows * d].to_vec());
+                (set.op_q.apply_t(&lam, set.n_pts), set.op_v.apply_t(&lam, set.n_pts))
+            })
+            .collect();
+        let mut offs = vec![0usize];
+        for set in &self.sets {
+            offs.push(offs.last().unwrap() + set.n_pts);
+        }
+        let total = *offs.last().unwrap();
+        let parts = chunked(total, 16, |lo, hi| {
+            let mut out = vec![0.0; (hi - lo) * nx * nx];
+            for gp in lo..hi {
+                let si = offs.partition_point(|&o| o <= gp) - 1;
+                let (set, (xs, _), (mu, nu)) = (&self.sets[si], &loc.sets[si], &dirs[si]);
+                let pt = gp - offs[si];
+                let h = &mut out[(gp - lo) * nx * nx..(gp - lo + 1) * nx * nx];
+                col.hessian(&xs[pt * nx..(pt + 1) * nx], self.seg_s(z, set.seg), set.f, mu.row(pt), nu.row(pt), h);
             }
+            Ok(out)
+        })
+        .expect("point Hessians do not fail");
+        let hall = parts.concat();
+        for (si, set) in self.sets.iter().enumerate() {
+            let m = set.n_pts;
+            let emap = |le: usize| if le < has_s { self.slot_of(set.seg) } else { ns + le - has_s };
+            let hl = &hall[offs[si] * nx * nx..offs[si + 1] * nx * nx];
             let hx = |pt: usize, a: usize, b: usize| hl[pt * nx * nx + a * nx + b];
             let rq_dense = match &set.rq {
                 Op::Dense(r) => Some(r),
