@@ -4,17 +4,22 @@ Run::
 
     python bench/vs_casadi.py                 # acrobot, 3crobot, 3crobot-l; pmoc and dae; n = 64
     python bench/vs_casadi.py --problems acrobot --n 32 --repeat 3
+    python bench/vs_casadi.py --problems 3crobot --methods ode --n 16 --segments 8 --repeat 1
 
 What is compared (one run prints everything):
 
 - *Ours*: ``pmoc_rs.solve.build_core`` (Rust ``NlpCore``) + its Jacobian/Hessian structures
   (setup), then ``pmoc_rs._ipopt.run_ipopt`` (cyipopt, exact Hessian from Rust).
 - *CasADi*: the identical NLP written in CasADi SX (:func:`casadi_nlp`): the decision vector
-  ``z = [Q (N d) | U (N n_act) | tf | p]`` node-major, rows of ``rust/src/transcription/nlp.rs``
-  with its exact scalings (``pmoc``: ``(s/2) G_tau (L_q + u) + (D_tau^T G_tau - B) L_v``;
-  ``dae``: ``D_tau L_v - (s/2)(L_q + u)``; boundary rows ``l(-1) q - q0``,
-  ``l(-1) D_tau q - (s/2) v0``, ``l(1) q - qf``, ``l(1) D_tau q - (s/2) vf``; design equalities),
-  cost ``(s/2) sum_i w_i |U_i|^2``. ``D_tau, G_tau, B, w, l(+-1)`` are taken from ``pm.Grid``; the
+  ``z = [Q (N d) | V (N d, ode) | U (N n_act) | tf | p]`` node-major (``layout.rs``), rows of
+  ``rust/src/transcription/nlp/`` with its exact scalings (``pmoc``:
+  ``(s/2) G_tau (L_q + u) + (D_tau^T G_tau - B) L_v``; ``dae``: ``D_tau L_v - (s/2)(L_q + u)``;
+  ``ode``: ``D_tau q - (s/2) V`` and ``D_tau V - (s/2) M^{-1}(u - B v + L_q - L_vq v)`` with
+  ``casadi.solve`` on the symbolic mass matrix; boundary rows ``l(-1) q - q0``,
+  ``l(-1) D_tau q - (s/2) v0``, ``l(1) q - qf``, ``l(1) D_tau q - (s/2) vf`` (``ode``:
+  ``l V - v``); design equalities), cost ``(s/2) sum_i w_i |U_i|^2``; with ``--segments K``
+  every segment's rows with ``s`` replaced by ``f_k s`` and the junction rows (continuity of
+  ``q``, momentum matching; ``ode``: continuity of ``V``). ``D_tau, G_tau, B, w, l(+-1)`` are taken from ``pm.Grid``; the
   Lagrangian is the uniform-rod chain of ``docs/problems.md`` written symbolically from the centre-of-mass
   positions (velocities by symbolic differentiation), design lengths (masses and inertias
   following them) included. CasADi's own AD gives the exact Hessian; ``casadi.nlpsol('ipopt')``.
@@ -47,7 +52,8 @@ from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.solve import build_core, initial_point, variable_bounds
 
 PROBLEMS = ("acrobot", "3crobot", "3crobot-l")
-METHODS = ("pmoc", "dae")
+METHODS = ("pmoc", "dae")                 # the default comparison of main()
+SUPPORTED_METHODS = ("pmoc", "dae", "ode")  # what casadi_nlp transcribes
 
 
 # --------------------------------------------------------------------------------------------
@@ -84,23 +90,58 @@ def rod_lagrangian(ca: Any, q: Any, v: Any, lengths: Sequence[Any], gravity: flo
     return kin - pot
 
 
-def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto",
-               metric: str = "gauss") -> Dict[str, Any]:
-    """The NLP of ``NlpCore(problem, method, metric, grid, n)`` in CasADi SX: ``{'x', 'f', 'g'}``.
+def _segment_bounds(segments: Any) -> List[float]:
+    """Segment bounds as fractions of ``tf`` (``None``/1: one polynomial, ``K``: ``K`` equal
+    segments, or explicit bounds), exactly as ``build_core(..., segments=...)`` reads them."""
+    from pmoc_rs.solve import segment_fractions
 
-    Only uniform-rod chains without coordinate/torque bounds are supported (the paper's problems
-    and ``chain-N``); ``method`` is ``"pmoc"`` or ``"dae"``.
+    return [float(x) for x in segment_fractions(segments)]
+
+
+def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto",
+               metric: str = "gauss", segments: Any = None) -> Dict[str, Any]:
+    """The NLP of ``build_core(problem, method, n, grid, metric, segments=segments)`` in CasADi SX:
+    ``{'x', 'f', 'g'}``, with the layout of ``rust/src/transcription/layout.rs``.
+
+    Decision vector (node-major blocks, nodes numbered segment by segment, ``K`` segments of ``n``
+    nodes, ``N = K n``): ``z = [Q (N d) | V (N d, ode only) | U (N n_act) | tf (if free) | p]``
+    (no phase scales: fixed segment boundaries). Rows, segment ``k`` covering the fraction
+    ``f_k`` of ``[0, tf]``, ``h_k = (s/2) f_k``, ``v = 2 X / (f_k s)``, ``X = D_tau Q``:
+
+    - ``pmoc``: ``h_k G_tau (L_q + u - B v) + E L_v`` (``E = D_tau^T G_tau - B_nd``);
+      ``dae``: ``D_tau L_v - h_k (L_q + u - B v)``;
+      ``ode``: kinematic rows ``D_tau Q - h_k V`` (all ``N d``), then dynamic rows
+      ``D_tau V - h_k a(q, V, u, p)``, ``a = M(q)^{-1} (u - B v + L_q - L_vq v)`` with ``M``,
+      ``L_q``, ``L_vq v`` by CasADi's AD of the symbolic Lagrangian and ``casadi.solve`` on the
+      symbolic ``M``;
+    - junctions ``j = 0..K-2`` (``2d`` rows each): ``l(1) Q_j - l(-1) Q_{j+1}``, then momentum
+      matching ``L_v(end of j) - L_v(start of j+1)`` (``ode``: ``l(1) V_j - l(-1) V_{j+1}``);
+    - boundary: ``l(-1) Q_0 - q0``, ``l(-1) D_tau Q_0 - h_0 v0`` (``ode``: ``l(-1) V_0 - v0``),
+      ``l(1) Q_{K-1} - qf``, ``l(1) D_tau Q_{K-1} - h_{K-1} vf`` (``ode``: ``l(1) V_{K-1} - vf``),
+      free (nan) entries with target 0 (their rows are unbounded in the solve);
+    - design equalities ``c . p - rhs``.
+
+    Cost ``sum_g (s/2) f_{seg(g)} w_i sum_a R_a U_ga^2 + time_weight * s``.
+
+    Only uniform-rod chains (the paper's problems and ``chain-N``), without path constraints or
+    soft goals, with fixed segment boundaries. Box bounds are variable bounds (``lbx``/``ubx``),
+    not part of these functions.
     """
     import casadi as ca
 
-    if method not in METHODS:
-        raise ValueError(f"casadi_nlp supports methods {METHODS}, got {method!r}")
+    if method not in SUPPORTED_METHODS:
+        raise ValueError(f"casadi_nlp supports methods {SUPPORTED_METHODS}, got {method!r}")
     chain = problem.chain
     density = chain.density
     if density is None:
         raise ValueError(f"casadi_nlp needs a uniform-rod chain, {problem.name!r} is not one")
     if problem.q_bounds is not None or problem.u_bounds is not None:
         raise ValueError("casadi_nlp does not model q_bounds / u_bounds")
+    if problem.path_constraints or problem.soft_goal:
+        raise ValueError("casadi_nlp does not model path constraints or soft goals")
+    bounds = _segment_bounds(segments)
+    frac = np.diff(np.asarray(bounds))
+    nseg = len(frac)
     gr = pm.Grid(n, grid)
     dt = np.asarray(gr.differentiation_matrix())
     w = np.asarray(gr.quadrature_weights())
@@ -112,45 +153,93 @@ def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto
     design = list(problem.design)
     npar = len(design)
     free = bool(problem.free_tf)
-    nv = n * d + n * na + int(free) + npar
+    has_v = method == "ode"
+    nn = n * nseg
+    nu0 = nn * d * (2 if has_v else 1)                       # start of U
+    nv = nu0 + nn * na + int(free) + npar
     z = ca.SX.sym("z", nv)
-    Q = ca.reshape(z[: n * d], d, n).T                      # (n x d), Q[i, k] = z[i d + k]
-    U = ca.reshape(z[n * d: n * d + n * na], na, n).T       # (n x na)
-    s = z[n * d + n * na] if free else float(problem.tf_bounds[0])
-    p = z[n * d + n * na + int(free):]
-    # One node's Lagrangian and its gradients, then all nodes through a map.
+    Q = ca.reshape(z[: nn * d], d, nn).T                     # (N x d), Q[g, k] = z[g d + k]
+    V = ca.reshape(z[nn * d: 2 * nn * d], d, nn).T if has_v else None
+    U = ca.reshape(z[nu0: nu0 + nn * na], na, nn).T          # (N x na)
+    s = z[nu0 + nn * na] if free else float(problem.tf_bounds[0])
+    p = z[nu0 + nn * na + int(free):]
+    damping = np.asarray(chain.damping, dtype=float)
+    # One node's Lagrangian and its derivatives, then all nodes through a map.
     qs, vs, ps = ca.SX.sym("q", d), ca.SX.sym("v", d), ca.SX.sym("p", npar)
     lengths: List[Any] = [float(x) for x in chain.lengths]
     for r, i in enumerate(design):
         lengths[i] = ps[r]
-    lag = rod_lagrangian(ca, qs, vs, lengths, gravity=float(chain.gravity),
-                         density=float(density))
-    dl = ca.Function("dL", [qs, vs, ps], [ca.gradient(lag, qs), ca.gradient(lag, vs)])
-    X = ca.mtimes(ca.DM(dt), Q)
-    V = X * (2.0 / s)
-    lq_t, lv_t = dl.map(n)(Q.T, V.T, ca.repmat(p, 1, n))   # (d x n) each
-    LQ, LV = lq_t.T, lv_t.T
+    lag = rod_lagrangian(ca, qs, vs, lengths, gravity=float(chain.gravity), density=float(density))
+    lq, lv = ca.gradient(lag, qs), ca.gradient(lag, vs)
     cols = []
     for k in range(d):
-        cols.append(U[:, act.index(k)] if k in act else ca.SX.zeros(n, 1))
-    UF = ca.horzcat(*cols)
-    if method == "pmoc":
-        gt = np.asarray(gr.metric(metric))
-        e = dt.T @ gt - np.asarray(gr.boundary_matrix())
-        R = (s / 2) * ca.mtimes(ca.DM(gt), LQ + UF) + ca.mtimes(ca.DM(e), LV)
+        cols.append(U[:, act.index(k)] if k in act else ca.SX.zeros(nn, 1))
+    UF = ca.horzcat(*cols)                                   # (N x d), zero on passive joints
+    seg = [slice(k * n, (k + 1) * n) for k in range(nseg)]
+    h = [(s / 2) * float(frac[k]) for k in range(nseg)]
+    D = ca.DM(dt)
+    node_major = lambda m: ca.reshape(m.T, m.numel(), 1)    # noqa: E731  (rows g d + k)
+    rows: List[Any] = []
+    if has_v:
+        us = ca.SX.sym("u", d)
+        mass = ca.jacobian(lv, vs)
+        rhs = us - ca.DM(damping) * vs + lq - ca.jtimes(lv, qs, vs)
+        acc = ca.Function("a", [qs, vs, us, ps], [ca.solve(mass, rhs)])
+        A = acc.map(nn)(Q.T, V.T, UF.T, ca.repmat(p, 1, nn)).T   # (N x d)
+        kin = [ca.mtimes(D, Q[seg[k], :]) - h[k] * V[seg[k], :] for k in range(nseg)]
+        dyn = [ca.mtimes(D, V[seg[k], :]) - h[k] * A[seg[k], :] for k in range(nseg)]
+        rows += [node_major(r) for r in kin] + [node_major(r) for r in dyn]
     else:
-        R = ca.mtimes(ca.DM(dt), LV) - (s / 2) * (LQ + UF)
-    rows = [ca.reshape(R.T, n * d, 1)]
-    q0, v0, qf, vf = (np.asarray(a, float) for a in (problem.q0, problem.v0, problem.qf, problem.vf))
-    l0d, lfd = ca.DM(l0 @ dt).T, ca.DM(lf @ dt).T
-    rows.append((ca.mtimes(ca.DM(l0).T, Q) - ca.DM(q0).T).T)
-    rows.append((ca.mtimes(l0d, Q) - (s / 2) * ca.DM(v0).T).T)
-    rows.append((ca.mtimes(ca.DM(lf).T, Q) - ca.DM(qf).T).T)
-    rows.append((ca.mtimes(lfd, Q) - (s / 2) * ca.DM(vf).T).T)
+        dl = ca.Function("dL", [qs, vs, ps], [lq, lv])
+        X = ca.vertcat(*[ca.mtimes(D, Q[seg[k], :]) for k in range(nseg)])
+        Vn = ca.vertcat(*[X[seg[k], :] * (2.0 / (float(frac[k]) * s)) for k in range(nseg)])
+        lq_t, lv_t = dl.map(nn)(Q.T, Vn.T, ca.repmat(p, 1, nn))   # (d x N) each
+        LQ, LV = lq_t.T, lv_t.T
+        F = UF - Vn @ ca.DM(np.diag(damping)) if damping.any() else UF   # u - B v
+        if method == "pmoc":
+            gt = np.asarray(gr.metric(metric))
+            G, E = ca.DM(gt), ca.DM(dt.T @ gt - np.asarray(gr.boundary_matrix()))
+            for k in range(nseg):
+                rows.append(node_major(h[k] * ca.mtimes(G, LQ[seg[k], :] + F[seg[k], :])
+                                       + ca.mtimes(E, LV[seg[k], :])))
+        else:
+            for k in range(nseg):
+                rows.append(node_major(ca.mtimes(D, LV[seg[k], :]) - h[k] * (LQ[seg[k], :] + F[seg[k], :])))
+    L0, LF = ca.DM(l0).T, ca.DM(lf).T                        # (1 x n) rows
+    L0d, LFd = ca.DM(l0 @ dt).T, ca.DM(lf @ dt).T
+    for j in range(nseg - 1):
+        rows.append((ca.mtimes(LF, Q[seg[j], :]) - ca.mtimes(L0, Q[seg[j + 1], :])).T)
+        if has_v:
+            rows.append((ca.mtimes(LF, V[seg[j], :]) - ca.mtimes(L0, V[seg[j + 1], :])).T)
+        else:
+            # Momentum matching: L_v at each side's end point, v = 2 (l D_tau Q) / (f s).
+            pts = []
+            for k, row, rowd in ((j, LF, LFd), (j + 1, L0, L0d)):
+                qe = ca.mtimes(row, Q[seg[k], :]).T
+                ve = ca.mtimes(rowd, Q[seg[k], :]).T * (2.0 / (float(frac[k]) * s))
+                pts.append(dl(qe, ve, p)[1])
+            rows.append(pts[0] - pts[1])
+    q0, v0, qf, vf = (np.nan_to_num(np.asarray(a, float), nan=0.0)
+                      for a in (problem.q0, problem.v0, problem.qf, problem.vf))
+    first, last = seg[0], seg[-1]
+    rows.append((ca.mtimes(L0, Q[first, :]) - ca.DM(q0).T).T)
+    if has_v:
+        rows.append((ca.mtimes(L0, V[first, :]) - ca.DM(v0).T).T)
+    else:
+        rows.append((ca.mtimes(L0d, Q[first, :]) - h[0] * ca.DM(v0).T).T)
+    rows.append((ca.mtimes(LF, Q[last, :]) - ca.DM(qf).T).T)
+    if has_v:
+        rows.append((ca.mtimes(LF, V[last, :]) - ca.DM(vf).T).T)
+    else:
+        rows.append((ca.mtimes(LFd, Q[last, :]) - h[-1] * ca.DM(vf).T).T)
     for coef, rhs in problem.design_equalities:
         rows.append(ca.dot(ca.DM(list(coef)), p) - rhs)
     g = ca.vertcat(*rows)
-    f = (s / 2) * ca.dot(ca.DM(w), ca.sum2(U * U))
+    wn = np.concatenate([float(fk) * w for fk in frac])                  # f_seg w_i per node
+    reff = np.asarray(problem.effort_weights, dtype=float)
+    if reff.size == 0:
+        reff = np.ones(na)
+    f = (s / 2) * ca.dot(ca.DM(wn), ca.mtimes(U * U, ca.DM(reff))) + float(problem.time_weight) * s
     return {"x": z, "f": f, "g": g}
 
 
@@ -173,19 +262,20 @@ def _best(f, k: int) -> Tuple[float, Any]:
     return best, out
 
 
-def setup_point(name: str, method: str, n: int) -> Tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+def setup_point(name: str, method: str, n: int, segments: Any = None) -> Tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
     """Problem, our start point (guess "paper") and bounds."""
     problem = _problems.get(name)
     guess = _problems.initial_guess(problem, "paper")
-    core = build_core(problem, method, n, "chebyshev-lobatto", "gauss")
+    core = build_core(problem, method, n, "chebyshev-lobatto", "gauss", segments=segments)
     z0 = initial_point(core, problem, guess)
     lb, ub = variable_bounds(core, problem)
     return problem, z0, lb, ub
 
 
-def run_ours(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int, long_s: float) -> Dict[str, Any]:
+def run_ours(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int, long_s: float,
+             segments: Any = None) -> Dict[str, Any]:
     def build():
-        core = build_core(problem, method, n, "chebyshev-lobatto", "gauss")
+        core = build_core(problem, method, n, "chebyshev-lobatto", "gauss", segments=segments)
         core.jacobian_structure()
         core.hessian_structure()
         return core
@@ -203,11 +293,12 @@ def run_ours(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int, l
             "x": best.x, "runs": len(runs)}
 
 
-def run_casadi(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int, long_s: float) -> Dict[str, Any]:
+def run_casadi(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int, long_s: float,
+               segments: Any = None) -> Dict[str, Any]:
     import casadi as ca
 
     def build():
-        nlp = casadi_nlp(problem, method, n)
+        nlp = casadi_nlp(problem, method, n, segments=segments)
         return ca.nlpsol("solver", "ipopt", nlp, {"ipopt": dict(opts), "print_time": False})
 
     setup, solver = _best(build, repeat)
@@ -235,7 +326,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
-    ap.add_argument("--n", type=int, default=64)
+    ap.add_argument("--n", type=int, default=64, help="nodes (per segment with --segments)")
+    ap.add_argument("--segments", type=int, default=1, help="K equal segments of n nodes each")
     ap.add_argument("--tol", type=float, default=1e-8)
     ap.add_argument("--max-iter", type=int, default=3000)
     ap.add_argument("--repeat", type=int, default=3, help="best of k (solves longer than --long run once)")
@@ -244,16 +336,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     import casadi as ca
 
     opts = ipopt_options(args.tol, args.max_iter)
-    print(f"# pmoc-rs vs CasADi {ca.__version__} (SX, exact Hessian), n = {args.n}, "
+    bad = [m for m in args.methods if m not in SUPPORTED_METHODS]
+    if bad:
+        ap.error(f"--methods: {bad} not among {SUPPORTED_METHODS}")
+    seg_note = f" x {args.segments} segments" if args.segments > 1 else ""
+    print(f"# pmoc-rs vs CasADi {ca.__version__} (SX, exact Hessian), n = {args.n}{seg_note}, "
           f"Ipopt tol = {args.tol:g}, max_iter = {args.max_iter}, mumps; best of {args.repeat} "
           f"(solves > {args.long:g} s: once)")
     print(f"# {provenance()}")
     results = []
     for name in args.problems:
         for method in args.methods:
-            problem, z0, lb, ub = setup_point(name, method, args.n)
-            ours = run_ours(problem, method, args.n, z0, lb, ub, opts, args.repeat, args.long)
-            cas = run_casadi(problem, method, args.n, z0, lb, ub, opts, args.repeat, args.long)
+            problem, z0, lb, ub = setup_point(name, method, args.n, args.segments)
+            ours = run_ours(problem, method, args.n, z0, lb, ub, opts, args.repeat, args.long, args.segments)
+            cas = run_casadi(problem, method, args.n, z0, lb, ub, opts, args.repeat, args.long, args.segments)
             rel = abs(ours["cost"] - cas["cost"]) / max(abs(cas["cost"]), 1e-300)
             dz = float(np.max(np.abs(ours["x"] - cas["x"])))
             results.append((name, method, ours, cas, rel, dz))
