@@ -1,8 +1,10 @@
 """The benchmark's CasADi NLP is the library's NLP: values, Jacobian and Hessian agree at random points.
 
-``bench/vs_casadi.py`` compares solve times of two implementations of *the same* NLP; these
-tests are what make that claim checkable (methods ``pmoc``, ``dae`` and ``ode``, one or several
-segments). CasADi is an optional (``bench``) dependency: without it the tests are skipped.
+``bench/vs_casadi.py`` and ``bench/scale.py`` compare evaluation and solve times of two
+implementations of *the same* NLP; the ``casadi_nlp`` tests are what make that claim checkable
+(methods ``pmoc``, ``dae`` and ``ode``, one or several segments). CasADi is an optional (``bench``)
+dependency: without it those tests are skipped, and ``bench/scale.py --quick`` runs its own side
+only.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench"))
+import scale  # noqa: E402
 import vs_casadi  # noqa: E402  (imports casadi only when called)
 
 import pmoc_rs as pm  # noqa: E402
@@ -98,3 +101,66 @@ def test_casadi_nlp_damping_weights_free_ends(method: str, free_tf: bool) -> Non
 def test_casadi_nlp_rejects_general_chain() -> None:
     with pytest.raises(ValueError, match="uniform-rod"):
         vs_casadi.casadi_nlp(problems.get("cart-double-pendulum"), "pmoc", 8)
+
+
+def _tables(out: str) -> dict:
+    """The markdown rows of the two tables of bench/scale.py, by (method, 'n x K')."""
+    t1, t2 = {}, {}
+    part = None
+    for line in out.splitlines():
+        if line.startswith("Table 1"):
+            part = t1
+        elif line.startswith("Table 2"):
+            part = t2
+        elif part is not None and line.startswith("| acrobot"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            part[(cells[1], cells[2])] = cells
+    return {"t1": t1, "t2": t2}
+
+
+@pytest.mark.parametrize("casadi", [True, False], ids=["with-casadi", "ours-only"])
+def test_scale_quick(casadi: bool, capsys) -> None:
+    """``bench/scale.py --quick`` runs in seconds and prints both tables for ode, pmoc and dae;
+    with CasADi the two sides agree (check column, the objective after 3 Ipopt iterations)."""
+    if casadi and not HAS_CASADI:
+        pytest.skip("casadi is not installed")
+    assert scale.main(["--quick"] + ([] if casadi else ["--no-casadi"])) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# speed at scale") and "_core built" in out
+    tabs = _tables(out)
+    keys = {(m, c) for m in ("ode", "pmoc", "dae") for c in ("12 x 1", "8 x 3")}
+    assert set(tabs["t1"]) == keys and set(tabs["t2"]) == keys
+    for key, cells in tabs["t1"].items():
+        g_ours, g_cas, h_ours = float(cells[8]), cells[9], float(cells[14])
+        assert g_ours > 0 and h_ours > 0
+        if casadi:
+            assert float(g_cas) > 0 and float(cells[-1]) <= 1e-12, cells
+        else:
+            assert g_cas == "skipped" and cells[-2] == "skipped"
+    for key, cells in tabs["t2"].items():
+        assert cells[4].startswith("3 / ")
+        obj_ours, obj_cas = cells[-2].split(" / ")
+        if casadi:  # the same NLP from the same point: the same first iterates
+            assert abs(float(obj_ours) - float(obj_cas)) <= 1e-5 * abs(float(obj_ours)), cells
+            assert cells[-1] == "all", cells
+        else:
+            assert obj_cas == "skipped" and cells[-1] == ""
+
+
+def test_scale_cases() -> None:
+    assert scale.cases([32, 64], [64, 256, 1024, 1600], 16) == [(32, 1), (64, 1), (16, 4), (16, 16), (16, 64), (16, 100)]
+    assert scale.cases([16], [16, 70], 24) == [(16, 1), (24, 1), (24, 3)]
+
+
+def test_parse_ipopt_timing(tmp_path) -> None:
+    path = tmp_path / "ipopt.txt"
+    path.write_text("This is Ipopt version 3.14.11, running with linear solver MUMPS 5.5.1.\n\n"
+                    "OverallAlgorithm....................:      1.250 (sys:      0.007 wall:      1.300)\n"
+                    " PDSystemSolverTotal................:      0.500 (sys:      0.004 wall:      0.520)\n"
+                    "  LinearSystemStructureConverterInit:      0.000 (sys:      0.000 wall:      0.000)\n"
+                    "Function Evaluations................:      0.700 (sys:      0.002 wall:      0.710)\n")
+    st = scale.parse_ipopt_file(str(path))
+    assert st["version"] == "Ipopt version 3.14.11, running with linear solver MUMPS 5.5.1"
+    assert st["OverallAlgorithm"] == 1.3 and st["PDSystemSolverTotal"] == 0.52
+    assert st["Function Evaluations"] == 0.71 and st["LinearSystemStructureConverterInit"] == 0.0
+    assert scale._kkt({"ipopt": st}) == pytest.approx(0.4)
