@@ -36,7 +36,7 @@ the total number of nodes ``N``):
   the largest entry (round-off: the two are the same NLP).
 - CasADi's build time (``casadi_nlp`` + ``nlpsol``, which forms the symbolic Jacobian and
   Hessian) is reported; above ``--skip-casadi-above`` total nodes CasADi is not built (its
-  build grows to about a minute at 1024 nodes), and its columns say "skipped".
+  build takes 10 to 70 s at 1024 nodes, most of it in nlpsol), and its columns say "skipped".
 
 Table 2, per Ipopt iteration: one solve of each side from the same start point with the same
 Ipopt options (``max_iter = --max-iter``, or ``--max-iter-large`` above ``--large`` nodes;
@@ -51,11 +51,11 @@ Ipopt and its linear algebra). The two sides use different Ipopt builds (cyipopt
 CasADi's own; their versions and MUMPS versions are printed), so their linear-algebra times
 differ by build too. "same iterates up to it.": the last iteration up to which both Ipopt
 histories have the same objective and primal infeasibility (1e-6 relative; "all": the whole
-solve). On a hard start (ode from the
-paper guess) the two paths part after a few iterations: the NLPs agree to round-off (1e-13), but
-Ipopt amplifies round-off (it does so with CasADi's functions inside our Ipopt build too), so
-per-iteration times beyond that point are of different iterates (different line searches and
-inertia corrections); the per-call table 1 is the like-for-like comparison.
+solve). On hard starts (3crobot ode from the paper guess: from the first step) the two paths
+part: the NLPs agree to round-off (1e-13), but the first KKT systems are nearly singular and
+Ipopt amplifies the round-off (it does so with CasADi's functions inside our Ipopt build too),
+so per-iteration times beyond that point are of different iterates (different line searches
+and inertia corrections); table 1 is the like-for-like comparison.
 ``--no-ipopt`` leaves table 2 out.
 
 ``--threads T`` sets ``PMOC_THREADS`` (the Rust core's thread cap) for our side; CasADi's

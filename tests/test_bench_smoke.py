@@ -69,7 +69,8 @@ def _compare(problem, method: str, n: int, segments: int, seed: int = 1) -> None
     scale_g = max(1.0, float(np.max(np.abs(c))))
     np.testing.assert_allclose(g.ravel(), c, rtol=0, atol=tol * scale_g)
     j_ours = _dense(core.jacobian_structure(), core.jacobian(z), (core.n_cons, core.n_vars))
-    np.testing.assert_allclose(jac, j_ours, rtol=0, atol=10 * tol * max(1.0, float(np.max(np.abs(jac)))))
+    jtol = 1e-10 if method == "ode" else 1e-11
+    np.testing.assert_allclose(jac, j_ours, rtol=0, atol=jtol * max(1.0, float(np.max(np.abs(jac)))))
     h_low = _dense(core.hessian_structure(), core.hessian(z, sigma, lam), (core.n_vars, core.n_vars))
     h_ours = h_low + np.tril(h_low, -1).T
     np.testing.assert_allclose(hess, h_ours, rtol=0, atol=1e-10 * max(1.0, float(np.max(np.abs(hess)))))
