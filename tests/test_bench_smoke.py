@@ -1,46 +1,58 @@
 """The benchmark's CasADi NLP is the library's NLP: values, Jacobian and Hessian agree at random points.
 
-``bench/vs_casadi.py`` compares solve times of two implementations of *the same* NLP; this test
-is what makes that claim checkable. CasADi is an optional (``bench``) dependency: without it the
-test is skipped.
+``bench/vs_casadi.py`` and ``bench/scale.py`` compare evaluation and solve times of two
+implementations of *the same* NLP; the ``casadi_nlp`` tests are what make that claim checkable
+(methods ``pmoc``, ``dae`` and ``ode``, one or several segments). CasADi is an optional (``bench``)
+dependency: without it those tests are skipped, and ``bench/scale.py --quick`` runs its own side
+only.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 
 import numpy as np
 import pytest
 
-ca = pytest.importorskip("casadi", reason="casadi is not installed (pip install 'pmoc-rs[bench]')")
-
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench"))
-import vs_casadi  # noqa: E402
+import scale  # noqa: E402
+import vs_casadi  # noqa: E402  (imports casadi only when called)
 
+import pmoc_rs as pm  # noqa: E402
 from pmoc_rs import problems  # noqa: E402
 from pmoc_rs.solve import build_core  # noqa: E402
 
+try:
+    import casadi  # noqa: F401
 
-def _dense(core, rows_cols, vals, shape):
+    HAS_CASADI = True
+except ImportError:
+    HAS_CASADI = False
+needs_casadi = pytest.mark.skipif(not HAS_CASADI, reason="casadi is not installed (pip install 'pmoc-rs[bench]')")
+
+
+def _dense(rows_cols, vals, shape):
     out = np.zeros(shape)
     r, c = (np.asarray(x) for x in rows_cols)
     np.add.at(out, (r, c), np.asarray(vals))
     return out
 
 
-@pytest.mark.parametrize("name", ["acrobot", "3crobot-l"])
-@pytest.mark.parametrize("method", ["pmoc", "dae"])
-def test_casadi_nlp_matches_nlpcore(name: str, method: str) -> None:
-    n = 10
-    problem = problems.get(name)
-    core = build_core(problem, method, n, "chebyshev-lobatto", "gauss")
-    nlp = vs_casadi.casadi_nlp(problem, method, n)
+def _compare(problem, method: str, n: int, segments: int, seed: int = 1) -> None:
+    """f, g, the Jacobian and the Lagrangian Hessian of ``casadi_nlp`` against ``NlpCore`` at a
+    random point, to round-off relative to the largest entry."""
+    import casadi as ca
+
+    core = build_core(problem, method, n, "chebyshev-lobatto", "gauss", segments=segments)
+    nlp = vs_casadi.casadi_nlp(problem, method, n, segments=segments)
     assert nlp["x"].numel() == core.n_vars and nlp["g"].numel() == core.n_cons
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     z = rng.uniform(-1.0, 1.0, core.n_vars)
     lay = core.layout
-    z[lay.tf] = 3.3
+    if lay.free_tf:
+        z[lay.tf] = 3.3
     if lay.n_design:
         z[lay.p:lay.p + 2] = [0.3, 0.65]
     lam = rng.standard_normal(core.n_cons)
@@ -50,17 +62,106 @@ def test_casadi_nlp_matches_nlpcore(name: str, method: str) -> None:
     fun = ca.Function("F", [x, lg, sg], [nlp["f"], nlp["g"], ca.jacobian(nlp["g"], x), ca.hessian(lagr, x)[0]])
     f, g, jac, hess = (np.asarray(ca.DM(v).full()) for v in fun(z, lam, sigma))
     c = np.asarray(core.constraints(z))
-    scale = max(1.0, float(np.max(np.abs(c))))
     f = float(f.ravel()[0])
     assert abs(f - core.objective(z)) <= 1e-12 * max(1.0, abs(f))
-    np.testing.assert_allclose(g.ravel(), c, rtol=0, atol=1e-12 * scale)
-    j_ours = _dense(core, core.jacobian_structure(), core.jacobian(z), (core.n_cons, core.n_vars))
-    np.testing.assert_allclose(jac, j_ours, rtol=0, atol=1e-11 * max(1.0, float(np.max(np.abs(jac)))))
-    h_low = _dense(core, core.hessian_structure(), core.hessian(z, sigma, lam), (core.n_vars, core.n_vars))
+    # ode: M(q)^{-1} at random q with a 0.3 link costs a few digits (observed <= 1e-13 relative)
+    tol = 1e-10 if method == "ode" else 1e-12
+    scale_g = max(1.0, float(np.max(np.abs(c))))
+    np.testing.assert_allclose(g.ravel(), c, rtol=0, atol=tol * scale_g)
+    j_ours = _dense(core.jacobian_structure(), core.jacobian(z), (core.n_cons, core.n_vars))
+    jtol = 1e-10 if method == "ode" else 1e-11
+    np.testing.assert_allclose(jac, j_ours, rtol=0, atol=jtol * max(1.0, float(np.max(np.abs(jac)))))
+    h_low = _dense(core.hessian_structure(), core.hessian(z, sigma, lam), (core.n_vars, core.n_vars))
     h_ours = h_low + np.tril(h_low, -1).T
     np.testing.assert_allclose(hess, h_ours, rtol=0, atol=1e-10 * max(1.0, float(np.max(np.abs(hess)))))
 
 
+@needs_casadi
+@pytest.mark.parametrize("segments", [1, 3])
+@pytest.mark.parametrize("name", ["acrobot", "3crobot-l"])
+@pytest.mark.parametrize("method", ["pmoc", "dae", "ode"])
+def test_casadi_nlp_matches_nlpcore(name: str, method: str, segments: int) -> None:
+    _compare(problems.get(name), method, 10 if segments == 1 else 6, segments)
+
+
+@needs_casadi
+@pytest.mark.parametrize("free_tf", [True, False])
+@pytest.mark.parametrize("method", ["pmoc", "dae", "ode"])
+def test_casadi_nlp_damping_weights_free_ends(method: str, free_tf: bool) -> None:
+    """Viscous damping, effort and time weights, a passive middle joint, free (nan) final
+    values, fixed or free tf, two segments."""
+    chain = pm.Chain.uniform_rods([1.0, 0.7, 0.5], actuated=[True, False, True], damping=[0.1, 0.0, 0.3])
+    prob = pm.Problem(name="damped-3", chain=chain, q0=[0, 0, 0], v0=[0, 0, 0], qf=[np.pi, np.nan, 0],
+                      vf=[0, np.nan, 0], tf_bounds=(2.0, 5.0) if free_tf else (3.0, 3.0),
+                      effort_weights=[1.0, 2.5], time_weight=0.3)
+    assert prob.free_tf == free_tf
+    _compare(prob, method, 7, 2, seed=2)
+
+
+@needs_casadi
 def test_casadi_nlp_rejects_general_chain() -> None:
     with pytest.raises(ValueError, match="uniform-rod"):
         vs_casadi.casadi_nlp(problems.get("cart-double-pendulum"), "pmoc", 8)
+
+
+def _tables(out: str) -> dict:
+    """The markdown rows of the two tables of bench/scale.py, by (method, 'n x K')."""
+    t1, t2 = {}, {}
+    part = None
+    for line in out.splitlines():
+        if line.startswith("Table 1"):
+            part = t1
+        elif line.startswith("Table 2"):
+            part = t2
+        elif part is not None and line.startswith("| acrobot"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            part[(cells[1], cells[2])] = cells
+    return {"t1": t1, "t2": t2}
+
+
+@pytest.mark.parametrize("casadi", [True, False], ids=["with-casadi", "ours-only"])
+def test_scale_quick(casadi: bool, capsys) -> None:
+    """``bench/scale.py --quick`` runs in seconds and prints both tables for ode, pmoc and dae;
+    with CasADi the two sides agree (check column, the objective after 3 Ipopt iterations)."""
+    if casadi and not HAS_CASADI:
+        pytest.skip("casadi is not installed")
+    assert scale.main(["--quick"] + ([] if casadi else ["--no-casadi"])) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# speed at scale") and "_core built" in out
+    tabs = _tables(out)
+    keys = {(m, c) for m in ("ode", "pmoc", "dae") for c in ("12 x 1", "8 x 3")}
+    assert set(tabs["t1"]) == keys and set(tabs["t2"]) == keys
+    for key, cells in tabs["t1"].items():
+        g_ours, g_cas, h_ours = float(cells[8]), cells[9], float(cells[14])
+        assert g_ours > 0 and h_ours > 0
+        if casadi:
+            assert float(g_cas) > 0 and float(cells[-1]) <= 1e-12, cells
+        else:
+            assert g_cas == "skipped" and cells[-2] == "skipped"
+    for key, cells in tabs["t2"].items():
+        assert cells[4].startswith("3 / ")
+        obj_ours, obj_cas = cells[-2].split(" / ")
+        if casadi:  # the same NLP from the same point: the same first iterates
+            assert abs(float(obj_ours) - float(obj_cas)) <= 1e-5 * abs(float(obj_ours)), cells
+            assert cells[-1] == "all", cells
+        else:
+            assert obj_cas == "skipped" and cells[-1] == ""
+
+
+def test_scale_cases() -> None:
+    assert scale.cases([32, 64], [64, 256, 1024, 1600], 16) == [(32, 1), (64, 1), (16, 4), (16, 16), (16, 64), (16, 100)]
+    assert scale.cases([16], [16, 70], 24) == [(16, 1), (24, 1), (24, 3)]
+
+
+def test_parse_ipopt_timing(tmp_path) -> None:
+    path = tmp_path / "ipopt.txt"
+    path.write_text("This is Ipopt version 3.14.11, running with linear solver MUMPS 5.5.1.\n\n"
+                    "OverallAlgorithm....................:      1.250 (sys:      0.007 wall:      1.300)\n"
+                    " PDSystemSolverTotal................:      0.500 (sys:      0.004 wall:      0.520)\n"
+                    "  LinearSystemStructureConverterInit:      0.000 (sys:      0.000 wall:      0.000)\n"
+                    "Function Evaluations................:      0.700 (sys:      0.002 wall:      0.710)\n")
+    st = scale.parse_ipopt_file(str(path))
+    assert st["version"] == "Ipopt version 3.14.11, running with linear solver MUMPS 5.5.1"
+    assert st["OverallAlgorithm"] == 1.3 and st["PDSystemSolverTotal"] == 0.52
+    assert st["Function Evaluations"] == 0.71 and st["LinearSystemStructureConverterInit"] == 0.0
+    assert scale._kkt({"ipopt": st}) == pytest.approx(0.4)
