@@ -1,8 +1,9 @@
-"""The benchmark's CasADi NLP is the library's NLP: values, Jacobian and Hessian agree at random points.
+"""The bench scripts run, and what they compare is what they claim.
 
-``bench/vs_casadi.py`` compares solve times of two implementations of *the same* NLP; this test
-is what makes that claim checkable. CasADi is an optional (``bench``) dependency: without it the
-test is skipped.
+The benchmark's CasADi NLP is the library's NLP: values, Jacobian and Hessian agree at random
+points (``bench/vs_casadi.py`` compares solve times of two implementations of *the same* NLP; this
+test is what makes that claim checkable). CasADi is an optional (``bench``) dependency: without it
+those tests are skipped. ``bench/linear_algebra.py --quick`` runs and prints its table.
 """
 
 from __future__ import annotations
@@ -13,10 +14,16 @@ import sys
 import numpy as np
 import pytest
 
-ca = pytest.importorskip("casadi", reason="casadi is not installed (pip install 'pmoc-rs[bench]')")
+try:
+    import casadi as ca
+except ImportError:
+    ca = None
+needs_casadi = pytest.mark.skipif(ca is None, reason="casadi is not installed (pip install 'pmoc-rs[bench]')")
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench"))
-import vs_casadi  # noqa: E402
+if ca is not None:
+    import vs_casadi  # noqa: E402
+import linear_algebra  # noqa: E402
 
 from pmoc_rs import problems  # noqa: E402
 from pmoc_rs.solve import build_core  # noqa: E402
@@ -29,6 +36,7 @@ def _dense(core, rows_cols, vals, shape):
     return out
 
 
+@needs_casadi
 @pytest.mark.parametrize("name", ["acrobot", "3crobot-l"])
 @pytest.mark.parametrize("method", ["pmoc", "dae"])
 def test_casadi_nlp_matches_nlpcore(name: str, method: str) -> None:
@@ -61,6 +69,49 @@ def test_casadi_nlp_matches_nlpcore(name: str, method: str) -> None:
     np.testing.assert_allclose(hess, h_ours, rtol=0, atol=1e-10 * max(1.0, float(np.max(np.abs(hess)))))
 
 
+@needs_casadi
 def test_casadi_nlp_rejects_general_chain() -> None:
     with pytest.raises(ValueError, match="uniform-rod"):
         vs_casadi.casadi_nlp(problems.get("cart-double-pendulum"), "pmoc", 8)
+
+
+def test_linear_algebra_quick(capsys) -> None:
+    """``--quick``: acrobot, three option sets, 3 iterations each, one child process per run."""
+    assert linear_algebra.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "git " in out and "_core built" in out  # provenance
+    rows = [ln for ln in out.splitlines() if ln.startswith("| acrobot-ode-24x4 |")]
+    assert [ln.split(" | ")[1] for ln in rows] == linear_algebra.QUICK_SETS
+    for ln in rows:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        assert cells[2] == "3" and float(cells[4]) > 0 and float(cells[8]) >= 1  # it., total/it, fact./it
+    base = rows[0].strip("|").split("|")
+    assert base[3].strip() == "yes" and base[-3].strip() == "1.00"  # the baseline against itself
+
+
+def test_linear_algebra_parses_ipopt_and_mumps_output() -> None:
+    journal = """Number of Iterations....: 7
+Number of doubles for MUMPS to hold factorization (INFO(9)) = 10
+Number of doubles for MUMPS to hold factorization (INFO(9)) = 12
+Increasing pivot tolerance for MUMPS from 1.00e-06 to 1.00e-03.
+MUMPS used permuting_scaling 5 and pivot_order 6.
+OverallAlgorithm....................:      2.500 (sys:      0.500 wall:      3.250)
+PDSystemSolverTotal.................:      1.000 (sys:      0.250 wall:      1.500)
+Function Evaluations................:      0.750 (sys:      0.000 wall:      0.800)
+"""
+    j = linear_algebra.parse_journal(journal)
+    assert j["iterations"] == 7 and j["factorizations"] == 2 and j["pivtol_increases"] == 1
+    assert j["walls"] == {"OverallAlgorithm": 3.25, "PDSystemSolverTotal": 1.5, "Function Evaluations": 0.8}
+    assert j["cpu"]["PDSystemSolverTotal"] == 1.25 and j["used"] == "5/6"
+    mumps = """ Elapsed time in analysis driver=       0.1429
+ ------(3)  Operations in node elimination  = 6.017D+08
+ INFOG(13)  Number of delayed pivots        =             489
+ Elapsed time in factorization driver=       0.1634
+ ------(3)  Operations in node elimination  = 4.000D+08
+ INFOG(13)  Number of delayed pivots        =             11
+ Elapsed time in factorization driver=       0.2000
+ Elapsed time in solve driver=       0.0070
+"""
+    m = linear_algebra.parse_mumps(mumps)
+    assert m["factorizations"] == 2 and abs(m["fact_s"] - 0.3634) < 1e-12 and m["solve_s"] == 0.007
+    assert m["flops"] == 1.0017e9 and m["delayed"] == 500 and m["analysis_s"] == 0.1429

@@ -53,7 +53,8 @@ SUCCESS_CODES = (0, 1)
 _INT_OPTIONS = {"max_iter", "print_level", "acceptable_iter", "limited_memory_max_history",
                 "max_soc", "watchdog_shortened_iter_trigger", "file_print_level",
                 "max_refinement_steps", "min_refinement_steps", "print_frequency_iter",
-                "mumps_mem_percent", "mumps_pivot_order", "max_resto_iter"}
+                "mumps_mem_percent", "mumps_pivot_order", "mumps_permuting_scaling", "mumps_scaling",
+                "mumps_print_level", "max_resto_iter"}
 
 
 @dataclass
