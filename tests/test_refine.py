@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import subprocess
 import sys
 
@@ -125,26 +127,50 @@ def test_retry_mesh_never_repeats_a_mesh_from_the_same_anchor():
     assert _retry_mesh(sol, mesh, set(), 1e-6, 2000, 10**9, 16) is None
 
 
-@pytest.mark.slow
-def test_rejected_rounds_are_never_repeated_and_the_end_is_certified():
-    # Measured (acrobot, tf <= 20, ode 24 x 4 from paper): round 4 reaches residual 2.2e-6 at
-    # cost 0.35798; every finer mesh from it jumps to a cheaper branch (0.3307 split, 0.3278 p,
-    # 0.3289 all split). The refinement used to repeat the same rejected split until its rounds
-    # ran out; now it tries each way once, then follows the jump and certifies 0.3213915.
-    from pmoc_rs.homotopy import horizon_copy
+def _flaky_refinement(monkeypatch, failing):
+    """Acrobot, ode 24 x 4 from "random:4" (the search's path to 1.658479), refined, with the solves numbered ``failing`` (1-based)
+    returned as Ipopt's wall-time exit; the refined solution and the meshes solved."""
+    import pmoc_rs.refine as refine_mod
+    from pmoc_rs.solve import solve_once as real
 
-    p = horizon_copy(pm.problems.get("acrobot"), 20.0)
-    sol = pm.solve(p, method="ode", n=24, segments=4, guess="paper", refine=True, time_budget=300,
+    calls = []
+
+    def flaky(*args, **kwargs):
+        sol = real(*args, **kwargs)
+        calls.append((kwargs["n"], len(kwargs["segments"]) - 1))
+        if len(calls) in failing:
+            return dataclasses.replace(sol, success=False, status="maximum_wall_time_exceeded")
+        return sol
+
+    monkeypatch.setattr(refine_mod, "solve_once", flaky)
+    sol = pm.solve("acrobot", method="ode", n=24, segments=4, guess="random:4", refine=True, time_budget=120,
                    max_nodes=2048, max_rounds=12)
-    # The path is rounding-sensitive: on an AMD EPYC machine (2026-12-16) round 3 (24 x 18) was the
-    # only rejected one, retried from round 2 by degree (36 x 13), and the refinement certified
-    # 0.5022237 at 36 x 22. What must hold on every path: no rejected mesh is tried twice, every
-    # retry says how it differs, and the end is certified.
+    return sol, calls
+
+
+@pytest.mark.slow
+def test_rejected_rounds_are_never_repeated_and_the_end_is_certified(monkeypatch):
+    # A round that does not converge is rejected and retried from the anchor (the best round) in a
+    # way not tried from it yet. Which rounds of a real refinement fail depends on round-off (the
+    # acrobot with tf <= 20 from "paper" had rejected rounds on two builds and none after the ode
+    # kernels of 2026-12-19, where it certifies 4.956016 directly), so the failures are injected.
+    # Rounds 2 (a split of round 1) and 3 fail: the next rounds retry from round 1 by degree (the
+    # same segments, n 24 -> 36), then by splitting every segment, and the refinement goes on from
+    # there to a certified end, no mesh solved twice.
+    sol, calls = _flaky_refinement(monkeypatch, failing=(3, 4))
     rounds = sol.refinement
-    meshes = [(r["n"], r["segments"]) for r in rounds if r["rejected"]]
-    assert meshes and len(meshes) == len(set(meshes))
-    assert all(r.get("next") for r in rounds if r["rejected"])
-    if len(meshes) >= 2:
-        assert any("follow this round" in r.get("next", "") for r in rounds)
-    assert sol.certified and pm.verify(sol).certified
-    assert sol.cost == pytest.approx(0.3213915, rel=1e-5) or sol.cost == pytest.approx(0.5022237, rel=1e-5)
+    assert [r["rejected"] for r in rounds[:5]] == [False, False, True, True, False], rounds
+    assert [rounds[2]["next"], rounds[3]["next"]] == ["retry from round 1: p", "retry from round 1: all"]
+    assert (rounds[3]["n"], rounds[3]["segments"]) == (36, rounds[1]["segments"])
+    assert (rounds[4]["n"], rounds[4]["segments"]) == (24, 2 * rounds[1]["segments"])
+    meshes = [(r["n"], r["segments"]) for r in rounds]
+    assert len(set(meshes)) == len(meshes) and set(meshes) <= set(calls)  # (calls: + the cost check)
+    assert sol.certified and pm.verify(sol).certified and rounds[-1]["stop"] == "certified"
+    # Every way from round 1 fails (split, degree, all): the refinement stops and says so, and
+    # returns the converged round with the smallest residual, not certified.
+    sol, calls = _flaky_refinement(monkeypatch, failing=(3, 4, 5))
+    rounds = sol.refinement
+    assert [r["rejected"] for r in rounds] == [False, False, True, True, True]
+    assert len({(r["n"], r["segments"]) for r in rounds}) == 5
+    assert rounds[-1]["stop"].startswith("every retry from round 1 was rejected")
+    assert not sol.certified and sol.t.size == rounds[1]["n_nodes"]
