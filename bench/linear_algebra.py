@@ -92,6 +92,9 @@ SETS: Dict[str, Optional[Dict[str, Any]]] = {
     "perturb_inc=4": {"perturb_inc_fact": 4.0},
 }
 
+#: Ipopt's wall-time cap per run (a set that makes iterations very slow ends as maximum_walltime_exceeded).
+MAX_WALL_S = 120.0
+
 QUICK_PROBLEMS = ["acrobot-ode-24x4"]
 QUICK_SETS = ["ipopt", "library", "pivtolmax=1e-4"]
 
@@ -143,7 +146,7 @@ def _child(problem_name: str, set_name: str, max_iter: int) -> None:
     fd, journal = tempfile.mkstemp(prefix="pmoc-la-", suffix=".txt")
     os.close(fd)
     try:
-        sol = pm.solve(prob, **kw, max_iter=max_iter, print_timing_statistics="yes", output_file=journal,
+        sol = pm.solve(prob, **kw, max_iter=max_iter, max_wall_time=MAX_WALL_S, print_timing_statistics="yes", output_file=journal,
                        file_print_level=6, mumps_print_level=2, **options_of(set_name))
         with open(journal) as fh:
             j = parse_journal(fh.read())

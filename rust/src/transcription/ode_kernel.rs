@@ -37,14 +37,16 @@ pub fn chunked<R: Send>(n: usize, min_per: usize, f: impl Fn(usize, usize) -> Re
     }
     let chunk = n.div_ceil(threads);
     let f = &f;
+    // The first chunk on the calling thread (one spawn fewer per call: a spawn costs ~10-20 us,
+    // the whole call of a small NLP ~100 us); the chunks are the same, so are the results.
     std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..n)
+        let handles: Vec<_> = (chunk..n)
             .step_by(chunk)
             .map(|lo| scope.spawn(move || f(lo, (lo + chunk).min(n))))
             .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+        let first = f(0, chunk.min(n));
+        std::iter::once(first)
+            .chain(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))))
             .collect()
     })
 }
