@@ -208,3 +208,20 @@ Function Evaluations................:      0.750 (sys:      0.000 wall:      0.8
     m = linear_algebra.parse_mumps(mumps)
     assert m["factorizations"] == 2 and abs(m["fact_s"] - 0.3634) < 1e-12 and m["solve_s"] == 0.007
     assert m["flops"] == 1.0017e9 and m["delayed"] == 500 and m["analysis_s"] == 0.1429
+
+
+def test_iteration_bench_quick(capsys) -> None:
+    """``bench/iteration.py``: one small solve per thread count in a child process; the table's rows,
+    Ipopt's timers parsed (evaluation and KKT shares present), the same path on 1 and 2 threads."""
+    import iteration
+
+    assert iteration.main(["--problem", "acrobot", "-n", "8", "--segments", "2", "--max-iter", "3",
+                           "--threads", "1", "2"]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| default |")]
+    assert len(rows) == 2
+    for ln in rows:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        assert cells[2] == "3" and cells[4] == "yes" and float(cells[5]) > 0 and float(cells[11]) > 0
+    assert iteration.main(["--threads", "0"]) == 2
+    timers = iteration.parse_timers("Function Evaluations................:      0.750 (sys:      0.000 wall:      0.800)\n")
+    assert timers["eval"] == 0.8 and np.isnan(timers["kkt"])
