@@ -15,8 +15,18 @@ from pmoc_rs.verify import dmoc_momentum_drift, momentum_drift
 # the constraints are met (Ipopt's default acceptable level would stop at 1e-2). 1e-13 is at the
 # rounding floor of these rows: on an AMD EPYC machine (2026-12-16) pmoc-quadrature ended with
 # error_in_step_computation and galerkin with restoration_failed after 300-700 iterations, while
-# 1e-12 converges in 22 and 89 with momentum drifts of 1.5e-15 and 9.5e-16 (ends).
-OPTS = dict(guess="linear", tol=1e-10, constr_viol_tol=1e-12, acceptable_constr_viol_tol=1e-12, max_iter=1000)
+# 1e-12 converges in 22 and 89 with momentum drifts of 1.5e-15 and 9.5e-16 (ends). The tight
+# solve starts from a solve with Ipopt's defaults: from "linear" with the tight tolerances, Ipopt's
+# path is rounding-sensitive (on an Intel Xeon machine, 2026-12-19, pmoc-quadrature went into
+# restoration and stopped at 25.16 with error_in_step_computation on two builds; warm-started it
+# converges in 4 iterations to the 1.7504239 of the default solve).
+TIGHT = dict(tol=1e-10, constr_viol_tol=1e-12, acceptable_constr_viol_tol=1e-12, max_iter=1000)
+
+
+def tight_solve(problem, **kw):
+    """Ipopt's defaults from "linear", then the tight tolerances warm-started from there."""
+    first = pm.solve(problem, guess="linear", **kw)
+    return pm.solve(problem, guess=first, **kw, **TIGHT)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +44,7 @@ def problem():
 @pytest.mark.parametrize("method,metric", [("pmoc", "gauss"), ("pmoc", "lobatto"), ("pmoc", "quadrature"),
                                            ("dae", "gauss")])
 def test_collocated_forms_conserve_momentum_at_every_node(problem, method, metric):
-    s = pm.solve(problem, method=method, metric=metric, n=12, **OPTS)
+    s = tight_solve(problem, method=method, metric=metric, n=12)
     assert s.success, s.status
     drift = momentum_drift(s, 0)
     assert drift["rel"] <= 1e-10, drift
@@ -43,7 +53,7 @@ def test_collocated_forms_conserve_momentum_at_every_node(problem, method, metri
 
 
 def test_galerkin_conserves_momentum_between_the_ends(problem):
-    s = pm.solve(problem, method="galerkin", n=12, **OPTS)
+    s = tight_solve(problem, method="galerkin", n=12)
     assert s.success, s.status
     drift = momentum_drift(s, 0)
     scale = np.max(np.abs(s.chain.momentum(s.q, s.v)))
@@ -52,7 +62,7 @@ def test_galerkin_conserves_momentum_between_the_ends(problem):
 
 
 def test_dmoc_conserves_its_discrete_momentum(problem):
-    s = pm.solve(problem, method="dmoc", n=24, **OPTS)
+    s = tight_solve(problem, method="dmoc", n=24)
     assert s.success, s.status
     assert dmoc_momentum_drift(s, 0)["rel"] <= 1e-10
 
@@ -61,7 +71,7 @@ def test_ode_drift_is_measured(problem):
     """ode enforces the ODE at the nodes only: its nodal momentum drifts (0.96 relative measured
     at n = 12), orders of magnitude above the collocated forms' 1e-10. An independent recomputation
     of the drift from ``Chain.momentum`` at the nodes agrees with ``momentum_drift``."""
-    s = pm.solve(problem, method="ode", n=12, **OPTS)
+    s = tight_solve(problem, method="ode", n=12)
     assert s.success, s.status
     drift = momentum_drift(s, 0)
     p0 = np.asarray(s.chain.momentum(s.q, s.v))[:, 0]

@@ -192,24 +192,7 @@ pub fn cholesky_solve(a: &[f64], n: usize, b: &[f64]) -> Result<Vec<f64>> {
 /// Lower Cholesky factor of a small SPD matrix, row-major.
 pub fn cholesky(a: &[f64], n: usize) -> Result<Vec<f64>> {
     let mut l = vec![0.0; n * n];
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= l[j * n + k] * l[j * n + k];
-        }
-        if !(d > 0.0) || !d.is_finite() {
-            return Err(Error::Singular(format!("matrix is not positive definite (pivot {j} = {d:e})")));
-        }
-        let d = d.sqrt();
-        l[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            l[i * n + j] = s / d;
-        }
-    }
+    cholesky_into(a, n, &mut l)?;
     Ok(l)
 }
 
