@@ -279,6 +279,15 @@ def test_bad_state_input() -> None:
         pm.Chain.uniform_rods([1.0, 1.0], density=-1.0)
     with pytest.raises(ValueError, match=r"lengths\[1\] = -1"):
         c.with_lengths([1.0, -1.0])
+    # a rod whose mass or inertia underflows (or overflows) would make M singular (or infinite)
+    with pytest.raises(ValueError, match=r"lengths\[0\] = 5e-324 at density = 1e-8"):
+        pm.Chain.uniform_rods([5e-324], density=1e-8)
+    with pytest.raises(ValueError, match=r"lengths\[1\] = 1e-110 .* positive normal floats"):
+        pm.Chain.uniform_rods([1.0, 1e-110])
+    with pytest.raises(ValueError, match=r"lengths\[0\] = 1e110"):
+        pm.Chain.uniform_rods([1e110])
+    with pytest.raises(ValueError, match=r"lengths\[1\] = 1e-200"):
+        pm.Chain.uniform_rods([1.0, 1.0]).with_lengths([1.0, 1e-200])
 
 
 def test_singular_mass_matrix_is_an_error() -> None:

@@ -92,6 +92,22 @@ pub struct Chain {
     damping: Vec<f64>,
 }
 
+/// A rod's mass `m = density l` and inertia `m l^2 / 12` must be normal floats: one that
+/// underflows to zero (or to a subnormal) makes the mass matrix singular, one that overflows makes
+/// it infinite (found by the fuzz: `l = 5e-324` at density `1e-8`).
+fn check_rods(lengths: &[f64], density: f64) -> Result<()> {
+    for (i, &l) in lengths.iter().enumerate() {
+        let (m, inertia) = (density * l, density * l * l * l / 12.0);
+        if !(m.is_normal() && inertia.is_normal()) {
+            return invalid!(
+                "lengths[{i}] = {l:e} at density = {density:e}: the rod's mass {m:e} and inertia {inertia:e} \
+                 must be positive normal floats (the mass matrix would be singular or infinite)"
+            );
+        }
+    }
+    Ok(())
+}
+
 fn check_lengths(lengths: &[f64], joints: &[Joint]) -> Result<()> {
     check_finite("lengths", lengths)?;
     for (i, (&l, &j)) in lengths.iter().zip(joints).enumerate() {
@@ -168,6 +184,7 @@ impl Chain {
         if !(density > 0.0) || !density.is_finite() {
             return invalid!("density = {density} must be finite and > 0");
         }
+        check_rods(&lengths, density)?;
         if !gravity.is_finite() {
             return invalid!("gravity = {gravity} is not finite");
         }
@@ -256,6 +273,9 @@ impl Chain {
     pub fn with_lengths(&self, lengths: &[f64]) -> Result<Chain> {
         check_len("lengths", lengths.len(), self.n_links())?;
         check_lengths(lengths, &self.joints)?;
+        if let Inertial::Rods { density } = self.inertial {
+            check_rods(lengths, density)?;
+        }
         Ok(Chain { lengths: lengths.to_vec(), ..self.clone() })
     }
 
