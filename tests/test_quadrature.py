@@ -192,6 +192,21 @@ def test_bad_input_messages() -> None:
     assert pm.quadrature.gauss(np.int64(5))[0].shape == (5,)
 
 
+def test_large_gauss_legendre_is_refused_at_once() -> None:
+    """Gauss-Legendre's Newton path is O(n^2) (1.9 s at 10^5 nodes): 10^6 used to run for minutes."""
+    import time
+
+    t0 = time.perf_counter()
+    for n in (pm.quadrature.MAX_NODES_LEGENDRE + 1, 10**6):
+        with pytest.raises(ValueError, match=rf"n = {n}: a Gauss-Legendre rule takes at most 100000"):
+            pm.quadrature.gauss(n)
+    with pytest.raises(ValueError, match=r"n = 1000000000: a Gauss rule takes at most 10000000"):
+        pm.quadrature.gauss(10**9)
+    assert time.perf_counter() - t0 < 1.0
+    x, w = pm.quadrature.gauss(20_000)
+    assert abs(w.sum() - 2.0) < 1e-12 and x.shape == (20_000,)
+
+
 @pytest.mark.parametrize("alpha", [1e5, 1e300, 2**2000])
 def test_jacobi_exponents_whose_weights_overflow_are_refused(alpha):
     """The weights of a Jacobi rule sum to 2^(a+b+1) G(a+1) G(b+1) / G(a+b+2): beyond a double it

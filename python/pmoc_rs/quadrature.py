@@ -73,6 +73,10 @@ def _check_general(n: int, what: str) -> None:
 MAX_NODES_GENERAL = 10_000
 #: Largest node count of a rule or grid (a rule of 10^7 nodes already takes seconds and 100+ MB).
 MAX_NODES = 10_000_000
+#: Largest node count of a Gauss-Legendre rule: its Newton path is O(n) per node, O(n^2) in all
+#: (measured on 2 cores: 0.015 s at 10^4 nodes, 1.9 s at 10^5, 13 s at 3 x 10^5; 10^6 would take
+#: minutes), so a larger n is refused at once instead of hanging.
+MAX_NODES_LEGENDRE = 100_000
 
 
 def _family(family: object) -> str:
@@ -112,6 +116,9 @@ def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.
     n = check_count(n, 1, "a Gauss rule")
     if family != "legendre":
         _check_general(n, "a non-Legendre Gauss rule")
+    elif n > MAX_NODES_LEGENDRE:
+        raise ValueError(f"n = {n}: a Gauss-Legendre rule takes at most {MAX_NODES_LEGENDRE} nodes (O(n^2) "
+                         "work: about 2 s at the limit)")
     return _core.gauss(n, _family(family), *_jacobi(family, alpha, beta))
 
 
