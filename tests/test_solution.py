@@ -297,3 +297,37 @@ def test_a_damaged_success_flag_is_a_value_error(tmp_path):
     for ok, want in ((np.array(True), True), (np.array(0), False), (np.array(1.0), True)):
         np.savez(tmp_path / "ok.npz", **{**arrays, "success": ok})
         assert pm.load(tmp_path / "ok.npz").success is want
+
+
+def test_a_deeply_nested_json_field_is_a_value_error(tmp_path):
+    """A ``history_json`` of 10^5 nested arrays used to raise RecursionError from ``json.loads``."""
+    import io
+
+    import pytest
+
+    sol = pm.solve("pendulum", method="pmoc", n=8, guess="linear")
+    arrays = dict(np.load(io.BytesIO(sol.to_bytes()), allow_pickle=False))
+    for key in ("history_json", "refinement_json", "problem_json", "timings_json"):
+        np.savez(tmp_path / "deep.npz", **{**arrays, key: np.array("[" * 100_000 + "]" * 100_000)})
+        with pytest.raises(ValueError, match="nested too deeply"):
+            pm.load(tmp_path / "deep.npz")
+
+
+def test_a_malformed_stored_problem_is_a_value_error_at_load(tmp_path):
+    """A ``problem_json`` without ``q0`` used to load and then raise KeyError in ``pm.verify``."""
+    import io
+    import json
+
+    import pytest
+
+    sol = pm.solve("pendulum", method="pmoc", n=8, guess="linear")
+    arrays = dict(np.load(io.BytesIO(sol.to_bytes()), allow_pickle=False))
+    good = json.loads(str(arrays["problem_json"]))
+    bad_ones = [{"name": "x"}, {**good, "q0": "abc"}, {**good, "tf_bounds": [1.0]},
+                {k: v for k, v in good.items() if k != "chain"}, {**good, "chain": 5}]
+    for bad in bad_ones:
+        np.savez(tmp_path / "bad.npz", **{**arrays, "problem_json": np.array(json.dumps(bad))})
+        with pytest.raises(ValueError, match="problem_json: "):
+            pm.load(tmp_path / "bad.npz")
+    np.savez(tmp_path / "good.npz", **{**arrays, "problem_json": np.array(json.dumps(good))})
+    assert pm.verify(pm.load(tmp_path / "good.npz")).boundary_source == "problem"

@@ -419,6 +419,8 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
         raise ValueError(f"solution file {path!r} is not a valid solution: {message}") from None
     except (TypeError, IndexError, KeyError, AttributeError, json.JSONDecodeError) as exc:
         raise ValueError(f"solution file {path!r} is not a valid solution: {type(exc).__name__}: {exc}") from None
+    except RecursionError:  # a JSON field nested deeper than Python's recursion limit
+        raise ValueError(f"solution file {path!r} is not a valid solution: a JSON field is nested too deeply") from None
 
 
 def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
@@ -448,6 +450,15 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
     problem_data = json.loads(_str(f["problem_json"])) if "problem_json" in f else None
     if problem_data is not None and not isinstance(problem_data, dict):
         raise ValueError("problem_json is not an object")
+    if problem_data is not None:
+        # The stored problem is what verify, tracking and the switching structure read: a file
+        # whose problem does not parse is refused here, naming the key (not a KeyError later).
+        from pmoc_rs.problem import Problem
+
+        try:
+            Problem.from_dict(problem_data)
+        except ValueError as exc:
+            raise ValueError(f"problem_json: {exc}") from None
     cert_text = _str(f["certified"]) if "certified" in f else ""
     certified = None if cert_text == "" else cert_text == "True"
     cost_uncertainty = float(f["cost_uncertainty"]) if "cost_uncertainty" in f else None
