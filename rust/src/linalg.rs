@@ -239,18 +239,7 @@ pub fn cholesky_apply_in(l: &[f64], n: usize, y: &mut [f64]) {
 /// Solves `L L^T x = b` with a factor from [`cholesky`].
 pub fn cholesky_apply(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
     let mut y = b.to_vec();
-    for i in 0..n {
-        for k in 0..i {
-            y[i] -= l[i * n + k] * y[k];
-        }
-        y[i] /= l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        for k in i + 1..n {
-            y[i] -= l[k * n + i] * y[k];
-        }
-        y[i] /= l[i * n + i];
-    }
+    cholesky_apply_in(l, n, &mut y);
     y
 }
 
