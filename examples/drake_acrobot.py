@@ -18,7 +18,7 @@ out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 
 # --- The problem (damping = [0.1, 0.1] in the file) and its certified optimum ---------------------
 problem = pm.problems.load(Path(__file__).with_name("drake_acrobot.toml"))
-sol = pm.solve(problem, method="ode", n=24, segments=4, guess="random:2", refine=True, time_budget=240,
+sol = pm.solve(problem, method="ode", n=16, segments=8, guess="random:2", refine=True, time_budget=240,
                max_rounds=10)
 cert = pm.verify(sol)
 print(cert.summary())
