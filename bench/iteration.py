@@ -21,11 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import subprocess
 import sys
 import tempfile
 from typing import Any, Dict, List, Optional, Sequence
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import ipopt_timers, provenance, run_child, same_path  # noqa: E402
 
 TIMERS = {"eval": "Function Evaluations", "hess": "Lagrangian Hessian", "jac": "Equality constraint Jacobian",
           "cons": "Equality constraints", "kkt": "PDSystemSolverTotal"}
@@ -33,11 +34,8 @@ TIMERS = {"eval": "Function Evaluations", "hess": "Lagrangian Hessian", "jac": "
 
 def parse_timers(text: str) -> Dict[str, float]:
     """Wall seconds of the timers in :data:`TIMERS` from an Ipopt journal (nan where absent)."""
-    out = {}
-    for key, name in TIMERS.items():
-        m = re.search(r"^\s*" + re.escape(name) + r"\.*:\s+[-\d.]+ \(sys:\s+[-\d.]+ wall:\s+([-\d.]+)\)", text, re.M)
-        out[key] = float(m.group(1)) if m else float("nan")
-    return out
+    timers = ipopt_timers(text)
+    return {key: timers[name][2] if name in timers else float("nan") for key, name in TIMERS.items()}
 
 
 def _child(args: argparse.Namespace) -> None:
@@ -59,16 +57,9 @@ def _child(args: argparse.Namespace) -> None:
 
 
 def run(build: Optional[str], threads: int, argv: List[str]) -> Dict[str, Any]:
-    env = dict(os.environ, PMOC_THREADS=str(threads))
-    if build:
-        env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(build)] + [x for x in [env.get("PYTHONPATH")] if x])
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", *argv], capture_output=True,
-                          text=True, env=env)
-    res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    if proc.returncode != 0 or not res:
-        raise RuntimeError(f"build {build or 'default'}, {threads} threads failed (exit {proc.returncode}): "
-                           f"{proc.stderr[-2000:]}")
-    return {"build": build or "default", "threads": threads, **json.loads(res[-1][len("RESULT "):])}
+    out, _ = run_child(__file__, argv, build, f"build {build or 'default'}, {threads} threads",
+                       env={"PMOC_THREADS": str(threads)})
+    return {"build": build or "default", "threads": threads, **out}
 
 
 def table(rows: List[Dict[str, Any]]) -> str:
@@ -77,7 +68,7 @@ def table(rows: List[Dict[str, Any]]) -> str:
     base = rows[0]
     for r in rows:
         it = max(r["iterations"], 1)
-        same = abs(r["cost"] - base["cost"]) <= 1e-9 * max(1.0, abs(base["cost"])) and r["iterations"] == base["iterations"]
+        same = same_path(r, base)
         per = {k: 1e3 * r[k] / it for k in TIMERS}
         out.append(f"| {r['build']} | {r['threads']} | {r['iterations']} | {r['cost']:.12g} | {'yes' if same else 'no'} | "
                    f"{1e3 * r['ipopt_s'] / it:.1f} | {per['eval']:.1f} | {100 * r['eval'] / r['ipopt_s']:.0f} % | "
@@ -109,9 +100,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     child_argv = ["--problem", args.problem, "--method", args.method, "-n", str(args.n), "--segments",
                   str(args.segments), "--guess", args.guess, "--max-iter", str(args.max_iter)]
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from _common import provenance
-
     print(f"# {args.problem} {args.method} {args.n} x {args.segments} from {args.guess!r}, max_iter {args.max_iter}; "
           f"{provenance()}; load average {os.getloadavg()[0]:.2f}")
     rows = []

@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import tempfile
 from typing import Any, Dict, List, Optional, Sequence
@@ -30,7 +29,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import provenance  # noqa: E402
+from _common import ipopt_timers, provenance, run_child, same_path  # noqa: E402
 
 import pmoc_rs as pm  # noqa: E402
 import importlib  # noqa: E402
@@ -98,17 +97,14 @@ MAX_WALL_S = 120.0
 QUICK_PROBLEMS = ["acrobot-ode-24x4"]
 QUICK_SETS = ["ipopt", "library", "pivtolmax=1e-4"]
 
-# "Name.....: CPU (sys: SYS wall: WALL)" (Ipopt's timing statistics; CPU is user time).
-_TIMER = re.compile(r"^\s*(\w[\w ]*?)\.*:\s+([-\d.]+) \(sys:\s+([-\d.]+) wall:\s+([-\d.]+)\)", re.M)
-
 
 def parse_journal(text: str) -> Dict[str, Any]:
     """Timers (wall seconds), iterations, factorizations and pivot-tolerance increases of one
     Ipopt journal (``file_print_level >= 6``, ``print_timing_statistics = yes``)."""
-    timers = _TIMER.findall(text)
-    walls = {name: float(w) for name, _, _, w in timers}
-    cpus = {name: float(u) + float(s) for name, u, s, _ in timers}
-    syss = {name: float(s) for name, _, s, _ in timers}
+    timers = ipopt_timers(text)
+    walls = {name: w for name, (_, _, w) in timers.items()}
+    cpus = {name: u + s for name, (u, s, _) in timers.items()}
+    syss = {name: s for name, (_, s, _) in timers.items()}
     m = re.search(r"Number of Iterations\.+:\s+(\d+)", text)
     used = re.search(r"MUMPS used permuting_scaling (\d+) and pivot_order (\d+)", text)
     return {"walls": walls, "cpu": cpus, "sys": syss, "iterations": int(m.group(1)) if m else None,
@@ -160,16 +156,10 @@ def _child(problem_name: str, set_name: str, max_iter: int) -> None:
 
 def run(problem_name: str, set_name: str, max_iter: int) -> Dict[str, Any]:
     """One solve in a fresh process (a clean heap for MUMPS and its output on a pipe)."""
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", problem_name, set_name, str(max_iter)]
-    env = dict(os.environ)  # the child imports the same pmoc_rs as this process
+    # The child imports the same pmoc_rs as this process.
     pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(pm.__file__)))
-    env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [x for x in [env.get("PYTHONPATH")] if x])
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    if proc.returncode != 0 or not res:
-        raise RuntimeError(f"{problem_name} / {set_name} failed (exit {proc.returncode}): {proc.stderr[-2000:]}")
-    out = json.loads(res[-1][len("RESULT "):])
-    j, mu = out.pop("journal"), parse_mumps(proc.stdout)
+    out, stdout = run_child(__file__, [problem_name, set_name, str(max_iter)], pkg_root, f"{problem_name} / {set_name}")
+    j, mu = out.pop("journal"), parse_mumps(stdout)
     it = max(out["iterations"], 1)
     w, c = j["walls"], j["cpu"]
     return {"problem": problem_name, "set": set_name, **out,
@@ -193,11 +183,6 @@ def size_of(problem_name: str) -> str:
         prob = pm.problems.get(prob)
     core = _solve.build_core(prob, kw["method"], kw["n"], "chebyshev-lobatto", "gauss", None, kw["segments"], None)
     return f"{core.layout.n_nodes} nodes, {core.n_vars} unknowns, {core.n_cons} rows"
-
-
-def same_path(r: Dict[str, Any], b: Dict[str, Any]) -> bool:
-    """The same iteration count and final objective to 1e-9 (relative) as the baseline run."""
-    return r["iterations"] == b["iterations"] and abs(r["cost"] - b["cost"]) <= 1e-9 * max(1.0, abs(b["cost"]))
 
 
 def table(rows: List[Dict[str, Any]]) -> str:

@@ -67,7 +67,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import re
 import sys
 import tempfile
 import time
@@ -77,7 +76,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from _common import provenance  # noqa: E402
+from _common import ipopt_timers, provenance  # noqa: E402
 
 PROBLEM_OF_LINKS = {2: "acrobot", 3: "3crobot"}
 METHODS = ("ode", "pmoc", "dae")
@@ -192,7 +191,6 @@ def casadi_build(s: Dict[str, Any], method: str, n: int, k: int, ipopt_opts: Dic
 
     t0 = time.perf_counter()
     nlp = vs_casadi.casadi_nlp(s["problem"], method, n, GRID, METRIC, segments=k)
-    t1 = time.perf_counter()
     solver = ca.nlpsol("solver", "ipopt", nlp, {"ipopt": dict(ipopt_opts), "print_time": False})
     t2 = time.perf_counter()
     fns = {name: solver.get_function(name) for name in ("nlp_g", "nlp_jac_g", "nlp_hess_l")}
@@ -243,22 +241,18 @@ def check(s: Dict[str, Any], cas: Dict[str, Any], lam: np.ndarray, sigma: float)
 # Ipopt
 # --------------------------------------------------------------------------------------------
 
-_TIMING = re.compile(r"^\s*(\S[^.:]*?)\.*:\s+([\d.]+) \(sys:\s+([\d.]+) wall:\s+([\d.]+)\)")
-
-
 def parse_ipopt_file(path: str) -> Dict[str, Any]:
     """Wall times of Ipopt's timing statistics (``{name: seconds}``) and its version line."""
     out: Dict[str, Any] = {"version": "?"}
     try:
         with open(path) as fh:
-            for line in fh:
-                if line.startswith("This is Ipopt version"):
-                    out["version"] = line.strip().removeprefix("This is ").rstrip(".")
-                m = _TIMING.match(line)
-                if m:
-                    out[m.group(1).strip()] = float(m.group(4))
+            text = fh.read()
     except OSError:
-        pass
+        return out
+    for line in text.splitlines():
+        if line.startswith("This is Ipopt version"):
+            out["version"] = line.strip().removeprefix("This is ").rstrip(".")
+    out.update({name: wall for name, (_, _, wall) in ipopt_timers(text).items()})
     return out
 
 
