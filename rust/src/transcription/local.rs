@@ -20,11 +20,14 @@
 //! First derivatives by `Dual64` sweeps, the Hessian of `lambda . a` by `HyperDual64` sweeps
 //! (with a nested `Dual` inside for `L_q`).
 
+#[cfg(test)]
 use crate::ad::try_upper_pairs;
 use crate::error::{Error, Result};
 use crate::mechanics::chain::{Chain, Design};
 use crate::mechanics::derivatives::{first_order, second_order};
-use num_dual::{Dual, Dual64, DualNum, HyperDual64, HyperHyperDual64};
+#[cfg(test)]
+use num_dual::Dual64;
+use num_dual::{Dual, DualNum, HyperDual64, HyperHyperDual64};
 
 /// Lengths of the chain with the design links replaced by `p`.
 fn lengths_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, links: &[usize], p: &[T]) -> Vec<T> {
@@ -209,8 +212,9 @@ fn lag<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], l: &
 }
 
 /// Forward dynamics `M(q)^{-1} (u - B v + L_q - L_vq v)` written once over the number type
-/// (`B = diag(b)` the chain's viscous damping, docs/theory.md §4 "Damping"), so that every
-/// derivative of the `ode` rows includes the damping exactly.
+/// (`B = diag(b)` the chain's viscous damping, docs/theory.md §4 "Damping"): the reference form
+/// of the `ode` rows' dynamics, differentiated by AD through the solve in the tests of the fast
+/// kernels (`ode_kernel`), which compute the same derivatives from the structure `M a = r`.
 pub fn accel_t<T: DualNum<Primitive = f64> + Copy>(chain: &Chain, q: &[T], v: &[T], u: &[T], len: &[T]) -> Result<Vec<T>> {
     let d = q.len();
     let zero = T::from(0.0);
@@ -318,6 +322,7 @@ impl OdeNode<'_> {
         2 * self.d() + self.act.len() + self.links.len()
     }
 
+    #[cfg(test)]
     fn split<'t, T: DualNum<Primitive = f64> + Copy>(&self, x: &'t [T]) -> (&'t [T], &'t [T], Vec<T>, Vec<T>) {
         let d = self.d();
         let na = self.act.len();
@@ -329,7 +334,9 @@ impl OdeNode<'_> {
         (&x[..d], &x[d..2 * d], u, len)
     }
 
-    /// `a(x)` (d) and `da/dx` (d x n_x, row-major).
+    /// `a(x)` (d) and `da/dx` (d x n_x, row-major), by AD through the solve: the reference the
+    /// fast kernels of `ode_kernel` are tested against (test builds only).
+    #[cfg(test)]
     pub fn jacobian(&self, x: &[f64], a_out: &mut [f64], jac: &mut [f64]) -> Result<()> {
         let nx = self.n_x();
         let d = self.d();
@@ -347,7 +354,9 @@ impl OdeNode<'_> {
         Ok(())
     }
 
-    /// Hessian over `x` (n_x x n_x, row-major) of `lambda . a(x)`.
+    /// Hessian over `x` (n_x x n_x, row-major) of `lambda . a(x)`, by AD through the solve (the
+    /// reference of `ode_kernel`'s tests; test builds only).
+    #[cfg(test)]
     pub fn hessian(&self, x: &[f64], lambda: &[f64], hess: &mut [f64]) -> Result<()> {
         let nx = self.n_x();
         let mut xt: Vec<HyperDual64> = x.iter().map(|&v| HyperDual64::from(v)).collect();

@@ -17,7 +17,7 @@
 //! Every function works on a batch of consecutive nodes with one workspace (no allocation per
 //! node), so callers may split the nodes over threads; each node's result depends on that node
 //! alone, hence results are bitwise independent of the split. The reference implementation
-//! (AD through the solve, [`OdeNode::jacobian`] / [`OdeNode::hessian`]) is kept and the tests
+//! (AD through the solve, `OdeNode::jacobian` / `OdeNode::hessian`, test builds only) is kept and the tests
 //! compare the two.
 
 use super::local::OdeNode;

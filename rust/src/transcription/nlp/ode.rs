@@ -1,7 +1,7 @@
 //! The `ode` transcription (docs/theory.md §4): kinematic rows `D_tau q - (s/2) f V = 0` and
 //! dynamic rows `D_tau V - (s/2) f a(q, V, u, p) = 0` per node, `a` the forward dynamics; their
-//! values, sparse Jacobian (through the per-node Jacobian of `a`, `OdeNode::jacobian`) and exact
-//! Hessian blocks (`OdeNode::hessian`, per node, on threads). The collocation-type methods share
+//! values, sparse Jacobian (through the per-node Jacobian of `a`, `OdeNode::jacobians_batch`) and
+//! exact Hessian blocks (`OdeNode::hessians_batch`, nodes on threads). The collocation-type methods share
 //! the point-set engine instead; junctions, boundary rows and cost are common (rows, jacobian,
 //! hessian).
 
