@@ -38,11 +38,8 @@ impl Nlp {
             let col = self.colloc();
             let (d, nx) = (self.d(), col.n_x());
             let pts: Vec<(Mat, Mat)> = self.sets.iter().map(|set| self.set_points(z, set)).collect();
-            let mut offs = vec![0usize];
-            for set in &self.sets {
-                offs.push(offs.last().unwrap() + set.n_pts);
-            }
-            let total = *offs.last().unwrap();
+            let offs = self.point_offsets();
+            let total = offs[self.sets.len()];
             // The points of all sets in consecutive ranges over threads; a range covers parts
             // of one or more sets, each done by one batched call (points are independent).
             let parts = chunked(total, 32, |lo, hi| {

@@ -47,11 +47,8 @@ impl Nlp {
                 (set.op_q.apply_t(&lam, set.n_pts), set.op_v.apply_t(&lam, set.n_pts))
             })
             .collect();
-        let mut offs = vec![0usize];
-        for set in &self.sets {
-            offs.push(offs.last().unwrap() + set.n_pts);
-        }
-        let total = *offs.last().unwrap();
+        let offs = self.point_offsets();
+        let total = offs[self.sets.len()];
         let parts = chunked(total, 16, |lo, hi| {
             let mut out = vec![0.0; (hi - lo) * nx * nx];
             for gp in lo..hi {

@@ -577,6 +577,18 @@ impl Nlp {
         // With moving boundaries every set's `s` is an unknown (its phase scale), even at fixed tf.
         Collocation { chain: &self.spec.chain, links: self.spec.design.links(), sign: self.sign, free_tf: self.layout.free_tf || self.moving() }
     }
+    /// Where each point set's points start when all sets' points are numbered one after the
+    /// other (`sets.len() + 1` prefix sums of `n_pts`; the last is the total): the numbering the
+    /// point kernels are spread over threads by.
+    fn point_offsets(&self) -> Vec<usize> {
+        let mut offs = Vec::with_capacity(self.sets.len() + 1);
+        offs.push(0);
+        for set in &self.sets {
+            offs.push(offs[offs.len() - 1] + set.n_pts);
+        }
+        offs
+    }
+
     fn ode_node(&self) -> OdeNode<'_> {
         OdeNode { chain: &self.spec.chain, links: self.spec.design.links(), act: &self.act }
     }
