@@ -82,3 +82,26 @@ def test_imports_never_point_up():
                 if PAPER_RANK[dep] >= PAPER_RANK[path.stem] and path.stem != "__init__":
                     up.append(f"{path.relative_to(ROOT)} -> paper.{dep}")
     assert not up, "imports pointing up the layers: " + ", ".join(up)
+
+
+def test_no_nlp_value_is_computed_in_python():
+    """Every row, Jacobian and Hessian value comes from the Rust NLP: the only Python class with
+    NLP callbacks is ``_ipopt._Callbacks``, which forwards each to the core, and nothing under
+    ``pmoc_rs`` wraps a core to add rows (the path, hull and soft-goal blocks live in
+    ``transcription::nlp::blocks``)."""
+    root = Path(pmoc_rs.__file__).parent
+    callbacks = {"constraints", "jacobian", "hessian", "gradient", "objective"}
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef):
+                names = {f.name for f in node.body if isinstance(f, ast.FunctionDef)}
+                if names & callbacks:
+                    found.append((path.name, node.name, sorted(names & callbacks)))
+    assert found == [("_ipopt.py", "_Callbacks", sorted(callbacks))], found
+    # The forwarding: each callback's body calls the core's method of the same name.
+    src = (root / "_ipopt.py").read_text()
+    cls = next(n for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ClassDef) and n.name == "_Callbacks")
+    for f in (f for f in cls.body if isinstance(f, ast.FunctionDef) and f.name in callbacks):
+        attrs = {a.attr for a in ast.walk(f) if isinstance(a, ast.Attribute)}
+        assert f.name in attrs, f"_Callbacks.{f.name} does not forward to the core's {f.name}"

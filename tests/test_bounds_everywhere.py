@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import pmoc_rs as pm
-from pmoc_rs.solve import MAX_HULL_NODES, HullCore, PathCore, build_core, constraint_bounds
+from pmoc_rs import _core
+from pmoc_rs.solve import MAX_HULL_NODES, build_core, constraint_bounds
 
 from conftest import check_derivatives, random_point
 
@@ -28,22 +29,24 @@ def test_hull_rows_are_the_bernstein_coefficients_with_exact_derivatives(method,
     p = replace(p, path_constraints=(pm.tip_bound(1, "y", lower=-1.5),))
     m, k = 6, 3
     core = build_core(p, method, m, grid, "gauss", None, k, None, "everywhere")
-    assert isinstance(core, HullCore) and isinstance(core.__dict__["_core"], PathCore)
+    lay = core.layout
+    assert isinstance(core, _core.NlpCore)  # every row in the one Rust NLP
+    assert lay.n_path == lay.n_nodes and lay.hull == lay.path + lay.n_path and lay.hull + lay.n_hull == core.n_cons
     rng = np.random.default_rng(2)
     z = random_point(core, rng)
     c = np.asarray(core.constraints(z))
-    lay = core.layout
     interior = m - 2 if grid.endswith("lobatto") else m
     comps = 1 + 1 + (2 if method == "ode" else 0)  # q1 and u (the elbow) bounded, q2 not; v both (ode)
-    assert core.n_cons - core.first_row == comps * k * interior
+    assert lay.n_hull == comps * k * interior
+    assert list(lay.hull_segments) == list(np.tile(np.repeat(np.arange(k), interior), comps))
     # The first rows: q1 on segment 0, against the Bernstein coefficients from pm.Grid.
     b = pm.Grid(m, grid).bernstein_matrix()
     keep = slice(1, m - 1) if grid.endswith("lobatto") else slice(0, m)
     q1 = z[lay.q:lay.q + m * 2].reshape(m, 2)[:, 0]
-    np.testing.assert_allclose(c[core.first_row:core.first_row + interior], (b @ q1)[keep], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(c[lay.hull:lay.hull + interior], (b @ q1)[keep], rtol=1e-13, atol=1e-13)
     cl, cu = constraint_bounds(core, p)
-    assert cl[core.first_row] == -1.0 and cu[core.first_row] == 4.0
-    assert np.all(cl[core.first_row - lay.n_nodes:core.first_row] == -1.5)  # the path rows keep theirs
+    assert cl[lay.hull] == -1.0 and cu[lay.hull] == 4.0
+    assert np.all(cl[lay.hull - lay.n_nodes:lay.hull] == -1.5)  # the path rows keep theirs
     assert check_derivatives(core, z, rng.uniform(-1, 1, core.n_cons)) > 1e-3
 
 
@@ -55,7 +58,9 @@ def test_bad_bounds_choice_and_too_many_nodes():
         build_core(p, "ode", MAX_HULL_NODES + 1, "chebyshev-lobatto", "gauss", None, 1, None, "everywhere")
     # Without any finite bound there is nothing to add.
     core = build_core(pm.problems.get("acrobot"), "ode", 6, "chebyshev-lobatto", "gauss", None, 1, None, "everywhere")
-    assert not isinstance(core, HullCore)
+    assert core.layout.n_hull == 0 and core.layout.hull == core.n_cons
+    with pytest.raises(ValueError, match="does not apply to method 'dmoc'"):
+        build_core(replace(p, v_bounds=None), "dmoc", 6, "chebyshev-lobatto", "gauss", None, 1, None, "everywhere")
 
 
 def _cartpole_min_time():

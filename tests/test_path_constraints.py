@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import pmoc_rs as pm
-from pmoc_rs.solve import PathCore, build_core
+from pmoc_rs.solve import build_core
 from pmoc_rs.verify import link_ends
 
 from conftest import check_derivatives
@@ -23,8 +23,8 @@ def test_path_rows_have_exact_derivatives(name, method):
     cons = (pm.tip_bound(d - 1, "y", lower=-0.5), pm.keep_out(1, (0.5, 0.3), 0.2), pm.tip_bound(0, "x", -1, 1))
     p = replace(p, path_constraints=cons, goal_weights=1.5 if name == "acrobot" else None)
     core = build_core(p, method, 5, "chebyshev-lobatto", "gauss", None, 2, None)
-    assert isinstance(core, PathCore)
-    assert core.n_cons == core.first_row + 3 * core.layout.n_nodes
+    lay = core.layout
+    assert lay.n_path == 3 * lay.n_nodes and lay.path + lay.n_path == core.n_cons
     z = 0.5 * rng.normal(size=core.n_vars)
     z[core.layout.tf] = 4.0
     if core.layout.n_design:

@@ -231,6 +231,7 @@ def test_rust_refuses_allocations_it_cannot_make():
     """Sizes that come from users are checked by a fallible reservation in Rust before any
     dense matrix is built: a ValueError, never an abort (which would kill the interpreter)."""
     from pmoc_rs import _core
+    from pmoc_rs.solve import NlpSpec
 
     g = pm.Grid(200000)
     with pytest.raises(ValueError, match="differentiation matrix of n = 200000"):
@@ -239,5 +240,5 @@ def test_rust_refuses_allocations_it_cannot_make():
         g.metric("gauss")
     p = pm.problems.get("acrobot")
     with pytest.raises(ValueError, match="NLP of n = 200000"):
-        _core.NlpCore(p.chain._core, [], "pmoc", "gauss", "chebyshev-lobatto", 200000, [0, 0], [0, 0],
-                      [3.14, 0], [0, 0], True, 1.0, [])
+        _core.NlpCore(NlpSpec(p.chain._core, (), "pmoc", "gauss", "chebyshev-lobatto", 200000, (0, 0), (0, 0),
+                              (3.14, 0), (0, 0), True, 1.0))

@@ -8,7 +8,7 @@ import pytest
 
 import pmoc_rs as pm
 from pmoc_rs.homotopy import route, soft_goal_copy
-from pmoc_rs.solve import SoftGoalCore, build_core
+from pmoc_rs.solve import build_core
 
 from conftest import check_derivatives
 
@@ -22,7 +22,8 @@ def test_soft_goal_derivatives_match_finite_differences(name, method):
     w = rng.uniform(0.5, 3.0, 2 * d) * ~np.isnan(np.concatenate([p.qf, p.vf]))
     p = replace(p, goal_weights=w)
     core = build_core(p, method, 6, "chebyshev-lobatto", "gauss", None, 2, None)
-    assert isinstance(core, SoftGoalCore)
+    plain = build_core(replace(p, goal_weights=None), method, 6, "chebyshev-lobatto", "gauss", None, 2, None)
+    assert core.n_cons == plain.n_cons  # a soft goal adds cost, not rows
     lay = core.layout
     z = 0.3 * rng.normal(size=core.n_vars)
     if lay.free_tf:

@@ -151,7 +151,7 @@ def test_wrapped_cores_with_moving_phases_have_exact_derivatives(method):
     from dataclasses import replace
 
     from conftest import check_derivatives
-    from pmoc_rs.solve import HullCore, SoftGoalCore, build_core
+    from pmoc_rs.solve import build_core
 
     rng = np.random.default_rng(11)
     p = pm.problems.get("pendulum")
@@ -159,8 +159,8 @@ def test_wrapped_cores_with_moving_phases_have_exact_derivatives(method):
                 q_bounds=(np.array([-4.0]), np.array([4.0])))
     core = build_core(p, method, 6, "chebyshev-lobatto", "gauss", None, [0.0, 0.3, 0.55, 1.0], None,
                       "everywhere", phases=[0, 1, 1])
-    assert isinstance(core, HullCore) and isinstance(core._core, SoftGoalCore)
     lay = core.layout
+    assert lay.n_hull == 2 * 3 * 4  # q and u, 3 segments, 4 interior Bernstein rows each
     assert lay.n_phases == 2 and lay.scale is not None
     z = 0.3 * rng.normal(size=core.n_vars)
     z[lay.tf] = 4.0

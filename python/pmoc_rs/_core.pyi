@@ -6,11 +6,12 @@ import numpy as np
 from numpy.typing import NDArray
 from typing import final
 
-__all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "Layout", "NlpCore", "__version__",
+__all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "Layout", "MAX_HULL_NODES", "NlpCore", "__version__",
            "_panic_for_test", "barycentric_weights", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
            "interpolation_matrix", "simulate_step"]
 
 __version__: str
+MAX_HULL_NODES: int
 
 class ConvergenceError(RuntimeError): ...
 
@@ -113,27 +114,9 @@ def simulate_step(
 @final
 class NlpCore:
     """One transcribed NLP, any method: collocation by the constructor, dmoc by NlpCore.dmoc."""
-    def __new__(
-        cls,
-        chain: ChainCore,
-        design: list[int],
-        method: str,
-        metric: str,
-        grid: str,
-        n: int,
-        q0: list[float],
-        v0: list[float],
-        qf: list[float],
-        vf: list[float],
-        free_tf: bool,
-        tf: float,
-        equalities: list[tuple[list[float], float]],
-        quadrature_points: int | None = None,
-        segments: list[float] | None = None,
-        effort_weights: list[float] | None = None,
-        time_weight: float = 0.0,
-        phases: list[int] | None = None,
-    ) -> NlpCore: ...
+    def __new__(cls, spec: object) -> NlpCore:
+        """The NLP of ``spec``, a ``pmoc_rs.solve.NlpSpec`` (read attribute by attribute)."""
+        ...
     @staticmethod
     def dmoc(
         chain: ChainCore, design: list[int], n_steps: int, q0: list[float], v0: list[float],
@@ -160,6 +143,7 @@ class NlpCore:
     def hessian(self, z: NDArray[np.float64], obj_factor: float, lagrange: NDArray[np.float64]) -> NDArray[np.float64]: ...
     def jacobian_structure(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]: ...
     def hessian_structure(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]: ...
+    def row_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 
 @final
 class Block:
@@ -230,6 +214,16 @@ class Layout:
     def equalities(self) -> int: ...
     @property
     def durations(self) -> int: ...
+    @property
+    def path(self) -> int: ...
+    @property
+    def n_path(self) -> int: ...
+    @property
+    def hull(self) -> int: ...
+    @property
+    def n_hull(self) -> int: ...
+    @property
+    def hull_segments(self) -> list[int]: ...
     @property
     def segment_bounds(self) -> list[float]: ...
     @property

@@ -61,7 +61,7 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     bounds : {"nodes", "everywhere"}
         Where the problem's box bounds (``q_bounds``, ``u_bounds``, ``v_bounds``) are imposed:
         at the nodes (the default), or on the whole interpolant, by bounding its Bernstein
-        coefficients on every segment (:class:`pmoc_rs.solve.HullCore`; needs ``n <= 24`` per segment). The
+        coefficients on every segment (the NLP's hull rows, :func:`pmoc_rs.solve.hull_bounds`; needs ``n <= 24`` per segment). The
         certificate checks the bounds between the nodes either way; ``"everywhere"`` is what
         certifies a bang-bang (pure minimum-time) optimum, whose node-bounded polynomials overshoot.
     phases : sequence of int, optional

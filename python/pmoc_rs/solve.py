@@ -18,16 +18,17 @@ from __future__ import annotations
 
 import numbers
 import time
-from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from pmoc_rs import _core
 from pmoc_rs._ipopt import run_ipopt
-from pmoc_rs.problem import Guess, Problem
+from pmoc_rs.problem import Guess, PathConstraint, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve_once", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS", "BOUNDED_OPTIONS",
+__all__ = ["solve_once", "NlpSpec", "HullBound", "nlp_spec", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS", "BOUNDED_OPTIONS",
            "POLISH_OPTIONS", "MIN_PHASE_SCALE", "check_phases"]
 
 #: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
@@ -194,7 +195,7 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None,
                bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError).
-    ``bounds="everywhere"`` adds the Bernstein rows of :class:`HullCore` (box bounds between the nodes);
+    ``bounds="everywhere"`` adds the Bernstein hull rows (box bounds between the nodes, :func:`hull_bounds`);
     ``phases`` (one entry per segment, :func:`check_phases`) lets the phase boundaries move."""
     bounds = _check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
@@ -215,16 +216,14 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
                              f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
         if phases is not None:
             raise ValueError("phases (moving segment boundaries) do not apply to method 'dmoc' (uniform steps)")
+        if bounds == "everywhere" and hull_bounds(problem, method):
+            raise ValueError('bounds="everywhere" does not apply to method \'dmoc\' (its forces are constant per step '
+                             "and its q linear between the steps: the bounds at the steps hold everywhere already); "
+                             'use bounds="nodes"')
         return _dmoc_core(problem, n, segments)
     phases = check_phases(phases, len(segment_fractions(segments)) - 1)
-    core = _nlp_core(problem, method, n, grid, metric, quadrature_points, segments, phases)
-    if problem.soft_goal:
-        core = SoftGoalCore(core, problem)
-    if problem.path_constraints:
-        core = PathCore(core, problem)
-    if bounds == "everywhere" and _bounded_blocks(core, problem):
-        core = HullCore(core, problem, grid)
-    return core
+    return _nlp_core(problem, method, n, grid, metric, quadrature_points, segments, phases,
+                     hull_bounds(problem, method) if bounds == "everywhere" else [])
 
 
 def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[List[int]]:
@@ -246,16 +245,89 @@ def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[L
     return out
 
 
+@dataclass(frozen=True)
+class HullBound:
+    """``lower <= x(t) <= upper`` between the nodes for component ``component`` of the sampled block
+    ``block`` (``"q"``, ``"v"`` of ``ode``, ``"u"``: index among the actuated joints), kept by the
+    Bernstein hull rows of ``bounds="everywhere"``."""
+
+    block: str
+    component: int
+    lower: float
+    upper: float
+
+
+@dataclass(frozen=True)
+class NlpSpec:
+    """Everything that defines one collocation NLP, as the Rust core reads it (``_core.NlpCore(spec)``
+    takes it attribute by attribute; ``docs/architecture.md``). Boundary values are fixed numbers
+    (free entries are 0 here and unconstrained by their rows' bounds, :func:`constraint_bounds`);
+    ``tf`` is the fixed final time (ignored when ``free_tf``); ``segments`` the segment bounds as
+    fractions of ``tf``; ``phases`` one phase per segment when the boundaries move (empty: fixed).
+    The row blocks: ``path`` (rows ``layout.path``; a keep-out row is bounded by ``[0, inf)``
+    whatever its ``lower``/``upper``), ``hull`` (rows ``layout.hull``) and ``soft_goal`` (``(entry,
+    weight)``, entry ``0..d`` for ``qf``, ``d..2d`` for ``vf``: a penalty in the cost, no rows)."""
+
+    chain: Any
+    design: Tuple[int, ...]
+    method: str
+    metric: str
+    grid: str
+    n: int
+    q0: Tuple[float, ...]
+    v0: Tuple[float, ...]
+    qf: Tuple[float, ...]
+    vf: Tuple[float, ...]
+    free_tf: bool
+    tf: float
+    equalities: Tuple[Tuple[Tuple[float, ...], float], ...] = ()
+    quadrature_points: Optional[int] = None
+    segments: Tuple[float, ...] = (0.0, 1.0)
+    effort_weights: Tuple[float, ...] = ()
+    time_weight: float = 0.0
+    phases: Tuple[int, ...] = ()
+    path: Tuple[PathConstraint, ...] = ()
+    hull: Tuple[HullBound, ...] = ()
+    soft_goal: Tuple[Tuple[int, float], ...] = ()
+
+
+def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str,
+             quadrature_points: Optional[int] = None, segments: Any = None,
+             phases: Optional[List[int]] = None, hull: Sequence[HullBound] = ()) -> NlpSpec:
+    """The :class:`NlpSpec` of ``problem`` (arguments validated by :func:`build_core`)."""
+    fixed = {k: tuple(np.nan_to_num(getattr(problem, k), nan=0.0).tolist()) for k in ("q0", "v0", "qf", "vf")}
+    return NlpSpec(
+        chain=problem.chain._core, design=tuple(problem.design), method=method, metric=metric, grid=grid, n=n,
+        free_tf=problem.free_tf, tf=float(problem.tf_bounds[0]),
+        equalities=tuple((tuple(map(float, c)), float(r)) for c, r in problem.design_equalities),
+        quadrature_points=quadrature_points, segments=tuple(segment_fractions(segments)),
+        effort_weights=tuple(float(x) for x in problem.effort_weights), time_weight=float(problem.time_weight),
+        phases=tuple(phases or ()), path=tuple(problem.path_constraints), hull=tuple(hull),
+        soft_goal=tuple((int(i), float(problem.goal_weights[i])) for i in np.flatnonzero(problem.goal_weights > 0)),
+        **fixed)
+
+
 def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
-              quadrature_points: Optional[int], segments: Any, phases: Optional[List[int]] = None) -> Any:
-    lo, hi = problem.tf_bounds
-    fixed = {k: np.nan_to_num(getattr(problem, k), nan=0.0).tolist() for k in ("q0", "v0", "qf", "vf")}
-    return _core.NlpCore(problem.chain._core, list(problem.design), method, metric, grid, n,
-                         fixed["q0"], fixed["v0"], fixed["qf"], fixed["vf"], problem.free_tf, float(lo),
-                         [(list(c), float(r)) for c, r in problem.design_equalities],
-                         quadrature_points, segment_fractions(segments),
-                         [float(x) for x in problem.effort_weights], float(problem.time_weight),
-                         **({} if phases is None else {"phases": phases}))
+              quadrature_points: Optional[int], segments: Any, phases: Optional[List[int]] = None,
+              hull: Sequence[HullBound] = ()) -> Any:
+    """The Rust NLP with every row block the problem has: path constraints (rows ``layout.path``),
+    the Bernstein rows of ``hull`` (rows ``layout.hull``) and the soft goal's penalty."""
+    return _core.NlpCore(nlp_spec(problem, method, n, grid, metric, quadrature_points, segments, phases, hull))
+
+
+def hull_bounds(problem: Problem, method: str) -> List[HullBound]:
+    """The box bounds kept between the nodes by ``bounds="everywhere"``: every component of ``q``,
+    ``v`` (``ode``) and ``u`` (actuated joints) with a finite bound, in that order."""
+    act = np.flatnonzero(problem.chain.actuated)
+    out = []
+    for name in ("q", "v", "u") if method == "ode" else ("q", "u"):
+        box = _box(problem, name, list(act))
+        if box is None:
+            continue
+        for c, (lo, hi) in enumerate(zip(*box)):
+            if np.isfinite(lo) or np.isfinite(hi):
+                out.append(HullBound(name, c, float(lo), float(hi)))
+    return out
 
 
 def _free_names(problem: Problem) -> str:
@@ -263,32 +335,17 @@ def _free_names(problem: Problem) -> str:
 
 
 def constraint_bounds(core: Any, problem: Problem) -> tuple:
-    """``cl, cu`` of the rows: 0 for the equalities; ``-inf, inf`` (Ipopt's 1e20) on the boundary
-    rows of free (nan) boundary values, which then constrain nothing (their target, 0, is moot)."""
-    m = int(core.n_cons)
-    cl, cu = np.zeros(m), np.zeros(m)
+    """``cl, cu`` of the rows: the core's own (0 for the equalities; the path constraints' and
+    hull rows' bounds), and ``-inf, inf`` (Ipopt's 1e20) on the boundary rows of free (nan)
+    boundary values and of soft goals, which then constrain nothing (their target, 0, is moot)."""
+    cl, cu = (np.clip(np.asarray(a, dtype=float), -_INF, _INF) for a in core.row_bounds())
     b, d = int(core.layout.boundary), problem.n_links
     for j, key in enumerate(("q0", "v0", "qf", "vf")):
         free = np.flatnonzero(np.isnan(getattr(problem, key)))
         cl[b + j * d + free], cu[b + j * d + free] = -_INF, _INF
     soft = b + 2 * d + np.flatnonzero(problem.goal_weights > 0)
     cl[soft], cu[soft] = -_INF, _INF
-    for wrapper in _wrappers(core):
-        if "row_bounds" in type(wrapper).__dict__:
-            lo, hi = wrapper.row_bounds()
-            rows = slice(wrapper.first_row, wrapper.first_row + lo.size)
-            cl[rows], cu[rows] = np.maximum(lo, -_INF), np.minimum(hi, _INF)
     return cl, cu
-
-
-def _wrappers(core: Any) -> List[Any]:
-    """The Python wrappers around the Rust core, outermost first (:class:`HullCore`,
-    :class:`PathCore`, :class:`SoftGoalCore`)."""
-    out = []
-    while "_core" in getattr(core, "__dict__", {}):
-        out.append(core)
-        core = core.__dict__["_core"]
-    return out
 
 
 def _box(problem: Problem, name: str, act: List[int]) -> Optional[tuple]:
@@ -300,333 +357,9 @@ def _box(problem: Problem, name: str, act: List[int]) -> Optional[tuple]:
     return (lo[act], hi[act]) if name == "u" else (lo, hi)
 
 
-def _bounded_blocks(core: Any, problem: Problem) -> List[tuple]:
-    """The sampled blocks of ``z`` with a finite box bound: ``(name, offset, width, lower, upper)``."""
-    act = list(core.actuated_indices)
-    out = []
-    for b in core.layout.blocks.values():
-        box = _box(problem, b.name, act)
-        if box is not None and (np.any(np.isfinite(box[0])) or np.any(np.isfinite(box[1]))):
-            out.append((b.name, b.offset, b.width) + box)
-    return out
-
-
-def _hessian_slots(structure: tuple, rows: np.ndarray, cols: np.ndarray) -> tuple:
-    """Positions of the lower-triangle entries ``(rows[i], cols[i])`` in the Hessian ``structure``,
-    appending the entries it lacks: ``(positions shaped like rows, extended structure)``. The core
-    wrappers below add Hessian terms on index pairs the wrapped core may not have."""
-    hr, hc = (np.asarray(a, dtype=np.int64) for a in structure)
-    where = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(hr, hc))}
-    r, c = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
-    pos = np.empty(r.shape, dtype=np.int64)
-    extra: List[tuple] = []
-    for i, key in enumerate(zip(r.reshape(-1).tolist(), c.reshape(-1).tolist())):
-        k = where.get(key)
-        if k is None:
-            k = where[key] = hr.size + len(extra)
-            extra.append(key)
-        pos.flat[i] = k
-    er = np.asarray([a for a, _ in extra], dtype=np.int64)
-    ec = np.asarray([b for _, b in extra], dtype=np.int64)
-    return pos, (np.concatenate([hr, er]), np.concatenate([hc, ec]))
-
-
-class PathCore:
-    """A core with the problem's path constraints as extra inequality rows (``docs/theory.md`` §4).
-
-    Row ``first_row + j G + g`` is constraint ``j`` at node ``g`` (``G`` nodes): ``h_j(q_g, p)``
-    of the end point of its link, whose value, gradient and Hessian over ``(q_g, p)`` come exactly
-    from Rust (``ChainCore.tip_second_order``, num-dual). A tip bound's row is the coordinate; a
-    keep-out row is ``|x - c|^2 - r^2 >= 0`` with gradient ``2 (x - c)^T grad x`` and Hessian
-    ``2 (grad x^T grad x + sum_c (x - c)_c hess x_c)``. The rows' multipliers add
-    ``sum lambda hess h`` to the wrapped Lagrangian Hessian; everything else is delegated."""
-
-    def __init__(self, core: Any, problem: Problem) -> None:
-        self._core = core
-        self._cons = problem.path_constraints
-        self._chain = problem.chain._core
-        self._design = list(problem.design)
-        lay = core.layout
-        self._d, self._g = int(lay.n_links), int(lay.n_nodes)
-        d, g = self._d, self._g
-        self.first_row = int(core.n_cons)
-        self.n_cons = self.first_row + len(self._cons) * g
-        self._q_idx = int(lay.q) + np.arange(g * d).reshape(g, d)
-        self._p_idx = int(lay.p) + np.arange(len(self._design))
-        cols = np.concatenate([self._q_idx, np.broadcast_to(self._p_idx, (g, self._p_idx.size))], axis=1)
-        self._cols = cols  # (G, m), ascending within a row
-        m = cols.shape[1]
-        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
-        rows = self.first_row + np.arange(len(self._cons) * g).repeat(m)
-        self._js = (np.concatenate([jr, rows]), np.concatenate([jc, np.tile(cols.reshape(-1), len(self._cons))]))
-        ia, ib = np.tril_indices(m)
-        self._ia, self._ib = ia, ib
-        inner = core.hessian_structure()
-        self._n_hess = len(inner[0])
-        self._hpos, self._hs = _hessian_slots(inner, cols[:, ia], cols[:, ib])  # (G, m(m+1)/2)
-        self._last: Optional[tuple] = None
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._core, name)
-
-    def row_bounds(self) -> tuple:
-        lo = np.repeat([c.bounds()[0] for c in self._cons], self._g)
-        hi = np.repeat([c.bounds()[1] for c in self._cons], self._g)
-        return lo.astype(float), hi.astype(float)
-
-    def _rows(self, z: np.ndarray):
-        """Per constraint: ``(h (G,), grad (G, m), hess (G, m, m))``, cached for the last ``z``."""
-        if self._last is not None and np.array_equal(self._last[0], z):
-            return self._last[1]
-        q = np.ascontiguousarray(z[self._q_idx].reshape(-1))
-        p = [float(x) for x in z[self._p_idx]]
-        g, m = self._g, self._cols.shape[1]
-        tips = {}
-        for link in sorted({c.link for c in self._cons}):
-            x, gr, he = self._chain.tip_second_order(q, link, self._design, p if p else None)
-            tips[link] = (np.asarray(x).reshape(g, 2), np.asarray(gr).reshape(g, 2, m),
-                          np.asarray(he).reshape(g, 2, m, m))
-        out = []
-        for c in self._cons:
-            x, gr, he = tips[c.link]
-            if c.kind == "tip":
-                k = 0 if c.axis == "x" else 1
-                out.append((x[:, k], gr[:, k], he[:, k]))
-            else:
-                e = x - np.asarray(c.center)
-                h = np.sum(e * e, axis=1) - c.radius ** 2
-                grad = 2.0 * np.einsum("gc,gca->ga", e, gr)
-                hess = 2.0 * (np.einsum("gca,gcb->gab", gr, gr) + np.einsum("gc,gcab->gab", e, he))
-                out.append((h, grad, hess))
-        self._last = (np.array(z, copy=True), out)
-        return out
-
-    def constraints(self, z: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(self._core.constraints(z), dtype=float)] + [r[0] for r in self._rows(z)])
-
-    def jacobian_structure(self) -> tuple:
-        return self._js
-
-    def jacobian(self, z: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(self._core.jacobian(z), dtype=float)]
-                              + [r[1].reshape(-1) for r in self._rows(z)])
-
-    def hessian_structure(self) -> tuple:
-        return self._hs
-
-    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
-        lam = np.asarray(lagrange, dtype=float)
-        h = np.zeros(self._hs[0].size)
-        h[:self._n_hess] = self._core.hessian(z, float(obj_factor), np.ascontiguousarray(lam[:self.first_row]))
-        for j, (_, _, hess) in enumerate(self._rows(z)):
-            lj = lam[self.first_row + j * self._g:self.first_row + (j + 1) * self._g]
-            np.add.at(h, self._hpos, lj[:, None] * hess[:, self._ia, self._ib])
-        return h
-
-
-#: Largest number of nodes per segment for ``bounds="everywhere"``: the Bernstein matrix's
-#: condition grows like ``2^n`` (4e6 at 24, 1e9 at 32), and its rows must stay accurate to well
-#: below the certificate's bound tolerance.
-MAX_HULL_NODES = 24
-
-
-class HullCore:
-    """A core whose box bounds hold between the nodes too (``bounds="everywhere"``,
-    ``docs/theory.md`` §4, bounds between the nodes).
-
-    On each segment the interpolant of a bounded nodal unknown (``q``, ``u``, and ``v`` of
-    ``ode``) is ``p = sum_j c_j b_j`` in the Bernstein basis of degree ``n - 1``, ``c = B f``
-    (:meth:`pmoc_rs.Grid.bernstein_matrix`); the ``b_j`` are non-negative and sum to one, so
-    ``lo <= c_j <= hi`` for every ``j`` puts ``p`` inside ``[lo, hi]`` on the whole segment. These
-    are linear rows (constant Jacobian, no Hessian): one per coefficient, per bounded component,
-    per segment (the end coefficients of a grid with endpoints are node values, already bounded,
-    and left out). Sufficient, not necessary: an optimum pressed against a bound pays a little
-    for the guarantee, and the refinement's splitting shrinks that price."""
-
-    def __init__(self, core: Any, problem: Problem, grid: str) -> None:
-        from scipy import sparse
-
-        self._core = core
-        lay = core.layout
-        k, m, g = int(lay.n_segments), int(lay.nodes_per_segment), int(lay.n_nodes)
-        if m > MAX_HULL_NODES:
-            raise ValueError(f'bounds="everywhere" needs at most {MAX_HULL_NODES} nodes per segment, got '
-                             f"n = {m} (use more segments)")
-        if g != k * m:
-            raise ValueError(f"unexpected layout: {g} nodes for {k} segments of {m}")
-        gc = _core.GridCore(m, grid)
-        b = np.asarray(gc.bernstein_matrix(), dtype=float)
-        keep = np.arange(1, m - 1) if gc.has_endpoints else np.arange(m)
-        b = b[keep]
-        rows, cols, vals, lo, hi, segs = [], [], [], [], [], []
-        r = 0
-        for _, off, w, blo, bhi in _bounded_blocks(core, problem):
-            for c in range(w):
-                if not (np.isfinite(blo[c]) or np.isfinite(bhi[c])):
-                    continue
-                for seg in range(k):
-                    idx = off + (seg * m + np.arange(m)) * w + c
-                    rr = r + np.arange(keep.size)
-                    rows.append(np.repeat(rr, m))
-                    cols.append(np.tile(idx, keep.size))
-                    vals.append(b.reshape(-1))
-                    lo.append(np.full(keep.size, blo[c]))
-                    hi.append(np.full(keep.size, bhi[c]))
-                    segs.append(np.full(keep.size, seg))
-                    r += keep.size
-        self.first_row = int(core.n_cons)
-        self.n_cons = self.first_row + r
-        cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))
-        hr, hc, hv = cat(rows, np.int64), cat(cols, np.int64), cat(vals, float)
-        self._a = sparse.csr_matrix((hv, (hr, hc)), shape=(r, int(lay.n_vars)))
-        self._lo, self._hi = cat(lo, float), cat(hi, float)
-        #: The segment of every Bernstein row (for the switching structure: a segment whose rows
-        #: press while none of its nodes does holds a switch or a touch point inside it).
-        self.row_segments = cat(segs, np.int64)
-        self.n_segments = k
-        coo = self._a.tocoo()
-        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
-        self._js = (np.concatenate([jr, self.first_row + coo.row.astype(np.int64)]),
-                    np.concatenate([jc, coo.col.astype(np.int64)]))
-        self._jv = coo.data.astype(float)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._core, name)
-
-    def row_bounds(self) -> tuple:
-        return self._lo, self._hi
-
-    def constraints(self, z: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(self._core.constraints(z), dtype=float), self._a @ np.asarray(z, float)])
-
-    def jacobian_structure(self) -> tuple:
-        return self._js
-
-    def jacobian(self, z: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(self._core.jacobian(z), dtype=float), self._jv])
-
-    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
-        lam = np.ascontiguousarray(np.asarray(lagrange, dtype=float)[:self.first_row])
-        return self._core.hessian(z, float(obj_factor), lam)
-
-
-class SoftGoalCore:
-    """A core whose objective carries a soft goal (``docs/theory.md`` §4, soft goals).
-
-    The penalty is built from the wrapped core's own final-value rows (exact derivatives, whatever
-    the transcription). A ``qf`` row is ``r = x(tf) - x^f``; a ``vf`` row of a transcription
-    without velocity unknowns is ``r = sigma (v(tf) - v^f)`` with ``sigma = alpha tf`` (the last
-    segment's half length in reference time, ``alpha = (b_K - b_{K-1}) / 2``), so the miss is
-    ``e = r / sigma``. ``P(z) = 1/2 sum_i w_i e_i^2``; ``grad P = sum_i w_i e_i grad e_i`` with
-    ``grad e = grad r / sigma - (r alpha / sigma^2) grad tf``; ``hess P = sum_i w_i (grad e grad e^T
-    + e hess e)`` and ``hess e = hess r / sigma - alpha (grad r grad tf^T + grad tf grad r^T) /
-    sigma^2 + 2 alpha^2 r / sigma^3 grad tf grad tf^T`` (``tf`` enters linearly); ``hess r`` comes
-    from the wrapped Hessian with the row's multiplier raised by ``w e / sigma``. Those rows stay in
-    the NLP with infinite bounds (:func:`constraint_bounds`). Everything else is delegated."""
-
-    def __init__(self, core: Any, problem: Problem) -> None:
-        self._core = core
-        lay = core.layout
-        d = problem.n_links
-        soft = np.flatnonzero(problem.goal_weights > 0)
-        self._rows = int(lay.boundary) + 2 * d + soft
-        self._w = problem.goal_weights[soft].astype(float)
-        bounds = np.asarray(core.layout.segment_bounds, dtype=float)
-        half = 0.5 * float(bounds[-1] - bounds[-2])
-        scaled = (soft >= d) & (not lay.has_velocity)
-        self._alpha = np.where(scaled, half, 0.0)  # 0: a plain row (sigma = 1)
-        # The last segment's time scale: its phase's unknown with moving boundaries, else tf.
-        scale = getattr(lay, "scale", None)
-        if scale is not None:
-            self._tf_col = int(scale) + int(lay.phases[-1])
-        else:
-            self._tf_col = int(lay.tf) if lay.free_tf else -1
-        self._tf_fixed = float(problem.tf_bounds[0])
-        jr, jc = (np.asarray(a, dtype=np.int64) for a in core.jacobian_structure())
-        # The Jacobian entries of each soft row: (positions in the value array, columns, where tf is).
-        self._jac = []
-        for r in self._rows:
-            pos = np.flatnonzero(jr == r)
-            cols = jc[pos]
-            k_tf = np.flatnonzero(cols == self._tf_col)
-            self._jac.append((pos, cols, int(k_tf[0]) if k_tf.size else -1))
-        # Per soft row, the lower-triangle pairs (a, b) of its Jacobian entries and their Hessian
-        # positions (grad e grad e^T lives on them).
-        pairs = [np.nonzero(cols[:, None] >= cols[None, :]) for _, cols, _ in self._jac]
-        inner = core.hessian_structure()
-        self._n_hess = len(inner[0])
-        rows = np.concatenate([cols[ia] for (_, cols, _), (ia, _) in zip(self._jac, pairs)])
-        cols_ = np.concatenate([cols[ib] for (_, cols, _), (_, ib) in zip(self._jac, pairs)])
-        pos, self._hs = _hessian_slots(inner, rows, cols_)
-        cuts = np.cumsum([ia.size for ia, _ in pairs])[:-1]
-        self._outer = [(hpos, ia, ib) for hpos, (ia, ib) in zip(np.split(pos, cuts), pairs)]
-        self._last: Dict[str, Any] = {}
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._core, name)
-
-    def _cached(self, what: str, z: np.ndarray) -> np.ndarray:
-        hit = self._last.get(what)
-        if hit is not None and hit[0].shape == z.shape and np.array_equal(hit[0], z):
-            return hit[1]
-        value = np.asarray(getattr(self._core, what)(z), dtype=float)
-        self._last[what] = (np.array(z, copy=True), value)
-        return value
-
-    def _terms(self, z: np.ndarray, with_jacobian: bool = True):
-        """Per soft row: ``(w, e, sigma, alpha, r, jr, ge, k_tf)``."""
-        c = self._cached("constraints", z)
-        jv = self._cached("jacobian", z) if with_jacobian else None
-        tf = float(z[self._tf_col]) if self._tf_col >= 0 else self._tf_fixed
-        out = []
-        for wi, row, alpha, (pos, _, k_tf) in zip(self._w, self._rows, self._alpha, self._jac):
-            r = float(c[row])
-            sigma = alpha * tf if alpha > 0 else 1.0
-            e = r / sigma
-            jr = ge = None
-            if with_jacobian:
-                jr = jv[pos]
-                ge = jr / sigma
-                if alpha > 0 and k_tf >= 0:
-                    ge = ge.copy()
-                    ge[k_tf] -= alpha * r / sigma ** 2
-            out.append((wi, e, sigma, alpha, r, jr, ge, k_tf))
-        return out
-
-    def constraints(self, z: np.ndarray) -> np.ndarray:
-        return self._cached("constraints", z)
-
-    def jacobian(self, z: np.ndarray) -> np.ndarray:
-        return self._cached("jacobian", z)
-
-    def objective(self, z: np.ndarray) -> float:
-        return float(self._core.objective(z)) + sum(0.5 * t[0] * t[1] ** 2 for t in self._terms(z, False))
-
-    def gradient(self, z: np.ndarray) -> np.ndarray:
-        g = np.array(self._core.gradient(z), dtype=float)
-        for (wi, e, _, _, _, _, ge, _), (_, cols, _) in zip(self._terms(z), self._jac):
-            np.add.at(g, cols, wi * e * ge)
-        return g
-
-    def hessian_structure(self) -> tuple:
-        return self._hs
-
-    def hessian(self, z: np.ndarray, obj_factor: float, lagrange: np.ndarray) -> np.ndarray:
-        of = float(obj_factor)
-        lam = np.array(lagrange, dtype=float)
-        terms = self._terms(z)
-        for row, (wi, e, sigma, _, _, _, _, _) in zip(self._rows, terms):
-            lam[row] += of * wi * e / sigma
-        h = np.zeros(self._hs[0].size)
-        h[:self._n_hess] = self._core.hessian(z, of, np.ascontiguousarray(lam))
-        for (wi, e, sigma, alpha, r, jr, ge, k_tf), (hpos, ia, ib) in zip(terms, self._outer):
-            m = ge[ia] * ge[ib]
-            if alpha > 0 and k_tf >= 0:
-                da, db = (ia == k_tf), (ib == k_tf)
-                m = m + e * (-alpha / sigma ** 2 * (jr[ia] * db + da * jr[ib])
-                             + 2.0 * alpha ** 2 * r / sigma ** 3 * (da & db))
-            np.add.at(h, hpos, of * wi * m)
-        return h
+#: Largest number of nodes per segment for ``bounds="everywhere"`` (the Rust NLP's limit: the
+#: Bernstein matrix's condition grows like ``2^n``, 4e6 at 24, 1e9 at 32).
+MAX_HULL_NODES = int(_core.MAX_HULL_NODES)
 
 
 def initial_point(core: Any, problem: Problem, guess: Guess) -> np.ndarray:
@@ -799,7 +532,8 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     # A warm start of a problem with inequalities (path rows, finite box bounds on the core's
     # blocks) carries their active set, which Ipopt's default barrier restart (mu = 0.1, the start
     # pushed 1 % into the box) throws away: keep the start on any mesh then.
-    inequalities = bool(problem.path_constraints) or bool(_bounded_blocks(core, problem))
+    bounded = bool(hull_bounds(problem, method))
+    inequalities = bool(problem.path_constraints) or bounded
     # A Guess carrying node values at exactly this mesh's times (a time-scaled solution) is a warm
     # start on its own mesh too.
     tf0 = float(np.clip(g.tf, *problem.tf_bounds))
@@ -807,7 +541,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         _at_own_nodes(guess, b.name, tf0 * np.asarray(b.times)) is not None for b in core.layout.blocks.values())
     if _same_mesh(guess, method, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
-    if _bounded_blocks(core, problem):
+    if bounded:
         ipopt_options = {**BOUNDED_OPTIONS, **ipopt_options}
     res = run_ipopt(core, z0, lb, ub, ipopt_options, hessian=hessian, progress=progress, cl=cl, cu=cu)
     out = unpack(core, problem, res.x)
@@ -816,17 +550,15 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     chain = problem.chain.with_lengths(lengths) if len(problem.design) else problem.chain
     lay = core.layout
     nd = lay.n_dynamics
-    hull = next((w for w in _wrappers(core) if isinstance(w, HullCore)), None)
-    hull_row = res.mult_g.size if hull is None else hull.first_row
     mult = {"dynamics": res.mult_g[:nd], "junctions": res.mult_g[nd:lay.boundary],
             "boundary": res.mult_g[lay.boundary:lay.equalities],
-            "equalities": res.mult_g[lay.equalities:lay.n_cons],
-            "path": res.mult_g[lay.n_cons:hull_row], "hull": res.mult_g[hull_row:],
+            "equalities": res.mult_g[lay.equalities:lay.path],
+            "path": res.mult_g[lay.path:lay.path + lay.n_path], "hull": res.mult_g[lay.hull:lay.hull + lay.n_hull],
             "lower": res.mult_x_L, "upper": res.mult_x_U}
-    if hull is not None and hull.row_segments.size:
+    if lay.n_hull:
         # Per segment, the largest Bernstein-row multiplier.
-        per = np.zeros(hull.n_segments)
-        np.maximum.at(per, hull.row_segments, np.abs(res.mult_g[hull_row:hull_row + hull.row_segments.size]))
+        per = np.zeros(lay.n_segments)
+        np.maximum.at(per, np.asarray(lay.hull_segments, dtype=np.int64), np.abs(mult["hull"]))
         mult["hull_segments"] = per
     # Per node and joint, the box bounds' multipliers (upper minus lower: > 0 pressing on the
     # upper bound), for the switching structure (pmoc_rs.switching).

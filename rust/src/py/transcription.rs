@@ -7,7 +7,7 @@ use crate::error::Error;
 use crate::mechanics::Design;
 use crate::spectral::{GridKind, MetricKind};
 use crate::transcription::dmoc::{DmocNlp, DmocSpec};
-use crate::transcription::{DecisionLayout, Method, Nlp, NlpEval, Spec, Transcription};
+use crate::transcription::{DecisionLayout, HullBound, Method, Nlp, NlpEval, PathConstraint, PathKind, Sampled, SoftGoal, Spec, Transcription};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -38,45 +38,89 @@ fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> 
     })
 }
 
+/// The spec of one collocation NLP (`pmoc_rs.solve.NlpSpec`), read by attribute.
+#[derive(FromPyObject)]
+struct SpecArg<'py> {
+    chain: PyRef<'py, ChainCore>,
+    design: Vec<usize>,
+    method: String,
+    metric: String,
+    grid: String,
+    n: usize,
+    q0: Vec<f64>,
+    v0: Vec<f64>,
+    qf: Vec<f64>,
+    vf: Vec<f64>,
+    free_tf: bool,
+    tf: f64,
+    equalities: Vec<(Vec<f64>, f64)>,
+    quadrature_points: Option<usize>,
+    segments: Vec<f64>,
+    effort_weights: Vec<f64>,
+    time_weight: f64,
+    phases: Vec<usize>,
+    path: Vec<PathArg>,
+    hull: Vec<HullArg>,
+    soft_goal: Vec<(usize, f64)>,
+}
+
+/// A path constraint (`pmoc_rs.PathConstraint`), read by attribute: kind `"tip"` (its `axis`,
+/// `lower`, `upper`) or `"keep_out"` (its `center` and `radius`; the row is bounded by `[0, inf)`).
+#[derive(FromPyObject)]
+struct PathArg {
+    link: usize,
+    kind: String,
+    axis: String,
+    center: (f64, f64),
+    radius: f64,
+    lower: f64,
+    upper: f64,
+}
+
+impl PathArg {
+    fn parse(self) -> crate::Result<PathConstraint> {
+        let (kind, lower, upper) = match (self.kind.as_str(), self.axis.as_str()) {
+            ("tip", "x") => (PathKind::Tip { axis: 0 }, self.lower, self.upper),
+            ("tip", "y") => (PathKind::Tip { axis: 1 }, self.lower, self.upper),
+            ("tip", other) => return Err(Error::InvalidArgument(format!("tip bound axis must be \"x\" or \"y\", got {other:?}"))),
+            ("keep_out", _) => (PathKind::KeepOut { center: [self.center.0, self.center.1], radius: self.radius }, 0.0, f64::INFINITY),
+            (other, _) => return Err(Error::InvalidArgument(format!("unknown path constraint kind {other:?}; valid: tip, keep_out"))),
+        };
+        Ok(PathConstraint { link: self.link, kind, lower, upper })
+    }
+}
+
+/// A hull bound (`pmoc_rs.solve.HullBound`), read by attribute.
+#[derive(FromPyObject)]
+struct HullArg {
+    block: String,
+    component: usize,
+    lower: f64,
+    upper: f64,
+}
+
 pub(super) fn slice<'a>(a: &'a PyReadonlyArray1<'_, f64>, what: &str) -> PyResult<&'a [f64]> {
     a.as_slice().map_err(|_| to_py(Error::InvalidArgument(format!("{what} must be a contiguous float64 array"))))
 }
 
 #[pymethods]
 impl NlpCore {
+    /// The NLP of `spec` (`pmoc_rs.solve.NlpSpec`, read attribute by attribute).
     #[new]
-    #[pyo3(signature = (chain, design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points=None, segments=None, effort_weights=None, time_weight=0.0, phases=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        py: Python<'_>,
-        chain: PyRef<'_, ChainCore>,
-        design: Vec<usize>,
-        method: String,
-        metric: String,
-        grid: String,
-        n: usize,
-        q0: Vec<f64>,
-        v0: Vec<f64>,
-        qf: Vec<f64>,
-        vf: Vec<f64>,
-        free_tf: bool,
-        tf: f64,
-        equalities: Vec<(Vec<f64>, f64)>,
-        quadrature_points: Option<usize>,
-        segments: Option<Vec<f64>>,
-        effort_weights: Option<Vec<f64>>,
-        time_weight: f64,
-        phases: Option<Vec<usize>>,
-    ) -> PyResult<NlpCore> {
-        let chain = chain.inner.clone();
+    fn new(py: Python<'_>, spec: SpecArg<'_>) -> PyResult<NlpCore> {
+        let chain = spec.chain.inner.clone();
+        let SpecArg { design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points, segments, effort_weights, time_weight, phases, path, hull, soft_goal, .. } = spec;
         let inner = detach(py, move || {
             let method = parse_method(&method, &metric, n, quadrature_points)?;
             let grid = GridKind::parse(&grid)?;
             let design = Design::new(&chain, design)?;
-            let segments = segments.unwrap_or_else(|| vec![0.0, 1.0]);
-            let effort_weights = effort_weights.unwrap_or_default();
-            let phases = phases.unwrap_or_default();
-            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight, phases })
+            let path = path.into_iter().map(PathArg::parse).collect::<crate::Result<Vec<_>>>()?;
+            let hull = hull
+                .into_iter()
+                .map(|h| Ok(HullBound { block: Sampled::parse(&h.block)?, component: h.component, lower: h.lower, upper: h.upper }))
+                .collect::<crate::Result<Vec<_>>>()?;
+            let soft_goal = soft_goal.into_iter().map(|(entry, weight)| SoftGoal { entry, weight }).collect();
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight, phases, path, hull, soft_goal })
         })?;
         NlpCore::wrap(py, inner)
     }
@@ -157,6 +201,12 @@ impl NlpCore {
     }
     fn hessian<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>, obj_factor: f64, lagrange: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
         eval_hessian(py, &*self.inner, &z, obj_factor, &lagrange)
+    }
+    /// `(lower, upper)` of every row: 0 for the equalities, the path constraints' and hull
+    /// bounds' own (infinite where unbounded).
+    fn row_bounds<'py>(&self, py: Python<'py>) -> (Arr<'py>, Arr<'py>) {
+        let (lo, hi) = self.inner.row_bounds();
+        (lo.into_pyarray(py), hi.into_pyarray(py))
     }
     /// `(rows, cols)` of the Jacobian's non-zeros, as int64 arrays.
     fn jacobian_structure<'py>(&self, py: Python<'py>) -> (Idx<'py>, Idx<'py>) {
@@ -257,6 +307,18 @@ pub struct LayoutPy {
     /// The durations row `sum_k f_k S_{phase(k)} - tf` (= n_cons when the boundaries are fixed).
     #[pyo3(get)]
     durations: usize,
+    /// First path row and their number (constraint-major: row `path + j * n_nodes + g`), first
+    /// Bernstein hull row and their number, and the segment of every hull row.
+    #[pyo3(get)]
+    path: usize,
+    #[pyo3(get)]
+    n_path: usize,
+    #[pyo3(get)]
+    hull: usize,
+    #[pyo3(get)]
+    n_hull: usize,
+    #[pyo3(get)]
+    hull_segments: Vec<usize>,
     #[pyo3(get)]
     segment_bounds: Vec<f64>,
     block_list: Vec<BlockPy>,
@@ -308,6 +370,11 @@ impl From<&DecisionLayout> for LayoutPy {
             boundary: l.row_start("boundary"),
             equalities: l.row_start("equalities"),
             durations: l.row_start("durations"),
+            path: l.row_start("path"),
+            n_path: l.rows.iter().find(|r| r.0 == "path").map(|r| r.2).unwrap_or(0),
+            hull: l.row_start("hull"),
+            n_hull: l.rows.iter().find(|r| r.0 == "hull").map(|r| r.2).unwrap_or(0),
+            hull_segments: l.hull_segments.clone(),
             segment_bounds: l.segment_bounds.clone(),
             block_list: l
                 .blocks
@@ -356,6 +423,7 @@ fn structure<'py>(py: Python<'py>, (rows, cols): (&[usize], &[usize])) -> (Idx<'
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<NlpCore>()?;
+    m.add("MAX_HULL_NODES", crate::transcription::MAX_HULL_NODES)?;
     m.add_class::<LayoutPy>()?;
     m.add_class::<BlockPy>()?;
     Ok(())

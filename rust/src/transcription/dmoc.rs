@@ -364,6 +364,7 @@ impl DmocNlp {
                 ("equalities", l.equalities(), l.n_eq),
             ],
             n_cons: l.n_cons(),
+            hull_segments: vec![],
         }
     }
     /// The piecewise-linear trajectory as a segmented one: each step's two end times, `q` at them,

@@ -13,12 +13,16 @@
 //! Constraint rows:
 //! ```text
 //! c = [ dynamics (N*d; ode: kinematics N*d then dynamics N*d) | junctions ((K-1)*2d)
-//!     | boundary (4d) | design equalities | durations (1 when the boundaries move) ]
+//!     | boundary (4d) | design equalities | durations (1 when the boundaries move)
+//!     | path (n_path_cons * N) | hull (Bernstein rows) ]
 //! ```
 //! Junction `j` (between segments `j` and `j+1`): `d` rows of continuity of `q`, then `d` rows of
 //! momentum matching (`ode`: continuity of `V`).
 //! Boundary rows, per coordinate `k`: `q(0)`, `v(0)`, `q(tf)`, `v(tf)` in that order (block of
 //! `d` each). The durations row (moving boundaries only): `sum_k f_k S_{phase(k)} - tf = 0`.
+//! Path rows (`nlp::blocks`): row `path + j N + g` is path constraint `j` at node `g`. Hull rows
+//! (`bounds="everywhere"`): per bounded component, per segment, its interior Bernstein
+//! coefficients.
 
 /// Offsets and sizes of every block of `z` and of `c`.
 #[derive(Clone, Debug, PartialEq)]
@@ -35,6 +39,9 @@ pub struct Layout {
     pub n_eq: usize,
     /// Number of phase time scales `S` (0: the segment boundaries are fixed fractions of `tf`).
     pub n_phases: usize,
+    /// Number of path rows (path constraints times nodes) and of Bernstein hull rows.
+    pub n_path: usize,
+    pub n_hull: usize,
 }
 
 impl Layout {
@@ -86,8 +93,16 @@ impl Layout {
     pub fn durations(&self) -> usize {
         self.equalities() + self.n_eq
     }
-    pub fn n_cons(&self) -> usize {
+    /// Start of the path rows.
+    pub fn path(&self) -> usize {
         self.durations() + usize::from(self.n_phases > 0)
+    }
+    /// Start of the Bernstein hull rows.
+    pub fn hull(&self) -> usize {
+        self.path() + self.n_path
+    }
+    pub fn n_cons(&self) -> usize {
+        self.hull() + self.n_hull
     }
 
     #[inline]
@@ -148,10 +163,12 @@ pub struct DecisionLayout {
     /// Segment (or step) bounds as fractions of `tf`, `[0, ..., 1]` (the nominal ones when the
     /// boundaries move: the blocks' `times` are those at `S_p = tf`).
     pub segment_bounds: Vec<f64>,
-    /// `(name, first row, count)`: `dynamics`, `junctions`, `boundary`, `equalities`, and
-    /// `durations` (1 row) when the boundaries move.
+    /// `(name, first row, count)`: `dynamics`, `junctions`, `boundary`, `equalities`,
+    /// `durations` (1 row) when the boundaries move, `path` and `hull` when present.
     pub rows: Vec<(&'static str, usize, usize)>,
     pub n_cons: usize,
+    /// The segment of every `hull` row (empty without hull rows).
+    pub hull_segments: Vec<usize>,
 }
 
 impl DecisionLayout {
@@ -181,7 +198,7 @@ mod tests {
     #[test]
     fn blocks_tile_the_vector_without_gaps() {
         for &(has_v, free, n_phases) in &[(false, false, 0), (false, true, 0), (true, true, 0), (false, false, 2), (true, true, 3)] {
-            let l = Layout { n_nodes: 5, n_segments: 1, nodes_per_segment: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1, n_phases };
+            let l = Layout { n_nodes: 5, n_segments: 1, nodes_per_segment: 5, n_links: 3, n_act: 1, n_design: 2, has_velocity: has_v, free_tf: free, n_eq: 1, n_phases, n_path: 0, n_hull: 0 };
             let mut seen = vec![0u8; l.n_vars()];
             for i in 0..5 {
                 for k in 0..3 {

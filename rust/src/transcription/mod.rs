@@ -71,6 +71,11 @@ pub trait Transcription: NlpEval {
     /// `dq/dt` of the interpolant of `Q` at the nodes (N x d), whatever the velocity unknowns.
     fn q_derivative(&self, z: &[f64]) -> Result<Vec<f64>>;
     fn actuated_indices(&self) -> &[usize];
+    /// Lower and upper bounds of every row (0 for equalities, infinite where unbounded).
+    fn row_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let m = self.decision_layout().n_cons;
+        (vec![0.0; m], vec![0.0; m])
+    }
 }
 
 macro_rules! impl_nlp_eval {
@@ -116,6 +121,9 @@ impl Transcription for Nlp {
     fn actuated_indices(&self) -> &[usize] {
         Nlp::actuated_indices(self)
     }
+    fn row_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        Nlp::row_bounds(self)
+    }
 }
 
 impl Transcription for dmoc::DmocNlp {
@@ -132,7 +140,7 @@ impl Transcription for dmoc::DmocNlp {
         dmoc::DmocNlp::actuated_indices(self)
     }
 }
-pub use nlp::{Method, Nlp, Spec};
+pub use nlp::{HullBound, Method, Nlp, PathConstraint, PathKind, Sampled, SoftGoal, Spec, MAX_HULL_NODES};
 
 #[cfg(test)]
 mod tests;

@@ -38,6 +38,9 @@ fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, 
         effort_weights: vec![],
         time_weight: 0.0,
         phases: vec![],
+        path: vec![],
+        hull: vec![],
+        soft_goal: vec![],
     }
 }
 
@@ -688,7 +691,8 @@ fn moving_structures_layout_and_scale_checks() {
                 assert_eq!(dl.p, l.scale() + l.n_phases);
                 assert_eq!(dl.tf, free.then(|| l.tf()));
                 assert_eq!(dl.row_start("durations"), l.durations());
-                assert_eq!(dl.rows.last(), Some(&("durations", l.n_cons() - 1, 1)));
+                assert_eq!(dl.rows[dl.rows.len() - 3], ("durations", l.n_cons() - 1, 1));
+                assert_eq!(&dl.rows[dl.rows.len() - 2..], &[("path", l.n_cons(), 0), ("hull", l.n_cons(), 0)]);
                 assert_eq!(dl.n_vars, l.n_vars());
                 // A non-positive phase scale is rejected by every evaluation.
                 let mut z = random_z(&nlp, &mut Lcg(3));
@@ -714,4 +718,136 @@ fn moving_structures_layout_and_scale_checks() {
     assert_eq!((dl.scale, dl.n_phases, dl.phases.len()), (None, 0, 0));
     assert_eq!(dl.row_start("durations"), dl.n_cons);
     assert_eq!(nlp.layout().p(), nlp.layout().tf() + 1);
+}
+
+/// Path constraints on three links' tips (a tip bound in y and in x, a keep-out circle), hull
+/// bounds on q, u (and v of ode), and a soft goal on every final value.
+fn with_blocks(mut sp: Spec) -> Spec {
+    let d = sp.chain.n_links();
+    let has_v = sp.method == Method::Ode;
+    sp.path = vec![
+        PathConstraint { link: d - 1, kind: PathKind::Tip { axis: 1 }, lower: -0.5, upper: f64::INFINITY },
+        PathConstraint { link: 1, kind: PathKind::KeepOut { center: [0.5, 0.3], radius: 0.2 }, lower: 0.0, upper: f64::INFINITY },
+        PathConstraint { link: 0, kind: PathKind::Tip { axis: 0 }, lower: -1.0, upper: 1.0 },
+    ];
+    sp.hull = vec![
+        HullBound { block: Sampled::Q, component: d - 1, lower: -1.0, upper: 4.0 },
+        HullBound { block: Sampled::U, component: 0, lower: f64::NEG_INFINITY, upper: 2.0 },
+    ];
+    if has_v {
+        sp.hull.push(HullBound { block: Sampled::V, component: 0, lower: -3.0, upper: 3.0 });
+    }
+    sp.soft_goal = (0..2 * d).map(|e| SoftGoal { entry: e, weight: 0.5 + e as f64 }).collect();
+    sp
+}
+
+#[test]
+fn row_blocks_derivatives_match_finite_differences() {
+    // Every method, fixed and free tf, one and three segments, fixed and moving boundaries,
+    // with a design (the path rows' p columns) and without.
+    let mut n_checked = 0;
+    for (m, &method) in METHODS.iter().enumerate() {
+        for &free in &[true, false] {
+            for (segments, phases) in [(vec![0.0, 1.0], vec![]), (vec![0.0, 0.3, 0.55, 1.0], vec![]), (vec![0.0, 0.3, 0.55, 1.0], vec![0, 0, 1])] {
+                for design in [true, false] {
+                    let (c, d) = if design { three_link_design() } else { acrobot() };
+                    let mut sp = with_blocks(spec(c, d, method, GridKind::ChebyshevLobatto, 5, free));
+                    sp.segments = segments.clone();
+                    sp.phases = phases.clone();
+                    let nlp = Nlp::new(sp).unwrap();
+                    check_derivatives(&nlp, 701 + m as u64);
+                    n_checked += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(n_checked, 72);
+}
+
+#[test]
+fn row_blocks_values_match_their_definitions() {
+    // Independent of the block code: tips from the chain's kinematics, Bernstein coefficients
+    // from the grid, the soft penalty from the node values' final q and v.
+    for &method in &METHODS {
+        let (c, d) = three_link_design();
+        let mut sp = with_blocks(spec(c, d, method, GridKind::ChebyshevLobatto, 6, true));
+        sp.segments = vec![0.0, 0.4, 1.0];
+        let base = Nlp::new(Spec { path: vec![], hull: vec![], soft_goal: vec![], ..sp.clone() }).unwrap();
+        let nlp = Nlp::new(sp.clone()).unwrap();
+        let l = nlp.layout();
+        let z = random_z(&nlp, &mut Lcg(9));
+        let c = nlp.constraints(&z).unwrap();
+        let c0 = base.constraints(&z).unwrap();
+        assert_eq!(&c[..c0.len()], &c0[..], "{method:?}: the transcription's own rows unchanged");
+        assert_eq!(l.path(), c0.len());
+        let (nn, dd) = (l.n_nodes, l.n_links);
+        let p = &z[l.p()..l.n_vars()];
+        let mut ls = sp.chain.lengths().to_vec();
+        for (r, &i) in sp.design.links().iter().enumerate() {
+            ls[i] = p[r];
+        }
+        let at_p = sp.chain.with_lengths(&ls).unwrap();
+        for g in 0..nn {
+            let pts = at_p.joint_positions(&z[l.qi(g, 0)..l.qi(g, 0) + dd]);
+            assert!((c[l.path() + g] - pts[dd].1).abs() < 1e-13);
+            let want = (pts[2].0 - 0.5).powi(2) + (pts[2].1 - 0.3).powi(2) - 0.04;
+            assert!((c[l.path() + nn + g] - want).abs() < 1e-13);
+            assert!((c[l.path() + 2 * nn + g] - pts[1].0).abs() < 1e-13);
+        }
+        // Hull: Bernstein coefficients of the last q component on segment 1, from the grid.
+        let b = nlp.grid().bernstein_matrix().unwrap();
+        let n = l.nodes_per_segment;
+        let keep = n - 2;
+        for i in 0..keep {
+            let want: f64 = (0..n).map(|j| b.get(i + 1, j) * z[l.qi(n + j, dd - 1)]).sum();
+            assert!((c[l.hull() + keep + i] - want).abs() < 1e-12);
+        }
+        let (lo, hi) = nlp.row_bounds();
+        assert_eq!((lo[l.hull()], hi[l.hull()]), (-1.0, 4.0));
+        assert_eq!((lo[l.path()], hi[l.path()]), (-0.5, f64::INFINITY));
+        assert_eq!(lo[..l.path()].iter().chain(&hi[..l.path()]).filter(|x| **x != 0.0).count(), 0);
+        // Soft goal from the node values (the last node is t = tf on a Lobatto grid).
+        let nv = nlp.node_values(&z).unwrap();
+        let last = nn - 1;
+        let mut pen = 0.0;
+        for e in 0..2 * dd {
+            let k = e % dd;
+            let miss = if e < dd { nv.q[last * dd + k] - sp.qf[k] } else { nv.v[last * dd + k] - sp.vf[k] };
+            pen += 0.5 * (0.5 + e as f64) * miss * miss;
+        }
+        let j = nlp.objective(&z).unwrap() - base.objective(&z).unwrap();
+        assert!((j - pen).abs() < 1e-10 * pen.max(1.0), "{method:?}: penalty {j} vs {pen}");
+        // The Hessian has no duplicate and keeps the transcription's entries in front.
+        let (hr, hc) = nlp.hessian_structure();
+        let (br, bc) = base.hessian_structure();
+        assert_eq!(&hr[..br.len()], br);
+        assert_eq!(&hc[..bc.len()], bc);
+        assert_unique(hr, hc, "hessian with blocks");
+    }
+}
+
+#[test]
+fn bad_row_blocks_are_errors() {
+    let (c, d) = acrobot();
+    let base = spec(c, d, Method::Dae, GridKind::ChebyshevLobatto, 6, true);
+    let tip = |link, lower, upper| PathConstraint { link, kind: PathKind::Tip { axis: 1 }, lower, upper };
+    let hull = |block, component, lower, upper| HullBound { block, component, lower, upper };
+    let cases: Vec<(Spec, &str)> = vec![
+        (Spec { path: vec![tip(2, 0.0, 1.0)], ..base.clone() }, "link 2 is out of range"),
+        (Spec { path: vec![tip(0, 1.0, 0.0)], ..base.clone() }, "lower <= upper"),
+        (Spec { path: vec![tip(0, f64::NAN, 0.0)], ..base.clone() }, "lower <= upper"),
+        (Spec { path: vec![PathConstraint { link: 0, kind: PathKind::Tip { axis: 2 }, lower: 0.0, upper: 1.0 }], ..base.clone() }, "axis 2"),
+        (Spec { path: vec![PathConstraint { link: 0, kind: PathKind::KeepOut { center: [0.0, 0.0], radius: -1.0 }, lower: 0.0, upper: f64::INFINITY }], ..base.clone() }, "positive radius"),
+        (Spec { hull: vec![hull(Sampled::V, 0, -1.0, 1.0)], ..base.clone() }, "no velocity unknowns"),
+        (Spec { hull: vec![hull(Sampled::U, 1, -1.0, 1.0)], ..base.clone() }, "component 1 is out of range"),
+        (Spec { hull: vec![hull(Sampled::Q, 0, f64::NEG_INFINITY, f64::INFINITY)], ..base.clone() }, "at least one of its bounds"),
+        (Spec { hull: vec![hull(Sampled::Q, 0, -1.0, 1.0)], n_nodes: MAX_HULL_NODES + 1, ..base.clone() }, "at most 24 nodes"),
+        (Spec { soft_goal: vec![SoftGoal { entry: 4, weight: 1.0 }], ..base.clone() }, "entry 4 is out of range"),
+        (Spec { soft_goal: vec![SoftGoal { entry: 0, weight: 0.0 }], ..base.clone() }, "finite and positive"),
+        (Spec { soft_goal: vec![SoftGoal { entry: 1, weight: 1.0 }, SoftGoal { entry: 1, weight: 2.0 }], ..base.clone() }, "given twice"),
+    ];
+    for (sp, want) in cases {
+        let err = Nlp::new(sp).err().expect("a bad block is an error").to_string();
+        assert!(err.contains(want), "{err:?} lacks {want:?}");
+    }
 }

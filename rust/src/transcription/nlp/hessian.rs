@@ -17,6 +17,15 @@ impl Nlp {
         }
         let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.hess_rows.len()));
         self.emit_hessian(Some((z, sigma, lambda, &loc)), &mut r, &mut c, &mut v);
+        if !self.block_hess_pos.is_empty() {
+            debug_assert_eq!(v.len(), self.n_core_hess);
+            v.resize(self.hess_rows.len(), 0.0);
+            let mut i = 0;
+            self.emit_block_hessian(Some((z, sigma, lambda)), &mut |_, _, x| {
+                v[self.block_hess_pos[i]] += x;
+                i += 1;
+            });
+        }
         Ok(v)
     }
 

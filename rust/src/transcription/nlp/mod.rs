@@ -54,6 +54,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use super::layout::{Block, DecisionLayout, Layout, NodeValues};
 use super::weak_form::WeakForm;
 
+mod blocks;
 mod cache;
 mod hessian;
 mod jacobian;
@@ -61,6 +62,8 @@ mod ode;
 mod operators;
 mod rows;
 
+pub use blocks::{HullBound, PathConstraint, PathKind, Sampled, SoftGoal, MAX_HULL_NODES};
+use blocks::Hull;
 use cache::Local;
 use operators::{Op, PointSet};
 use super::local::{Collocation, OdeNode};
@@ -124,6 +127,12 @@ pub struct Spec {
     /// equal to the previous one or one more; phase `p` gets a time scale unknown `S_p` and
     /// segment `k` lasts `f_k S_{phases[k]}` (see the module doc).
     pub phases: Vec<usize>,
+    /// Path constraints on link end points, imposed at every node (rows after `durations`).
+    pub path: Vec<PathConstraint>,
+    /// Box bounds kept between the nodes by Bernstein hull rows (after the path rows).
+    pub hull: Vec<HullBound>,
+    /// Soft final values: a penalty in the cost instead of a hard goal (no rows of its own).
+    pub soft_goal: Vec<SoftGoal>,
 }
 
 /// One transcribed NLP.
@@ -153,6 +162,12 @@ pub struct Nlp {
     jac_cols: Vec<usize>,
     hess_rows: Vec<usize>,
     hess_cols: Vec<usize>,
+    /// The hull rows' Bernstein data (None without hull bounds).
+    hull: Option<Hull>,
+    /// Number of Hessian entries of the transcription's own walk, and where each term of the
+    /// blocks' walk ([`Nlp::emit_block_hessian`]) is added.
+    n_core_hess: usize,
+    block_hess_pos: Vec<usize>,
     cache: Mutex<Option<Arc<Local>>>,
 }
 
@@ -226,7 +241,7 @@ impl Nlp {
         if !(spec.time_weight.is_finite() && spec.time_weight >= 0.0) {
             return invalid!("time_weight must be finite and >= 0, got {}", spec.time_weight);
         }
-        let layout = Layout {
+        let mut layout = Layout {
             n_nodes: n * n_seg,
             n_segments: n_seg,
             nodes_per_segment: n,
@@ -237,7 +252,12 @@ impl Nlp {
             free_tf: spec.free_tf,
             n_eq: spec.equalities.len(),
             n_phases,
+            n_path: 0,
+            n_hull: 0,
         };
+        let (n_path, hull, n_hull) = Nlp::check_blocks(&spec, &grid, &layout)?;
+        layout.n_path = n_path;
+        layout.n_hull = n_hull;
         let wn: Vec<f64> = frac.iter().flat_map(|&fk| w.iter().map(move |wi| wi * fk)).collect();
         // The segment operators of each method.
         let (seg_ops, sign): (Vec<(Op, Mat, Op, Op, Op, usize)>, f64) = match spec.method {
@@ -333,6 +353,9 @@ impl Nlp {
             jac_cols: vec![],
             hess_rows: vec![],
             hess_cols: vec![],
+            hull,
+            n_core_hess: 0,
+            block_hess_pos: vec![],
             cache: Mutex::new(None),
         };
         let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
@@ -341,6 +364,11 @@ impl Nlp {
         nlp.jac_cols = c;
         let (mut r, mut c, mut v) = (vec![], vec![], vec![]);
         nlp.emit_hessian(None, &mut r, &mut c, &mut v);
+        nlp.n_core_hess = r.len();
+        let (pos, extra_r, extra_c) = nlp.extra_hessian_slots(&r, &c);
+        r.extend(extra_r);
+        c.extend(extra_c);
+        nlp.block_hess_pos = pos;
         nlp.hess_rows = r;
         nlp.hess_cols = c;
         Ok(nlp)
@@ -456,9 +484,12 @@ impl Nlp {
                 if self.moving() {
                     rows.push(("durations", l.durations(), 1));
                 }
+                rows.push(("path", l.path(), l.n_path));
+                rows.push(("hull", l.hull(), l.n_hull));
                 rows
             },
             n_cons: l.n_cons(),
+            hull_segments: self.hull_segments(),
         }
     }
     /// The nodes' trajectory: times, `Q`, the velocities ([`Nlp::velocities`]) and `U`. When the

@@ -19,7 +19,7 @@ impl Nlp {
                 }
                 j += 0.5 * self.seg_s(z, self.seg_of(g)) * jg;
             }
-            return Ok(j + self.spec.time_weight * s);
+            return Ok(j + self.spec.time_weight * s + self.soft_objective(z));
         }
         let mut j = 0.0;
         for g in 0..self.layout.n_nodes {
@@ -28,7 +28,7 @@ impl Nlp {
                 j += self.wn[g] * self.r[a] * u * u;
             }
         }
-        Ok(0.5 * s * j + self.spec.time_weight * s)
+        Ok(0.5 * s * j + self.spec.time_weight * s + self.soft_objective(z))
     }
 
     pub fn gradient(&self, z: &[f64]) -> Result<Vec<f64>> {
@@ -51,6 +51,7 @@ impl Nlp {
             if self.layout.free_tf {
                 grad[self.layout.tf()] = self.spec.time_weight;
             }
+            self.soft_gradient(z, &mut grad);
             return Ok(grad);
         }
         let mut sum = 0.0;
@@ -64,6 +65,7 @@ impl Nlp {
         if self.layout.free_tf {
             grad[self.layout.tf()] = 0.5 * sum + self.spec.time_weight;
         }
+        self.soft_gradient(z, &mut grad);
         Ok(grad)
     }
 
@@ -142,6 +144,7 @@ impl Nlp {
             let total: f64 = (0..nseg).map(|k| self.frac[k] * self.seg_s(z, k)).sum();
             c[l.durations()] = total - self.s(z);
         }
+        self.block_rows(z, &mut c)?;
         Ok(c)
     }
 
