@@ -105,3 +105,19 @@ def test_no_nlp_value_is_computed_in_python():
     for f in (f for f in cls.body if isinstance(f, ast.FunctionDef) and f.name in callbacks):
         attrs = {a.attr for a in ast.walk(f) if isinstance(a, ast.Attribute)}
         assert f.name in attrs, f"_Callbacks.{f.name} does not forward to the core's {f.name}"
+
+
+def test_only_the_figure_modules_import_matplotlib_and_none_sets_a_backend():
+    """matplotlib is imported only by ``plotting``, ``animate`` and the paper's ``figures``, and no
+    library code changes the global backend (``matplotlib.use``): figures are built on
+    ``Figure`` + ``FigureCanvasAgg`` with no pyplot state."""
+    allowed = {"plotting.py", "animate.py", "figures.py"}
+    for path in sorted(ROOT.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        uses = [n for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr == "use"
+                and isinstance(n.value, ast.Name) and n.value.id == "matplotlib"]
+        assert not uses, f"{path.name} calls matplotlib.use"
+        mods = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        mods |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        if "matplotlib" in mods:
+            assert path.name in allowed, f"{path.name} imports matplotlib"

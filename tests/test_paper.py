@@ -188,6 +188,25 @@ def test_joint_positions_closed_form():
         joint_positions(chain, np.zeros((1, 2)))
 
 
+def test_joint_positions_slide_a_prismatic_joint_along_the_rotated_link():
+    """A P joint behind a rotated link slides along (cos phi, sin phi) (docs/problems.md): closed
+    form, and the link ends agree with the certificate's independent NumPy loop."""
+    from pmoc_rs.verify import link_ends
+
+    chain = pm.Chain([1.0, 0.0, 0.5], [1.0, 1.0, 1.0], [0.5, 0.0, 0.25], [0.1, 0.1, 0.1], joint_types="RPR")
+    q = np.array([[math.pi / 2, 0.3, 0.0]])  # link 0 points right (phi = pi/2), slide 0.3 along phi
+    pts = joint_positions(chain, q)
+    # The slide moves along (cos pi/2, sin pi/2) = (0, 1): up, not right.
+    np.testing.assert_allclose(pts[0], [[0, 0], [1, 0.3], [1, 0.3], [1.5, 0.3]], atol=1e-15)
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(-3, 3, (20, 3))
+    pts, ends = joint_positions(chain, qs), link_ends(chain, qs)
+    np.testing.assert_allclose(pts[:, 2:], ends[:, 1:], atol=1e-13)  # joint 2 is revolute, the tip
+    # Point 1 is the start of link 1: the end of link 0 slid by q1 along (cos phi0, sin phi0).
+    slide = qs[:, 1, None] * np.stack([np.cos(qs[:, 0]), np.sin(qs[:, 0])], axis=1)
+    np.testing.assert_allclose(pts[:, 1], ends[:, 0] + slide, atol=1e-13)
+
+
 def test_animation_has_the_requested_frames(tmp_path):
     from PIL import Image
 

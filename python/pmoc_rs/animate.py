@@ -28,28 +28,15 @@ def joint_positions(chain, q: np.ndarray) -> np.ndarray:
     """Positions of the base, every joint and the tip: shape ``(m, d + 1, 2)`` for ``q`` of shape ``(m, d)``.
 
     Row ``k`` of each frame is the start of link ``k`` (row 0 the pivot at the origin, which a
-    prismatic base joint moves along ``+x``); row ``d`` is the end of the last link.
+    prismatic base joint moves); row ``d`` is the end of the last link. The chain's own
+    kinematics (Rust ``Chain::joint_positions``, the convention of ``docs/problems.md``: a
+    prismatic joint slides along ``(cos phi, sin phi)`` of the links before it).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    lengths = np.asarray(chain.lengths, dtype=float)
-    types = chain.joint_types
-    types = types if isinstance(types, str) else "".join(types)
     m, d = q.shape
-    if d != lengths.size:
-        raise ValueError(f"q has {d} coordinates, the chain has {lengths.size} links")
-    pts = np.zeros((m, d + 1, 2))
-    phi = np.zeros(m)
-    pos = np.zeros((m, 2))
-    for k in range(d):
-        if types[k].upper() == "P":
-            pos = pos + np.stack([q[:, k], np.zeros(m)], axis=1)
-            pts[:, k] = pos  # the carriage moves the joint itself
-        else:
-            phi = phi + q[:, k]
-            pts[:, k] = pos
-        pos = pos + lengths[k] * np.stack([np.sin(phi), -np.cos(phi)], axis=1)
-    pts[:, d] = pos
-    return pts
+    if d != chain.n_links:
+        raise ValueError(f"q has {d} coordinates, the chain has {chain.n_links} links")
+    return np.asarray(chain._core.joint_positions(np.ascontiguousarray(q.reshape(-1))), dtype=float).reshape(m, d + 1, 2)
 
 
 def animate_solution(sol, path: Union[str, "os.PathLike[str]"], *, frames: int = 60, fps: int = 15,

@@ -222,3 +222,50 @@ def plot_sweep(result, path: Optional[Union[str, "os.PathLike[str]"]] = None, *,
     if path is not None:
         fig.savefig(os.fspath(path), dpi=120)
     return fig
+
+
+def plot_search(result, path: Optional[Union[str, "os.PathLike[str]"]] = None):
+    """Plot a :class:`~pmoc_rs.search.SearchResult`: cost against ``tf`` of every run (certified
+    filled, others hollow, the best starred), beside the best run's trajectory and control.
+    Returns the ``matplotlib.figure.Figure``; written to ``path`` when given."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax_best = fig.subplots(1, 2)
+    done = [r for r in result.runs if r.get("cost") is not None and r.get("tf") is not None]
+    cert = [r for r in done if r["certified"]]
+    unc = [r for r in done if not r["certified"]]
+    if unc:
+        ax.scatter([r["tf"] for r in unc], [max(r["cost"], 1e-12) for r in unc], facecolors="none",
+                   edgecolors="tab:gray", label=f"not certified ({len(unc)})")
+    if cert:
+        ax.scatter([r["tf"] for r in cert], [max(r["cost"], 1e-12) for r in cert], color="tab:blue",
+                   label=f"certified ({len(cert)})")
+    best = result.best
+    if best is not None:
+        ax.scatter([best.tf], [best.cost], marker="*", s=220, color="tab:red", zorder=5,
+                   label=f"best {best.cost:.6g}")
+    if done:
+        ax.set_yscale("log")
+    ax.set_xlabel("tf")
+    ax.set_ylabel("cost")
+    ax.set_title(f"{result.problem}: {len(result.runs)} runs, {len(cert)} certified")
+    ax.legend(fontsize=8)
+    if best is not None:
+        t = np.linspace(0.0, best.tf, 600)
+        q, u = best.q_at(t), best.u_at(t)
+        for k in range(q.shape[1]):
+            ax_best.plot(t, q[:, k], label=f"q{k + 1}")
+        for k in np.flatnonzero(np.asarray(best.chain.actuated, bool)):
+            ax_best.plot(t, u[:, k], "--", label=f"u{k + 1}")
+        ax_best.set_xlabel("t")
+        ax_best.set_title(f"best certified (run {result.best_index}): {best.method}, cost {best.cost:.6g}")
+        ax_best.legend(fontsize=8)
+    else:
+        ax_best.text(0.5, 0.5, "no certified run", ha="center", va="center", transform=ax_best.transAxes)
+        ax_best.set_axis_off()
+    if path is not None:
+        fig.savefig(os.fspath(path), dpi=110)
+    return fig

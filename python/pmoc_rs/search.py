@@ -473,51 +473,10 @@ class SearchResult:
 
     def plot(self, path: Union[str, "os.PathLike[str]"]) -> None:
         """Cost against tf of every run (certified filled, others hollow, the best starred),
-        beside the best run's trajectory and control."""
-        import matplotlib
+        beside the best run's trajectory and control (:func:`pmoc_rs.plotting.plot_search`)."""
+        from pmoc_rs.plotting import plot_search
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-        ax = axes[0]
-        done = [r for r in self.runs if r.get("cost") is not None and r.get("tf") is not None]
-        cert = [r for r in done if r["certified"]]
-        unc = [r for r in done if not r["certified"]]
-        if unc:
-            ax.scatter([r["tf"] for r in unc], [max(r["cost"], 1e-12) for r in unc], facecolors="none",
-                       edgecolors="tab:gray", label=f"not certified ({len(unc)})")
-        if cert:
-            ax.scatter([r["tf"] for r in cert], [max(r["cost"], 1e-12) for r in cert], color="tab:blue",
-                       label=f"certified ({len(cert)})")
-        if self.best is not None:
-            ax.scatter([self.best.tf], [self.best.cost], marker="*", s=220, color="tab:red", zorder=5,
-                       label=f"best {self.best.cost:.6g}")
-        if done:
-            ax.set_yscale("log")
-        ax.set_xlabel("tf")
-        ax.set_ylabel("cost")
-        ax.set_title(f"{self.problem}: {len(self.runs)} runs, {len(cert)} certified")
-        ax.legend(fontsize=8)
-        ax = axes[1]
-        if self.best is not None:
-            t = np.linspace(0.0, self.best.tf, 600)
-            q = self.best.q_at(t)
-            u = self.best.u_at(t)
-            for k in range(q.shape[1]):
-                ax.plot(t, q[:, k], label=f"q{k + 1}")
-            act = np.flatnonzero(np.asarray(self.best.chain.actuated, bool))
-            for k in act:
-                ax.plot(t, u[:, k], "--", label=f"u{k + 1}")
-            ax.set_xlabel("t")
-            ax.set_title(f"best certified (run {self.best_index}): {self.best.method}, cost {self.best.cost:.6g}")
-            ax.legend(fontsize=8)
-        else:
-            ax.text(0.5, 0.5, "no certified run", ha="center", va="center", transform=ax.transAxes)
-            ax.set_axis_off()
-        fig.tight_layout()
-        fig.savefig(os.fspath(path), dpi=110)
-        plt.close(fig)
+        plot_search(self, path)
 
 
 # --------------------------------------------------------------------------------------------

@@ -142,6 +142,27 @@ impl ChainCore {
         Ok(out.into_pyarray(py))
     }
 
+    /// The base pivot (moved by a prismatic base), every joint and the tip of `N` states `q`
+    /// (`N d`, node-major): `(N (d + 1) 2,)` flat, point `k` the start of link `k`.
+    fn joint_positions<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
+        let q = q.as_slice()?;
+        let d = self.inner.n_links();
+        let out = detach(py, || {
+            if q.len() % d != 0 {
+                return crate::invalid!("q has {} entries, not a multiple of n_links = {d}", q.len());
+            }
+            crate::error::check_finite("q", q)?;
+            let mut out = Vec::with_capacity(q.len() / d * (d + 1) * 2);
+            for state in q.chunks(d) {
+                for (x, y) in self.inner.joint_positions(state) {
+                    out.extend([x, y]);
+                }
+            }
+            Ok(out)
+        })?;
+        Ok(out.into_pyarray(py))
+    }
+
     fn mass_matrix<'py>(&self, py: Python<'py>, q: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
         let q = q.as_slice()?;
         let d = self.inner.n_links();
