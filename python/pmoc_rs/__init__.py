@@ -7,7 +7,7 @@ optimization of mechanical systems, solved with Ipopt. See the README and ``docs
 from pmoc_rs import _core
 
 __version__ = _core.__version__
-ConvergenceError = _core.ConvergenceError
+from pmoc_rs.errors import ConvergenceError, InvalidInput, PmocError, SingularMatrixError  # noqa: E402
 
 from pmoc_rs.chain import Chain  # noqa: E402  (mechanics)
 from pmoc_rs import quadrature  # noqa: E402  (spectral kernel)
@@ -16,7 +16,7 @@ from pmoc_rs.grid import Grid  # noqa: E402  (spectral kernel)
 from pmoc_rs import problems  # noqa: E402  (presets and guesses)
 from pmoc_rs.solution import Solution, load  # noqa: E402  (results and files)
 
-__all__ = ["Chain", "ConvergenceError", "__version__"]
+__all__ = ["Chain", "PmocError", "InvalidInput", "ConvergenceError", "SingularMatrixError", "__version__"]
 __all__ += ["quadrature", "Grid"]
 __all__ += ["problems", "Solution", "load"]
 

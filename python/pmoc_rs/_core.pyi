@@ -6,14 +6,18 @@ import numpy as np
 from numpy.typing import NDArray
 from typing import final
 
-__all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "Layout", "MAX_HULL_NODES", "NlpCore", "__version__",
+__all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "InvalidInput", "Layout", "MAX_HULL_NODES", "NlpCore",
+           "PmocError", "SingularMatrixError", "__version__",
            "_panic_for_test", "barycentric_weights", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
            "interpolation_matrix", "simulate_step"]
 
 __version__: str
 MAX_HULL_NODES: int
 
-class ConvergenceError(RuntimeError): ...
+class PmocError(Exception): ...
+class InvalidInput(PmocError, ValueError): ...
+class ConvergenceError(PmocError, RuntimeError): ...
+class SingularMatrixError(ConvergenceError): ...
 
 # --- mechanics ---
 @final

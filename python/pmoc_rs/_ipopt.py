@@ -19,6 +19,8 @@ from typing import Any, Callable, Dict, Mapping, Optional
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput, SingularMatrixError
+
 __all__ = ["IpoptResult", "run_ipopt", "STATUS_NAMES", "SUCCESS_CODES", "INTERRUPTED", "interruptible",
            "interrupt_requested", "clear_interrupt", "request_interrupt"]
 
@@ -76,19 +78,19 @@ class IpoptResult:
 
 def _typed_option(key: str, value: Any) -> Any:
     if isinstance(value, bool):
-        raise ValueError(f"Ipopt option {key}={value!r}: booleans are not Ipopt values (use 'yes'/'no')")
+        raise InvalidInput(f"Ipopt option {key}={value!r}: booleans are not Ipopt values (use 'yes'/'no')")
     if key in _INT_OPTIONS:
         if isinstance(value, (int, np.integer)) or (isinstance(value, float) and value.is_integer()):
             return int(value)
-        raise ValueError(f"Ipopt option {key}={value!r} must be an integer")
+        raise InvalidInput(f"Ipopt option {key}={value!r} must be an integer")
     if isinstance(value, (int, float, np.integer, np.floating)):
         v = float(value)
         if not np.isfinite(v):
-            raise ValueError(f"Ipopt option {key}={value!r} must be finite")
+            raise InvalidInput(f"Ipopt option {key}={value!r} must be finite")
         return v
     if isinstance(value, str):
         return value
-    raise ValueError(f"Ipopt option {key}={value!r} has an unsupported type {type(value).__name__}")
+    raise InvalidInput(f"Ipopt option {key}={value!r} has an unsupported type {type(value).__name__}")
 
 
 class _Callbacks:
@@ -260,7 +262,7 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     import cyipopt
 
     if hessian not in ("exact", "limited-memory"):
-        raise ValueError(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
+        raise InvalidInput(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
     cb = _Callbacks(core, progress)
     n, m = int(core.n_vars), int(core.n_cons)
     cl = np.zeros(m) if cl is None else np.asarray(cl, dtype=float)
@@ -274,19 +276,15 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         try:
             nlp.add_option(key, typed)
         except (TypeError, ValueError) as exc:  # unknown name or value of the wrong kind
-            raise ValueError(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
+            raise InvalidInput(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
     t0 = time.perf_counter()
-    from pmoc_rs import _core
-
     with interruptible():
         try:
             x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
-        except _core.ConvergenceError as exc:
-            if "singular" not in str(exc):
-                raise
+        except SingularMatrixError as exc:
             # Physical chains have an SPD mass matrix at every q: singular means degenerate data.
-            raise ValueError(f"the chain's mass matrix became singular during the solve ({exc}): degenerate "
-                             "chain data (lengths, masses, inertias, gravity)") from None
+            raise InvalidInput(f"the chain's mass matrix became singular during the solve ({exc}): degenerate "
+                               "chain data (lengths, masses, inertias, gravity)") from None
     ipopt_s = time.perf_counter() - t0
     code = int(info["status"])
     status = STATUS_NAMES.get(code, f"status_{code}")
@@ -297,7 +295,7 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         extra = ""
         if "linear_solver" in opts:
             extra = f"; linear solvers available in this Ipopt build: {', '.join(available_linear_solvers())}"
-        raise ValueError(f"Ipopt rejected the options {given} (invalid_option){extra}")
+        raise InvalidInput(f"Ipopt rejected the options {given} (invalid_option){extra}")
     msg = info.get("status_msg", b"")
     msg = msg.decode() if isinstance(msg, bytes) else str(msg)
     return IpoptResult(

@@ -20,6 +20,7 @@ import os
 from typing import Optional, Union
 
 import numpy as np
+from pmoc_rs.errors import InvalidInput
 
 __all__ = ["joint_positions", "animate_solution"]
 
@@ -35,7 +36,7 @@ def joint_positions(chain, q: np.ndarray) -> np.ndarray:
     q = np.atleast_2d(np.asarray(q, dtype=float))
     m, d = q.shape
     if d != chain.n_links:
-        raise ValueError(f"q has {d} coordinates, the chain has {chain.n_links} links")
+        raise InvalidInput(f"q has {d} coordinates, the chain has {chain.n_links} links")
     return np.asarray(chain._core.joint_positions(np.ascontiguousarray(q.reshape(-1))), dtype=float).reshape(m, d + 1, 2)
 
 
@@ -63,7 +64,7 @@ def animate_solution(sol, path: Union[str, "os.PathLike[str]"], *, frames: int =
 
     frames = int(frames)
     if frames < 2:
-        raise ValueError(f"frames must be >= 2, got {frames}")
+        raise InvalidInput(f"frames must be >= 2, got {frames}")
     times = np.linspace(0.0, sol.tf, frames)
     pts = joint_positions(sol.chain, sol.q_at(times))
     dense = joint_positions(sol.chain, sol.q_at(np.linspace(0.0, sol.tf, 10 * frames)))

@@ -38,6 +38,7 @@ from typing import Any, Dict, Optional, Sequence, Tuple, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs import _core
 
 __all__ = ["Chain"]
@@ -50,10 +51,10 @@ def _actuated_mask(actuated: Any, n: int) -> list:
     if actuated is None:
         return [True] * n
     if isinstance(actuated, (str, bytes)):
-        raise ValueError(f"actuated = {actuated!r} must be a sequence of bools or of joint indices")
+        raise InvalidInput(f"actuated = {actuated!r} must be a sequence of bools or of joint indices")
     arr = np.asarray(actuated)
     if arr.ndim != 1:
-        raise ValueError(f"actuated = {actuated!r} must be one-dimensional")
+        raise InvalidInput(f"actuated = {actuated!r} must be one-dimensional")
     if arr.size == 0:
         return [False] * n
     if arr.dtype == np.bool_:
@@ -62,12 +63,12 @@ def _actuated_mask(actuated: Any, n: int) -> list:
         mask = [False] * n
         for i in arr.tolist():
             if not 0 <= i < n:
-                raise ValueError(f"actuated joint index {i} is out of range for {n} links")
+                raise InvalidInput(f"actuated joint index {i} is out of range for {n} links")
             if mask[i]:
-                raise ValueError(f"actuated joint index {i} is listed twice")
+                raise InvalidInput(f"actuated joint index {i} is listed twice")
             mask[i] = True
         return mask
-    raise ValueError(f"actuated = {actuated!r} must be a sequence of bools or of 0-based joint indices")
+    raise InvalidInput(f"actuated = {actuated!r} must be a sequence of bools or of 0-based joint indices")
 
 
 def _short(x: Any) -> str:
@@ -78,7 +79,7 @@ def _short(x: Any) -> str:
 
 def _scalar(x: Any, name: str) -> float:
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} = {x!r} must be a number")
+        raise InvalidInput(f"{name} = {x!r} must be a number")
     return float(x)
 
 
@@ -93,9 +94,9 @@ def _vector(x: ArrayLike, name: str) -> list:
     try:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError, OverflowError) as e:
-        raise ValueError(f"{name} = {x!r} is not a sequence of numbers") from e
+        raise InvalidInput(f"{name} = {x!r} is not a sequence of numbers") from e
     if arr.ndim != 1:
-        raise ValueError(f"{name} = {x!r} must be one-dimensional")
+        raise InvalidInput(f"{name} = {x!r} must be one-dimensional")
     return arr.tolist()
 
 
@@ -311,24 +312,24 @@ class Chain:
         try:
             arr = np.asarray(x, dtype=np.float64)
         except (TypeError, ValueError, OverflowError) as e:  # OverflowError: an int beyond float64
-            raise ValueError(f"{name} is not an array of float64 numbers: {_short(x)}") from e
+            raise InvalidInput(f"{name} is not an array of float64 numbers: {_short(x)}") from e
         if arr.ndim == 1 and arr.shape[0] == width:
             return np.ascontiguousarray(arr), True
         if arr.ndim == 2 and arr.shape[1] == width:
             return np.ascontiguousarray(arr).ravel(), False
-        raise ValueError(f"{name} has shape {arr.shape}, expected ({width},) or (N, {width})")
+        raise InvalidInput(f"{name} has shape {arr.shape}, expected ({width},) or (N, {width})")
 
     def _pair(self, q: ArrayLike, v: ArrayLike) -> Tuple[Array, Array, bool]:
         qf, single = self._states(q, "q")
         vf, single_v = self._states(v, "v")
         if single != single_v or qf.size != vf.size:
-            raise ValueError(f"v has shape {np.shape(v)}, expected the shape of q {np.shape(q)}")
+            raise InvalidInput(f"v has shape {np.shape(v)}, expected the shape of q {np.shape(q)}")
         return qf, vf, single
 
     def _design(self, design: Sequence[int], p: Optional[ArrayLike]) -> Tuple[list, Optional[list]]:
         links = [int(i) for i in np.asarray(design, dtype=np.int64).ravel()] if len(design) else []
         if any(i < 0 for i in links):
-            raise ValueError(f"design = {list(design)!r} must hold 0-based link indices")
+            raise InvalidInput(f"design = {list(design)!r} must hold 0-based link indices")
         pl = None if p is None else _vector(p, "p")
         return links, pl
 
@@ -365,7 +366,7 @@ class Chain:
         qf, vf, single = self._pair(q, v)
         uf, single_u = self._states(u, "u")
         if single_u != single or uf.size != qf.size:
-            raise ValueError(f"u has shape {np.shape(u)}, expected the shape of q {np.shape(q)}")
+            raise InvalidInput(f"u has shape {np.shape(u)}, expected the shape of q {np.shape(q)}")
         out = self._core.forward_dynamics(qf, vf, uf)
         return out if single else out.reshape(-1, self.n_links)
 
@@ -420,6 +421,6 @@ class Chain:
         ny = 2 * self.n_links + len(links)
         wf, single_w = self._states(w, "w", ny)
         if single_w != single or wf.size != ny * (qf.size // self.n_links):
-            raise ValueError(f"w has shape {np.shape(w)}, expected ({ny},) or (N, {ny}) matching q")
+            raise InvalidInput(f"w has shape {np.shape(w)}, expected ({ny},) or (N, {ny}) matching q")
         h = self._core.third_contracted(qf, vf, wf, links, pl)
         return h.reshape(ny, ny) if single else h.reshape(-1, ny, ny)

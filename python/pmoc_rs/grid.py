@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs import _core
 from pmoc_rs.quadrature import MAX_NODES_GENERAL, check_count
 
@@ -42,9 +43,9 @@ def _points(x: ArrayLike, name: str) -> NDArray[np.float64]:
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):  # None, complex, strings, 2**2000...
-        raise ValueError(f"{name} must be real numbers, got {x!r}"[:300]) from None
+        raise InvalidInput(f"{name} must be real numbers, got {x!r}"[:300]) from None
     if a.ndim > 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {a.shape}")
+        raise InvalidInput(f"{name} must be one-dimensional, got shape {a.shape}")
     return np.ascontiguousarray(np.atleast_1d(a))
 
 
@@ -60,12 +61,12 @@ class Grid:
 
     def __init__(self, n: int, kind: str = "chebyshev-lobatto") -> None:
         if not isinstance(kind, str) or kind not in GRID_KINDS:
-            raise ValueError(f"unknown grid kind {kind!r}; valid grid kinds are {list(GRID_KINDS)}")
+            raise InvalidInput(f"unknown grid kind {kind!r}; valid grid kinds are {list(GRID_KINDS)}")
         n = check_count(n, 2, f"a {kind} grid")
         # Legendre grids: barycentric weights in O(n^2) time (Lobatto also O(n^2) memory).
         limit = {"legendre-lobatto": MAX_NODES_GENERAL, "legendre-gauss": 20_000}.get(kind, 1_000_000)
         if n > limit:
-            raise ValueError(f"n = {n}: a {kind} grid takes at most {limit} nodes")
+            raise InvalidInput(f"n = {n}: a {kind} grid takes at most {limit} nodes")
         self._core = _core.GridCore(n, kind)
         self._nodes = _readonly(self._core.nodes())
         self._weights = _readonly(self._core.barycentric_weights())
@@ -109,7 +110,7 @@ class Grid:
         try:
             t = float(tau)
         except (TypeError, ValueError, OverflowError):
-            raise ValueError(f"tau must be a real number, got {tau!r}"[:300]) from None
+            raise InvalidInput(f"tau must be a real number, got {tau!r}"[:300]) from None
         return self._core.evaluation_row(t)
 
     def bernstein_matrix(self) -> NDArray[np.float64]:
@@ -129,7 +130,7 @@ class Grid:
     def metric(self, kind: str = "gauss") -> NDArray[np.float64]:
         """The metric ``G_tau`` on ``[-1, 1]`` (``"gauss"``, ``"lobatto"`` or ``"quadrature"``; docs/theory.md §3)."""
         if not isinstance(kind, str) or kind not in METRIC_KINDS:
-            raise ValueError(f"unknown metric kind {kind!r}; valid metric kinds are {list(METRIC_KINDS)}")
+            raise InvalidInput(f"unknown metric kind {kind!r}; valid metric kinds are {list(METRIC_KINDS)}")
         return self._core.metric(kind)
 
     def quadrature_weights(self) -> NDArray[np.float64]:

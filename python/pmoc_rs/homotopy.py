@@ -86,6 +86,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution
@@ -174,7 +175,7 @@ def limits_copy(problem: Problem, factor: float) -> Problem:
     ``factor = 1`` returns ``problem`` itself."""
     f = float(factor)
     if not f >= 1.0:
-        raise ValueError(f"a limits factor must be >= 1, got {factor!r}")
+        raise InvalidInput(f"a limits factor must be >= 1, got {factor!r}")
     if problem.u_bounds is None or f == 1.0:
         return problem
     if math.isinf(f):
@@ -211,13 +212,13 @@ def fixed_design_copy(problem: Problem, lengths: Sequence[float]) -> Problem:
     """``problem`` with its design lengths fixed at ``lengths`` (no design unknowns left)."""
     p = np.asarray(lengths, dtype=float).reshape(-1)
     if p.size != len(problem.design):
-        raise ValueError(f"a design point needs {len(problem.design)} lengths, got {p.tolist()}")
+        raise InvalidInput(f"a design point needs {len(problem.design)} lengths, got {p.tolist()}")
     for x, (a, b), i in zip(p, problem.design_bounds, problem.design):
         if not (math.isfinite(x) and a - 1e-12 <= x <= b + 1e-12):
-            raise ValueError(f"design length l{i + 1} = {float(x)!r} is outside its bounds [{a}, {b}]")
+            raise InvalidInput(f"design length l{i + 1} = {float(x)!r} is outside its bounds [{a}, {b}]")
     for coeffs, rhs in problem.design_equalities:
         if abs(float(np.dot(coeffs, p)) - rhs) > 1e-9 * max(1.0, abs(rhs)):
-            raise ValueError(f"design point {p.tolist()} violates the equality {list(coeffs)} . p = {rhs}")
+            raise InvalidInput(f"design point {p.tolist()} violates the equality {list(coeffs)} . p = {rhs}")
     full = np.asarray(problem.chain.lengths, dtype=float).copy()
     full[list(problem.design)] = p
     label = ",".join(f"{x:.4g}" for x in p)
@@ -232,9 +233,9 @@ def design_points(problem: Problem, count: int) -> List[np.ndarray]:
     for a single equality on two lengths (``l2 + l3 = 1``) the points are evenly spaced instead."""
     m = len(problem.design)
     if m == 0:
-        raise ValueError(f"problem {problem.name!r} has no design lengths: the design route needs some")
+        raise InvalidInput(f"problem {problem.name!r} has no design lengths: the design route needs some")
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise ValueError(f"sweep must be a positive integer, got {count!r}")
+        raise InvalidInput(f"sweep must be a positive integer, got {count!r}")
     lo = np.array([b[0] for b in problem.design_bounds])
     hi = np.array([b[1] for b in problem.design_bounds])
     if problem.design_equalities:
@@ -248,7 +249,7 @@ def design_points(problem: Problem, count: int) -> List[np.ndarray]:
         x_lo = max(lo[0], (r[0] - b * hi[1]) / a if a * b > 0 else (r[0] - b * lo[1]) / a)
         x_hi = min(hi[0], (r[0] - b * lo[1]) / a if a * b > 0 else (r[0] - b * hi[1]) / a)
         if x_lo > x_hi:
-            raise ValueError(f"the design equality {A[0].tolist()} . p = {r[0]} misses the design box")
+            raise InvalidInput(f"the design equality {A[0].tolist()} . p = {r[0]} misses the design box")
         xs = x_lo + (x_hi - x_lo) * (np.arange(1, count + 1) / (count + 1))
         return [np.array([x, (r[0] - a * x) / b]) for x in xs]
     from scipy.stats import qmc
@@ -267,7 +268,7 @@ def design_points(problem: Problem, count: int) -> List[np.ndarray]:
         if len(pts) == count:
             return pts
     if not pts:
-        raise ValueError(f"no design point of problem {problem.name!r} meets its bounds and equalities")
+        raise InvalidInput(f"no design point of problem {problem.name!r} meets its bounds and equalities")
     return pts
 
 
@@ -337,41 +338,41 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     t0 = time.perf_counter()
     prob = problems.resolve(problem)
     if not isinstance(prob, Problem):
-        raise ValueError(f"problem must be a Problem or a preset name, got {problem!r}")
+        raise InvalidInput(f"problem must be a Problem or a preset name, got {problem!r}")
     if kind not in ROUTES:
-        raise ValueError(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
+        raise InvalidInput(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
     for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
                         ("time_budget", time_budget), ("step_budget", step_budget),
                         ("rho_start", rho_start), ("rho_end", rho_end), ("goal_step", goal_step)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive number, got {value!r}")
+            raise InvalidInput(f"{name} must be a positive number, got {value!r}")
     if w_end < w_start:
-        raise ValueError(f"w_end = {w_end} is below w_start = {w_start}")
+        raise InvalidInput(f"w_end = {w_end} is below w_start = {w_start}")
     if rho_end < rho_start:
-        raise ValueError(f"rho_end = {rho_end} is below rho_start = {rho_start}")
+        raise InvalidInput(f"rho_end = {rho_end} is below rho_start = {rho_start}")
     if tf_start is not None and not (isinstance(tf_start, (int, float)) and math.isfinite(tf_start)
                                      and tf_start > 0):
-        raise ValueError(f"tf_start must be a positive number, got {tf_start!r}")
+        raise InvalidInput(f"tf_start must be a positive number, got {tf_start!r}")
     if kind == "horizon" and tf_start is not None and not (
             tf_start > prob.tf_bounds[0] and tf_start != prob.tf_bounds[1]):
-        raise ValueError(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
-                         f"and exceed its lower bound {prob.tf_bounds[0]:g}")
+        raise InvalidInput(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
+                           f"and exceed its lower bound {prob.tf_bounds[0]:g}")
     if not (isinstance(limits_start, (int, float)) and not isinstance(limits_start, bool)
             and limits_start > 1.0):
-        raise ValueError(f"limits_start must be a factor > 1 (inf removes the bounds), got {limits_start!r}")
+        raise InvalidInput(f"limits_start must be a factor > 1 (inf removes the bounds), got {limits_start!r}")
     if not (isinstance(limits_step, (int, float)) and not isinstance(limits_step, bool)
             and math.isfinite(limits_step) and 0.0 < limits_step <= 1.0):
-        raise ValueError(f"limits_step must be in (0, 1], got {limits_step!r}")
+        raise InvalidInput(f"limits_step must be in (0, 1], got {limits_step!r}")
     if kind == "limits" and not has_input_bounds(prob):
-        raise ValueError(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
-                         "the limits route tightens them (use 'direct')")
+        raise InvalidInput(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
+                           "the limits route tightens them (use 'direct')")
     if kind == "resolution" and method == "dmoc":
-        raise ValueError("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
+        raise InvalidInput("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
     if kind == "design" and designs is not None and not len(designs):
-        raise ValueError("designs is empty: give at least one design point, or leave it out for a sweep")
+        raise InvalidInput("designs is empty: give at least one design point, or leave it out for a sweep")
     if kind == "design":
         if not prob.design:
-            raise ValueError(f"problem {prob.name!r} has no design lengths: the design route needs some")
+            raise InvalidInput(f"problem {prob.name!r} has no design lengths: the design route needs some")
         points = ([np.asarray(x, dtype=float).reshape(-1) for x in designs] if designs is not None
                   else design_points(prob, sweep))
         fixed = [fixed_design_copy(prob, x) for x in points]  # checks every point
@@ -579,7 +580,7 @@ def _feasible_start(prob: Problem, guess: Any) -> Any:
     y0 = np.concatenate([np.nan_to_num(prob.q0), np.nan_to_num(prob.v0)])
     sim = solve_ivp(rhs, (0.0, tf), y0, method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)
     if sim.status < 0 or not np.all(np.isfinite(sim.y[:, -1])):
-        raise ValueError(f"the replay of guess {guess!r} through the true dynamics failed: {sim.message}")
+        raise InvalidInput(f"the replay of guess {guess!r} through the true dynamics failed: {sim.message}")
 
     def rows(a: int, b: int):
         def f(t):

@@ -10,6 +10,7 @@ import os
 from typing import Optional, Union
 
 import numpy as np
+from pmoc_rs.errors import InvalidInput
 
 __all__ = ["plot_solution", "plot_paper_figure", "plot_tracking", "plot_sweep"]
 
@@ -97,7 +98,7 @@ def plot_paper_figure(columns, path: Optional[Union[str, "os.PathLike[str]"]] = 
 
     columns = list(columns)
     if not columns:
-        raise ValueError("plot_paper_figure needs at least one (solution, heading) column")
+        raise InvalidInput("plot_paper_figure needs at least one (solution, heading) column")
     fig = Figure(figsize=(4.6 * len(columns) + 0.6, 6.0), layout="constrained")
     FigureCanvasAgg(fig)
     axes = np.asarray(fig.subplots(2, len(columns), squeeze=False))

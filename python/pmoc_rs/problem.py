@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
+from pmoc_rs.errors import InvalidInput
 
 __all__ = ["Problem", "Guess", "PathConstraint", "tip_bound", "keep_out"]
 
@@ -27,13 +28,13 @@ def _vector(name: str, value: object, size: int, free_ok: bool = False) -> np.nd
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {size} numbers, got {value!r}") from None
+        raise InvalidInput(f"{name} must be {size} numbers, got {value!r}") from None
     if arr.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}: {value!r}")
+        raise InvalidInput(f"{name} must have shape ({size},), got {arr.shape}: {value!r}")
     bad = np.isinf(arr) if free_ok else ~np.isfinite(arr)
     if np.any(bad):
         what = "finite or nan (free)" if free_ok else "finite"
-        raise ValueError(f"{name} must be {what}, got {arr.tolist()}")
+        raise InvalidInput(f"{name} must be {what}, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
 
@@ -70,25 +71,25 @@ class PathConstraint:
 
     def __post_init__(self) -> None:
         if self.kind not in PATH_KINDS:
-            raise ValueError(f"path constraint kind {self.kind!r}; valid: {', '.join(PATH_KINDS)}")
+            raise InvalidInput(f"path constraint kind {self.kind!r}; valid: {', '.join(PATH_KINDS)}")
         if isinstance(self.link, bool) or not isinstance(self.link, (int, np.integer)) or self.link < 0:
-            raise ValueError(f"path constraint link must be a non-negative integer (0-based), got {self.link!r}")
+            raise InvalidInput(f"path constraint link must be a non-negative integer (0-based), got {self.link!r}")
         object.__setattr__(self, "link", int(self.link))
         if self.kind == "tip":
             if self.axis not in ("x", "y"):
-                raise ValueError(f"tip bound axis must be 'x' or 'y', got {self.axis!r}")
+                raise InvalidInput(f"tip bound axis must be 'x' or 'y', got {self.axis!r}")
             lo, hi = float(self.lower), float(self.upper)
             if np.isnan(lo) or np.isnan(hi) or lo > hi or (np.isinf(lo) and np.isinf(hi)):
-                raise ValueError(f"tip bound on link {self.link} needs lower <= upper, not both infinite; "
-                                 f"got lower={self.lower!r}, upper={self.upper!r}")
+                raise InvalidInput(f"tip bound on link {self.link} needs lower <= upper, not both infinite; "
+                                   f"got lower={self.lower!r}, upper={self.upper!r}")
             object.__setattr__(self, "lower", lo)
             object.__setattr__(self, "upper", hi)
         else:
             c = tuple(float(x) for x in self.center)
             r = float(self.radius)
             if len(c) != 2 or not all(np.isfinite(c)) or not (np.isfinite(r) and r > 0):
-                raise ValueError(f"keep-out zone needs a finite center (x, y) and a radius > 0, got "
-                                 f"center={self.center!r}, radius={self.radius!r}")
+                raise InvalidInput(f"keep-out zone needs a finite center (x, y) and a radius > 0, got "
+                                   f"center={self.center!r}, radius={self.radius!r}")
             object.__setattr__(self, "center", c)
             object.__setattr__(self, "radius", r)
 
@@ -122,7 +123,7 @@ class PathConstraint:
     @classmethod
     def from_dict(cls, data: dict) -> "PathConstraint":
         if not isinstance(data, dict) or "kind" not in data or "link" not in data:
-            raise ValueError(f"a path constraint needs 'kind' and 'link', got {data!r}")
+            raise InvalidInput(f"a path constraint needs 'kind' and 'link', got {data!r}")
         if data["kind"] == "tip":
             return cls("tip", data["link"], str(data.get("axis", "y")), float(data.get("lower", -np.inf)),
                        float(data.get("upper", np.inf)))
@@ -209,45 +210,45 @@ class Problem:
             self._validate()
         except (TypeError, IndexError, KeyError, OverflowError, AttributeError) as exc:
             # A field of the wrong kind (a number where a pair belongs, a dict for bounds...).
-            raise ValueError(f"Problem {self.name!r}: malformed field ({type(exc).__name__}: {exc})") from None
+            raise InvalidInput(f"Problem {self.name!r}: malformed field ({type(exc).__name__}: {exc})") from None
 
     def _validate(self) -> None:
         from pmoc_rs.chain import Chain
 
         if not isinstance(self.chain, Chain):
-            raise ValueError(f"chain must be a pmoc_rs.Chain, got {self.chain!r}")
+            raise InvalidInput(f"chain must be a pmoc_rs.Chain, got {self.chain!r}")
         if not isinstance(self.name, str):
-            raise ValueError(f"name must be a string, got {self.name!r}")
+            raise InvalidInput(f"name must be a string, got {self.name!r}")
         d = int(self.chain.n_links)
         for key in ("q0", "v0", "qf", "vf"):
             object.__setattr__(self, key, _vector(key, getattr(self, key), d, free_ok=True))
         lo, hi = (float(x) for x in self.tf_bounds)
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0.0:
-            raise ValueError(f"tf_bounds must be finite and positive, got {self.tf_bounds!r}")
+            raise InvalidInput(f"tf_bounds must be finite and positive, got {self.tf_bounds!r}")
         if lo > hi:
-            raise ValueError(f"tf_bounds are inverted: lower {lo} > upper {hi}")
+            raise InvalidInput(f"tf_bounds are inverted: lower {lo} > upper {hi}")
         object.__setattr__(self, "tf_bounds", (lo, hi))
         design = tuple(int(i) for i in self.design)
         for i in design:
             if not 0 <= i < d:
-                raise ValueError(f"design link index {i} is out of range for a {d}-link chain")
+                raise InvalidInput(f"design link index {i} is out of range for a {d}-link chain")
         if len(set(design)) != len(design):
-            raise ValueError(f"design link indices repeat: {design}")
+            raise InvalidInput(f"design link indices repeat: {design}")
         object.__setattr__(self, "design", design)
         if len(self.design_bounds) != len(design):
-            raise ValueError(
+            raise InvalidInput(
                 f"design_bounds needs one (lower, upper) per design length ({len(design)}), "
                 f"got {self.design_bounds!r}")
         bounds = tuple((float(a), float(b)) for a, b in self.design_bounds)
         for (a, b), i in zip(bounds, design):
             if not (a > 0.0 and a <= b and np.isfinite(b)):
-                raise ValueError(f"design_bounds for link {i} must satisfy 0 < lower <= upper < inf, got {(a, b)}")
+                raise InvalidInput(f"design_bounds for link {i} must satisfy 0 < lower <= upper < inf, got {(a, b)}")
         object.__setattr__(self, "design_bounds", bounds)
         eqs = []
         for coeffs, rhs in self.design_equalities:
             c = tuple(float(x) for x in coeffs)
             if len(c) != len(design) or not np.all(np.isfinite(c)) or not np.isfinite(float(rhs)):
-                raise ValueError(f"design equality needs {len(design)} finite coefficients, got {coeffs!r} = {rhs!r}")
+                raise InvalidInput(f"design equality needs {len(design)} finite coefficients, got {coeffs!r} = {rhs!r}")
             eqs.append((c, float(rhs)))
         object.__setattr__(self, "design_equalities", tuple(eqs))
         for key in ("q_bounds", "u_bounds", "v_bounds"):
@@ -257,9 +258,9 @@ class Problem:
             lower = np.asarray(b[0], dtype=float)
             upper = np.asarray(b[1], dtype=float)
             if lower.shape != (d,) or upper.shape != (d,) or np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
-                raise ValueError(f"{key} must be two arrays of shape ({d},) without NaN, got {b!r}")
+                raise InvalidInput(f"{key} must be two arrays of shape ({d},) without NaN, got {b!r}")
             if np.any(lower > upper):
-                raise ValueError(f"{key} are inverted: lower {lower.tolist()} > upper {upper.tolist()}")
+                raise InvalidInput(f"{key} are inverted: lower {lower.tolist()} > upper {upper.tolist()}")
             object.__setattr__(self, key, (lower, upper))
         na = int(np.count_nonzero(self.actuated))
         if self.effort_weights is None:
@@ -269,15 +270,15 @@ class Problem:
             if r.shape == (d,) and na != d:
                 r = r[self.actuated]
             if r.shape != (na,):
-                raise ValueError(f"effort_weights needs one weight per actuated joint ({na}) or per joint ({d}), "
-                                 f"got {np.asarray(self.effort_weights).tolist()}")
+                raise InvalidInput(f"effort_weights needs one weight per actuated joint ({na}) or per joint ({d}), "
+                                   f"got {np.asarray(self.effort_weights).tolist()}")
             if not np.all(np.isfinite(r)) or np.any(r < 0):
-                raise ValueError(f"effort_weights must be finite and >= 0, got {r.tolist()}")
+                raise InvalidInput(f"effort_weights must be finite and >= 0, got {r.tolist()}")
         r.setflags(write=False)
         object.__setattr__(self, "effort_weights", r)
         tw = float(self.time_weight)
         if not (np.isfinite(tw) and tw >= 0):
-            raise ValueError(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
+            raise InvalidInput(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
         object.__setattr__(self, "time_weight", tw)
         if self.goal_weights is None:
             gw = np.zeros(2 * d)
@@ -286,26 +287,26 @@ class Problem:
             if gw.size == 1:
                 gw = np.full(2 * d, float(gw[0]))
             if gw.shape != (2 * d,):
-                raise ValueError(f"goal_weights needs 2 d = {2 * d} weights (qf entries, then vf) or one "
-                                 f"number, got {np.asarray(self.goal_weights).tolist()}")
+                raise InvalidInput(f"goal_weights needs 2 d = {2 * d} weights (qf entries, then vf) or one "
+                                   f"number, got {np.asarray(self.goal_weights).tolist()}")
             if not np.all(np.isfinite(gw)) or np.any(gw < 0):
-                raise ValueError(f"goal_weights must be finite and >= 0, got {gw.tolist()}")
+                raise InvalidInput(f"goal_weights must be finite and >= 0, got {gw.tolist()}")
             target = np.concatenate([self.qf, self.vf])
             bad = np.flatnonzero((gw > 0) & np.isnan(target))
             if bad.size:
                 names = [("qf" if i < d else "vf") + f"[{i % d}]" for i in bad]
-                raise ValueError(f"goal_weights > 0 on free (nan) final values {', '.join(names)}: "
-                                 "a soft goal needs a target")
+                raise InvalidInput(f"goal_weights > 0 on free (nan) final values {', '.join(names)}: "
+                                   "a soft goal needs a target")
         gw.setflags(write=False)
         object.__setattr__(self, "goal_weights", gw)
         paths = tuple(c if isinstance(c, PathConstraint) else PathConstraint.from_dict(c) for c in self.path_constraints)
         for c in paths:
             if c.link >= d:
-                raise ValueError(f"path constraint on link {c.link} (0-based) is out of range for a {d}-link chain")
+                raise InvalidInput(f"path constraint on link {c.link} (0-based) is out of range for a {d}-link chain")
         object.__setattr__(self, "path_constraints", paths)
         if na == 0 or (not np.any(r > 0)):
             if tw == 0.0 and na > 0:
-                raise ValueError("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
+                raise InvalidInput("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
 
     def free_mask(self) -> dict:
         """``{"q0", "v0", "qf", "vf"}`` -> bool arrays (d,): True where the coordinate is free."""
@@ -379,9 +380,9 @@ class Problem:
                        preset=data.get("preset"), goal_weights=arr(data.get("goal_weights")),
                        path_constraints=tuple(PathConstraint.from_dict(c) for c in data.get("path_constraints") or ()))
         except KeyError as exc:
-            raise ValueError(f"problem data lacks the key {exc.args[0]!r}") from None
+            raise InvalidInput(f"problem data lacks the key {exc.args[0]!r}") from None
         except (TypeError, AttributeError) as exc:
-            raise ValueError(f"problem data is malformed: {exc}") from None
+            raise InvalidInput(f"problem data is malformed: {exc}") from None
 
     @property
     def n_links(self) -> int:
@@ -425,9 +426,9 @@ class Guess:
     def __post_init__(self) -> None:
         tf = float(self.tf)
         if not np.isfinite(tf) or tf <= 0:
-            raise ValueError(f"guess tf must be finite and positive, got {self.tf!r}")
+            raise InvalidInput(f"guess tf must be finite and positive, got {self.tf!r}")
         object.__setattr__(self, "tf", tf)
         p = np.asarray(self.params, dtype=float).reshape(-1)
         if not np.all(np.isfinite(p)):
-            raise ValueError(f"guess params must be finite, got {p.tolist()}")
+            raise InvalidInput(f"guess params must be finite, got {p.tolist()}")
         object.__setattr__(self, "params", p)

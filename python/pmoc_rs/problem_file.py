@@ -55,6 +55,7 @@ from typing import Any, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Problem
 
 __all__ = ["load", "dump", "loads", "dumps", "MAX_LINKS", "MAX_FILE_BYTES"]
@@ -86,21 +87,21 @@ def _toml():
 
 def _numbers(where: str, value: Any, size: Optional[int] = None) -> List[float]:
     if not isinstance(value, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in value):
-        raise ValueError(f"{where} must be an array of numbers, got {value!r}")
+        raise InvalidInput(f"{where} must be an array of numbers, got {value!r}")
     if size is not None and len(value) != size:
-        raise ValueError(f"{where} must have {size} entries, got {len(value)}: {value!r}")
+        raise InvalidInput(f"{where} must have {size} entries, got {len(value)}: {value!r}")
     return [float(x) for x in value]
 
 
 def _number(where: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{where} must be a number, got {value!r}")
+        raise InvalidInput(f"{where} must be a number, got {value!r}")
     return float(value)
 
 
 def _pair(where: str, value: Any, size: int) -> tuple:
     if not isinstance(value, list) or len(value) != 2:
-        raise ValueError(f"{where} must be [lower, upper] (two arrays of {size} numbers), got {value!r}")
+        raise InvalidInput(f"{where} must be [lower, upper] (two arrays of {size} numbers), got {value!r}")
     return (np.array(_numbers(f"{where}[0]", value[0], size)), np.array(_numbers(f"{where}[1]", value[1], size)))
 
 
@@ -109,65 +110,65 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
 
     for key in data:
         if key not in _TOP:
-            raise ValueError(f"{source}: unknown key {key!r}; valid: {', '.join(sorted(_TOP))}")
+            raise InvalidInput(f"{source}: unknown key {key!r}; valid: {', '.join(sorted(_TOP))}")
     for table, keys in _TABLES.items():
         t = data.get(table, {})
         if not isinstance(t, dict):
-            raise ValueError(f"{source}: {table} must be a table ([{table}]), got {t!r}")
+            raise InvalidInput(f"{source}: {table} must be a table ([{table}]), got {t!r}")
         for key in t:
             if key not in keys:
-                raise ValueError(f"{source}: unknown key {table}.{key}; valid: {', '.join(sorted(keys))}")
+                raise InvalidInput(f"{source}: unknown key {table}.{key}; valid: {', '.join(sorted(keys))}")
     name = data.get("name")
     if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"{source}: name must be a non-empty string, got {name!r}")
+        raise InvalidInput(f"{source}: name must be a non-empty string, got {name!r}")
     if "chain" not in data or "lengths" not in data["chain"]:
-        raise ValueError(f"{source}: chain.lengths is required")
+        raise InvalidInput(f"{source}: chain.lengths is required")
     ch = data["chain"]
     raw = ch["lengths"]
     if isinstance(raw, list) and len(raw) > MAX_LINKS:
-        raise ValueError(f"{source}: chain.lengths has {len(raw)} links, more than {MAX_LINKS}")
+        raise InvalidInput(f"{source}: chain.lengths has {len(raw)} links, more than {MAX_LINKS}")
     lengths = _numbers("chain.lengths", raw)
     d = len(lengths)
     if d == 0:
-        raise ValueError(f"{source}: chain.lengths is empty")
+        raise InvalidInput(f"{source}: chain.lengths is empty")
     actuated = ch.get("actuated", [True] * d)
     if not isinstance(actuated, list) or len(actuated) != d or any(not isinstance(a, bool) for a in actuated):
-        raise ValueError(f"chain.actuated must be {d} booleans, got {actuated!r}")
+        raise InvalidInput(f"chain.actuated must be {d} booleans, got {actuated!r}")
     joint_types = ch.get("joint_types", "R" * d)
     if not isinstance(joint_types, str) or len(joint_types) != d or set(joint_types) - {"R", "P"}:
-        raise ValueError(f"chain.joint_types must be {d} letters R or P, got {joint_types!r}")
+        raise InvalidInput(f"chain.joint_types must be {d} letters R or P, got {joint_types!r}")
     gravity = _number("chain.gravity", ch.get("gravity", 1.0))
     damping = None
     if "damping" in ch:
         damping = _numbers("chain.damping", ch["damping"], d)
         bad = [(i, b) for i, b in enumerate(damping) if not (np.isfinite(b) and b >= 0.0)]
         if bad:
-            raise ValueError(f"chain.damping[{bad[0][0]}] = {bad[0][1]!r} must be finite and >= 0")
+            raise InvalidInput(f"chain.damping[{bad[0][0]}] = {bad[0][1]!r} must be finite and >= 0")
     general = [k for k in ("masses", "com", "inertia") if k in ch]
     if general and len(general) < 3:
-        raise ValueError(f"chain: masses, com and inertia go together (given: {', '.join(general)})")
+        raise InvalidInput(f"chain: masses, com and inertia go together (given: {', '.join(general)})")
     if general:
         if "density" in ch:
-            raise ValueError("chain.density applies to uniform rods only, not with masses, com, inertia")
+            raise InvalidInput("chain.density applies to uniform rods only, not with masses, com, inertia")
         chain = Chain(lengths, _numbers("chain.masses", ch["masses"], d), _numbers("chain.com", ch["com"], d),
                       _numbers("chain.inertia", ch["inertia"], d), joint_types=joint_types, actuated=actuated,
                       gravity=gravity, damping=damping)
     else:
         if joint_types != "R" * d:
-            raise ValueError(f"chain.joint_types {joint_types!r}: uniform rods are revolute; give masses, com, "
-                             "inertia for prismatic joints")
+            raise InvalidInput(f"chain.joint_types {joint_types!r}: uniform rods are revolute; give masses, com, "
+                               "inertia for prismatic joints")
         chain = Chain.uniform_rods(lengths, actuated=actuated, density=_number("chain.density", ch.get("density", 1.0)),
                                    gravity=gravity, damping=damping)
     b = data.get("boundary", {})
     bc = {}
     for key in ("q0", "v0", "qf", "vf"):
         if key not in b:
-            raise ValueError(f"{source}: boundary.{key} is required (nan entries leave a coordinate free)")
+            raise InvalidInput(f"{source}: boundary.{key} is required (nan entries leave a coordinate free)")
         bc[key] = np.array(_numbers(f"boundary.{key}", b[key], d))
     tf = data.get("time", {}).get("tf", [1.0, 10.0])
     if isinstance(tf, list):
         if len(tf) != 2:
-            raise ValueError(f"time.tf must be one number (fixed) or [lower, upper], got {tf!r}")
+            raise InvalidInput(f"time.tf must be one number (fixed) or [lower, upper], got {tf!r}")
         tf_bounds = tuple(_numbers("time.tf", tf))
     else:
         x = _number("time.tf", tf)
@@ -191,16 +192,16 @@ def _from_data(data: Dict[str, Any], source: str) -> Problem:
         raw_links = des.get("links", [])
         if not isinstance(raw_links, list) or any(isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= d
                                                   for i in raw_links):
-            raise ValueError(f"design.links must be 1-based link numbers in 1..{d}, got {raw_links!r}")
+            raise InvalidInput(f"design.links must be 1-based link numbers in 1..{d}, got {raw_links!r}")
         links = tuple(i - 1 for i in raw_links)
         rb = des.get("bounds")
         if not isinstance(rb, list) or len(rb) != len(links):
-            raise ValueError(f"design.bounds needs one [lower, upper] per design link ({len(links)}), got {rb!r}")
+            raise InvalidInput(f"design.bounds needs one [lower, upper] per design link ({len(links)}), got {rb!r}")
         dbounds = tuple(tuple(_numbers(f"design.bounds[{i}]", x, 2)) for i, x in enumerate(rb))
         out = []
         for i, e in enumerate(des.get("equalities", [])):
             if not isinstance(e, dict) or set(e) != {"coefficients", "rhs"}:
-                raise ValueError(f"design.equalities[{i}] must be {{coefficients = [...], rhs = x}}, got {e!r}")
+                raise InvalidInput(f"design.equalities[{i}] must be {{coefficients = [...], rhs = x}}, got {e!r}")
             out.append((tuple(_numbers(f"design.equalities[{i}].coefficients", e["coefficients"], len(links))),
                         _number(f"design.equalities[{i}].rhs", e["rhs"])))
         eqs = tuple(out)
@@ -215,20 +216,20 @@ def _paths(raw: Any, d: int) -> tuple:
     from pmoc_rs.problem import PathConstraint
 
     if not isinstance(raw, list):
-        raise ValueError(f"path must be an array of tables [[path]], got {raw!r}")
+        raise InvalidInput(f"path must be an array of tables [[path]], got {raw!r}")
     out = []
     for i, e in enumerate(raw):
         where = f"path[{i}]"
         if not isinstance(e, dict) or e.get("kind") not in _PATH_KEYS:
-            raise ValueError(f"{where}.kind must be one of {', '.join(_PATH_KEYS)}, got "
-                             f"{e.get('kind') if isinstance(e, dict) else e!r}")
+            raise InvalidInput(f"{where}.kind must be one of {', '.join(_PATH_KEYS)}, got "
+                               f"{e.get('kind') if isinstance(e, dict) else e!r}")
         extra = set(e) - _PATH_KEYS[e["kind"]]
         if extra:
-            raise ValueError(f"{where}: unknown key {sorted(extra)[0]!r} for kind {e['kind']!r}; valid: "
-                             f"{', '.join(sorted(_PATH_KEYS[e['kind']]))}")
+            raise InvalidInput(f"{where}: unknown key {sorted(extra)[0]!r} for kind {e['kind']!r}; valid: "
+                               f"{', '.join(sorted(_PATH_KEYS[e['kind']]))}")
         link = e.get("link")
         if isinstance(link, bool) or not isinstance(link, int) or not 1 <= link <= d:
-            raise ValueError(f"{where}.link must be a 1-based link number in 1..{d}, got {link!r}")
+            raise InvalidInput(f"{where}.link must be a 1-based link number in 1..{d}, got {link!r}")
         try:
             if e["kind"] == "tip":
                 out.append(PathConstraint("tip", link - 1, e.get("axis", "y"),
@@ -236,12 +237,12 @@ def _paths(raw: Any, d: int) -> tuple:
                                           _number(f"{where}.upper", e.get("upper", np.inf))))
             else:
                 if "center" not in e or "radius" not in e:
-                    raise ValueError("a keep_out zone needs center = [x, y] and radius")
+                    raise InvalidInput("a keep_out zone needs center = [x, y] and radius")
                 out.append(PathConstraint("keep_out", link - 1, center=tuple(_numbers(f"{where}.center", e["center"], 2)),
                                           radius=_number(f"{where}.radius", e["radius"])))
         except ValueError as exc:
             msg = str(exc)
-            raise ValueError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+            raise InvalidInput(msg if msg.startswith(where) else f"{where}: {msg}") from None
     return tuple(out)
 
 
@@ -250,12 +251,12 @@ def loads(text: str, source: str = "<string>") -> Problem:
     try:
         data = _toml().loads(text)
     except Exception as exc:  # tomllib.TOMLDecodeError (its class differs between tomllib and tomli)
-        raise ValueError(f"{source}: not valid TOML: {exc}") from None
+        raise InvalidInput(f"{source}: not valid TOML: {exc}") from None
     try:
         return _from_data(data, source)
     except ValueError as exc:
         msg = " ".join(str(exc).split())
-        raise ValueError(msg if msg.startswith(source) else f"{source}: {msg}") from None
+        raise InvalidInput(msg if msg.startswith(source) else f"{source}: {msg}") from None
 
 
 def load(path: Union[str, "os.PathLike[str]"]) -> Problem:
@@ -264,15 +265,15 @@ def load(path: Union[str, "os.PathLike[str]"]) -> Problem:
     try:
         size = os.path.getsize(path)
         if size > MAX_FILE_BYTES:
-            raise ValueError(f"{path}: {size} bytes, more than a problem file may have ({MAX_FILE_BYTES})")
+            raise InvalidInput(f"{path}: {size} bytes, more than a problem file may have ({MAX_FILE_BYTES})")
         with open(path, "rb") as fh:
             raw = fh.read()
     except OSError as exc:
-        raise ValueError(f"cannot read problem file {path!r}: {exc.strerror or exc}") from None
+        raise InvalidInput(f"cannot read problem file {path!r}: {exc.strerror or exc}") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        raise InvalidInput(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     return loads(text, path)
 
 

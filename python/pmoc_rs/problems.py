@@ -85,6 +85,7 @@ from typing import Callable, Dict, List, Sequence, Tuple, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.chain import Chain
 from pmoc_rs.problem import Guess, Problem
 
@@ -208,7 +209,7 @@ def resolve(spec: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
         return load(spec)
     if isinstance(spec, str):
         return get(spec)
-    raise ValueError(f"problem must be a Problem, a preset name or a problem file (.toml), got {spec!r}")
+    raise InvalidInput(f"problem must be a Problem, a preset name or a problem file (.toml), got {spec!r}")
 
 
 def names() -> List[str]:
@@ -227,7 +228,7 @@ def get(name: str) -> Problem:
         If ``name`` is not one of :func:`names`.
     """
     if not isinstance(name, str) or name not in _BUILDERS:
-        raise ValueError(f"unknown problem {name!r}; valid names: {', '.join(names())}")
+        raise InvalidInput(f"unknown problem {name!r}; valid names: {', '.join(names())}")
     return _BUILDERS[name]()
 
 
@@ -382,8 +383,8 @@ def _simulate(chain, force: Callable[[float, np.ndarray, np.ndarray], np.ndarray
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         calls[0] += 1
         if calls[0] > _SIM_MAX_CALLS:
-            raise ValueError(f"the paper guess's simulation did not finish within {_SIM_MAX_CALLS} evaluations "
-                             f"(stiff or violent dynamics at t = {t:.4g}); use guess='linear' or 'random:SEED'")
+            raise InvalidInput(f"the paper guess's simulation did not finish within {_SIM_MAX_CALLS} evaluations "
+                               f"(stiff or violent dynamics at t = {t:.4g}); use guess='linear' or 'random:SEED'")
         q, v = y[:d], y[d:]
         a = np.asarray(chain.forward_dynamics(q, v, force(t, q, v)), dtype=float)
         return np.concatenate([v, a])
@@ -473,8 +474,8 @@ _RANDOM = re.compile(r"random:(.*)\Z", re.DOTALL)
 def _from_solution(problem: Problem, sol) -> Guess:
     d = problem.n_links
     if sol.q.shape[1] != d:
-        raise ValueError(f"guess solution of {sol.problem!r} has {sol.q.shape[1]} coordinates, "
-                         f"problem {problem.name!r} has {d}")
+        raise InvalidInput(f"guess solution of {sol.problem!r} has {sol.q.shape[1]} coordinates, "
+                           f"problem {problem.name!r} has {d}")
     g = sol.as_guess()
     if g.params.shape != (len(problem.design),):
         lengths = np.asarray(sol.chain.lengths, float)
@@ -496,21 +497,21 @@ def parse_guess_spec(spec: Union[str, "os.PathLike[str]", object]) -> Tuple[str,
     if isinstance(spec, os.PathLike):
         spec = os.fspath(spec)
     if not isinstance(spec, str):
-        raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
+        raise InvalidInput(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
     if spec in ("paper", "linear", "rest"):
         return spec, None
     m = _RANDOM.match(spec)
     if m:
         seed_text = m.group(1)
         if not re.fullmatch(r"[0-9]+", seed_text):
-            raise ValueError(f"bad seed {seed_text!r} in guess {spec!r}: SEED must be a non-negative "
-                             f"integer; valid forms: {GUESS_FORMS}")
+            raise InvalidInput(f"bad seed {seed_text!r} in guess {spec!r}: SEED must be a non-negative "
+                               f"integer; valid forms: {GUESS_FORMS}")
         return "random", int(seed_text)
     if os.path.isfile(spec):
         return "file", spec
     if spec.endswith(".npz"):
-        raise ValueError(f"guess file {spec!r} does not exist; valid forms: {GUESS_FORMS}")
-    raise ValueError(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
+        raise InvalidInput(f"guess file {spec!r} does not exist; valid forms: {GUESS_FORMS}")
+    raise InvalidInput(f"bad guess {spec!r}; valid forms: {GUESS_FORMS}")
 
 
 def has_paper_guess(problem: Problem) -> bool:
@@ -537,7 +538,7 @@ def initial_guess(problem: Problem, spec: Union[str, "os.PathLike[str]", object]
     from pmoc_rs.solution import load
 
     if not isinstance(problem, Problem):
-        raise ValueError(f"problem must be a Problem, got {problem!r}")
+        raise InvalidInput(f"problem must be a Problem, got {problem!r}")
     kind, value = parse_guess_spec(spec)
     if kind == "solution":
         return _from_solution(problem, value)

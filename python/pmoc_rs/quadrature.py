@@ -33,6 +33,7 @@ import numbers
 import numpy as np
 from numpy.typing import NDArray
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs import _core
 
 __all__ = ["gauss", "gauss_lobatto", "gauss_radau", "FAMILIES"]
@@ -47,26 +48,26 @@ def check_count(n: object, minimum: int, what: str) -> int:
     bools, strings, non-integral or non-finite numbers, and ``n < minimum`` raise ValueError
     naming the value."""
     if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Real):
-        raise ValueError(f"n = {n!r}: {what} needs an integer number of nodes")
+        raise InvalidInput(f"n = {n!r}: {what} needs an integer number of nodes")
     if isinstance(n, numbers.Integral):
         value = int(n)
     else:
         f = float(n)
         if not math.isfinite(f) or not f.is_integer():
-            raise ValueError(f"n = {n!r}: {what} needs an integer number of nodes")
+            raise InvalidInput(f"n = {n!r}: {what} needs an integer number of nodes")
         value = int(f)
     if value < minimum:
-        raise ValueError(f"n = {value}: {what} needs n >= {minimum} nodes")
+        raise InvalidInput(f"n = {value}: {what} needs n >= {minimum} nodes")
     if value > MAX_NODES:
-        raise ValueError(f"n = {value}: {what} takes at most {MAX_NODES} nodes (O(n) memory, O(n^2) work "
-                         "beyond the fast Legendre path)")
+        raise InvalidInput(f"n = {value}: {what} takes at most {MAX_NODES} nodes (O(n) memory, O(n^2) work "
+                           "beyond the fast Legendre path)")
     return value
 
 
 def _check_general(n: int, what: str) -> None:
     if n > MAX_NODES_GENERAL:
-        raise ValueError(f"n = {n}: {what} takes at most {MAX_NODES_GENERAL} nodes (the general path is "
-                         "O(n^2) in memory; only Gauss-Legendre has an O(n) path)")
+        raise InvalidInput(f"n = {n}: {what} takes at most {MAX_NODES_GENERAL} nodes (the general path is "
+                           "O(n^2) in memory; only Gauss-Legendre has an O(n) path)")
 
 
 #: Largest node count of the general (Golub-Welsch / Golub 1973, O(n^2) memory) rules.
@@ -81,18 +82,18 @@ MAX_NODES_LEGENDRE = 100_000
 
 def _family(family: object) -> str:
     if not isinstance(family, str) or family not in FAMILIES:
-        raise ValueError(f"unknown family {family!r}; valid families are {list(FAMILIES)}")
+        raise InvalidInput(f"unknown family {family!r}; valid families are {list(FAMILIES)}")
     return family
 
 
 def _param(name: str, value: object) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} = {value!r} must be a real number")
+        raise InvalidInput(f"{name} = {value!r} must be a real number")
     try:
         return float(value)
     except OverflowError:
         text = repr(value)
-        raise ValueError(f"{name} = {text if len(text) < 40 else text[:20] + '...'} does not fit a double") from None
+        raise InvalidInput(f"{name} = {text if len(text) < 40 else text[:20] + '...'} does not fit a double") from None
 
 
 def _jacobi(family: str, alpha: float, beta: float) -> tuple:
@@ -103,8 +104,8 @@ def _jacobi(family: str, alpha: float, beta: float) -> tuple:
     if family == "jacobi" and a > -1 and b > -1 and math.isfinite(a) and math.isfinite(b):
         log_mu0 = (a + b + 1) * math.log(2.0) + math.lgamma(a + 1) + math.lgamma(b + 1) - math.lgamma(a + b + 2)
         if not log_mu0 < math.log(np.finfo(float).max):
-            raise ValueError(f"alpha = {a!r}, beta = {b!r}: the Jacobi weights sum to exp({log_mu0:.4g}), "
-                             "beyond double precision")
+            raise InvalidInput(f"alpha = {a!r}, beta = {b!r}: the Jacobi weights sum to exp({log_mu0:.4g}), "
+                               "beyond double precision")
     return a, b
 
 
@@ -117,8 +118,8 @@ def gauss(n: int, family: str = "legendre", alpha: float = 0.0, beta: float = 0.
     if family != "legendre":
         _check_general(n, "a non-Legendre Gauss rule")
     elif n > MAX_NODES_LEGENDRE:
-        raise ValueError(f"n = {n}: a Gauss-Legendre rule takes at most {MAX_NODES_LEGENDRE} nodes (O(n^2) "
-                         "work: about 2 s at the limit)")
+        raise InvalidInput(f"n = {n}: a Gauss-Legendre rule takes at most {MAX_NODES_LEGENDRE} nodes (O(n^2) "
+                           "work: about 2 s at the limit)")
     return _core.gauss(n, _family(family), *_jacobi(family, alpha, beta))
 
 

@@ -66,6 +66,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
 from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
 from pmoc_rs.verify import BOUND_TOL, bound_violation_profile, residual_profile, verify
@@ -106,7 +107,7 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
     """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate; a
     raise of the degree above ``max_n`` nodes per segment becomes a split."""
     if strategy not in STRATEGIES:
-        raise ValueError(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+        raise InvalidInput(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
     b = [float(x) for x in bounds]
     if (strategy == "p" or (strategy == "auto" and n < 16)) and math.ceil(1.5 * n) <= max_n:
         return int(math.ceil(1.5 * n)), b
@@ -190,14 +191,14 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested
 
     if not (isinstance(certify_tol, (int, float)) and certify_tol > 0 and math.isfinite(certify_tol)):
-        raise ValueError(f"certify_tol must be a positive number, got {certify_tol!r}")
+        raise InvalidInput(f"certify_tol must be a positive number, got {certify_tol!r}")
     if strategy not in STRATEGIES:
-        raise ValueError(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+        raise InvalidInput(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
     for name, value in (("max_rounds", max_rounds), ("max_nodes", max_nodes)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+            raise InvalidInput(f"{name} must be a non-negative integer, got {value!r}")
     if not (time_budget > 0):
-        raise ValueError(f"time_budget must be positive, got {time_budget!r}")
+        raise InvalidInput(f"time_budget must be positive, got {time_budget!r}")
     max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
     phases: Any = solve_kwargs.pop("phases", None)  # the phase of each segment once boundaries move
     start = time.perf_counter()

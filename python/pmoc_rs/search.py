@@ -62,6 +62,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Text
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.solution import Solution, load
@@ -119,22 +120,22 @@ def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHO
     ``random:seed+1``, ``random:seed+2``, ...
     """
     if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
-        raise ValueError(f"starts must be a positive integer, got {starts!r}")
+        raise InvalidInput(f"starts must be a positive integer, got {starts!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise InvalidInput(f"seed must be a non-negative integer, got {seed!r}")
     methods = list(methods)
     if not methods:
-        raise ValueError("methods must name at least one method")
+        raise InvalidInput("methods must name at least one method")
     from pmoc_rs.homotopy import ROUTES
 
     routes = list(routes)
     if not routes or any(r not in ROUTES for r in routes):
-        raise ValueError(f"routes must be among {', '.join(ROUTES)}, got {routes!r}")
+        raise InvalidInput(f"routes must be among {', '.join(ROUTES)}, got {routes!r}")
     from pmoc_rs.solve import METHODS
 
     for m in methods:
         if m not in METHODS:
-            raise ValueError(f"unknown method {m!r}; valid: {', '.join(METHODS)}")
+            raise InvalidInput(f"unknown method {m!r}; valid: {', '.join(METHODS)}")
     if guesses is not None:
         from pmoc_rs.problems import parse_guess_spec
 
@@ -142,8 +143,8 @@ def run_specs(starts: int, seed: int = 0, methods: Sequence[str] = DEFAULT_METHO
         for g in pool:
             parse_guess_spec(g)
         if len(pool) * len(methods) * len(routes) < starts:
-            raise ValueError(f"starts = {starts} is more than the {len(pool)} guesses x {len(methods)} methods "
-                             f"x {len(routes)} routes given")
+            raise InvalidInput(f"starts = {starts} is more than the {len(pool)} guesses x {len(methods)} methods "
+                               f"x {len(routes)} routes given")
     else:
         per = -(-int(starts) // (len(methods) * len(routes)))
         pool = [first_guess, "linear"] + [f"random:{int(seed) + k}" for k in range(1, max(per - 1, 0) + 1)]
@@ -197,7 +198,7 @@ class RunStore:
         self.path = os.fspath(path)
         parent = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(parent):
-            raise ValueError(f"store {self.path!r}: directory {parent!r} does not exist")
+            raise InvalidInput(f"store {self.path!r}: directory {parent!r} does not exist")
         try:
             self._db = sqlite3.connect(self.path, timeout=30.0)
             self._db.execute("PRAGMA journal_mode=WAL")
@@ -208,9 +209,9 @@ class RunStore:
             self._db.commit()
             (schema,) = self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
         except sqlite3.DatabaseError as exc:
-            raise ValueError(f"store {self.path!r} is not a usable SQLite file: {exc}") from None
+            raise InvalidInput(f"store {self.path!r} is not a usable SQLite file: {exc}") from None
         if schema != str(_SCHEMA):
-            raise ValueError(f"store {self.path!r} has schema {schema}, this library writes {_SCHEMA}")
+            raise InvalidInput(f"store {self.path!r} has schema {schema}, this library writes {_SCHEMA}")
 
     def get(self, key: str) -> Optional[Tuple[Dict[str, Any], Optional[bytes]]]:
         row = self._db.execute("SELECT record, solution FROM runs WHERE key = ?", (key,)).fetchone()
@@ -530,7 +531,7 @@ def _check_positive(name: str, value: Any, integer: bool = False) -> None:
     ok = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.number))
     if isinstance(value, bool) or not ok or not (value > 0) or not math.isfinite(float(value)):
         kind = "a positive integer" if integer else "a positive number"
-        raise ValueError(f"{name} must be {kind}, got {value!r}")
+        raise InvalidInput(f"{name} must be {kind}, got {value!r}")
 
 
 def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional[int] = None, seed: int = 0,
@@ -609,10 +610,10 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         _check_positive("workers", workers, integer=True)
     for key in ("method", "guess", "progress", "on_round", "time_budget"):
         if key in solve_options:
-            raise ValueError(f"solve option {key!r} is set by the search itself; "
-                             f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
+            raise InvalidInput(f"solve option {key!r} is set by the search itself; "
+                               f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
     if executor is not None and scheduler is not None:
-        raise ValueError("give executor or scheduler, not both")
+        raise InvalidInput("give executor or scheduler, not both")
     options = dict(DEFAULT_SOLVE)
     options.update(solve_options)
     if not options.get("refine", True):
@@ -684,11 +685,11 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         try:
             from distributed import Client
         except ImportError:
-            raise ValueError("scheduler= needs the 'distributed' package (pip install 'pmoc-rs[cluster]')") from None
+            raise InvalidInput("scheduler= needs the 'distributed' package (pip install 'pmoc-rs[cluster]')") from None
         try:
             client = Client(scheduler, timeout="20s")
         except (OSError, ValueError, TimeoutError) as exc:
-            raise ValueError(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
+            raise InvalidInput(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
         executor = client.get_executor()
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     inline = executor is None and (n_workers == 1 or len(todo) <= 1)

@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Optional, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Guess
 
 __all__ = ["Solution", "load", "REQUIRED_KEYS"]
@@ -140,18 +141,18 @@ class Solution:
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float)
         if self.t.ndim != 1 or self.t.size < 1:
-            raise ValueError(f"t must be a non-empty 1-d array, got shape {self.t.shape}")
+            raise InvalidInput(f"t must be a non-empty 1-d array, got shape {self.t.shape}")
         n_t = self.t.size
         for key in ("q", "v", "u"):
             arr = np.asarray(getattr(self, key), dtype=float)
             if arr.ndim != 2 or arr.shape[0] != n_t:
-                raise ValueError(f"{key} must have shape ({n_t}, d), got {arr.shape}")
+                raise InvalidInput(f"{key} must have shape ({n_t}, d), got {arr.shape}")
             setattr(self, key, arr)
         if not (self.q.shape == self.v.shape == self.u.shape):
-            raise ValueError(f"q, v, u shapes differ: {self.q.shape}, {self.v.shape}, {self.u.shape}")
+            raise InvalidInput(f"q, v, u shapes differ: {self.q.shape}, {self.v.shape}, {self.u.shape}")
         self.tf = float(self.tf)
         if not (math.isfinite(self.tf) and self.tf > 0):
-            raise ValueError(f"tf must be finite and positive, got {self.tf!r}")
+            raise InvalidInput(f"tf must be finite and positive, got {self.tf!r}")
         self.n = int(self.n)
         self.cost = float(self.cost)
         self.iterations = int(self.iterations)
@@ -160,14 +161,14 @@ class Solution:
         if self.cost_uncertainty is not None:
             cu = float(self.cost_uncertainty)
             if not (cu >= 0.0):
-                raise ValueError(f"cost_uncertainty must be >= 0 (or None), got {self.cost_uncertainty!r}")
+                raise InvalidInput(f"cost_uncertainty must be >= 0 (or None), got {self.cost_uncertainty!r}")
             self.cost_uncertainty = cu
         if self.segment_bounds is not None:
             b = np.asarray(self.segment_bounds, dtype=float)
             if b.ndim != 1 or b.size < 2 or np.any(np.diff(b) <= 0):
-                raise ValueError(f"segment_bounds must be ascending with >= 2 entries, got {b.tolist()}")
+                raise InvalidInput(f"segment_bounds must be ascending with >= 2 entries, got {b.tolist()}")
             if n_t % (b.size - 1) != 0:
-                raise ValueError(f"{n_t} node times do not split into {b.size - 1} equal segments")
+                raise InvalidInput(f"{n_t} node times do not split into {b.size - 1} equal segments")
             self.segment_bounds = b
 
     # ----------------------------------------------------------------------------------------
@@ -194,7 +195,7 @@ class Solution:
         slack = _T_SLACK * self.tf
         bad = ~((x >= -slack) & (x <= self.tf + slack))  # also catches NaN
         if np.any(bad):
-            raise ValueError(f"t = {x[bad][0]!r} is outside [0, tf] = [0, {self.tf!r}]")
+            raise InvalidInput(f"t = {x[bad][0]!r} is outside [0, tf] = [0, {self.tf!r}]")
         x = np.clip(x, 0.0, self.tf)
         out = np.empty((x.size, values.shape[1]))
         segs = self._segments()
@@ -337,47 +338,47 @@ def _str(x: np.ndarray) -> str:
 def _read_npz(data: bytes, path: str) -> Dict[str, np.ndarray]:
     """Every array of an ``.npz`` held in ``data``; ValueError naming what is wrong otherwise."""
     if len(data) == 0:
-        raise ValueError(f"solution file {path!r} is empty")
+        raise InvalidInput(f"solution file {path!r} is empty")
     if data[:6] == b"\x93NUMPY":
-        raise ValueError(f"{path!r} is a single .npy array, not a solution .npz")
+        raise InvalidInput(f"{path!r} is a single .npy array, not a solution .npz")
     if data[:4] != b"PK\x03\x04":
-        raise ValueError(f"{path!r} is not a solution .npz: it is not a zip archive "
-                         f"(first bytes {data[:8]!r}, expected b'PK\\x03\\x04')")
+        raise InvalidInput(f"{path!r} is not a solution .npz: it is not a zip archive "
+                           f"(first bytes {data[:8]!r}, expected b'PK\\x03\\x04')")
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as zf:
             bad = zf.testzip()
     except zipfile.BadZipFile as exc:
-        raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
+        raise InvalidInput(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
     except (EOFError, zlib.error, OSError, NotImplementedError, RuntimeError) as exc:
-        raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
+        raise InvalidInput(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
     if bad is not None:
-        raise ValueError(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
+        raise InvalidInput(f"solution file {path!r} is damaged: member {bad!r} fails its CRC check")
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             return {k: npz[k] for k in npz.files}
     except zipfile.BadZipFile as exc:
-        raise ValueError(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
+        raise InvalidInput(f"solution file {path!r} is truncated or damaged ({len(data)} bytes): {exc}") from None
     except (EOFError, zlib.error, OSError, NotImplementedError, RuntimeError) as exc:
-        raise ValueError(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
+        raise InvalidInput(f"solution file {path!r} is truncated or damaged: {type(exc).__name__}: {exc}") from None
     except MemoryError:
-        raise ValueError(f"solution file {path!r} declares arrays too large to load: not a solution file") from None
+        raise InvalidInput(f"solution file {path!r} declares arrays too large to load: not a solution file") from None
     except ValueError as exc:
         if "pickle" in str(exc):
-            raise ValueError(f"solution file {path!r} holds object (pickled) arrays; a solution file has "
-                             "only numbers and strings, and pickled data is never loaded") from None
-        raise ValueError(f"solution file {path!r} is damaged: {exc}") from None
+            raise InvalidInput(f"solution file {path!r} holds object (pickled) arrays; a solution file has "
+                               "only numbers and strings, and pickled data is never loaded") from None
+        raise InvalidInput(f"solution file {path!r} is damaged: {exc}") from None
 
 
 def _flag(a: Any, key: str) -> bool:
     """A stored boolean: a bool array, or 0/1 (older writers); anything else ("no", 2.5) is damage."""
     x = np.asarray(a)
     if x.shape != ():
-        raise ValueError(f"{key} must be a single value, got shape {x.shape}")
+        raise InvalidInput(f"{key} must be a single value, got shape {x.shape}")
     if x.dtype == bool:
         return bool(x)
     if x.dtype.kind in "iuf" and float(x) in (0.0, 1.0):
         return bool(float(x))
-    raise ValueError(f"{key} must be a boolean, got {x.item()!r}"[:200])
+    raise InvalidInput(f"{key} must be a boolean, got {x.item()!r}"[:200])
 
 
 def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
@@ -396,19 +397,19 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
     if isinstance(path, (bytes, bytearray, memoryview)):
         data, path = bytes(path), "<bytes>"
     elif not isinstance(path, (str, os.PathLike)):
-        raise ValueError(f"a solution file is a path or bytes, got {type(path).__name__} {path!r}")
+        raise InvalidInput(f"a solution file is a path or bytes, got {type(path).__name__} {path!r}")
     else:
         path = os.fspath(path)
         if os.path.exists(path) and not os.path.isfile(path):
-            raise ValueError(f"{path!r} is not a regular file")
+            raise InvalidInput(f"{path!r} is not a regular file")
         try:
             if os.path.getsize(path) > MAX_FILE_BYTES:
-                raise ValueError(f"solution file {path!r} has {os.path.getsize(path)} bytes, more than "
-                                 f"{MAX_FILE_BYTES} (not a solution file)")
+                raise InvalidInput(f"solution file {path!r} has {os.path.getsize(path)} bytes, more than "
+                                   f"{MAX_FILE_BYTES} (not a solution file)")
             with open(path, "rb") as fh:
                 data = fh.read()
         except OSError as exc:
-            raise ValueError(f"cannot read solution file {path!r}: {exc.strerror or exc}") from None
+            raise InvalidInput(f"cannot read solution file {path!r}: {exc.strerror or exc}") from None
     f = _read_npz(data, path)
     try:
         return _from_arrays(f, path)
@@ -416,11 +417,11 @@ def load(path: Union[str, "os.PathLike[str]", bytes]) -> Solution:
         message = str(exc)
         if path in message:
             raise
-        raise ValueError(f"solution file {path!r} is not a valid solution: {message}") from None
+        raise InvalidInput(f"solution file {path!r} is not a valid solution: {message}") from None
     except (TypeError, IndexError, KeyError, AttributeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"solution file {path!r} is not a valid solution: {type(exc).__name__}: {exc}") from None
+        raise InvalidInput(f"solution file {path!r} is not a valid solution: {type(exc).__name__}: {exc}") from None
     except RecursionError:  # a JSON field nested deeper than Python's recursion limit
-        raise ValueError(f"solution file {path!r} is not a valid solution: a JSON field is nested too deeply") from None
+        raise InvalidInput(f"solution file {path!r} is not a valid solution: a JSON field is nested too deeply") from None
 
 
 def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
@@ -428,7 +429,7 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
 
     missing = [k for k in REQUIRED_KEYS if k not in f]
     if missing:
-        raise ValueError(f"solution file {path!r} lacks the keys {', '.join(missing)}")
+        raise InvalidInput(f"solution file {path!r} lacks the keys {', '.join(missing)}")
     chain = Chain([float(x) for x in f["lengths"]], [float(x) for x in f["masses"]],
                      [float(x) for x in f["com"]], [float(x) for x in f["inertia"]],
                      joint_types="".join(str(c) for c in f["joint_types"]),
@@ -449,7 +450,7 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
     refinement = json.loads(_str(f["refinement_json"])) if "refinement_json" in f else []
     problem_data = json.loads(_str(f["problem_json"])) if "problem_json" in f else None
     if problem_data is not None and not isinstance(problem_data, dict):
-        raise ValueError("problem_json is not an object")
+        raise InvalidInput("problem_json is not an object")
     if problem_data is not None:
         # The stored problem is what verify, tracking and the switching structure read: a file
         # whose problem does not parse is refused here, naming the key (not a KeyError later).
@@ -458,7 +459,7 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
         try:
             Problem.from_dict(problem_data)
         except ValueError as exc:
-            raise ValueError(f"problem_json: {exc}") from None
+            raise InvalidInput(f"problem_json: {exc}") from None
     cert_text = _str(f["certified"]) if "certified" in f else ""
     certified = None if cert_text == "" else cert_text == "True"
     cost_uncertainty = float(f["cost_uncertainty"]) if "cost_uncertainty" in f else None

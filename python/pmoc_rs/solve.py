@@ -23,6 +23,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs import _core
 from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.problem import Guess, PathConstraint, Problem
@@ -90,25 +91,25 @@ MAX_SEGMENTS = 100_000
 
 def _check_choice(name: str, value: object, valid: tuple) -> str:
     if not isinstance(value, str) or value not in valid:
-        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+        raise InvalidInput(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
     return value
 
 
 def _check_n(n: object) -> int:
     if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise ValueError(f"n must be an integer, got {n!r}")
+        raise InvalidInput(f"n must be an integer, got {n!r}")
     if int(n) < 4:
-        raise ValueError(f"n = {int(n)} is too small: at least 4 nodes are needed")
+        raise InvalidInput(f"n = {int(n)} is too small: at least 4 nodes are needed")
     return int(n)
 
 
 def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
     arr = np.asarray(arr, dtype=float)
     if arr.shape != shape:
-        raise ValueError(f"guess {name} has shape {arr.shape}, expected {shape}")
+        raise InvalidInput(f"guess {name} has shape {arr.shape}, expected {shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"guess {name} is not finite at index {tuple(int(i) for i in bad)}: {arr[tuple(bad)]}")
+        raise InvalidInput(f"guess {name} is not finite at index {tuple(int(i) for i in bad)}: {arr[tuple(bad)]}")
     return arr
 
 
@@ -120,20 +121,20 @@ def segment_fractions(segments: Union[None, int, Sequence[float]]) -> List[float
     if isinstance(segments, numbers.Integral) and not isinstance(segments, bool):
         k = int(segments)
         if k < 1:
-            raise ValueError(f"segments must be >= 1, got {k}")
+            raise InvalidInput(f"segments must be >= 1, got {k}")
         if k > MAX_SEGMENTS:
-            raise ValueError(f"segments = {k} is more than {MAX_SEGMENTS}")
+            raise InvalidInput(f"segments = {k} is more than {MAX_SEGMENTS}")
         return [i / k for i in range(k)] + [1.0]
     if isinstance(segments, (bool, str)):
-        raise ValueError(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}")
+        raise InvalidInput(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}")
     try:
         if len(segments) > MAX_SEGMENTS + 1:
-            raise ValueError(f"{len(segments) - 1} segments is more than {MAX_SEGMENTS}")
+            raise InvalidInput(f"{len(segments) - 1} segments is more than {MAX_SEGMENTS}")
         b = [float(x) for x in segments]
     except TypeError:
-        raise ValueError(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}") from None
+        raise InvalidInput(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}") from None
     if len(b) < 2 or b[0] != 0.0 or b[-1] != 1.0 or any(not (y > x) for x, y in zip(b, b[1:])):
-        raise ValueError(f"segment bounds must ascend strictly from 0 to 1, got {b}")
+        raise InvalidInput(f"segment bounds must ascend strictly from 0 to 1, got {b}")
     return b
 
 
@@ -186,8 +187,8 @@ def check_memory(problem: Problem, method: str, n: int, n_segments: int,
     hint = f"n <= {n_fit} with {n_segments} segment(s)"
     if method != "dmoc" and estimate_memory(problem, method, n, 1) <= lim:
         hint += f", or at most {k_fit} segment(s) of n = {n}"
-    raise ValueError(f"n = {n} with {n_segments} segment(s) needs about {need / 2**30:.3g} GiB for method "
-                     f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (solve's memory_limit, default half the machine's memory); would fit: {hint}")
+    raise InvalidInput(f"n = {n} with {n_segments} segment(s) needs about {need / 2**30:.3g} GiB for method "
+                       f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (solve's memory_limit, default half the machine's memory); would fit: {hint}")
 
 
 def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
@@ -199,27 +200,27 @@ def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
     ``phases`` (one entry per segment, :func:`check_phases`) lets the phase boundaries move."""
     bounds = _check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
-        raise ValueError(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
+        raise InvalidInput(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
     check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1, memory_limit)
     if any(m.any() for m in problem.free_mask().values()) and method == "dmoc":
-        raise ValueError("method 'dmoc' needs every boundary value fixed (its discrete Legendre transforms "
-                         f"use them); free (nan) entries: {_free_names(problem)}")
+        raise InvalidInput("method 'dmoc' needs every boundary value fixed (its discrete Legendre transforms "
+                           f"use them); free (nan) entries: {_free_names(problem)}")
     if problem.v_bounds is not None and method != "ode":
-        raise ValueError(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
+        raise InvalidInput(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
     if method == "dmoc":
         if problem.path_constraints:
-            raise ValueError(f"method 'dmoc' has no path constraints; {len(problem.path_constraints)} given "
-                             "need another method")
+            raise InvalidInput(f"method 'dmoc' has no path constraints; {len(problem.path_constraints)} given "
+                               "need another method")
         if not problem.minimum_effort:
-            raise ValueError("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
-                             f"effort_weights {problem.effort_weights.tolist()} / time_weight "
-                             f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
+            raise InvalidInput("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
+                               f"effort_weights {problem.effort_weights.tolist()} / time_weight "
+                               f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
         if phases is not None:
-            raise ValueError("phases (moving segment boundaries) do not apply to method 'dmoc' (uniform steps)")
+            raise InvalidInput("phases (moving segment boundaries) do not apply to method 'dmoc' (uniform steps)")
         if bounds == "everywhere" and hull_bounds(problem, method):
-            raise ValueError('bounds="everywhere" does not apply to method \'dmoc\' (its forces are constant per step '
-                             "and its q linear between the steps: the bounds at the steps hold everywhere already); "
-                             'use bounds="nodes"')
+            raise InvalidInput('bounds="everywhere" does not apply to method \'dmoc\' (its forces are constant per step '
+                               "and its q linear between the steps: the bounds at the steps hold everywhere already); "
+                               'use bounds="nodes"')
         return _dmoc_core(problem, n, segments)
     phases = check_phases(phases, len(segment_fractions(segments)) - 1)
     return _nlp_core(problem, method, n, grid, metric, quadrature_points, segments, phases,
@@ -232,16 +233,16 @@ def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[L
     if phases is None:
         return None
     if isinstance(phases, (str, bytes)) or not isinstance(phases, Sequence):
-        raise ValueError(f"phases must be a sequence of phase indices, one per segment, got {phases!r}")
+        raise InvalidInput(f"phases must be a sequence of phase indices, one per segment, got {phases!r}")
     out = []
     for x in phases:
         if isinstance(x, bool) or not isinstance(x, numbers.Integral):
-            raise ValueError(f"phases must hold integers, got {x!r} in {list(phases)!r}")
+            raise InvalidInput(f"phases must hold integers, got {x!r} in {list(phases)!r}")
         out.append(int(x))
     if len(out) != n_segments:
-        raise ValueError(f"phases has {len(out)} entries for {n_segments} segment(s): {out}")
+        raise InvalidInput(f"phases has {len(out)} entries for {n_segments} segment(s): {out}")
     if out[0] != 0 or any(b - a not in (0, 1) for a, b in zip(out, out[1:])):
-        raise ValueError(f"phases must start at 0 and rise by 0 or 1 from one segment to the next, got {out}")
+        raise InvalidInput(f"phases must start at 0 and rise by 0 or 1 from one segment to the next, got {out}")
     return out
 
 
@@ -496,14 +497,14 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     n = _check_n(n)
     if quadrature_points is not None:
         if method != "galerkin":
-            raise ValueError(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
+            raise InvalidInput(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
         if isinstance(quadrature_points, bool) or not isinstance(quadrature_points, numbers.Integral):
-            raise ValueError(f"quadrature_points must be an integer, got {quadrature_points!r}")
+            raise InvalidInput(f"quadrature_points must be an integer, got {quadrature_points!r}")
         if quadrature_points > 10_000:
-            raise ValueError(f"quadrature_points = {quadrature_points} is more than 10000")
+            raise InvalidInput(f"quadrature_points = {quadrature_points} is more than 10000")
         quadrature_points = _check_n(quadrature_points) if quadrature_points >= 4 else int(quadrature_points)
         if quadrature_points < 1:
-            raise ValueError(f"quadrature_points must be >= 1, got {quadrature_points}")
+            raise InvalidInput(f"quadrature_points must be >= 1, got {quadrature_points}")
     if isinstance(guess, Guess):
         g, guess_name = guess, guess.source or "guess"
     else:
@@ -516,18 +517,18 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
     if not np.all(np.isfinite(z0)):
-        raise ValueError("the initial point is not finite (the guess or the problem data overflow); "
-                         "check the problem's numbers or try guess='linear'")
+        raise InvalidInput("the initial point is not finite (the guess or the problem data overflow); "
+                           "check the problem's numbers or try guess='linear'")
     try:
         c0 = np.asarray(core.constraints(z0), dtype=float)
     except _core.ConvergenceError as exc:
-        raise ValueError(f"the problem cannot be evaluated at the initial point ({exc}): degenerate chain "
-                         "data (lengths, masses, inertias, gravity)") from None
+        raise InvalidInput(f"the problem cannot be evaluated at the initial point ({exc}): degenerate chain "
+                           "data (lengths, masses, inertias, gravity)") from None
     if not (np.all(np.isfinite(c0)) and np.isfinite(float(core.objective(z0)))):
         # Ipopt's MUMPS was seen to crash (SIGSEGV) on NaN constraints at the starting point.
-        raise ValueError(f"the constraints are not finite at the initial point (first bad row "
-                         f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
-                         "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
+        raise InvalidInput(f"the constraints are not finite at the initial point (first bad row "
+                           f"{int(np.flatnonzero(~np.isfinite(c0))[0]) if not np.all(np.isfinite(c0)) else -1}): "
+                           "the problem's numbers overflow (lengths, boundary values, tf bounds?)")
     cl, cu = constraint_bounds(core, problem)
     # A warm start of a problem with inequalities (path rows, finite box bounds on the core's
     # blocks) carries their active set, which Ipopt's default barrier restart (mu = 0.1, the start
@@ -594,7 +595,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
 
 def _dmoc_core(problem: Problem, n: int, segments: Any = None) -> Any:
     if segments not in (None, 1):
-        raise ValueError(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
+        raise InvalidInput(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
     lo, _ = problem.tf_bounds
     return _core.NlpCore.dmoc(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
                           problem.v0.tolist(), problem.qf.tolist(), problem.vf.tolist(), problem.free_tf,

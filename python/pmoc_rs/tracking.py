@@ -34,6 +34,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.verify import barycentric_at
 
 __all__ = ["Controller", "Trajectory", "SweepResult", "stabilize", "simulate", "robustness",
@@ -127,8 +128,8 @@ def _goal(sol) -> _Goal:
     q = np.where(np.isnan(qf), q_end, qf).astype(float)
     v = np.where(np.isnan(vf), v_end, vf).astype(float)
     if np.max(np.abs(v)) > 1e-6:
-        raise ValueError(f"the goal velocity v = {v.tolist()} is not rest: a moving goal has no holding LQR "
-                         "(stabilize needs a goal at an equilibrium)")
+        raise InvalidInput(f"the goal velocity v = {v.tolist()} is not rest: a moving goal has no holding LQR "
+                           "(stabilize needs a goal at an equilibrium)")
     v = np.zeros_like(v)
     chain = sol.chain
     # At rest M a = u + L_q(q, 0): the holding force is -L_q = -M a(q, 0, 0).
@@ -136,8 +137,8 @@ def _goal(sol) -> _Goal:
     act = np.asarray(chain.actuated, bool)
     if np.any(np.abs(lq[~act]) > _EQUILIBRIUM_TOL):
         bad = int(np.flatnonzero(~act & (np.abs(lq) > _EQUILIBRIUM_TOL))[0])
-        raise ValueError(f"the goal q = {q.tolist()} is not an equilibrium: gravity acts on passive joint {bad} "
-                         f"with force {lq[bad]:.3g}, which no actuator can hold")
+        raise InvalidInput(f"the goal q = {q.tolist()} is not an equilibrium: gravity acts on passive joint {bad} "
+                           f"with force {lq[bad]:.3g}, which no actuator can hold")
     u = np.where(act, -lq, 0.0)
     return _Goal(q=q, v=v, u=u)
 
@@ -148,7 +149,7 @@ def _floats(x: Any, name: str) -> np.ndarray:
         return np.asarray(x, dtype=float)
     except (TypeError, ValueError, OverflowError):
         r = repr(x)
-        raise ValueError(f"{name} = {r if len(r) <= 80 else r[:77] + '...'} is not an array of numbers") from None
+        raise InvalidInput(f"{name} = {r if len(r) <= 80 else r[:77] + '...'} is not an array of numbers") from None
 
 
 def _weights(Q: Any, R: Any, n: int, m: int, q_name: str = "Q") -> Tuple[np.ndarray, np.ndarray]:
@@ -159,17 +160,17 @@ def _weights(Q: Any, R: Any, n: int, m: int, q_name: str = "Q") -> Tuple[np.ndar
         if a.ndim == 1:
             a = np.diag(a)
         if a.shape != (size, size):
-            raise ValueError(f"{name} has shape {np.shape(x)}, expected ({size}, {size}) or ({size},)")
+            raise InvalidInput(f"{name} has shape {np.shape(x)}, expected ({size}, {size}) or ({size},)")
         if not np.all(np.isfinite(a)) or not np.allclose(a, a.T):
-            raise ValueError(f"{name} = {a.tolist()} must be finite and symmetric")
+            raise InvalidInput(f"{name} = {a.tolist()} must be finite and symmetric")
         return 0.5 * (a + a.T)
 
     Qm = square(Q, 2 * n, q_name, np.diag([10.0] * n + [1.0] * n))
     Rm = square(R, m, "R", np.eye(m))
     if np.min(np.linalg.eigvalsh(Qm)) < -1e-12:
-        raise ValueError(f"{q_name} = {Qm.tolist()} must be positive semidefinite")
+        raise InvalidInput(f"{q_name} = {Qm.tolist()} must be positive semidefinite")
     if np.min(np.linalg.eigvalsh(Rm)) <= 0:
-        raise ValueError(f"R = {Rm.tolist()} must be positive definite")
+        raise InvalidInput(f"R = {Rm.tolist()} must be positive definite")
     return Qm, Rm
 
 
@@ -224,7 +225,7 @@ class Controller:
         flat = arr.reshape(-1)
         if not np.all(np.isfinite(flat)) or np.any(flat < 0):
             bad = flat[~(np.isfinite(flat) & (flat >= 0))][0]
-            raise ValueError(f"t = {float(bad)!r} must be finite and >= 0")
+            raise InvalidInput(f"t = {float(bad)!r} must be finite and >= 0")
         return flat, arr.ndim == 0
 
     def _one(self, t: float, ref: Optional[float] = None) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -333,7 +334,7 @@ def _solution(sol) -> Any:
         return sol
     if isinstance(sol, (str, bytes)) or hasattr(sol, "__fspath__"):
         return load(sol)
-    raise ValueError(f"expected a Solution or the path of a solution file, got {type(sol).__name__}")
+    raise InvalidInput(f"expected a Solution or the path of a solution file, got {type(sol).__name__}")
 
 
 def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
@@ -362,20 +363,20 @@ def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
     n = chain.n_links
     act = np.flatnonzero(np.asarray(chain.actuated, bool))
     if act.size == 0:
-        raise ValueError("the chain has no actuated joint: nothing to stabilize with")
+        raise InvalidInput("the chain has no actuated joint: nothing to stabilize with")
     Qm, Rm = _weights(Q, R, n, act.size)
     goal = _goal(sol)
     Af, Bf = _linearize(chain, goal.q, goal.v, goal.u, act)
     try:
         S = solve_continuous_are(Af, Bf, Qm, Rm)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ValueError(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
-                         f"{act.tolist()} (the algebraic Riccati equation has no stabilizing solution: {exc})") from None
+        raise InvalidInput(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
+                           f"{act.tolist()} (the algebraic Riccati equation has no stabilizing solution: {exc})") from None
     Kf = np.linalg.solve(Rm, Bf.T @ S)
     eig = np.linalg.eigvals(Af - Bf @ Kf)
     if not np.all(np.isfinite(S)) or np.max(eig.real) >= 0:
-        raise ValueError(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
-                         f"{act.tolist()} (closed-loop eigenvalue {eig[np.argmax(eig.real)]:.3g})")
+        raise InvalidInput(f"the goal q = {goal.q.tolist()} is not stabilizable with the actuated joints "
+                           f"{act.tolist()} (closed-loop eigenvalue {eig[np.argmax(eig.real)]:.3g})")
     P_end = S if Qf is None else _weights(Qf, None, n, act.size, q_name="Qf")[0]
     r_inv = np.linalg.inv(Rm)
     pieces = _pieces(sol)
@@ -395,7 +396,7 @@ def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
         scale = max(1.0, float(np.max(np.abs(P_b))))
         r = solve_ivp(rhs, (p.b, p.a), P_b.ravel(), method="DOP853", rtol=RTOL, atol=ATOL * scale, dense_output=True)
         if r.status < 0 or not np.all(np.isfinite(r.y[:, -1])):
-            raise ValueError(f"the Riccati equation could not be integrated on [{p.a:.4g}, {p.b:.4g}]: {r.message}")
+            raise InvalidInput(f"the Riccati equation could not be integrated on [{p.a:.4g}, {p.b:.4g}]: {r.message}")
         riccati[s] = r.sol
         P_b = r.y[:, -1].reshape(2 * n, 2 * n)
     return Controller(sol, Qm, Rm, P_end, goal, Kf, eig, riccati, S)
@@ -416,8 +417,8 @@ def perturbed_chain(chain, mass_scale: Union[float, Sequence[float]] = 1.0,
     s = _floats(mass_scale, "mass_scale")
     s = np.full(n, float(s)) if s.ndim == 0 else s
     if s.shape != (n,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ValueError(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one "
-                         f"per link ({n})")
+        raise InvalidInput(f"mass_scale = {np.asarray(mass_scale).tolist()} must be positive, one number or one "
+                           f"per link ({n})")
     f = chain.to_dict()
     return Chain(f["lengths"] if lengths is None else lengths, f["masses"] * s, f["com"], f["inertia"] * s,
                  chain.joint_types, chain.actuated, chain.gravity, chain.damping if damping is None else damping)
@@ -464,7 +465,7 @@ class Trajectory:
         flat = arr.reshape(-1)
         if np.any(~np.isfinite(flat)) or np.any(flat < self.t[0] - 1e-12) or np.any(flat > self.tf + 1e-12):
             bad = flat[~(np.isfinite(flat) & (flat >= self.t[0] - 1e-12) & (flat <= self.tf + 1e-12))][0]
-            raise ValueError(f"t = {float(bad)!r} is outside [0, {self.tf!r}]")
+            raise InvalidInput(f"t = {float(bad)!r} is outside [0, {self.tf!r}]")
         starts = np.array([a for a, _, _ in self._dense[1:]])
         which = np.searchsorted(starts, flat, side="right") if starts.size else np.zeros(flat.size, int)
         out = np.empty((flat.size, 2 * self.n_links))
@@ -535,9 +536,9 @@ def _noise_table(noise: Any, seed: Optional[int], act: np.ndarray, n: int, t_end
         else:
             sigma, dt = (float(x) for x in noise)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"noise = {noise!r} must be a standard deviation or (sigma, hold interval)") from None
+        raise InvalidInput(f"noise = {noise!r} must be a standard deviation or (sigma, hold interval)") from None
     if not (math.isfinite(sigma) and sigma >= 0 and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"noise = {noise!r}: sigma must be >= 0 and the hold interval > 0")
+        raise InvalidInput(f"noise = {noise!r}: sigma must be >= 0 and the hold interval > 0")
     k = max(1, int(math.ceil(t_end / dt)))
     rng = np.random.default_rng(seed)
     vals = np.zeros((k, n))
@@ -587,35 +588,35 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
     sol = _solution(sol)
     plant = sol.chain if chain is None else chain
     if not isinstance(plant, Chain):
-        raise ValueError(f"chain must be a pmoc_rs.Chain, got {type(plant).__name__}")
+        raise InvalidInput(f"chain must be a pmoc_rs.Chain, got {type(plant).__name__}")
     n = sol.n_links
     if plant.n_links != n:
-        raise ValueError(f"chain has {plant.n_links} links, the solution {n}")
+        raise InvalidInput(f"chain has {plant.n_links} links, the solution {n}")
     if controller is not None and not isinstance(controller, Controller):
-        raise ValueError(f"controller must come from pmoc_rs.stabilize, got {type(controller).__name__}")
+        raise InvalidInput(f"controller must come from pmoc_rs.stabilize, got {type(controller).__name__}")
     if controller is not None and controller.solution is not sol and not (
             controller.tf == float(sol.tf) and np.array_equal(controller.solution.t, sol.t)
             and np.array_equal(controller.solution.q, sol.q)):
-        raise ValueError(f"the controller was built for another solution (tf = {controller.tf!r}, "
-                         f"this one tf = {float(sol.tf)!r}): pass the solution it tracks")
+        raise InvalidInput(f"the controller was built for another solution (tf = {controller.tf!r}, "
+                           f"this one tf = {float(sol.tf)!r}): pass the solution it tracks")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise ValueError(f"seed = {seed!r} must be a non-negative integer")
+        raise InvalidInput(f"seed = {seed!r} must be a non-negative integer")
     tf = float(sol.tf)
     if t_end is None:
         t_end = tf + DEFAULT_SETTLE if controller is not None else tf
     te = _floats(t_end, "t_end")
     t_end = float(te) if te.ndim == 0 else math.nan  # not a number: the check below names it
     if not (math.isfinite(t_end) and t_end > 0):
-        raise ValueError(f"t_end = {te.tolist()!r} must be one finite positive number")
+        raise InvalidInput(f"t_end = {te.tolist()!r} must be one finite positive number")
     for name, tol in (("rtol", rtol), ("atol", atol)):
         if not (math.isfinite(tol) and tol > 0):
-            raise ValueError(f"{name} = {tol!r} must be positive")
+            raise InvalidInput(f"{name} = {tol!r} must be positive")
     if x0 is None:
         y0 = np.concatenate([sol.q_at(0.0), sol.v_at(0.0)])
     else:
         y0 = _floats(x0, "x0").reshape(-1)
         if y0.shape != (2 * n,) or not np.all(np.isfinite(y0)):
-            raise ValueError(f"x0 = {np.asarray(x0).tolist()} must be {2 * n} finite numbers (q, then v)")
+            raise InvalidInput(f"x0 = {np.asarray(x0).tolist()} must be {2 * n} finite numbers (q, then v)")
     act_mask = np.asarray(plant.actuated, bool)
     act = np.flatnonzero(act_mask)
     bounds = _bounds(sol) if saturate else None
@@ -626,7 +627,7 @@ def simulate(sol, controller: Optional[Controller] = None, *, x0: Any = None, ch
         lost = math.pi if ctl is not None else math.inf
     lost = float(lost)
     if not lost > 0:
-        raise ValueError(f"lost = {lost!r} must be positive")
+        raise InvalidInput(f"lost = {lost!r} must be positive")
 
     last: List[Any] = [None, None]  # the latest (t, ref) and its nominal: the event asks again at a step's end
 
@@ -816,11 +817,11 @@ def robustness(sol, controller: Optional[Controller] = None, *, samples: Optiona
     sol = _solution(sol)
     for name, x in (("perturb", perturb), ("mass_error", mass_error), ("tol_q", tol_q), ("tol_v", tol_v)):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
-            raise ValueError(f"{name} = {x!r} must be a finite number >= 0")
+            raise InvalidInput(f"{name} = {x!r} must be a finite number >= 0")
     if mass_error >= 1:
-        raise ValueError(f"mass_error = {mass_error!r} must be < 1 (masses stay positive)")
+        raise InvalidInput(f"mass_error = {mass_error!r} must be < 1 (masses stay positive)")
     if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
-        raise ValueError(f"samples = {samples!r} must be a positive integer")
+        raise InvalidInput(f"samples = {samples!r} must be a positive integer")
     ctl = None if open_loop else (controller if controller is not None else stabilize(sol))
     if t_end is None:
         t_end = sol.tf + DEFAULT_SETTLE
@@ -837,7 +838,7 @@ def robustness(sol, controller: Optional[Controller] = None, *, samples: Optiona
     if workers is None:
         workers = min(len(jobs), os.cpu_count() or 1)
     if workers < 1:
-        raise ValueError(f"workers = {workers!r} must be >= 1")
+        raise InvalidInput(f"workers = {workers!r} must be >= 1")
     if workers == 1 or len(jobs) == 1:
         out = [_run_sample(j) for j in jobs]
     else:

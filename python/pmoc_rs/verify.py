@@ -70,6 +70,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from pmoc_rs.errors import InvalidInput
 
 __all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix"]
@@ -318,7 +319,7 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
                 vals[2] = np.where(soft[0][:d] > 0, np.nan, vals[2])
                 vals[3] = np.where(soft[0][d:] > 0, np.nan, vals[3])
             return ("problem", *vals)
-        raise ValueError(f"the solution's stored problem has {vals[0].size} joints, its trajectory {sol.n_links}")
+        raise InvalidInput(f"the solution's stored problem has {vals[0].size} joints, its trajectory {sol.n_links}")
     if sol.problem in problems.names():
         p = problems.get(sol.problem)
         if p.n_links == sol.n_links:
@@ -333,7 +334,7 @@ def _soft_goal(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
         return None
     w = np.array([float(x) for x in data["goal_weights"]], dtype=float)
     if w.shape != (2 * sol.n_links,):
-        raise ValueError(f"the stored goal_weights {w.tolist()} do not match {sol.n_links} joints")
+        raise InvalidInput(f"the stored goal_weights {w.tolist()} do not match {sol.n_links} joints")
     if not np.any(w > 0):
         return None
     return w, np.array([float(x) for x in list(data["qf"]) + list(data["vf"])], dtype=float)
@@ -404,7 +405,7 @@ def _cost_weights(sol, n_act: int) -> Tuple[np.ndarray, float]:
         return np.ones(n_act), 0.0
     r = np.array([float(x) for x in data["effort_weights"]], dtype=float)
     if r.shape != (n_act,):
-        raise ValueError(f"the stored effort_weights {r.tolist()} do not match {n_act} actuated joints")
+        raise InvalidInput(f"the stored effort_weights {r.tolist()} do not match {n_act} actuated joints")
     return r, float(data.get("time_weight", 0.0))
 
 
@@ -525,12 +526,12 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000
     from pmoc_rs.solution import Solution, load
 
     if not isinstance(solution, (Solution, str, os.PathLike, bytes)):
-        raise ValueError(f"verify needs a Solution or the path of a solution file, got {type(solution).__name__}")
+        raise InvalidInput(f"verify needs a Solution or the path of a solution file, got {type(solution).__name__}")
     sol = solution if isinstance(solution, Solution) else load(solution)
     if isinstance(n_check, bool) or not isinstance(n_check, (int, np.integer)) or not 1 <= n_check <= 100_000:
-        raise ValueError(f"n_check must be an integer in 1..100000, got {n_check!r}")
+        raise InvalidInput(f"n_check must be an integer in 1..100000, got {n_check!r}")
     if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not (float(tol) > 0):
-        raise ValueError(f"tol must be a positive number, got {tol!r}")
+        raise InvalidInput(f"tol must be a positive number, got {tol!r}")
     chain = sol.chain
     act = np.asarray(chain.actuated, bool)
     pieces = _pieces(sol)
@@ -691,7 +692,7 @@ def simulate_step(chain, q0: Sequence[float], p0: Sequence[float], u: Any, h: fl
     if ua.ndim == 0 or ua.shape == (d,):
         ua = np.broadcast_to(ua, (n, d))
     if ua.shape != (n, d):
-        raise ValueError(f"u has shape {np.shape(u)}, expected (), ({d},) or ({n}, {d})")
+        raise InvalidInput(f"u has shape {np.shape(u)}, expected (), ({d},) or ({n}, {d})")
     _, qh, ph, jac, _, _ = _core.simulate_step(chain._core, [float(x) for x in np.ravel(q0)],
                                                [float(x) for x in np.ravel(p0)],
                                                np.ascontiguousarray(ua.reshape(-1)), float(h), int(n), grid,

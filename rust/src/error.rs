@@ -1,6 +1,7 @@
 //! The crate's one error type. Everything a user can trigger is an `Err` before it reaches the
-//! bindings; the bindings map `InvalidArgument` to Python's `ValueError` (the message names the
-//! bad value) and `NoConvergence` to `pmoc_rs.ConvergenceError`.
+//! bindings; the bindings map each variant to one Python class (`py/errors.rs`): `InvalidArgument`
+//! to `pmoc_rs.InvalidInput` (a `ValueError`; the message names the bad value), `NoConvergence` to
+//! `pmoc_rs.ConvergenceError`, `Singular` to `pmoc_rs.SingularMatrixError`.
 
 use std::fmt;
 

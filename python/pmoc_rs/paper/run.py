@@ -10,6 +10,7 @@ import time
 from dataclasses import asdict
 from typing import Any, Dict, List, Optional, TextIO, Tuple
 
+from pmoc_rs.errors import InvalidInput
 from pmoc_rs.paper.config import PAPER_SNOPT, PaperConfig, _CONFIG
 from pmoc_rs.paper.figures import _figures
 from pmoc_rs.paper.records import _Log, _add_replay, _certify, _clock, _cost, _e, _fill, _g, _num, _record, _residual, _resolution
@@ -97,7 +98,7 @@ def run_paper(out_dir: str, quick: bool = False, *, config: Optional[PaperConfig
     cfg = config if config is not None else (PaperConfig.quick() if quick else PaperConfig())
     for key in cfg.configs:
         if key not in _CONFIG:
-            raise ValueError(f"unknown configuration {key!r}; valid: {', '.join(_CONFIG)}")
+            raise InvalidInput(f"unknown configuration {key!r}; valid: {', '.join(_CONFIG)}")
     for p in cfg.problems:
         problems.get(p)  # ValueError on an unknown name, before any work
     os.makedirs(out_dir, exist_ok=True)
