@@ -11,6 +11,7 @@ import pmoc_rs
 LAYERS = [
     {"_core", "errors", "_ipopt", "chain", "grid", "quadrature", "animate", "plotting"},
     {"problem", "problem_file"},
+    {"methods"},
     {"solution", "switching"},
     {"problems"},
     {"solve"},

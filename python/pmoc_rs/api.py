@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Dict, Optional, Sequence, Union
 
+from pmoc_rs.methods import Method
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.refine import solve_refined
 from pmoc_rs.solution import Solution
@@ -14,7 +15,7 @@ from pmoc_rs.solve import solve_once
 __all__ = ["solve"]
 
 
-def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
+def solve(problem: Union[Problem, str], method: Union[str, Method] = "pmoc", n: int = 64,
           grid: str = "chebyshev-lobatto", metric: str = "gauss",
           guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
           quadrature_points: Optional[int] = None,
@@ -32,7 +33,10 @@ def solve(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
     ----------
     problem : Problem or str
         A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
-    method : {"pmoc", "dae", "ode", "galerkin", "dmoc"}
+    method : {"pmoc", "dae", "ode", "galerkin", "dmoc"} or :class:`pmoc_rs.methods.Method`
+        A name of the registry :data:`pmoc_rs.methods.METHODS`, or an instance carrying its own
+        options (``Pmoc(metric="lobatto")``, ``Galerkin(points=40)``; then ``metric`` and
+        ``quadrature_points`` are not needed).
         ``dmoc`` is the fixed-order midpoint foil; its ``n`` is the number of uniform steps.
     n : int
         Number of grid nodes (>= 4), per segment.

@@ -86,6 +86,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
+from pmoc_rs.methods import as_method
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
@@ -366,7 +367,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     if kind == "limits" and not has_input_bounds(prob):
         raise InvalidInput(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
                            "the limits route tightens them (use 'direct')")
-    if kind == "resolution" and method == "dmoc":
+    if kind == "resolution" and not as_method(method).supports_segments:
         raise InvalidInput("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
     if kind == "design" and designs is not None and not len(designs):
         raise InvalidInput("designs is empty: give at least one design point, or leave it out for a sweep")
@@ -380,7 +381,7 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
     opts = dict(solve_options)
     opts.setdefault("max_nodes", 2048)
     opts.setdefault("max_rounds", 12)
-    if kind == "limits" and method != "dmoc":
+    if kind == "limits" and as_method(method).collocation:
         # the bounds between the nodes too: an active arc's polynomial overshoots a nodal bound
         # (measured: the cart-pole with |F| <= 10 certified in 23 s with it, not in 120 s without)
         opts.setdefault("bounds", "everywhere")

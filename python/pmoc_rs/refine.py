@@ -66,6 +66,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
+from pmoc_rs.methods import as_method
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
 from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
@@ -254,7 +255,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # over the next segment: bounds="everywhere" makes the polynomial leave the bound a whole
         # segment early); on a phased mesh only a change of the structure (the number of phases).
         inner: List[float] = []
-        if sol.success and method != "dmoc" and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
+        if sol.success and as_method(method).collocation and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
             switches = switch_times(found, sol.tf)
             if phases is None:
                 inner = switches

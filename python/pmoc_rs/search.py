@@ -55,10 +55,9 @@ import os
 import signal
 import socket
 import sqlite3
-import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, TextIO, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, TextIO, Tuple, Union
 
 import numpy as np
 
@@ -263,7 +262,6 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     ``min(run_budget, deadline - now)`` seconds. Returns the record and the solution's ``.npz``.
     """
     from pmoc_rs.api import solve
-    from pmoc_rs.verify import verify
 
     t0 = time.perf_counter()
     rec = _blank_record(spec, worker=_worker_name())

@@ -18,18 +18,19 @@ from __future__ import annotations
 
 import numbers
 import time
-from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs import _core
 from pmoc_rs._ipopt import run_ipopt
-from pmoc_rs.problem import Guess, PathConstraint, Problem
+from pmoc_rs.methods import (METHODS, METRICS, HullBound, Method, NlpSpec, _check_n, as_method, nlp_spec,
+                             segment_fractions)
+from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
-__all__ = ["solve_once", "NlpSpec", "HullBound", "nlp_spec", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS", "BOUNDED_OPTIONS",
+__all__ = ["solve_once", "build_core", "NlpSpec", "HullBound", "nlp_spec", "segment_fractions", "METHODS", "METRICS", "GRIDS", "BOUNDS", "WARM_START_OPTIONS", "BOUNDED_OPTIONS",
            "POLISH_OPTIONS", "MIN_PHASE_SCALE", "check_phases"]
 
 #: Ipopt options of a solve warm-started on the guess's own mesh (same method, grid, nodes and
@@ -79,28 +80,16 @@ def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> boo
     theirs = np.asarray(guess.segment_bounds, dtype=float) / float(guess.tf)
     return theirs.size == len(mine) and bool(np.allclose(theirs, mine, rtol=0.0, atol=1e-12))
 
-METHODS = ("pmoc", "dae", "ode", "galerkin", "dmoc")
-METRICS = ("gauss", "lobatto", "quadrature")
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
 #: Where box bounds are imposed (``solve(bounds=...)``).
 BOUNDS = ("nodes", "everywhere")
 _INF = 1e20
-#: Most segments of an hp discretization.
-MAX_SEGMENTS = 100_000
 
 
 def _check_choice(name: str, value: object, valid: tuple) -> str:
     if not isinstance(value, str) or value not in valid:
         raise InvalidInput(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
     return value
-
-
-def _check_n(n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise InvalidInput(f"n must be an integer, got {n!r}")
-    if int(n) < 4:
-        raise InvalidInput(f"n = {int(n)} is too small: at least 4 nodes are needed")
-    return int(n)
 
 
 def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
@@ -111,31 +100,6 @@ def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise InvalidInput(f"guess {name} is not finite at index {tuple(int(i) for i in bad)}: {arr[tuple(bad)]}")
     return arr
-
-
-def segment_fractions(segments: Union[None, int, Sequence[float]]) -> List[float]:
-    """Segment bounds as fractions of ``tf``: ``None`` or 1 -> one polynomial, ``K`` -> ``K``
-    equal segments, or explicit ascending bounds from 0 to 1."""
-    if segments is None:
-        return [0.0, 1.0]
-    if isinstance(segments, numbers.Integral) and not isinstance(segments, bool):
-        k = int(segments)
-        if k < 1:
-            raise InvalidInput(f"segments must be >= 1, got {k}")
-        if k > MAX_SEGMENTS:
-            raise InvalidInput(f"segments = {k} is more than {MAX_SEGMENTS}")
-        return [i / k for i in range(k)] + [1.0]
-    if isinstance(segments, (bool, str)):
-        raise InvalidInput(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}")
-    try:
-        if len(segments) > MAX_SEGMENTS + 1:
-            raise InvalidInput(f"{len(segments) - 1} segments is more than {MAX_SEGMENTS}")
-        b = [float(x) for x in segments]
-    except TypeError:
-        raise InvalidInput(f"segments must be a count or ascending bounds in [0, 1], got {segments!r}") from None
-    if len(b) < 2 or b[0] != 0.0 or b[-1] != 1.0 or any(not (y > x) for x, y in zip(b, b[1:])):
-        raise InvalidInput(f"segment bounds must ascend strictly from 0 to 1, got {b}")
-    return b
 
 
 def _machine_memory() -> float:
@@ -153,26 +117,13 @@ def _machine_memory() -> float:
 MEMORY_LIMIT: Optional[float] = None
 
 
-def estimate_memory(problem: Problem, method: str, n: int, n_segments: int) -> float:
-    """An upper estimate (bytes) of what the NLP and its factorization need.
-
-    Per segment the spectral operators are dense ``n x n``; the Jacobian and the Lagrangian
-    Hessian couple every pair of nodes of a segment, so the KKT matrix holds dense blocks of
-    side ``n * w`` (``w`` unknowns per node: ``d`` coordinates, ``d`` velocities for ``ode``,
-    the controls), and MUMPS fills them in. We count 8-byte values and 4-byte indices for the
-    Jacobian and Hessian entries (``~2 (n w)^2`` per segment), the factor (``~(n w)^2``), and a
-    safety factor of 2. ``dmoc`` is banded: ``n`` steps of ``w^2`` entries.
-    """
-    d = int(problem.chain.n_links)
-    na = int(np.count_nonzero(np.asarray(problem.chain.actuated, bool)))
-    w = 2 * d + na if method == "ode" else d + na
-    if method == "dmoc":
-        return 2.0 * 40.0 * float(n + 1) * float(w) ** 2 * 8.0 + 1e6
-    block = (float(n) * w) ** 2
-    return 2.0 * float(n_segments) * (3.0 * block * 12.0 + 6.0 * float(n) ** 2 * 8.0) + 1e6
+def estimate_memory(problem: Problem, method: Union[str, Method], n: int, n_segments: int) -> float:
+    """An upper estimate (bytes) of what the NLP and its factorization need
+    (:meth:`pmoc_rs.methods.Method.estimate_memory`)."""
+    return as_method(method).estimate_memory(problem, n, n_segments)
 
 
-def check_memory(problem: Problem, method: str, n: int, n_segments: int,
+def check_memory(problem: Problem, method: Union[str, Method], n: int, n_segments: int,
                  limit: Optional[float] = None) -> None:
     """ValueError when :func:`estimate_memory` exceeds ``limit`` (default :data:`MEMORY_LIMIT`,
     else half the machine's memory), naming the largest ``n`` and segment count that fit."""
@@ -185,46 +136,32 @@ def check_memory(problem: Problem, method: str, n: int, n_segments: int,
         n_fit = max(4, int(n_fit * 0.9))
     k_fit = max(1, int(lim // max(estimate_memory(problem, method, n, 1), 1.0)))
     hint = f"n <= {n_fit} with {n_segments} segment(s)"
-    if method != "dmoc" and estimate_memory(problem, method, n, 1) <= lim:
+    if as_method(method).supports_segments and estimate_memory(problem, method, n, 1) <= lim:
         hint += f", or at most {k_fit} segment(s) of n = {n}"
     raise InvalidInput(f"n = {n} with {n_segments} segment(s) needs about {need / 2**30:.3g} GiB for method "
-                       f"{method!r}, above the limit of {lim / 2**30:.3g} GiB (solve's memory_limit, default half the machine's memory); would fit: {hint}")
+                       f"{as_method(method).name!r}, above the limit of {lim / 2**30:.3g} GiB (solve's memory_limit, default half the machine's memory); would fit: {hint}")
 
 
-def build_core(problem: Problem, method: str, n: int, grid: str, metric: str,
-               quadrature_points: Optional[int] = None,
+def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str = "chebyshev-lobatto",
+               metric: Optional[str] = None, quadrature_points: Optional[int] = None,
                segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None,
                bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Any:
     """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError).
-    ``bounds="everywhere"`` adds the Bernstein hull rows (box bounds between the nodes, :func:`hull_bounds`);
-    ``phases`` (one entry per segment, :func:`check_phases`) lets the phase boundaries move."""
+    ``method`` a :class:`~pmoc_rs.methods.Method` or its name (with the string conveniences
+    ``metric`` and ``quadrature_points``); ``bounds="everywhere"`` adds the Bernstein hull rows
+    (box bounds between the nodes, :func:`hull_bounds`); ``phases`` (one entry per segment,
+    :func:`check_phases`) lets the phase boundaries move."""
+    meth = as_method(method, metric, quadrature_points)
     bounds = _check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise InvalidInput(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
-    check_memory(problem, method, n, len(segment_fractions(segments)) - 1 if method != "dmoc" else 1, memory_limit)
-    if any(m.any() for m in problem.free_mask().values()) and method == "dmoc":
-        raise InvalidInput("method 'dmoc' needs every boundary value fixed (its discrete Legendre transforms "
-                           f"use them); free (nan) entries: {_free_names(problem)}")
-    if problem.v_bounds is not None and method != "ode":
-        raise InvalidInput(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {method!r}")
-    if method == "dmoc":
-        if problem.path_constraints:
-            raise InvalidInput(f"method 'dmoc' has no path constraints; {len(problem.path_constraints)} given "
-                               "need another method")
-        if not problem.minimum_effort:
-            raise InvalidInput("method 'dmoc' implements only the minimum-effort cost with a hard goal; "
-                               f"effort_weights {problem.effort_weights.tolist()} / time_weight "
-                               f"{problem.time_weight} / goal_weights {problem.goal_weights.tolist()} need another method")
-        if phases is not None:
-            raise InvalidInput("phases (moving segment boundaries) do not apply to method 'dmoc' (uniform steps)")
-        if bounds == "everywhere" and hull_bounds(problem, method):
-            raise InvalidInput('bounds="everywhere" does not apply to method \'dmoc\' (its forces are constant per step '
-                               "and its q linear between the steps: the bounds at the steps hold everywhere already); "
-                               'use bounds="nodes"')
-        return _dmoc_core(problem, n, segments)
-    phases = check_phases(phases, len(segment_fractions(segments)) - 1)
-    return _nlp_core(problem, method, n, grid, metric, quadrature_points, segments, phases,
-                     hull_bounds(problem, method) if bounds == "everywhere" else [])
+    n_segments = len(segment_fractions(segments)) - 1 if meth.supports_segments else 1
+    check_memory(problem, meth, n, n_segments, memory_limit)
+    hull = hull_bounds(problem, meth) if bounds == "everywhere" else []
+    meth.check(problem, phases, hull)
+    if meth.supports_segments:
+        phases = check_phases(phases, n_segments)
+    return meth.build(problem, n, grid, segments, phases, hull)
 
 
 def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[List[int]]:
@@ -246,82 +183,12 @@ def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[L
     return out
 
 
-@dataclass(frozen=True)
-class HullBound:
-    """``lower <= x(t) <= upper`` between the nodes for component ``component`` of the sampled block
-    ``block`` (``"q"``, ``"v"`` of ``ode``, ``"u"``: index among the actuated joints), kept by the
-    Bernstein hull rows of ``bounds="everywhere"``."""
-
-    block: str
-    component: int
-    lower: float
-    upper: float
-
-
-@dataclass(frozen=True)
-class NlpSpec:
-    """Everything that defines one collocation NLP, as the Rust core reads it (``_core.NlpCore(spec)``
-    takes it attribute by attribute; ``docs/architecture.md``). Boundary values are fixed numbers
-    (free entries are 0 here and unconstrained by their rows' bounds, :func:`constraint_bounds`);
-    ``tf`` is the fixed final time (ignored when ``free_tf``); ``segments`` the segment bounds as
-    fractions of ``tf``; ``phases`` one phase per segment when the boundaries move (empty: fixed).
-    The row blocks: ``path`` (rows ``layout.path``; a keep-out row is bounded by ``[0, inf)``
-    whatever its ``lower``/``upper``), ``hull`` (rows ``layout.hull``) and ``soft_goal`` (``(entry,
-    weight)``, entry ``0..d`` for ``qf``, ``d..2d`` for ``vf``: a penalty in the cost, no rows)."""
-
-    chain: Any
-    design: Tuple[int, ...]
-    method: str
-    metric: str
-    grid: str
-    n: int
-    q0: Tuple[float, ...]
-    v0: Tuple[float, ...]
-    qf: Tuple[float, ...]
-    vf: Tuple[float, ...]
-    free_tf: bool
-    tf: float
-    equalities: Tuple[Tuple[Tuple[float, ...], float], ...] = ()
-    quadrature_points: Optional[int] = None
-    segments: Tuple[float, ...] = (0.0, 1.0)
-    effort_weights: Tuple[float, ...] = ()
-    time_weight: float = 0.0
-    phases: Tuple[int, ...] = ()
-    path: Tuple[PathConstraint, ...] = ()
-    hull: Tuple[HullBound, ...] = ()
-    soft_goal: Tuple[Tuple[int, float], ...] = ()
-
-
-def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str,
-             quadrature_points: Optional[int] = None, segments: Any = None,
-             phases: Optional[List[int]] = None, hull: Sequence[HullBound] = ()) -> NlpSpec:
-    """The :class:`NlpSpec` of ``problem`` (arguments validated by :func:`build_core`)."""
-    fixed = {k: tuple(np.nan_to_num(getattr(problem, k), nan=0.0).tolist()) for k in ("q0", "v0", "qf", "vf")}
-    return NlpSpec(
-        chain=problem.chain._core, design=tuple(problem.design), method=method, metric=metric, grid=grid, n=n,
-        free_tf=problem.free_tf, tf=float(problem.tf_bounds[0]),
-        equalities=tuple((tuple(map(float, c)), float(r)) for c, r in problem.design_equalities),
-        quadrature_points=quadrature_points, segments=tuple(segment_fractions(segments)),
-        effort_weights=tuple(float(x) for x in problem.effort_weights), time_weight=float(problem.time_weight),
-        phases=tuple(phases or ()), path=tuple(problem.path_constraints), hull=tuple(hull),
-        soft_goal=tuple((int(i), float(problem.goal_weights[i])) for i in np.flatnonzero(problem.goal_weights > 0)),
-        **fixed)
-
-
-def _nlp_core(problem: Problem, method: str, n: int, grid: str, metric: str,
-              quadrature_points: Optional[int], segments: Any, phases: Optional[List[int]] = None,
-              hull: Sequence[HullBound] = ()) -> Any:
-    """The Rust NLP with every row block the problem has: path constraints (rows ``layout.path``),
-    the Bernstein rows of ``hull`` (rows ``layout.hull``) and the soft goal's penalty."""
-    return _core.NlpCore(nlp_spec(problem, method, n, grid, metric, quadrature_points, segments, phases, hull))
-
-
-def hull_bounds(problem: Problem, method: str) -> List[HullBound]:
+def hull_bounds(problem: Problem, method: Union[str, Method]) -> List[HullBound]:
     """The box bounds kept between the nodes by ``bounds="everywhere"``: every component of ``q``,
     ``v`` (``ode``) and ``u`` (actuated joints) with a finite bound, in that order."""
     act = np.flatnonzero(problem.chain.actuated)
     out = []
-    for name in ("q", "v", "u") if method == "ode" else ("q", "u"):
+    for name in ("q", "v", "u") if as_method(method).has_velocity else ("q", "u"):
         box = _box(problem, name, list(act))
         if box is None:
             continue
@@ -329,10 +196,6 @@ def hull_bounds(problem: Problem, method: str) -> List[HullBound]:
             if np.isfinite(lo) or np.isfinite(hi):
                 out.append(HullBound(name, c, float(lo), float(hi)))
     return out
-
-
-def _free_names(problem: Problem) -> str:
-    return ", ".join(f"{k}[{i}]" for k, m in problem.free_mask().items() for i in np.flatnonzero(m)) or "none"
 
 
 def constraint_bounds(core: Any, problem: Problem) -> tuple:
@@ -490,29 +353,16 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     if not isinstance(problem, Problem):
         from pmoc_rs import problems as _problems
         problem = _problems.resolve(problem)
-    method = _check_choice("method", method, METHODS)
+    meth = as_method(method, metric, quadrature_points)
     grid = _check_choice("grid", grid, GRIDS)
-    if method == "pmoc":
-        metric = _check_choice("metric", metric, METRICS)
     n = _check_n(n)
-    if quadrature_points is not None:
-        if method != "galerkin":
-            raise InvalidInput(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
-        if isinstance(quadrature_points, bool) or not isinstance(quadrature_points, numbers.Integral):
-            raise InvalidInput(f"quadrature_points must be an integer, got {quadrature_points!r}")
-        if quadrature_points > 10_000:
-            raise InvalidInput(f"quadrature_points = {quadrature_points} is more than 10000")
-        quadrature_points = _check_n(quadrature_points) if quadrature_points >= 4 else int(quadrature_points)
-        if quadrature_points < 1:
-            raise InvalidInput(f"quadrature_points must be >= 1, got {quadrature_points}")
     if isinstance(guess, Guess):
         g, guess_name = guess, guess.source or "guess"
     else:
         from pmoc_rs import problems as _problems
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
-    core = build_core(problem, method, n, grid, metric if method == "pmoc" else "gauss", quadrature_points,
-                      segments, memory_limit, bounds, phases)
+    core = build_core(problem, meth, n, grid, None, None, segments, memory_limit, bounds, phases)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -533,14 +383,14 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
     # A warm start of a problem with inequalities (path rows, finite box bounds on the core's
     # blocks) carries their active set, which Ipopt's default barrier restart (mu = 0.1, the start
     # pushed 1 % into the box) throws away: keep the start on any mesh then.
-    bounded = bool(hull_bounds(problem, method))
+    bounded = bool(hull_bounds(problem, meth))
     inequalities = bool(problem.path_constraints) or bounded
     # A Guess carrying node values at exactly this mesh's times (a time-scaled solution) is a warm
     # start on its own mesh too.
     tf0 = float(np.clip(g.tf, *problem.tf_bounds))
     on_nodes = isinstance(guess, Guess) and all(
         _at_own_nodes(guess, b.name, tf0 * np.asarray(b.times)) is not None for b in core.layout.blocks.values())
-    if _same_mesh(guess, method, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
+    if _same_mesh(guess, meth.name, n, grid, segments) or on_nodes or (isinstance(guess, Solution) and inequalities):
         ipopt_options = {**WARM_START_OPTIONS, **ipopt_options}
     if bounded:
         ipopt_options = {**BOUNDED_OPTIONS, **ipopt_options}
@@ -563,7 +413,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         mult["hull_segments"] = per
     # Per node and joint, the box bounds' multipliers (upper minus lower: > 0 pressing on the
     # upper bound), for the switching structure (pmoc_rs.switching).
-    if method != "dmoc":
+    if meth.collocation:
         act = list(core.actuated_indices)
         signed = res.mult_x_U - res.mult_x_L
         for b in lay.blocks.values():
@@ -576,7 +426,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
             mult[f"{b.name}_bound"] = m
     total = time.perf_counter() - t_start
     return Solution(
-        problem=problem.name, method=method, grid=out.get("grid", grid), metric=metric if method == "pmoc" else "-",
+        problem=problem.name, method=meth.name, grid=out.get("grid", grid), metric=meth.metric,
         n=n, t=out["t"], q=out["q"], v=out["v"], u=out["u"], tf=out["tf"],
         params={f"l{i + 1}": float(x) for i, x in zip(problem.design, out["p"])}, chain=chain,
         cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
@@ -584,19 +434,3 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
         multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
         history=res.history, problem_data=problem.to_dict())
-
-
-# --------------------------------------------------------------------------------------------
-# dmoc (docs/theory.md §4): K uniform steps, midpoint discrete Lagrangian, one force per step.
-# ``n`` is the number of steps K. The Solution is the piecewise-linear trajectory as a segmented
-# solution: segment_bounds = the K+1 step times, t = each step's two end times (2K entries),
-# q at them, v = (q_{k+1} - q_k)/h on both, u = u_k on both, grid "uniform".
-# --------------------------------------------------------------------------------------------
-
-def _dmoc_core(problem: Problem, n: int, segments: Any = None) -> Any:
-    if segments not in (None, 1):
-        raise InvalidInput(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
-    lo, _ = problem.tf_bounds
-    return _core.NlpCore.dmoc(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
-                          problem.v0.tolist(), problem.qf.tolist(), problem.vf.tolist(), problem.free_tf,
-                          float(lo), [(list(c), float(r)) for c, r in problem.design_equalities])

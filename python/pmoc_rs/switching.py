@@ -36,6 +36,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from pmoc_rs.methods import METHODS
+
 __all__ = ["Arc", "arcs", "switch_times", "interior_switches", "switch_mesh", "GAP_TOL", "MULT_TOL", "MULT_GAP_TOL", "SIT_TOL"]
 
 #: Without recorded multipliers: a node is on a bound when within this gap of it, times ``max(1, |bound|)``.
@@ -85,7 +87,7 @@ def _boxes(problem_data: Optional[Dict[str, Any]], method: str, d: int) -> Dict[
     out = {}
     for kind in ("q", "v", "u"):
         box = problem_data.get(f"{kind}_bounds")
-        if box is None or (kind == "v" and method != "ode"):
+        if box is None or (kind == "v" and not getattr(METHODS.get(method), "has_velocity", False)):
             continue
         lo, hi = (np.asarray([float(x) for x in b], dtype=float) for b in box)  # "inf" strings parse
         if lo.size == d:
@@ -100,7 +102,7 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
     t = np.asarray(solution.t, dtype=float)
     d = int(solution.q.shape[1])
     boxes = _boxes(getattr(solution, "problem_data", None), solution.method, d)
-    if solution.method == "dmoc" or not boxes:
+    if not getattr(METHODS.get(solution.method), "collocation", False) or not boxes:
         return []
     tf = float(solution.tf)
     act = [bool(a) for a in solution.chain.actuated]

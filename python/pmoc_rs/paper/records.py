@@ -9,6 +9,7 @@ from typing import Any, Dict, Optional, TextIO, TypedDict
 import numpy as np
 
 from pmoc_rs.paper.config import PaperConfig, _CONFIG
+from pmoc_rs.methods import as_method
 
 
 def _num(x: Any) -> Any:
@@ -91,7 +92,7 @@ class RunRecord(TypedDict, total=False):
 def _record(problem: str, key: str, guess: str, n: int, phase: str) -> RunRecord:
     _, method, metric, label = _CONFIG[key]
     return {"problem": problem, "config": key, "label": label, "method": method,
-            "metric": metric if method == "pmoc" else "-", "guess": guess, "n": n, "phase": phase,
+            "metric": as_method(method, metric).metric, "guess": guess, "n": n, "phase": phase,
             "status": "not run", "success": False, "iterations": None, "cost": None, "tf": None,
             "params": {}, "wall_s": None, "certificate": None, "certified": False,
             "certified_result": False, "error": None}
