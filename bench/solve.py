@@ -20,17 +20,16 @@ Timings are best-of-k: the machine (2 cores) is shared.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
-from typing import Any, Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 
 import pmoc_rs as pm
 from pmoc_rs import problems as _problems
 from pmoc_rs import _ipopt
-from pmoc_rs.solve import build_core, initial_point, variable_bounds
+from pmoc_rs.solve import build_core, initial_point
 
 
 

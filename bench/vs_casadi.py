@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -302,7 +301,6 @@ def run_casadi(problem: Any, method: str, n: int, z0, lb, ub, opts, repeat: int,
         return ca.nlpsol("solver", "ipopt", nlp, {"ipopt": dict(opts), "print_time": False})
 
     setup, solver = _best(build, repeat)
-    m = None
     runs = []
     for r in range(repeat):
         t0 = time.perf_counter()

@@ -9,7 +9,6 @@ only. ``bench/linear_algebra.py --quick`` runs and prints its table.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 

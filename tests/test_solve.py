@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import pmoc_rs as pm
-from pmoc_rs import _core
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solve import build_core, initial_point, variable_bounds
 

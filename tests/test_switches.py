@@ -19,7 +19,7 @@ import pytest
 
 import pmoc_rs as pm
 from pmoc_rs.problem_file import loads
-from pmoc_rs.switching import Arc, arcs, interior_switches, switch_mesh, switch_times
+from pmoc_rs.switching import Arc, interior_switches, switch_mesh, switch_times
 
 CARRIAGE = """
 [chain]

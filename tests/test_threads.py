@@ -1,7 +1,6 @@
 """The ode nodes' values, Jacobians and Hessian blocks are spread over threads (``PMOC_THREADS``
 caps them): the results must not depend on the number of threads, bit for bit."""
 
-import os
 
 import numpy as np
 import pytest

@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 
 import pmoc_rs as pm
 from pmoc_rs.cli import main
-from pmoc_rs.verify import BOUNDARY_TOL, differentiation_matrix
+from pmoc_rs.verify import differentiation_matrix
 
 TF = 3.0
 

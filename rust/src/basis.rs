@@ -111,7 +111,7 @@ fn normalize(w: &mut [f64]) {
 /// `(-1)^(n-1-j)`: the product-formula sign for ascending nodes.
 #[inline]
 fn sign(n: usize, j: usize) -> f64 {
-    if (n - 1 - j) % 2 == 0 {
+    if (n - 1 - j).is_multiple_of(2) {
         1.0
     } else {
         -1.0

@@ -344,5 +344,5 @@ pub fn threads_for(n: usize, min_per: usize) -> usize {
     let cap = std::env::var("PMOC_THREADS").ok().and_then(|v| v.trim().parse::<usize>().ok()).filter(|&t| t >= 1);
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let by_work = (n / min_per.max(1)).max(1);
-    cap.unwrap_or(8).min(cores).min(by_work).min(8).max(1)
+    cap.unwrap_or(8).min(cores).min(by_work).clamp(1, 8)
 }

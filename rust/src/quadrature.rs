@@ -574,7 +574,7 @@ fn legendre_gauss_newton(n: usize) -> Option<Rule> {
     }
     // Checks: strictly ascending, inside (-1, 1), positive finite weights.
     let ok = nodes.windows(2).all(|w| w[0] < w[1])
-        && nodes.first().map_or(true, |x| *x > -1.0)
+        && nodes.first().is_none_or(|x| *x > -1.0)
         && weights.iter().all(|w| w.is_finite() && *w > 0.0);
     ok.then_some(Rule { nodes, weights })
 }
@@ -621,7 +621,7 @@ mod tests {
         let mut binom = 1.0;
         let mut ratio = 1.0;
         for j in 0..=k {
-            let sign = if (k - j) % 2 == 0 { 1.0 } else { -1.0 };
+            let sign = if (k - j).is_multiple_of(2) { 1.0 } else { -1.0 };
             sum += binom * 2f64.powi(j as i32) * sign * ratio;
             abs_sum += binom * 2f64.powi(j as i32) * ratio;
             binom = binom * (k - j) as f64 / (j + 1) as f64;
@@ -643,7 +643,7 @@ mod tests {
         for &(a, b) in &fams {
             let j = Jacobi::new(a, b).unwrap();
             for n in 1usize..=7 {
-                for (kind, deg) in [(Kind::Gauss, 2 * n - 1), (Kind::Radau, 2 * n - 2), (Kind::Lobatto, (2 * n as usize).saturating_sub(3))] {
+                for (kind, deg) in [(Kind::Gauss, 2 * n - 1), (Kind::Radau, 2 * n - 2), (Kind::Lobatto, (2 * n).saturating_sub(3))] {
                     if kind == Kind::Lobatto && n < 2 {
                         continue;
                     }

@@ -380,7 +380,7 @@ pub fn legendre(n: usize, x: f64) -> (f64, f64, f64) {
         p += d;
     }
     if x < 0.0 {
-        let s = if n % 2 == 0 { 1.0 } else { -1.0 };
+        let s = if n.is_multiple_of(2) { 1.0 } else { -1.0 };
         (s * p, -s * pm1, s * pm2)
     } else {
         (p, pm1, pm2)

@@ -393,7 +393,7 @@ impl Chain {
                 }
             }
             let om2 = omega * omega;
-            if var.map_or(true, |m| m[i]) {
+            if var.is_none_or(|m| m[i]) {
                 let l = lengths[i];
                 let (m, ci, inertia) = self.link_inertial(i, l);
                 // c_i = r + com e, c_i' = r' + com omega a

@@ -26,7 +26,7 @@ use num_dual::{Dual, Dual64, DualNum, HyperDual, HyperDual64, HyperHyperDual64};
 /// Checked batch dimensions: `(n_nodes, d, n_p)`.
 pub(crate) fn batch_dims(chain: &Chain, design: &Design, q: &[f64], v: &[f64], p: &[f64]) -> Result<(usize, usize, usize)> {
     let d = chain.n_links();
-    if q.len() % d != 0 {
+    if !q.len().is_multiple_of(d) {
         return invalid!("q has {} entries, not a multiple of n_links = {d}", q.len());
     }
     if v.len() != q.len() {

@@ -14,6 +14,7 @@
 //!   `p_0 = -D1 L_d - f_0^-`); `q_K - qf`; `D2 L_d(q_{K-1}, q_K) + (h/2) u_{K-1} - L_v(qf, vf) = 0`
 //!   (`p_K = D2 L_d + f_{K-1}^+`);
 //! - design equalities `c . p = rhs`.
+//!
 //! The rows are in momentum units (not divided by `h`). Cost `J = sum_k h |u_{k,act}|^2`.
 //!
 //! Damping (docs/theory.md §4 "Damping"): a damped chain's force `-B v` joins the control in

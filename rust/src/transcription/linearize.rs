@@ -28,7 +28,7 @@ use crate::mechanics::chain::Chain;
 /// ```
 pub fn dynamics_jacobian(chain: &Chain, q: &[f64], v: &[f64], u: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
     let d = chain.n_links();
-    if q.is_empty() || q.len() % d != 0 {
+    if q.is_empty() || !q.len().is_multiple_of(d) {
         return invalid!("q has {} entries, expected a positive multiple of {d} (one per joint)", q.len());
     }
     let n = q.len() / d;

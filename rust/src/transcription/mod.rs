@@ -35,7 +35,7 @@ pub(crate) fn check_problem_data(
         }
         check_finite(name, v)?;
     }
-    if !free_tf && !(tf.is_finite() && tf > 0.0) {
+    if !(free_tf || tf.is_finite() && tf > 0.0) {
         return invalid!("fixed tf must be finite and positive, got {tf}");
     }
     for (c, rhs) in equalities {

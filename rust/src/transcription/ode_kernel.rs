@@ -69,7 +69,7 @@ impl OdeNode<'_> {
 
     fn node_count(&self, xs: &[f64]) -> Result<usize> {
         let nx = self.n_x();
-        if xs.len() % nx != 0 {
+        if !xs.len().is_multiple_of(nx) {
             return crate::invalid!("xs has {} entries, not a multiple of n_x = {nx}", xs.len());
         }
         Ok(xs.len() / nx)

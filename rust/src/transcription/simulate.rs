@@ -394,7 +394,7 @@ mod tests {
         let g = Grid::new(n, GridKind::ChebyshevLobatto).unwrap();
         let reference = rk4_guess(&c, &g, &[1.0], &[0.0], &Mat::zeros(n, 1), 1.0).unwrap();
         assert!((s.q_h[0] - reference.get(n - 1, 0)).abs() < 1e-9, "{} vs {}", s.q_h[0], reference.get(n - 1, 0));
-        let s = simulate_step(&c, &[1.0], &[0.0], &vec![0.0; 4], 3.0, 4, GridKind::ChebyshevLobatto, Scheme::Pmoc(MetricKind::Gauss)).unwrap();
+        let s = simulate_step(&c, &[1.0], &[0.0], &[0.0; 4], 3.0, 4, GridKind::ChebyshevLobatto, Scheme::Pmoc(MetricKind::Gauss)).unwrap();
         let det = s.jacobian[0] * s.jacobian[3] - s.jacobian[1] * s.jacobian[2];
         assert!((det - 1.0).abs() > 1e-4, "gauss det - 1 = {:e}", det - 1.0);
     }

@@ -2,13 +2,17 @@
 
 use super::*;
 
+/// One segment's columns of a row group: `(segment, blocks[k][l], op_u and f if the segment's U
+/// enters these rows)`.
+pub(super) type SegmentCols = (usize, Vec<Vec<Mat>>, Option<(Op, f64)>);
+
 /// Accumulated Jacobian of one row block: per segment the `d x d` blocks (n_rows x n), and the
 /// `s` and `p` columns (n_rows x d each).
 pub(super) struct RowGroup {
     pub(super) row_base: usize,
     pub(super) n_rows: usize,
     /// `(segment, blocks[k][l], op_u and f if the segment's U enters these rows)`.
-    pub(super) cols: Vec<(usize, Vec<Vec<Mat>>, Option<(Op, f64)>)>,
+    pub(super) cols: Vec<SegmentCols>,
     /// Per `s` unknown the rows depend on, `(column of z, entries)`: `tf` when free, or with
     /// moving boundaries the phase scale of each segment in the group (a momentum junction's
     /// rows can span two phases).
@@ -136,10 +140,7 @@ impl Nlp {
         if self.spec.method == Method::Ode {
             self.emit_ode_jacobian(data, &mut push);
         } else {
-            let jacs = match data {
-                Some((_, loc)) => Some(self.local_jac(loc).expect("checked in jacobian()")),
-                None => None,
-            };
+            let jacs = data.map(|(_, loc)| self.local_jac(loc).expect("checked in jacobian()"));
             let groups = self.row_groups(jacs);
             for group in &groups {
                 for r in 0..group.n_rows {

@@ -14,6 +14,7 @@
 //! - Boundary: `l(-1) q = q0`, `l(-1) D_tau q = (s/2) v0`, `l(1) q = qf`, `l(1) D_tau q = (s/2) vf`
 //!   (`ode`: `l V = v`), so every boundary row is linear in `(q, s)`.
 //! - Design equalities `c . p = rhs`.
+//!
 //! Cost `J = (s/2) sum_i w_i sum_a R_a U_ia^2 + time_weight * s`, `w` the grid's quadrature weights.
 //!
 //! Damping (docs/theory.md §4 "Damping"): a damped chain's force `-B v` enters every weak form
@@ -260,7 +261,9 @@ impl Nlp {
         layout.n_hull = n_hull;
         let wn: Vec<f64> = frac.iter().flat_map(|&fk| w.iter().map(move |wi| wi * fk)).collect();
         // The segment operators of each method.
-        let (seg_ops, sign): (Vec<(Op, Mat, Op, Op, Op, usize)>, f64) = match spec.method {
+        // Per point set of a segment: (R_q, R_x, Op_q, Op_v, Op_u, number of points).
+        type SetOps = (Op, Mat, Op, Op, Op, usize);
+        let (seg_ops, sign): (Vec<SetOps>, f64) = match spec.method {
             Method::Pmoc(metric) => {
                 // E = D_tau^T G_tau - B: the weak form's Op_v with the boundary term.
                 let wf = WeakForm::metric(&grid, metric);
