@@ -1,9 +1,9 @@
-"""Fuzz campaign: the properties of ``tests/test_fuzz.py`` with the long profile, and a table.
+"""Fuzz campaign: the properties of ``tests/test_fuzz_*.py`` with the long profile, and a table.
 
 Run (from the repository root): ``python bench/fuzz.py --examples 2000``
 
 Every public entry point must give a result or a ValueError (see the docstring of
-``tests/test_fuzz.py``). This script runs pytest on that file with ``PMOC_FUZZ_PROFILE=long``,
+``tests/fuzz_harness.py``). This script runs pytest on those files with ``PMOC_FUZZ_PROFILE=long``,
 ``PMOC_FUZZ_EXAMPLES=N`` (solves and certificates run a fraction of ``N``; the table says how many
 ran) and, by default, ``PMOC_FUZZ_MODE=collect``: each property runs all of its examples and
 records *every* distinct violation with the shortest input seen for it, instead of stopping at the
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import glob
 import os
 import shutil
 import subprocess
@@ -33,7 +34,8 @@ import time
 import xml.etree.ElementTree as ET
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TESTS = os.path.join(ROOT, "tests", "test_fuzz.py")
+#: The property files (``tests/fuzz_harness.py`` is their harness).
+TESTS = sorted(glob.glob(os.path.join(ROOT, "tests", "test_fuzz_*.py")))
 
 
 def _provenance() -> str:
@@ -103,7 +105,7 @@ def main(argv=None) -> int:
         print(f"fuzzing a snapshot of python/pmoc_rs in {lib} ({_provenance()})", flush=True)
     paths = ([lib] if args.snapshot else []) + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p] + [lib]
     env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
-    cmd = [sys.executable, "-m", "pytest", TESTS, "-q", "-p", "no:cacheprovider", "--junitxml", xml_path,
+    cmd = [sys.executable, "-m", "pytest", *TESTS, "-q", "-p", "no:cacheprovider", "--junitxml", xml_path,
            "-W", "ignore::DeprecationWarning", "--tb=line", "-rN"]
     if args.select:
         cmd += ["-k", args.select]

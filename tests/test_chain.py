@@ -295,3 +295,12 @@ def test_singular_mass_matrix_is_an_error() -> None:
     c = pm.Chain([1.0, 1.0], [1.0, 1.0], [0.5, 0.0], [0.1, 0.0], "RR")
     with pytest.raises(pm.ConvergenceError, match="mass matrix"):
         c.forward_dynamics([0.1, 0.2], [0.0, 0.0], [0.0, 0.0])
+
+
+def test_forward_dynamics_overflow_is_bad_input_not_a_singular_matrix() -> None:
+    """A state so large that the mass matrix's derivatives overflow (fuzz: v = 1.8e308) is a
+    ValueError naming the node, not a SingularMatrixError."""
+    c = pm.Chain.uniform_rods([1e100], actuated=[True], density=5e-324, gravity=2.5)
+    with pytest.raises(pm.InvalidInput, match="forward dynamics at node 0 overflow"):
+        c.forward_dynamics([-1.0157], [1.7976931348623157e308], [1.7976931348623157e308])
+    assert np.all(np.isfinite(c.forward_dynamics([-1.0], [1.0], [0.5])))

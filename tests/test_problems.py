@@ -390,3 +390,37 @@ def test_parse_guess_spec_kinds(tmp_path):
     f = tmp_path / "x.npz"
     f.write_bytes(b"")
     assert problems.parse_guess_spec(str(f)) == ("file", str(f))
+
+
+def _every_kind_of_problem():
+    """Every preset, plus one with each optional field (bounds with inf, soft goal, path
+    constraints, damping, a design, free ends, time weight)."""
+    from dataclasses import replace
+
+    out = [problems.get(n) for n in problems.names()]
+    a = problems.get("acrobot")
+    out.append(replace(a, q_bounds=(np.array([-np.inf, -4.0]), np.array([np.inf, 4.0])),
+                       u_bounds=(np.array([-1.0, -2.5]), np.array([1.0, 2.5])), goal_weights=[1.0, 0.0, 2.5, 0.0],
+                       path_constraints=(pm.keep_out(1, (0.5, 0.3), 0.2), pm.tip_bound(0, "x", -1.0, 1.0),
+                                         pm.tip_bound(1, "y", upper=1.7)),
+                       qf=np.array([np.pi, np.nan]), time_weight=0.125, effort_weights=np.array([0.3])))
+    out.append(replace(a, chain=pm.Chain.uniform_rods([1.0, 0.8], actuated=[False, True], damping=[0.1, 0.02])))
+    return out
+
+
+@pytest.mark.parametrize("problem", _every_kind_of_problem(), ids=lambda p: p.name)
+def test_dump_reads_like_the_hand_written_files_and_round_trips(problem, tmp_path):
+    """``dump`` writes one array per line (``examples/double_pendulum.toml``'s style) and
+    ``load`` reads back the same problem, every float exactly."""
+    from pmoc_rs.problem_file import dumps, loads
+
+    text = dumps(problem)
+    lines = text.splitlines()
+    assert all("=" in ln or ln.startswith("[") for ln in lines), text  # no value on a line of its own
+    assert any(ln.startswith("q0 = [") and ln.endswith("]") for ln in lines)
+    def data(p):  # every field but the preset name a file does not carry; nan compared as text
+        return repr({k: v for k, v in p.to_dict().items() if k != "preset"})
+
+    assert data(loads(text)) == data(problem)
+    problems.dump(problem, tmp_path / "p.toml")
+    assert data(problems.load(tmp_path / "p.toml")) == data(problem)

@@ -281,10 +281,49 @@ def _vec(a: Any) -> List[float]:
     return [float(x) for x in np.asarray(a, dtype=float).reshape(-1)]
 
 
-def dumps(problem: Problem) -> str:
-    """The problem-file text of ``problem`` (round-trips through :func:`loads`)."""
-    import tomli_w
+def _toml_value(v: Any) -> str:
+    """One TOML value on one line: arrays inline (``[1.0, nan]``), nested arrays and inline tables
+    too, floats by ``repr`` (shortest round-trip), non-finite ones as TOML's ``nan`` / ``inf``."""
+    import json
 
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if np.isnan(v):
+            return "nan"
+        if np.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # JSON's escapes are TOML basic-string escapes
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {v!r}")
+
+
+def _toml_text(data: Dict[str, Any]) -> str:
+    """``data`` (top-level scalars, then tables of values, then arrays of tables) as TOML written
+    the way the hand-written examples are (``examples/double_pendulum.toml``): a key per line,
+    every array on its line."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, (dict, list))]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+        elif isinstance(v, list):
+            for table in v:
+                lines.append(f"[[{k}]]")
+                lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def dumps(problem: Problem) -> str:
+    """The problem-file text of ``problem`` (round-trips through :func:`loads`), one array per
+    line as in the hand-written examples."""
     c = problem.chain
     d = problem.n_links
     chain: Dict[str, Any] = {"lengths": _vec(c.lengths), "actuated": [bool(a) for a in c.actuated],
@@ -329,7 +368,7 @@ def dumps(problem: Problem) -> str:
                 e = {"kind": "keep_out", "link": c.link + 1, "center": list(c.center), "radius": c.radius}
             data["path"].append(e)
     assert d == len(chain["lengths"])
-    return tomli_w.dumps(data)
+    return _toml_text(data)
 
 
 def dump(problem: Problem, path: Union[str, "os.PathLike[str]"]) -> None:

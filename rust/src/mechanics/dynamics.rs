@@ -10,6 +10,7 @@ use super::chain::{Chain, Design};
 use super::derivatives::{batch_dims, check_out, second_order};
 use crate::error::{check_finite, Error, Result};
 use crate::linalg::cholesky_solve;
+use crate::invalid;
 use num_dual::{Dual64, HyperDual64};
 
 /// Total energy `E = T + V` at every node (`out`: `N`).
@@ -107,6 +108,12 @@ pub fn forward_dynamics(chain: &Chain, q: &[f64], v: &[f64], u: &[f64], out: &mu
                 mm[k * d + j] = hess[(d + k) * ny + d + j];
             }
             rhs[k] = r;
+        }
+        // Overflow (a huge v or u, a huge length) is bad input, not a singular mass matrix.
+        if let Some(bad) = mm.iter().chain(&rhs).find(|x| !x.is_finite()) {
+            return invalid!(
+                "the forward dynamics at node {i} overflow ({bad} in the mass matrix or the forces at q = {qi:?}, v = {vi:?}): the state, the forces or the chain's numbers are too large"
+            );
         }
         let a = cholesky_solve(&mm, d, &rhs).map_err(|e| match e {
             Error::Singular(m) => Error::Singular(format!("mass matrix at node {i}: {m}")),
