@@ -307,3 +307,23 @@ def test_dask_worker_killed_mid_search(cluster):
     assert killed
     assert comparable(r.runs) == comparable(reference.runs)
     assert r.best.cost == reference.best.cost
+
+
+def test_the_time_left_goes_to_the_most_promising_runs():
+    """Every run cut by a 2 s run budget, nothing certified: the search gives the time left to the
+    run with the lowest residual, continued from where it stopped, and it certifies the cheapest
+    known acrobot optimum; the record and the table say so."""
+    r = pm.search("acrobot", guesses=["random:4", "random:2"], workers=1, time_budget=90, run_budget=2.0)
+    assert r.continued == [0]
+    rec = r.runs_by_index()[0]
+    info = rec["continued"]
+    assert info["gained"] and info["from_residual"] > 1e-6 and rec["residual"] < 1e-6
+    assert rec["certified"] and abs(rec["cost"] - 1.658478849) < 1e-6 and r.best_index == 0
+    assert rec["time_s"] > info["s"]  # the first attempt's time and the continuation's
+    assert "the time left went to run 0" in r.table()
+    assert r.to_dict()["continued"] == [0]
+
+
+def test_a_certified_search_returns_the_time_left(pendulum_serial):
+    assert pendulum_serial.best is not None and pendulum_serial.continued == []
+    assert all("continued" not in rec for rec in pendulum_serial.runs)

@@ -99,6 +99,11 @@ DEFAULT_REPLAY_TOL = 1e-5
 DEFAULT_RUN_BUDGET = 60.0
 #: A run that would start with less than this much of the search's time left is skipped.
 _MIN_RUN_S = 2.0
+#: Leftover time shorter than this is not given to continued runs (one refinement round of a
+#: 3-link swing-up at ~600 nodes takes 5-10 s here).
+_MIN_CONTINUE_S = 10.0
+#: Passes of continued runs over the leftover time (a pass that certifies one ends them).
+_MAX_CONTINUE_PASSES = 3
 #: Relative improvement of the best certified cost that counts as an improvement (patience).
 _IMPROVES = 1e-9
 _SCHEMA = 1
@@ -255,11 +260,14 @@ def _blank_record(spec: Dict[str, Any], **fields: Any) -> Dict[str, Any]:
 
 
 def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
-              run_budget: float, replay_tol: float) -> Tuple[Dict[str, Any], Optional[bytes]]:
+              run_budget: float, replay_tol: float,
+              warm: Optional[bytes] = None) -> Tuple[Dict[str, Any], Optional[bytes]]:
     """Solve, refine and certify one start; never raises (a failure is a record that says why).
 
     ``deadline`` is the search's end as a ``time.time()`` stamp; the run gets
     ``min(run_budget, deadline - now)`` seconds. Returns the record and the solution's ``.npz``.
+    ``warm``: the ``.npz`` of where an earlier attempt of this run stopped; the run then
+    continues from it, on its own mesh, directly on the problem (the search's leftover time).
     """
     from pmoc_rs.api import solve
 
@@ -271,6 +279,9 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         return rec, None
     opts = dict(options)
     opts["time_budget"] = float(min(run_budget, left))
+    if warm is not None:
+        spec = dict(spec, route="direct", guess=load(warm))
+        opts.update(n=spec["guess"].n, segments=_fractions(spec["guess"]))
     certify_tol = float(opts.get("certify_tol", 1e-6))
     blob = None
     try:
@@ -288,12 +299,8 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
             while (opts.get("refine") and sol.success and _resolved(cert) and not replay_ok
                    and tighter > certify_tol * 0.5 and run_end - time.perf_counter() > _MIN_RUN_S):
                 tighter *= 0.1
-                fractions = None
-                if sol.segment_bounds is not None:
-                    fractions = (sol.segment_bounds / sol.tf).tolist()
-                    fractions[0], fractions[-1] = 0.0, 1.0
                 more = dict(opts, certify_tol=tighter, time_budget=run_end - time.perf_counter(), n=sol.n,
-                            segments=fractions)
+                            segments=_fractions(sol))
                 nxt = solve(problem, method=spec["method"], guess=sol, **more)
                 if not nxt.success or nxt.status == INTERRUPTED:
                     break
@@ -328,6 +335,15 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
     rec["time_s"] = time.perf_counter() - t0
     return _json_record(rec), blob
+
+
+def _fractions(sol: Solution) -> Optional[List[float]]:
+    """``sol``'s segment bounds as fractions of its ``tf`` (None for one polynomial)."""
+    if sol.segment_bounds is None:
+        return None
+    fractions = (sol.segment_bounds / sol.tf).tolist()
+    fractions[0], fractions[-1] = 0.0, 1.0
+    return fractions
 
 
 def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> Solution:
@@ -423,6 +439,10 @@ class SearchResult:
     wall_s: float
     store: Optional[str] = None
     options: Dict[str, Any] = field(default_factory=dict)
+    #: Runs continued with the search's leftover time (none was certified after every run had
+    #: its run budget); each such record carries ``continued`` (seconds, the cost, residual and
+    #: nodes it continued from, whether it gained).
+    continued: List[int] = field(default_factory=list)
 
     @property
     def certified_runs(self) -> List[Dict[str, Any]]:
@@ -442,7 +462,7 @@ class SearchResult:
             "best": None if self.best_index is None else self.runs_by_index()[self.best_index],
             "runs": list(self.runs) if runs else len(self.runs), "n_runs": len(self.runs),
             "certified_runs": len(self.certified_runs), "stop": self.stop, "wall_s": self.wall_s,
-            "store": self.store,
+            "store": self.store, "continued": list(self.continued),
         }
 
     def runs_by_index(self) -> Dict[int, Dict[str, Any]]:
@@ -466,6 +486,12 @@ class SearchResult:
                          f"{g(r['iterations'], '6d')} {g(r['time_s'], '7.1f')}  {r['worker']}")
         best = "none certified" if self.best is None else (
             f"best certified: run {self.best_index}, cost {self.best.cost:.10g}, tf {self.best.tf:.6g}")
+        if self.continued:
+            by = self.runs_by_index()
+            parts = [f"run {i} ({by[i]['continued']['s']:.0f} s, residual {by[i]['continued']['from_residual']:.2e} -> "
+                     f"{by[i]['residual']:.2e}{', certified' if by[i]['certified'] else ''})"
+                     for i in self.continued if i in by and by[i].get("continued")]
+            lines.append("nothing was certified within the run budgets; the time left went to " + ", ".join(parts))
         lines.append(f"{len(self.certified_runs)} of {len(self.runs)} runs certified; {best}; "
                      f"stop: {self.stop}; {self.wall_s:.1f} s")
         return "\n".join(lines)
@@ -692,55 +718,92 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     inline = executor is None and (n_workers == 1 or len(todo) <= 1)
 
+    def execute(jobs: List[Tuple[int, Optional[bytes], float]], done_fn: Callable[..., None]) -> None:
+        """Runs ``(index, warm start or None, run budget)`` jobs inline or on the executor, handing
+        each result to ``done_fn(i, rec, blob)``; honours patience, SIGINT and the deadline."""
+        nonlocal executor, own_executor
+        if inline or len(jobs) <= 1 and executor is None:
+            for i, warm, budget in jobs:
+                if i >= cutoff[0]:
+                    break
+                if interrupt_requested():
+                    stop[0] = "interrupted"
+                    break
+                done_fn(i, *run_start(prob, specs[i], options, deadline, budget, replay_tol, warm))
+            return
+        if executor is None:
+            own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo) or 1),
+                                                  mp_context=_pool_context(), initializer=_pool_worker_init,
+                                                  initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
+            executor = own_executor
+        futures = {executor.submit(run_start, prob, specs[i], options, deadline, budget, replay_tol, warm): i
+                   for i, warm, budget in jobs}
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                i = futures[fut]
+                try:
+                    rec, blob = fut.result()
+                except cf.CancelledError:
+                    continue
+                except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
+                    rec = _json_record(_blank_record(specs[i], status="error", worker="?",
+                                                     reason=f"{type(exc).__name__}: {exc}", time_s=None))
+                    blob = None
+                done_fn(i, rec, blob)
+            for fut in list(pending):
+                if futures[fut] >= cutoff[0] and fut.cancel():
+                    pending.discard(fut)
+            if interrupt_requested() and stop[0] != "interrupted":
+                stop[0] = "interrupted"
+                for fut in list(pending):
+                    if fut.cancel():
+                        pending.discard(fut)
+                if own_executor is not None:
+                    _interrupt_children()
+            if time.time() > deadline + max(30.0, 0.1 * float(time_budget)):
+                stop[0] = "time budget"
+                for fut in list(pending):
+                    fut.cancel()
+                break
+
+    continued: List[int] = []
+
+    def continue_done(i: int, rec: Dict[str, Any], blob: Optional[bytes]) -> None:
+        """A continued run's result replaces its record when it certified or lowered the residual."""
+        old = records[i]
+        gained = bool(rec["certified"]) or (rec.get("residual") is not None and old.get("residual") is not None
+                                            and rec["residual"] < old["residual"])
+        info = {"s": rec.get("time_s"), "from_cost": old.get("cost"), "from_residual": old.get("residual"),
+                "from_nodes": old.get("n_nodes"), "gained": gained}
+        if gained and blob is not None:
+            rec = dict(rec, continued=info, time_s=(old.get("time_s") or 0.0) + (rec.get("time_s") or 0.0))
+            accept(i, rec, blob)
+        else:
+            records[i] = dict(old, continued=info)
+        continued.append(i)
+
     with job():
         try:
-            if inline:
-                for i in todo:
-                    if i >= cutoff[0]:
-                        break
-                    if interrupt_requested():
-                        stop[0] = "interrupted"
-                        break
-                    rec, blob = run_start(prob, specs[i], options, deadline, run_budget, replay_tol)
-                    accept(i, rec, blob)
-            elif todo:
-                if executor is None:
-                    own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo)),
-                                                          mp_context=_pool_context(),
-                                                          initializer=_pool_worker_init,
-                                                          initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
-                    executor = own_executor
-                futures = {executor.submit(run_start, prob, specs[i], options, deadline, run_budget,
-                                           replay_tol): i for i in todo}
-                pending = set(futures)
-                while pending:
-                    done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
-                    for fut in done:
-                        i = futures[fut]
-                        try:
-                            rec, blob = fut.result()
-                        except cf.CancelledError:
-                            continue
-                        except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
-                            rec = _json_record(_blank_record(specs[i], status="error", worker="?",
-                                                             reason=f"{type(exc).__name__}: {exc}", time_s=None))
-                            blob = None
-                        accept(i, rec, blob)
-                    for fut in list(pending):
-                        if futures[fut] >= cutoff[0] and fut.cancel():
-                            pending.discard(fut)
-                    if interrupt_requested() and stop[0] != "interrupted":
-                        stop[0] = "interrupted"
-                        for fut in list(pending):
-                            if fut.cancel():
-                                pending.discard(fut)
-                        if own_executor is not None:
-                            _interrupt_children()
-                    if time.time() > deadline + max(30.0, 0.1 * float(time_budget)):
-                        stop[0] = "time budget"
-                        for fut in list(pending):
-                            fut.cancel()
-                        break
+            execute([(i, None, run_budget) for i in todo], accept)
+            # The time left after every run: when nothing is certified, it goes to the most
+            # promising runs (the lowest residuals with a solution), continued from where they
+            # stopped; a search that certified a run keeps its answer and returns the time.
+            for _ in range(_MAX_CONTINUE_PASSES):
+                left = deadline - time.time()
+                if stop[0] != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
+                    break
+                if any(r["certified"] for j, r in records.items() if j < cutoff[0]):
+                    break
+                cands = sorted((records[j]["residual"], j) for j in records
+                               if j < cutoff[0] and blobs.get(j) is not None and records[j].get("residual") is not None
+                               and records[j].get("continued", {}).get("gained", True))
+                if not cands:
+                    break
+                width = 1 if inline else max(1, min(n_workers, len(cands)))
+                picked = [j for _, j in cands[:width]]
+                execute([(j, blobs[j], left / (1 if not inline else len(picked))) for j in picked], continue_done)
         finally:
             if own_executor is not None:
                 own_executor.shutdown(wait=True, cancel_futures=True)
@@ -762,7 +825,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     show.close()
     return SearchResult(problem=prob.name, runs=runs, best=best, best_index=best_index, stop=stop[0],
                         wall_s=time.perf_counter() - t_start, store=None if store is None else os.fspath(store),
-                        options={k: _plain(v) for k, v in options.items()})
+                        options={k: _plain(v) for k, v in options.items()},
+                        continued=sorted(set(continued)))
 
 
 def _pool_context() -> Any:
