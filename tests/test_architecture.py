@@ -12,6 +12,7 @@ LAYERS = [
     {"_core", "errors", "_ipopt", "chain", "grid", "quadrature", "animate", "plotting"},
     {"problem", "problem_file"},
     {"methods"},
+    {"options"},
     {"solution", "switching"},
     {"problems"},
     {"solve"},

@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 from pmoc_rs.methods import Method
+from pmoc_rs.options import SOLVE_DISCRETIZATION, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, Discretization, Refinement, resolve
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.refine import solve_refined
 from pmoc_rs.solution import Solution
@@ -15,17 +16,20 @@ from pmoc_rs.solve import solve_once
 __all__ = ["solve"]
 
 
-def solve(problem: Union[Problem, str], method: Union[str, Method] = "pmoc", n: int = 64,
-          grid: str = "chebyshev-lobatto", metric: str = "gauss",
+_D, _R = SOLVE_DISCRETIZATION, SOLVE_REFINEMENT
+
+
+def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.name, n: int = _D.n,
+          grid: str = _D.grid, metric: str = "gauss",
           guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
           quadrature_points: Optional[int] = None,
-          segments: Union[None, int, Sequence[float]] = None,
+          segments: Union[None, int, Sequence[float]] = _D.segments,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
-          refine: bool = False, certify_tol: float = 1e-6, refine_strategy: str = "auto",
-          max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
+          refine: Union[bool, Refinement] = False, certify_tol: float = _R.tol, refine_strategy: str = _R.strategy,
+          max_rounds: int = _R.max_rounds, max_nodes: int = _R.max_nodes, time_budget: float = SOLVE_TIME_BUDGET,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
-          memory_limit: Optional[float] = None, bounds: str = "nodes",
-          phases: Optional[Sequence[int]] = None,
+          memory_limit: Optional[float] = None, bounds: str = _D.bounds,
+          phases: Optional[Sequence[int]] = None, discretization: Optional[Discretization] = None,
           **ipopt_options: Any) -> Solution:
     """Transcribe ``problem`` and solve it with Ipopt.
 
@@ -53,12 +57,13 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = "pmoc", n: 
         discretization with ``q`` continuous and momentum matched at the junctions.
     progress : callable, optional
         Called once per Ipopt iteration with ``{"iter", "obj", "inf_pr", "inf_du", "mu"}``.
-    refine : bool
+    refine : bool or :class:`pmoc_rs.options.Refinement`
         Solve, certify (:func:`pmoc_rs.verify`), and while the relative off-grid residual
         exceeds ``certify_tol``, refine (``refine_strategy``: ``"auto"``, ``"h"`` splits the worst
         segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
         ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
-        ``certified`` and ``refinement`` say how it ended.
+        ``certified`` and ``refinement`` say how it ended. A ``Refinement(tol, strategy, max_rounds,
+        max_nodes)`` turns refinement on with its own fields instead of the four keywords.
     memory_limit : float, optional
         Largest estimated memory (bytes) of the NLP and its factorization (default: half the
         machine's memory); above it the solve is refused with a ValueError naming what fits.
@@ -74,6 +79,10 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = "pmoc", n: 
         are unknowns (each phase at least ``solve.MIN_PHASE_SCALE`` of its nominal length), the
         segments of a phase keep their proportions. ``refine=True`` sets them itself where the
         solution has switches (:mod:`pmoc_rs.refine`); not for ``dmoc``.
+    discretization : :class:`pmoc_rs.options.Discretization`, optional
+        The mesh as one typed object (method with its options, ``n``, grid, segments, bounds),
+        replacing the keywords ``method``, ``metric``, ``quadrature_points``, ``n``, ``grid``,
+        ``segments`` and ``bounds``.
     on_round : callable, optional
         With ``refine=True``: called with each round's record (as in ``Solution.refinement``) as
         soon as that round is certified or not.
@@ -96,14 +105,19 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = "pmoc", n: 
     """
     from pmoc_rs._ipopt import job
 
+    disc, ref = resolve(discretization, refine, {
+        "method": method, "n": n, "grid": grid, "metric": metric, "quadrature_points": quadrature_points,
+        "segments": segments, "bounds": bounds})
     with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
-        if refine:
-            return solve_refined(problem, method=method, n=n, grid=grid, metric=metric, guess=guess,
-                             segments=segments, certify_tol=certify_tol, strategy=refine_strategy,
-                             max_rounds=max_rounds, max_nodes=max_nodes, time_budget=time_budget,
-                             hessian=hessian, quadrature_points=quadrature_points,
-                             progress=progress, on_round=on_round, memory_limit=memory_limit,
-                             bounds=bounds, phases=phases, **ipopt_options)
-        return solve_once(problem, method, n, grid, metric, guess, hessian=hessian,
-                          quadrature_points=quadrature_points, segments=segments, progress=progress,
-                          memory_limit=memory_limit, bounds=bounds, phases=phases, **ipopt_options)
+        if ref is not None:
+            ref = {"certify_tol": certify_tol, "refine_strategy": refine_strategy, "max_rounds": max_rounds,
+                   "max_nodes": max_nodes, **ref}
+            return solve_refined(problem, method=disc["method"], n=disc["n"], grid=disc["grid"], metric=disc["metric"],
+                                 guess=guess, segments=disc["segments"], certify_tol=ref["certify_tol"],
+                                 strategy=ref["refine_strategy"], max_rounds=ref["max_rounds"],
+                                 max_nodes=ref["max_nodes"], time_budget=time_budget, hessian=hessian,
+                                 quadrature_points=disc["quadrature_points"], progress=progress, on_round=on_round,
+                                 memory_limit=memory_limit, bounds=disc["bounds"], phases=phases, **ipopt_options)
+        return solve_once(problem, disc["method"], disc["n"], disc["grid"], disc["metric"], guess, hessian=hessian,
+                          quadrature_points=disc["quadrature_points"], segments=disc["segments"], progress=progress,
+                          memory_limit=memory_limit, bounds=disc["bounds"], phases=phases, **ipopt_options)

@@ -142,15 +142,15 @@ class _Progress:
 # --------------------------------------------------------------------------------------------
 
 def _add_solve(sub) -> None:
-    from pmoc_rs.solve import BOUNDS
+    from pmoc_rs.options import BOUNDS, SOLVE_DISCRETIZATION as D, SOLVE_REFINEMENT as R, SOLVE_TIME_BUDGET
 
     p = sub.add_parser("solve", help="solve a preset problem",
                        description="Solve a preset problem and print a summary (or JSON).")
     p.add_argument("problem", help="problem name (acrobot, 3crobot, 3crobot-l, pendulum, "
                                    "cart-double-pendulum, chain-N) or a problem file FILE.toml")
-    p.add_argument("--method", default="pmoc", help="transcription (default: pmoc)")
-    p.add_argument("-n", type=_positive_int, default=64, help="number of nodes (default: 64)")
-    p.add_argument("--grid", default="chebyshev-lobatto", help="node grid (default: chebyshev-lobatto)")
+    p.add_argument("--method", default=D.method.name, help="transcription (default: %(default)s)")
+    p.add_argument("-n", type=_positive_int, default=D.n, help="number of nodes (default: %(default)s)")
+    p.add_argument("--grid", default=D.grid, help="node grid (default: %(default)s)")
     p.add_argument("--metric", default="gauss", help="metric (default: gauss)")
     p.add_argument("--guess", default="paper",
                    help="paper, linear, random:SEED, or a solution .npz (default: paper)")
@@ -164,18 +164,21 @@ def _add_solve(sub) -> None:
     p.add_argument("--tol", type=_positive_float, default=None, help="Ipopt tol")
     p.add_argument("--ipopt", type=_key_value, nargs="+", action="extend", default=[],
                    metavar="KEY=VALUE", help="further Ipopt options")
-    p.add_argument("--segments", type=_positive_int, default=None, metavar="K",
+    p.add_argument("--segments", type=_positive_int, default=D.segments, metavar="K",
                    help="K equal segments of n nodes each (hp; default: one polynomial)")
-    p.add_argument("--bounds", choices=BOUNDS, default="nodes",
+    p.add_argument("--bounds", choices=BOUNDS, default=D.bounds,
                    help="box bounds at the nodes, or on the whole polynomial (Bernstein hull; needs n <= 24; "
-                        "what certifies bang-bang controls)")
+                        "what certifies bang-bang controls; default: %(default)s)")
     p.add_argument("--refine", action="store_true",
                    help="certify with pm.verify and refine until certified (exit 1 if the budget runs out)")
-    p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
-                   help="largest relative off-grid residual of a certified solution (default: 1e-6)")
-    p.add_argument("--max-rounds", type=_positive_int, default=6, help="refinement rounds (default: 6)")
-    p.add_argument("--time-budget", type=_positive_float, default=600.0,
-                   help="refinement wall-time budget in seconds (default: 600)")
+    p.add_argument("--certify-tol", type=_positive_float, default=R.tol,
+                   help="largest relative off-grid residual of a certified solution (default: %(default)s)")
+    p.add_argument("--max-rounds", type=_positive_int, default=R.max_rounds,
+                   help="refinement rounds (default: %(default)s)")
+    p.add_argument("--max-nodes", type=_positive_int, default=R.max_nodes,
+                   help="most nodes a refinement may reach (default: %(default)s)")
+    p.add_argument("--time-budget", type=_positive_float, default=SOLVE_TIME_BUDGET,
+                   help="refinement wall-time budget in seconds (default: %(default)s)")
     p.set_defaults(handler=_cmd_solve)
 
 
@@ -239,7 +242,7 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         refine: Dict[str, Any] = {}
         if args.refine:
             refine = {"refine": True, "certify_tol": args.certify_tol, "max_rounds": args.max_rounds,
-                      "time_budget": args.time_budget, "on_round": None if args.quiet else round_line}
+                      "max_nodes": args.max_nodes, "time_budget": args.time_budget, "on_round": None if args.quiet else round_line}
         sol = pm.solve(problem, method=args.method, n=args.n, grid=args.grid, metric=args.metric,
                        guess=args.guess, progress=progress, segments=args.segments, bounds=args.bounds,
                        **refine, **options)
@@ -280,14 +283,16 @@ def _cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 def _add_verify(sub) -> None:
+    from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT
+
     p = sub.add_parser("verify", help="certificate of a solution file",
                        description="Check a solution .npz against the true equations of motion "
                                    "(pmoc_rs.verify). Exit 0 when certified, 1 when not, 2 on bad input.")
     p.add_argument("file", metavar="FILE.npz")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--n-check", type=_positive_int, default=2000, help="off-grid check times (default: 2000)")
-    p.add_argument("--tol", type=_positive_float, default=1e-6,
-                   help="largest relative off-grid residual (default: 1e-6)")
+    p.add_argument("--n-check", type=_positive_int, default=N_CHECK, help="off-grid check times (default: %(default)s)")
+    p.add_argument("--tol", type=_positive_float, default=SOLVE_REFINEMENT.tol,
+                   help="largest relative off-grid residual (default: %(default)s)")
     p.add_argument("--no-replay", action="store_true", help="skip the DOP853 replay")
     p.set_defaults(handler=_cmd_verify)
 
@@ -336,7 +341,8 @@ def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 def _add_search(sub) -> None:
-    from pmoc_rs.solve import BOUNDS
+    from pmoc_rs.options import (BOUNDS, REPLAY_TOL, RUN_BUDGET, SEARCH_DISCRETIZATION as D,
+                                 SEARCH_REFINEMENT as R, SEARCH_TIME_BUDGET)
 
     p = sub.add_parser("search", help="many starts in parallel; the best certified optimum",
                        description="Solve, refine and certify many starts (paper, linear, random:SEED) on a "
@@ -363,19 +369,26 @@ def _add_search(sub) -> None:
                    help="SQLite store of finished runs; a rerun resumes from it "
                         "(default: pmoc-search/PROBLEM.sqlite under the working directory)")
     p.add_argument("--no-store", action="store_true", help="keep nothing on disk")
-    p.add_argument("--time-budget", type=_positive_float, default=600.0,
-                   help="wall seconds for the whole search (default: 600)")
-    p.add_argument("--run-budget", type=_positive_float, default=60.0, help="wall seconds per run (default: 60)")
+    p.add_argument("--time-budget", type=_positive_float, default=SEARCH_TIME_BUDGET,
+                   help="wall seconds for the whole search; what the runs leave goes to the most promising "
+                        "ones when none certified (default: %(default)s)")
+    p.add_argument("--run-budget", type=_positive_float, default=RUN_BUDGET,
+                   help="wall seconds per run (default: %(default)s)")
     p.add_argument("--patience", type=_positive_int, default=None,
                    help="stop once the best certified cost has not improved for this many runs")
-    p.add_argument("-n", type=_positive_int, default=24, help="nodes per segment (default: 24)")
-    p.add_argument("--segments", type=_positive_int, default=4, help="starting segments (default: 4)")
-    p.add_argument("--certify-tol", type=_positive_float, default=1e-6,
-                   help="largest relative off-grid residual (default: 1e-6)")
-    p.add_argument("--bounds", choices=BOUNDS, default="nodes",
-                   help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds)")
-    p.add_argument("--replay-tol", type=_positive_float, default=1e-5,
-                   help="largest replay deviation on [0, tf/2] (default: 1e-5)")
+    p.add_argument("-n", type=_positive_int, default=D.n, help="nodes per segment (default: %(default)s)")
+    p.add_argument("--segments", type=_positive_int, default=D.segments, help="starting segments (default: %(default)s)")
+    p.add_argument("--certify-tol", type=_positive_float, default=R.tol,
+                   help="largest relative off-grid residual (default: %(default)s)")
+    p.add_argument("--max-rounds", type=_positive_int, default=R.max_rounds,
+                   help="refinement rounds per run (default: %(default)s)")
+    p.add_argument("--max-nodes", type=_positive_int, default=R.max_nodes,
+                   help="most nodes a run's refinement may reach (default: %(default)s)")
+    p.add_argument("--bounds", choices=BOUNDS, default=D.bounds,
+                   help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds; "
+                        "default: %(default)s)")
+    p.add_argument("--replay-tol", type=_positive_float, default=REPLAY_TOL,
+                   help="largest restarted-replay deviation of a certified run (default: %(default)s)")
     p.add_argument("--out", metavar="FILE.npz", help="write the best certified solution")
     p.add_argument("--plot", metavar="FILE.png", help="cost against tf of every run, and the best trajectory")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -447,8 +460,8 @@ def _cmd_search(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     result = search(problem, starts=starts, seed=args.seed, guesses=guesses, routes=routes, workers=args.workers, scheduler=args.scheduler,
                     store=store, time_budget=args.time_budget, run_budget=args.run_budget, methods=methods,
                     patience=args.patience, replay_tol=args.replay_tol, progress=None if args.quiet else err,
-                    n=args.n, segments=args.segments, certify_tol=args.certify_tol,
-                    **({"bounds": args.bounds} if args.bounds != "nodes" else {}), **dict(args.ipopt))
+                    n=args.n, segments=args.segments, certify_tol=args.certify_tol, max_rounds=args.max_rounds,
+                    max_nodes=args.max_nodes, **({"bounds": args.bounds} if args.bounds != "nodes" else {}), **dict(args.ipopt))
     if args.out and result.best is not None:
         result.best.save(args.out)
     if args.plot:

@@ -87,6 +87,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from pmoc_rs.methods import as_method
+from pmoc_rs.options import (ROUTE_DISCRETIZATION, ROUTE_REFINEMENT, ROUTE_STEP_BUDGET,
+                             ROUTE_TIME_BUDGET)
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
@@ -310,10 +312,11 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
                  nodes=nodes)
 
 
-def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = "ode", n: int = 24,
-          segments: Any = 8, guess: Any = None, w_start: float = 1e-2, w_end: float = 1e4,
-          step: float = 1.0, min_step: float = 0.1, time_budget: float = 600.0,
-          step_budget: float = 200.0, certify_tol: float = 1e-6, goal_step: float = 0.25,
+def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = ROUTE_DISCRETIZATION.method.name,
+          n: int = ROUTE_DISCRETIZATION.n, segments: Any = ROUTE_DISCRETIZATION.segments, guess: Any = None,
+          w_start: float = 1e-2, w_end: float = 1e4, step: float = 1.0, min_step: float = 0.1,
+          time_budget: float = ROUTE_TIME_BUDGET, step_budget: float = ROUTE_STEP_BUDGET,
+          certify_tol: float = ROUTE_REFINEMENT.tol, goal_step: float = 0.25,
           rho_start: float = 1.0, rho_end: float = 1e6, tf_start: Optional[float] = None,
           designs: Optional[Sequence[Sequence[float]]] = None, sweep: int = 5,
           limits_start: float = math.inf, limits_step: float = 1.0,
@@ -379,8 +382,8 @@ def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str 
         fixed = [fixed_design_copy(prob, x) for x in points]  # checks every point
     g0 = guess if guess is not None else ("rest" if kind == "soft-goal" else "paper")
     opts = dict(solve_options)
-    opts.setdefault("max_nodes", 2048)
-    opts.setdefault("max_rounds", 12)
+    opts.setdefault("max_nodes", ROUTE_REFINEMENT.max_nodes)
+    opts.setdefault("max_rounds", ROUTE_REFINEMENT.max_rounds)
     if kind == "limits" and as_method(method).collocation:
         # the bounds between the nodes too: an active arc's polynomial overshoots a nodal bound
         # (measured: the cart-pole with |F| <= 10 certified in 23 s with it, not in 120 s without)

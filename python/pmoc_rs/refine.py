@@ -67,6 +67,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 from pmoc_rs.methods import as_method
+from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
 from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
@@ -74,7 +75,6 @@ from pmoc_rs.verify import BOUND_TOL, bound_violation_profile, residual_profile,
 
 __all__ = ["solve_refined", "segment_residuals", "refine_discretization", "STRATEGIES"]
 
-STRATEGIES = ("auto", "h", "p")
 #: A converged round whose residual exceeds this many times the best round's is rejected.
 _JUMP = 10.0
 #: ... unless it stays below this fraction of the tolerance (a jump from 1e-13 to 5e-12 is round-off).
@@ -180,9 +180,10 @@ def _retry_mesh(anchor: Any, mesh: Tuple[int, List[float]], tried: set, tol: flo
 
 
 def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, guess: Any,
-                  segments: Any, certify_tol: float = 1e-6, strategy: str = "auto",
-                  max_rounds: int = 6, max_nodes: int = 1024, time_budget: float = 600.0,
-                  n_check: int = 2000, on_round: Any = None, **solve_kwargs: Any):
+                  segments: Any, certify_tol: float = SOLVE_REFINEMENT.tol, strategy: str = SOLVE_REFINEMENT.strategy,
+                  max_rounds: int = SOLVE_REFINEMENT.max_rounds, max_nodes: int = SOLVE_REFINEMENT.max_nodes,
+                  time_budget: float = SOLVE_TIME_BUDGET, n_check: int = N_CHECK, on_round: Any = None,
+                  **solve_kwargs: Any):
     """Solve, certify, refine until certified or out of budget (see the module notes).
 
     Returns the last :class:`~pmoc_rs.Solution`, with ``certified`` set and ``refinement``

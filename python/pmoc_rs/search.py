@@ -64,6 +64,8 @@ import numpy as np
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
+from pmoc_rs.options import (REPLAY_TOL, RUN_BUDGET, SEARCH_DISCRETIZATION, SEARCH_REFINEMENT,
+                             SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION)
 from pmoc_rs.solution import Solution, load
 
 __all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS", "DEFAULT_SOLVE",
@@ -72,7 +74,7 @@ __all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS",
 #: Methods of the default search. Measured on the acrobot (n = 24, 4 segments, refine, 40 s a
 #: run, starts paper, linear, random:1..12): ``ode`` certified 12 of 14, ``pmoc`` 4 of 14 and
 #: never the cheapest optimum; see docs/search.md.
-DEFAULT_METHODS: Tuple[str, ...] = ("ode",)
+DEFAULT_METHODS: Tuple[str, ...] = (SEARCH_DISCRETIZATION.method.name,)
 
 #: Routes of the default search of a problem with finite input bounds (``routes=None``):
 #: ``limits`` (the bounds removed, then tightened: :mod:`pmoc_rs.homotopy`) crossed with the
@@ -85,18 +87,19 @@ DEFAULT_METHODS: Tuple[str, ...] = ("ode",)
 BOUNDED_ROUTES: Tuple[str, ...] = ("limits", "direct")
 
 #: The solve options of every run unless the caller overrides them.
-DEFAULT_SOLVE: Dict[str, Any] = {"n": 24, "segments": 4, "refine": True, "certify_tol": 1e-6,
-                                 "max_rounds": 10, "max_nodes": 1536}
+DEFAULT_SOLVE: Dict[str, Any] = {"n": SEARCH_DISCRETIZATION.n, "segments": SEARCH_DISCRETIZATION.segments,
+                                 "refine": True, "certify_tol": SEARCH_REFINEMENT.tol,
+                                 "max_rounds": SEARCH_REFINEMENT.max_rounds, "max_nodes": SEARCH_REFINEMENT.max_nodes}
 
 #: Largest restarted-replay deviation of a certified run (:func:`_replay_ok`). The replay
 #: integrates the true dynamics under the control, so it amplifies any residual by the motion's
 #: sensitivity; restarted from the trajectory every tf/16 it measures what the residual does
 #: locally. 1e-5 keeps it a real check (an unresolved optimum replays off by O(1)); pass
 #: ``replay_tol=1e-6`` for the stricter reading.
-DEFAULT_REPLAY_TOL = 1e-5
+DEFAULT_REPLAY_TOL = REPLAY_TOL
 
 #: Default seconds per run (each run also gets no more than what is left of ``time_budget``).
-DEFAULT_RUN_BUDGET = 60.0
+DEFAULT_RUN_BUDGET = RUN_BUDGET
 #: A run that would start with less than this much of the search's time left is skipped.
 _MIN_RUN_S = 2.0
 #: Leftover time shorter than this is not given to continued runs (one refinement round of a
@@ -353,8 +356,9 @@ def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> 
     from pmoc_rs.homotopy import route
 
     kw = {k: v for k, v in opts.items() if k not in ("refine", "certify_tol", "time_budget", "n", "segments")}
-    res = route(problem, spec["route"], method=spec["method"], guess=spec["guess"], n=opts.get("n", 24),
-                segments=opts.get("segments", 4), certify_tol=opts.get("certify_tol", 1e-6),
+    res = route(problem, spec["route"], method=spec["method"], guess=spec["guess"],
+                n=opts.get("n", SEARCH_DISCRETIZATION.n), segments=opts.get("segments", SEARCH_DISCRETIZATION.segments),
+                certify_tol=opts.get("certify_tol", SEARCH_REFINEMENT.tol),
                 time_budget=opts["time_budget"], step_budget=opts["time_budget"], **kw)
     if res.solution is None:
         raise RuntimeError(f"route {spec['route']!r} did not reach the problem: {res.stop} "
@@ -561,7 +565,7 @@ def _check_positive(name: str, value: Any, integer: bool = False) -> None:
 def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional[int] = None, seed: int = 0,
            workers: Optional[int] = None, executor: Optional[cf.Executor] = None,
            scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
-           time_budget: float = 600.0, run_budget: float = DEFAULT_RUN_BUDGET,
+           time_budget: float = SEARCH_TIME_BUDGET, run_budget: float = DEFAULT_RUN_BUDGET,
            methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
            routes: Optional[Sequence[str]] = None,
            patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
@@ -645,7 +649,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     # One cheap check of the options before any work: a bad option is bad input, not N failed runs.
     from pmoc_rs.solve import check_memory, segment_fractions
 
-    n = options.get("n", 64)
+    n = options.get("n", SOLVE_DISCRETIZATION.n)
     check_memory(prob, specs[0]["method"], int(n) if isinstance(n, (int, np.integer)) else 64,
                  len(segment_fractions(options.get("segments"))) - 1)
 

@@ -27,6 +27,7 @@ from pmoc_rs import _core
 from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.methods import (METHODS, METRICS, HullBound, Method, NlpSpec, _check_n, as_method, nlp_spec,
                              segment_fractions)
+from pmoc_rs.options import BOUNDS, GRIDS
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
@@ -80,9 +81,6 @@ def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> boo
     theirs = np.asarray(guess.segment_bounds, dtype=float) / float(guess.tf)
     return theirs.size == len(mine) and bool(np.allclose(theirs, mine, rtol=0.0, atol=1e-12))
 
-GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
-#: Where box bounds are imposed (``solve(bounds=...)``).
-BOUNDS = ("nodes", "everywhere")
 _INF = 1e20
 
 

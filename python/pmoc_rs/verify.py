@@ -70,6 +70,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from pmoc_rs.options import CERTIFY_TOL, N_CHECK
 from pmoc_rs.errors import InvalidInput
 
 __all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
@@ -501,7 +502,7 @@ def format_cost(cost: float, uncertainty: float) -> str:
     return f"{cost:.{10 if digits is None else digits}g}"
 
 
-def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = 2000, tol: float = 1e-6,
+def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = N_CHECK, tol: float = CERTIFY_TOL,
            replay: bool = True, replay_tol: float = None) -> Certificate:
     """The certificate of a solution (or of the path of a solution ``.npz``).
 
@@ -712,7 +713,7 @@ def symplectic_defect(jacobian: np.ndarray) -> float:
 # Residual profile (for refinement)
 # --------------------------------------------------------------------------------------------
 
-def bound_violation_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, np.ndarray]:
+def bound_violation_profile(solution, n_check: int = N_CHECK) -> Tuple[np.ndarray, np.ndarray]:
     """Per segment, the worst violation of the stored problem's box bounds at the check times
     (``(K,)``; zeros without bounds). Used by :mod:`pmoc_rs.refine` to split where it is."""
     pieces = _pieces(solution)
@@ -726,7 +727,7 @@ def bound_violation_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, 
     return out
 
 
-def residual_profile(solution, n_check: int = 2000) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def residual_profile(solution, n_check: int = N_CHECK) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The certificate's off-grid residual as a profile: ``(times, segment, rel)``.
 
     ``rel[i] = max_k |r_k(times[i])| / scale`` with the certificate's ``r`` and ``scale``

@@ -1,0 +1,156 @@
+"""Options as types: the discretization and the refinement, each a frozen dataclass with its
+defaults written once, and the defaults of every entry point (``pm.solve``, ``pm.route``,
+``pm.search`` and the command line) as named instances here.
+
+The keyword arguments of ``pm.solve`` and the others keep working (``../shared/API.md``); their
+defaults *are* these objects' fields (``inspect.signature`` shows the same numbers, and
+``tests/test_options.py`` checks the signatures and ``pmoc ... --help`` against them). A typed
+object may be given instead: ``pm.solve(problem, discretization=Discretization(Ode(), n=24,
+segments=4), refine=Refinement(max_nodes=2048))``.
+
+Why the entry points differ:
+
+- ``pm.solve`` keeps the paper's single polynomial of ``n = 64`` (the API promises it) and a
+  refinement that stops at 1024 nodes.
+- ``pm.search`` runs ``ode`` on 4 segments of 24 nodes, to 1536 nodes in 10 rounds: measured on
+  acrobot cold starts (random:1..20), these runs certify 17 of 20 where a bare
+  ``pm.solve(..., refine=True)`` on the paper's mesh certifies 2 of 20 (``docs/search.md``).
+- ``pm.route`` steps through intermediate problems on 8 segments of 24 nodes and lets its last
+  step refine further (2048 nodes, 12 rounds): its steps are warm-started, so each round is cheap.
+
+>>> from pmoc_rs.options import Discretization, Refinement, SEARCH_DISCRETIZATION
+>>> SEARCH_DISCRETIZATION
+Discretization(method=Ode(), n=24, grid='chebyshev-lobatto', segments=4, bounds='nodes')
+>>> Refinement(max_nodes=2048).max_rounds
+6
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Tuple, Union
+
+from pmoc_rs.errors import InvalidInput
+from pmoc_rs.methods import Method, Ode, Pmoc, _check_n, as_method, segment_fractions
+
+__all__ = ["Discretization", "Refinement", "GRIDS", "BOUNDS", "STRATEGIES",
+           "SOLVE_DISCRETIZATION", "SOLVE_REFINEMENT", "SOLVE_TIME_BUDGET",
+           "ROUTE_DISCRETIZATION", "ROUTE_REFINEMENT", "ROUTE_TIME_BUDGET", "ROUTE_STEP_BUDGET",
+           "SEARCH_DISCRETIZATION", "SEARCH_REFINEMENT", "SEARCH_TIME_BUDGET", "RUN_BUDGET", "REPLAY_TOL",
+           "N_CHECK", "CERTIFY_TOL"]
+
+GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
+#: Where box bounds are imposed (``solve(bounds=...)``).
+BOUNDS = ("nodes", "everywhere")
+#: Refinement strategies (:mod:`pmoc_rs.refine`).
+STRATEGIES = ("auto", "h", "p")
+
+
+def _choice(name: str, value: object, valid: Tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in valid:
+        raise InvalidInput(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """The mesh of one transcription: the method (a :class:`~pmoc_rs.methods.Method` or its
+    name), ``n`` nodes per segment, the node grid, the segments (a count or the bounds as
+    fractions of ``tf``; None: one polynomial) and where box bounds hold (``"nodes"`` or
+    ``"everywhere"``)."""
+
+    method: Union[str, Method] = field(default_factory=Pmoc)
+    n: int = 64
+    grid: str = "chebyshev-lobatto"
+    segments: Union[None, int, Tuple[float, ...]] = None
+    bounds: str = "nodes"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", as_method(self.method))
+        object.__setattr__(self, "n", _check_n(self.n))
+        _choice("grid", self.grid, GRIDS)
+        _choice("bounds", self.bounds, BOUNDS)
+        if self.segments is not None:
+            segment_fractions(self.segments)  # validated
+            if not (isinstance(self.segments, numbers.Integral) and not isinstance(self.segments, bool)):
+                object.__setattr__(self, "segments", tuple(float(x) for x in self.segments))
+
+    def kwargs(self) -> Dict[str, Any]:
+        """The keyword arguments of ``pm.solve`` this discretization stands for."""
+        return {"method": self.method, "n": self.n, "grid": self.grid, "segments": self.segments,
+                "bounds": self.bounds}
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Refinement until certified (:mod:`pmoc_rs.refine`): the relative off-grid residual
+    target ``tol``, the strategy (``"auto"``, ``"h"`` splits, ``"p"`` raises the degree), and the
+    limits ``max_rounds`` (refinement rounds after the first solve) and ``max_nodes`` (nodes in
+    all)."""
+
+    tol: float = 1e-6  # CERTIFY_TOL
+    strategy: str = "auto"
+    max_rounds: int = 6
+    max_nodes: int = 1024
+
+    def __post_init__(self) -> None:
+        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not (
+                math.isfinite(self.tol) and self.tol > 0):
+            raise InvalidInput(f"certify_tol must be a positive number, got {self.tol!r}")
+        _choice("refinement strategy", self.strategy, STRATEGIES)
+        for name in ("max_rounds", "max_nodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+                raise InvalidInput(f"{name} must be a non-negative integer, got {value!r}")
+
+    def kwargs(self) -> Dict[str, Any]:
+        """The keyword arguments of ``pm.solve(..., refine=True)`` this refinement stands for."""
+        return {"certify_tol": self.tol, "refine_strategy": self.strategy, "max_rounds": self.max_rounds,
+                "max_nodes": self.max_nodes}
+
+
+#: The certificate's residual tolerance (``pm.verify(tol=...)``, a refinement's target).
+CERTIFY_TOL = Refinement.tol
+#: ``pm.solve`` and ``pmoc solve``: the paper's mesh, and its refinement.
+SOLVE_DISCRETIZATION = Discretization()
+SOLVE_REFINEMENT = Refinement()
+#: Wall seconds of a refined solve.
+SOLVE_TIME_BUDGET = 600.0
+#: Off-grid check times of the certificate.
+N_CHECK = 2000
+
+#: ``pm.route`` (``pmoc_rs.homotopy``): every step on this mesh, the last one refined this far.
+ROUTE_DISCRETIZATION = Discretization(Ode(), n=24, segments=8)
+ROUTE_REFINEMENT = Refinement(max_rounds=12, max_nodes=2048)
+ROUTE_TIME_BUDGET = 600.0
+#: Wall seconds per step of a route.
+ROUTE_STEP_BUDGET = 200.0
+
+#: ``pm.search`` and ``pmoc search``: every run on this mesh, refined this far.
+SEARCH_DISCRETIZATION = Discretization(Ode(), n=24, segments=4)
+SEARCH_REFINEMENT = Refinement(max_rounds=10, max_nodes=1536)
+SEARCH_TIME_BUDGET = 600.0
+#: Wall seconds per run of a search (each run also gets no more than what is left).
+RUN_BUDGET = 60.0
+#: Largest restarted-replay deviation of a certified search run (``pmoc_rs.search._replay_ok``).
+REPLAY_TOL = 1e-5
+
+
+def resolve(discretization: Optional[Discretization], refine: Union[bool, Refinement, None],
+            loose: Dict[str, Any]) -> Tuple[Dict[str, Any], Optional[Dict[str, Any]]]:
+    """The keyword arguments of one solve from a typed ``discretization`` / ``refine`` (when given)
+    over the loose keywords ``loose``: ``(discretization keywords, refinement keywords or None
+    without refinement)``."""
+    disc = dict(loose)
+    if discretization is not None:
+        if not isinstance(discretization, Discretization):
+            raise InvalidInput(f"discretization must be a pmoc_rs.options.Discretization, got {discretization!r}")
+        disc.update(discretization.kwargs())
+        disc["metric"], disc["quadrature_points"] = None, None  # the method carries its own
+    if isinstance(refine, Refinement):
+        return disc, refine.kwargs()
+    if refine is None or isinstance(refine, bool):
+        return disc, ({} if refine else None)
+    raise InvalidInput(f"refine must be True, False or a pmoc_rs.options.Refinement, got {refine!r}")
