@@ -244,7 +244,7 @@ def test_lam_route_never_steps_past_the_true_problem():
     # lam + h / 2 > 1, a goal beyond the true one solved under the true problem's name.
     from types import SimpleNamespace
 
-    from pmoc_rs.homotopy import _lam_route
+    from pmoc_rs.homotopy import _Context, _lam_route
 
     seen, path = [], []
 
@@ -256,8 +256,9 @@ def test_lam_route_never_steps_past_the_true_problem():
 
     for first in (0.25, 1.0):
         seen.clear()
-        res = _lam_route("goal", lambda lam: lam, lambda last, p: last, None, run, lambda s: None,
-                         lambda: 100.0, 8, 1, first, 1e-3, path, 0.0, "first step failed")
+        c = _Context(prob=None, run=run, mesh=lambda s: None, left=lambda: 100.0, n=8, segments=1, path=path,
+                     t0=0.0, min_step=1e-2, step_budget=200.0, time_budget=600.0, max_nodes=1000)
+        res = _lam_route("goal", c, lambda lam: lam, lambda last, p: last, None, first, 1e-3, "first step failed")
         assert max(seen) == 1.0 and res.certified and res.stop == "reached the true problem", seen
 
 
@@ -284,3 +285,22 @@ def test_route_argument_errors_name_the_value():
         route("pendulum", "resolution", method="dmoc")
     with pytest.raises(ValueError, match="tf_start = 10"):
         route("pendulum", "horizon", tf_start=10.0)
+
+
+def test_routes_are_classes_in_one_registry():
+    """Each route is one class in ROUTES; a name with route()'s loose keywords and the instance
+    with the same parameters follow the same path."""
+    from pmoc_rs.homotopy import ROUTES, Actuation, Goal, Limits, Route, SoftGoal
+
+    assert list(ROUTES) == ["direct", "actuation", "goal", "soft-goal", "horizon", "design", "resolution", "limits"]
+    for name, cls in ROUTES.items():
+        assert issubclass(cls, Route) and cls.name == name
+    assert ROUTES["goal"].from_options(goal_step=0.5, w_start=3.0) == Goal(first_step=0.5)
+    assert ROUTES["limits"].from_options(limits_start=4.0, limits_step=0.5) == Limits(start=4.0, step=0.5)
+    assert SoftGoal().default_guess() == "rest" and Actuation().default_guess() == "paper"
+    with pytest.raises(pm.InvalidInput, match="no finite input bounds"):
+        route("acrobot", Limits())
+    a = route("pendulum", "goal", method="ode", n=24, segments=4, guess="linear", time_budget=120, goal_step=0.5)
+    b = route("pendulum", Goal(first_step=0.5), method="ode", n=24, segments=4, guess="linear", time_budget=120)
+    assert [r["parameter"] for r in a.path] == [r["parameter"] for r in b.path]
+    assert a.certified and b.certified and a.solution.cost == b.solution.cost and b.route == "goal"

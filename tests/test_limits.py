@@ -84,8 +84,9 @@ def test_limits_steps_tighten_monotonically_and_halve_on_failure():
         solved.append(p)
         return fake(p, f, ok)
 
-    res = homotopy._limits_route(prob, run, lambda s: None, lambda: 100.0, "linear", 16, 4, math.inf, 1.0,
-                                 1e-3, 60.0, path, 0.0)
+    c = homotopy._Context(prob=prob, run=run, mesh=lambda s: None, left=lambda: 100.0, n=16, segments=4, path=path,
+                          t0=0.0, min_step=1e-2, step_budget=60.0, time_budget=600.0, max_nodes=2048)
+    res = homotopy._limits_route(c, "linear", math.inf, 1.0)
     assert res.certified and res.solution.problem is prob  # ends on the true problem itself
     assert path[0]["parameter"] == math.inf and path[0]["needs"] == pytest.approx(8.0)
     accepted = [r["parameter"] for r in path if r["accepted"]]

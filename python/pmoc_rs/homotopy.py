@@ -82,7 +82,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+from typing import Any, Callable, ClassVar, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -98,7 +98,6 @@ __all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy", 
            "fixed_design_copy", "design_points", "rescaled", "limits_copy", "has_input_bounds",
            "limits_factor"]
 
-ROUTES = ("direct", "actuation", "goal", "soft-goal", "horizon", "design", "resolution", "limits")
 
 
 @dataclass
@@ -312,220 +311,311 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
                  nodes=nodes)
 
 
-def route(problem: Union[Problem, str], kind: str = "actuation", *, method: str = ROUTE_DISCRETIZATION.method.name,
-          n: int = ROUTE_DISCRETIZATION.n, segments: Any = ROUTE_DISCRETIZATION.segments, guess: Any = None,
-          w_start: float = 1e-2, w_end: float = 1e4, step: float = 1.0, min_step: float = 0.1,
-          time_budget: float = ROUTE_TIME_BUDGET, step_budget: float = ROUTE_STEP_BUDGET,
-          certify_tol: float = ROUTE_REFINEMENT.tol, goal_step: float = 0.25,
-          rho_start: float = 1.0, rho_end: float = 1e6, tf_start: Optional[float] = None,
-          designs: Optional[Sequence[Sequence[float]]] = None, sweep: int = 5,
-          limits_start: float = math.inf, limits_step: float = 1.0,
-          on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
-    """Follow the route ``kind`` to ``problem`` (see the module notes).
+@dataclass(frozen=True)
+class _Context:
+    """What every route's steps share: the true problem, the step runner and the mesh of a
+    solution (as fractions), the time left, the first mesh, the path of step records, the start
+    time and the step limits."""
 
-    ``w_start``, ``w_end``: first and last passive weights (``actuation``); ``rho_start``,
-    ``rho_end``: first and last goal weights (``soft-goal``); ``step``: the first step in
-    ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
-    ``step_budget``: seconds per step; ``time_budget``: seconds for the route; ``tf_start``: the
-    first final-time bound (``horizon``, default twice the problem's); ``designs`` or ``sweep``:
-    the fixed design points, or how many to spread (``design``); ``limits_start``: the first
-    step's input-bound factor (``inf``: the bounds removed), ``limits_step``: the first step in
-    ``lam`` after it (``limits``). ``guess``:
-    default ``"rest"`` for ``soft-goal`` (a motion that satisfies the dynamics when the start is
-    an equilibrium), else ``"paper"``. Other options go to every :func:`pmoc_rs.solve`
-    (``max_nodes``, Ipopt options...).
-    """
-    from pmoc_rs import problems
-    from pmoc_rs.api import solve
-    from pmoc_rs.verify import verify
+    prob: Problem
+    run: Callable[..., Solution]
+    mesh: Callable[[Solution], Any]
+    left: Callable[[], float]
+    n: int
+    segments: Any
+    path: List[Dict[str, Any]]
+    t0: float
+    min_step: float
+    step_budget: float
+    time_budget: float
+    max_nodes: int
 
-    t0 = time.perf_counter()
-    prob = problems.resolve(problem)
-    if not isinstance(prob, Problem):
-        raise InvalidInput(f"problem must be a Problem or a preset name, got {problem!r}")
-    if kind not in ROUTES:
-        raise InvalidInput(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
-    for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
-                        ("time_budget", time_budget), ("step_budget", step_budget),
-                        ("rho_start", rho_start), ("rho_end", rho_end), ("goal_step", goal_step)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise InvalidInput(f"{name} must be a positive number, got {value!r}")
-    if w_end < w_start:
-        raise InvalidInput(f"w_end = {w_end} is below w_start = {w_start}")
-    if rho_end < rho_start:
-        raise InvalidInput(f"rho_end = {rho_end} is below rho_start = {rho_start}")
-    if tf_start is not None and not (isinstance(tf_start, (int, float)) and math.isfinite(tf_start)
-                                     and tf_start > 0):
-        raise InvalidInput(f"tf_start must be a positive number, got {tf_start!r}")
-    if kind == "horizon" and tf_start is not None and not (
-            tf_start > prob.tf_bounds[0] and tf_start != prob.tf_bounds[1]):
-        raise InvalidInput(f"tf_start = {tf_start!r} must differ from the problem's tf bound {prob.tf_bounds[1]:g} "
-                           f"and exceed its lower bound {prob.tf_bounds[0]:g}")
-    if not (isinstance(limits_start, (int, float)) and not isinstance(limits_start, bool)
-            and limits_start > 1.0):
-        raise InvalidInput(f"limits_start must be a factor > 1 (inf removes the bounds), got {limits_start!r}")
-    if not (isinstance(limits_step, (int, float)) and not isinstance(limits_step, bool)
-            and math.isfinite(limits_step) and 0.0 < limits_step <= 1.0):
-        raise InvalidInput(f"limits_step must be in (0, 1], got {limits_step!r}")
-    if kind == "limits" and not has_input_bounds(prob):
-        raise InvalidInput(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
-                           "the limits route tightens them (use 'direct')")
-    if kind == "resolution" and not as_method(method).supports_segments:
-        raise InvalidInput("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
-    if kind == "design" and designs is not None and not len(designs):
-        raise InvalidInput("designs is empty: give at least one design point, or leave it out for a sweep")
-    if kind == "design":
-        if not prob.design:
-            raise InvalidInput(f"problem {prob.name!r} has no design lengths: the design route needs some")
-        points = ([np.asarray(x, dtype=float).reshape(-1) for x in designs] if designs is not None
-                  else design_points(prob, sweep))
-        fixed = [fixed_design_copy(prob, x) for x in points]  # checks every point
-    g0 = guess if guess is not None else ("rest" if kind == "soft-goal" else "paper")
-    opts = dict(solve_options)
-    opts.setdefault("max_nodes", ROUTE_REFINEMENT.max_nodes)
-    opts.setdefault("max_rounds", ROUTE_REFINEMENT.max_rounds)
-    if kind == "limits" and as_method(method).collocation:
-        # the bounds between the nodes too: an active arc's polynomial overshoots a nodal bound
-        # (measured: the cart-pole with |F| <= 10 certified in 23 s with it, not in 120 s without)
-        opts.setdefault("bounds", "everywhere")
-    path: List[Dict[str, Any]] = []
-
-    def left() -> float:
-        return time_budget - (time.perf_counter() - t0)
-
-    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: Any, budget: Optional[float] = None,
-            extra: Optional[Dict[str, Any]] = None) -> Solution:
-        kw = {**(extra or {}), **opts}
-        if kw.pop("refine", True):
-            sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
-                        time_budget=max(1.0, min(budget or step_budget, left())), **kw)
-        else:
-            for k in ("max_nodes", "max_rounds", "refine_strategy", "on_round"):
-                kw.pop(k, None)
-            kw.setdefault("max_wall_time", max(1.0, min(budget or step_budget, left())))
-            sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)
-        cert = verify(sol, tol=certify_tol, replay=False)
-        ok = bool(sol.success and cert.certified)
-        rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
-               "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
-               "n_nodes": int(sol.t.size), "iterations": _iterations(sol), "time_s": _seconds(sol),
-               "status": sol.status}
-        path.append(rec)
-        if on_step is not None:
-            on_step(dict(rec))
-        sol.certified = ok
-        return sol
-
-    def mesh(sol: Solution) -> Any:
-        if sol.segment_bounds is None:
-            return None
-        f = (sol.segment_bounds / sol.tf).tolist()
-        f[0], f[-1] = 0.0, 1.0
-        return f
-
-    with job():
-        if kind == "goal":
-            return _goal_route(prob, run, mesh, left, g0, n, segments, goal_step, min_step * 0.1, path, t0)
-        if kind == "horizon":
-            return _horizon_route(prob, run, mesh, left, g0, n, segments, tf_start, goal_step, min_step * 0.1,
-                                  path, t0)
-        if kind == "design":
-            return _design_route(prob, fixed, points, run, mesh, left, g0, n, segments, path, t0)
-        if kind == "limits":
-            return _limits_route(prob, run, mesh, left, g0, n, segments, float(limits_start), float(limits_step),
-                                 min_step * 0.1, step_budget, path, t0)
-        if kind == "resolution":
-            return _resolution_route(prob, run, mesh, left, g0, n, segments, int(opts["max_nodes"]), path, t0)
-        if kind == "direct" or (kind == "actuation" and not np.any(~np.asarray(prob.chain.actuated, bool))):
-            sol = run(prob, g0, n, segments, math.inf)
-            return RouteResult(kind, sol, bool(sol.certified), path, "direct", time.perf_counter() - t0)
-        finish: Optional[Callable[[Solution], RouteResult]] = None
-        if kind == "soft-goal":
-            def make(r: float) -> Problem:
-                return soft_goal_copy(prob, r)
-            lo, hi, first = rho_start, rho_end, "the first (softest) step did not certify"
-
-            def finish(last: Solution) -> RouteResult:
-                # the last soft step is a KKT point of the hard problem whose goal is where it
-                # ends; move that goal to the true one, trying the whole way first
-                return _goal_route(prob, run, mesh, left, last, last.n, mesh(last), 1.0, min_step * 0.1,
-                                   path, t0)
-        else:
-            def make(w: float) -> Problem:
-                return actuated_copy(prob, w)
-            lo, hi, first = w_start, w_end, "the first (fully actuated) step did not certify"
-        return _log_route(kind, prob, make, run, mesh, left, g0, n, segments, lo, hi, step, min_step,
-                          step_budget, time_budget, path, t0, first, finish)
+    def result(self, kind: str, solution: Optional[Solution], stop: str, last: Optional[Solution] = None,
+               parameter: Optional[float] = None) -> RouteResult:
+        return RouteResult(kind, solution, bool(solution is not None and solution.certified), self.path, stop,
+                           time.perf_counter() - self.t0, last, parameter)
 
 
-def _log_route(kind: str, prob: Problem, make: Callable[[float], Problem], run: Callable, mesh: Callable,
-               left: Callable, guess: Any, n: int, segments: Any, w_start: float, w_end: float,
-               step: float, min_step: float, step_budget: float, time_budget: float,
-               path: List[Dict[str, Any]], t0: float, first_failed: str,
-               finish: Optional[Callable[[Solution], RouteResult]] = None) -> RouteResult:
-    """A homotopy in ``log10 w`` from ``w_start`` to ``w_end`` over the problems ``make(w)``, then
-    the true problem from the last certified step (the step control of the module notes):
-    ``finish(last)`` when given, else one solve."""
-    lw, lw_end = math.log10(w_start), math.log10(w_end)
-    last: Optional[Solution] = None
-    stop = ""
-    h = float(step)
-    target = lw
-    last_ok_s = step_budget
+def _continue(attempt: Callable[[float, Any, int, Any, Optional[float]], Solution], x0: float, x1: float,
+              first_step: float, max_step: float, min_step: float, c: _Context, guess: Any,
+              step_budget: Optional[float] = None, first_done: Optional[Solution] = None,
+              carry: Optional[Callable[[Solution, float], Any]] = None) -> tuple:
+    """The one step controller of every continuation route (module notes): from ``x0`` to ``x1``
+    (``x0 <= x1``), ``attempt(x, guess, n, segments, budget)`` solves the step at ``x``; a step
+    that certifies is accepted and the next one grows by half (to at most ``max_step``); one that
+    fails is retried from the last accepted step with half the step, never past ``x1``; below
+    ``min_step`` the route is stuck. The first step, when it converged but its refinement ran out
+    of time, refines on from itself once. ``first_done``: a certified step at ``x0`` already in
+    hand. ``step_budget``: a warm-started step then gets ``min(step_budget, max(20 s, 5 x the
+    last passing step's time))``, so failures fail fast. ``carry(last, x)``: the warm start of the
+    step at ``x`` (default: the last accepted solution).
+
+    Returns ``(last accepted solution or None, its x, why it stopped)``: ``""`` (reached
+    ``x1``), ``"interrupted"``, ``"budget"``, ``"first"`` (the first step failed), ``"stuck"``."""
+    last: Optional[Solution] = first_done
+    x, h = x0, float(first_step)
+    target = x0 if first_done is None else min(x0 + float(first_step), x1)
+    last_ok_s = _seconds(first_done) if first_done is not None else math.nan
     while True:
-        stop = _halt(left)
-        if stop:
-            stop = f"budget: {time_budget:g} s" if stop == "budget" else stop
-            break
-        w = 10.0 ** target
-        g = guess if last is None else last
-        # A warm-started step that will pass usually passes fast (tens of iterations); give a
-        # step a few times what the last passing one took, so failures fail fast.
-        budget = step_budget if last is None else min(step_budget, max(20.0, 5.0 * last_ok_s))
-        sol = run(make(w), g, n if last is None else last.n, segments if last is None else mesh(last), w, budget)
-        if last is None and not sol.certified and sol.success and sol.status != INTERRUPTED and left() > 2.0:
-            # The first step converged but its refinement ran out of time: go on refining from it.
-            path[-1]["accepted"] = False
-            sol = run(make(w), sol, sol.n, mesh(sol), w, budget)
+        halt = _halt(c.left)
+        if halt:
+            return last, x, halt
+        budget = None
+        if step_budget is not None and last is not None and math.isfinite(last_ok_s):
+            budget = min(step_budget, max(20.0, 5.0 * last_ok_s))
+        g = guess if last is None else (last if carry is None else carry(last, target))
+        sol = attempt(target, g, c.n if last is None else last.n, c.segments if last is None else c.mesh(last),
+                      budget)
+        if last is None and not sol.certified and sol.success and sol.status != INTERRUPTED and c.left() > 2.0:
+            # The first step converged but its refinement ran out of time: refine on from it.
+            c.path[-1]["accepted"] = False
+            sol = attempt(target, sol, sol.n, c.mesh(sol), budget)
         if sol.status == INTERRUPTED:
-            stop = "interrupted"
-            break
+            return last, x, "interrupted"
+        c.path[-1]["accepted"] = bool(sol.certified)
         if sol.certified:
-            path[-1]["accepted"] = True
-            last, lw = sol, target
-            last_ok_s = path[-1]["time_s"]
-            if lw >= lw_end:
-                break
-            h = min(1.5 * h, 2.0)
-            target = min(lw + h, lw_end)
+            last, x = sol, target
+            last_ok_s = c.path[-1].get("time_s", math.nan)
+            if x >= x1:
+                return last, x, ""
+            h = min(1.5 * h, max_step)
+            target = min(x + h, x1)
         else:
-            path[-1]["accepted"] = False
             if last is None:
-                stop = first_failed
-                break
+                return None, x, "first"
             h *= 0.5
             if h < min_step:
-                stop = f"step below {min_step} at w = {10 ** lw:.3g}"
-                break
-            target = lw + h
+                return last, x, "stuck"
+            target = min(x + h, x1)  # a halved step never passes the true problem
+
+
+def _log_route(kind: str, c: _Context, make: Callable[[float], Problem], guess: Any, w_start: float,
+               w_end: float, step: float, first_failed: str,
+               finish: Optional[Callable[[Solution], RouteResult]] = None) -> RouteResult:
+    """A homotopy in ``log10 w`` from ``w_start`` to ``w_end`` over the problems ``make(w)`` (steps
+    of at most 2 decades), then the true problem from the last certified step: ``finish(last)``
+    when given, else one solve."""
+    last, lw, why = _continue(lambda x, g, n, seg, budget: c.run(make(10.0 ** x), g, n, seg, 10.0 ** x, budget),
+                              math.log10(w_start), math.log10(w_end), step, 2.0, c.min_step, c, guess,
+                              step_budget=c.step_budget)
+    stop = {"": "", "budget": f"budget: {c.time_budget:g} s", "first": first_failed,
+            "stuck": f"step below {c.min_step} at w = {10 ** lw:.3g}"}.get(why, why)
     final: Optional[Solution] = None
-    if last is not None and (not stop or (left() > 2.0 and stop != "interrupted")):
+    if last is not None and (not stop or (c.left() > 2.0 and stop != "interrupted")):
         # The true problem from the last certified step (also when out of budget or stuck).
         if finish is not None:
-            n0 = len(path)
+            n0 = len(c.path)
             end = finish(last)
-            for r in path[n0:]:
+            for r in c.path[n0:]:
                 r["stage"] = end.route
             final = end.solution
             if not stop or final is not None:
                 stop = end.stop
         else:
-            final = run(prob, last, last.n, mesh(last), math.inf)
-            path[-1]["accepted"] = bool(final.certified)
+            final = c.run(c.prob, last, last.n, c.mesh(last), math.inf)
+            c.path[-1]["accepted"] = bool(final.certified)
             if not stop:
                 stop = "reached the true problem" + ("" if final.certified else " (not certified)")
-    return RouteResult(kind, final, bool(final is not None and final.certified), path, stop,
-                       time.perf_counter() - t0, last, None if last is None else 10.0 ** lw)
+    return c.result(kind, final, stop, last, None if last is None else 10.0 ** lw)
+
+
+def _lam_route(kind: str, c: _Context, at: Callable[[float], Problem], carry: Callable[[Solution, Problem], Any],
+               start: Any, first_step: float, min_step: float, first_failed: str,
+               parameter: Callable[[float], float] = float, first_done: Optional[Solution] = None,
+               step_budget: Optional[float] = None) -> RouteResult:
+    """A homotopy in ``lam`` from 0 to 1 over the problems ``at(lam)`` (``at(1)`` the true one),
+    each step warm-started from ``carry(last certified step, next problem)``; steps of at most
+    ``max(0.5, first_step)``."""
+    last, lam, why = _continue(lambda x, g, n, seg, budget: c.run(at(x), g, n, seg, parameter(x), budget),
+                               0.0, 1.0, first_step, max(0.5, first_step), min_step, c, start,
+                               step_budget=step_budget, first_done=first_done,
+                               carry=lambda last_, x: carry(last_, at(x)))
+    stop = {"": "reached the true problem", "first": first_failed,
+            "stuck": f"step below {min_step:g} at lam = {lam:.4g}"}.get(why, why)
+    done = last is not None and lam >= 1.0 and why == ""
+    return c.result(kind, last if done else None, stop, last, None if last is None else parameter(lam))
+
+
+# --------------------------------------------------------------------------------------------
+# The routes: one class each, in the registry ROUTES
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Route:
+    """A route to a problem: its parameters (fields), the checks it makes of the problem and the
+    method, the options it sets on every step's solve, its default guess and how it follows its
+    steps (:meth:`follow`, through ``_continue`` where it is a continuation)."""
+
+    name: ClassVar[str] = ""
+    #: ``route()``'s loose keyword of each field (the string convenience).
+    loose: ClassVar[Dict[str, str]] = {}
+
+    @classmethod
+    def from_options(cls, **options: Any) -> "Route":
+        return cls(**{f: options[k] for f, k in cls.loose.items() if k in options})
+
+    def check(self, prob: Problem, method: Any) -> None:
+        """An InvalidInput when the route cannot apply to ``prob`` with ``method``."""
+
+    def default_guess(self) -> str:
+        return "paper"
+
+    def solve_options(self, opts: Dict[str, Any], method: Any) -> None:
+        """Sets the route's own defaults of every step's solve options (in place)."""
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Direct(Route):
+    """The true problem, solved and refined once."""
+
+    name: ClassVar[str] = "direct"
+
+    def follow(self, c: _Context, guess: Any, kind: Optional[str] = None) -> RouteResult:
+        sol = c.run(c.prob, guess, c.n, c.segments, math.inf)
+        return c.result(kind or self.name, sol, "direct")
+
+
+@dataclass(frozen=True)
+class Actuation(Route):
+    """Motors on the passive joints, their effort weight ``w`` raised from ``w_start`` to ``w_end``
+    in ``log10 w`` (first step ``step``)."""
+
+    name: ClassVar[str] = "actuation"
+    loose: ClassVar[Dict[str, str]] = {"w_start": "w_start", "w_end": "w_end", "step": "step"}
+    w_start: float = 1e-2
+    w_end: float = 1e4
+    step: float = 1.0
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        if not np.any(~np.asarray(c.prob.chain.actuated, bool)):
+            return Direct().follow(c, guess, kind=self.name)
+        return _log_route(self.name, c, lambda w: actuated_copy(c.prob, w), guess, self.w_start, self.w_end,
+                          self.step, "the first (fully actuated) step did not certify")
+
+
+@dataclass(frozen=True)
+class SoftGoal(Route):
+    """The goal a penalty of weight ``rho`` raised from ``rho_start`` to ``rho_end`` in
+    ``log10 rho``, then the goal moved from where the last step ends to the true one."""
+
+    name: ClassVar[str] = "soft-goal"
+    loose: ClassVar[Dict[str, str]] = {"rho_start": "rho_start", "rho_end": "rho_end", "step": "step"}
+    rho_start: float = 1.0
+    rho_end: float = 1e6
+    step: float = 1.0
+
+    def default_guess(self) -> str:
+        return "rest"
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        def finish(last: Solution) -> RouteResult:
+            # the last soft step is a KKT point of the hard problem whose goal is where it ends;
+            # move that goal to the true one, trying the whole way first
+            return _goal_route(c, last, 1.0, replace(c, n=last.n, segments=c.mesh(last)))
+
+        return _log_route(self.name, c, lambda r: soft_goal_copy(c.prob, r), guess, self.rho_start, self.rho_end,
+                          self.step, "the first (softest) step did not certify", finish)
+
+
+@dataclass(frozen=True)
+class Goal(Route):
+    """The goal moved from where the guess's control, replayed, ends to the true one (``lam``
+    from 0 to 1, first step ``first_step``)."""
+
+    name: ClassVar[str] = "goal"
+    loose: ClassVar[Dict[str, str]] = {"first_step": "goal_step"}
+    first_step: float = 0.25
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        return _goal_route(c, guess, self.first_step)
+
+
+@dataclass(frozen=True)
+class Horizon(Route):
+    """The final time's upper bound moved from ``tf_start`` (default twice the problem's) to the
+    problem's."""
+
+    name: ClassVar[str] = "horizon"
+    loose: ClassVar[Dict[str, str]] = {"tf_start": "tf_start", "first_step": "goal_step"}
+    tf_start: Optional[float] = None
+    first_step: float = 0.25
+
+    def check(self, prob: Problem, method: Any) -> None:
+        if self.tf_start is not None and not (self.tf_start > prob.tf_bounds[0] and self.tf_start != prob.tf_bounds[1]):
+            raise InvalidInput(f"tf_start = {self.tf_start!r} must differ from the problem's tf bound "
+                               f"{prob.tf_bounds[1]:g} and exceed its lower bound {prob.tf_bounds[0]:g}")
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        return _horizon_route(c, guess, self.tf_start, self.first_step)
+
+
+@dataclass(frozen=True)
+class Design(Route):
+    """Each design point (``designs``, or ``sweep`` spread over the design box) fixed, solved and
+    certified, then freed; the cheapest certified free optimum."""
+
+    name: ClassVar[str] = "design"
+    loose: ClassVar[Dict[str, str]] = {"designs": "designs", "sweep": "sweep"}
+    designs: Optional[Sequence[Sequence[float]]] = None
+    sweep: int = 5
+
+    def points(self, prob: Problem) -> List[np.ndarray]:
+        return ([np.asarray(x, dtype=float).reshape(-1) for x in self.designs] if self.designs is not None
+                else design_points(prob, self.sweep))
+
+    def check(self, prob: Problem, method: Any) -> None:
+        if self.designs is not None and not len(self.designs):
+            raise InvalidInput("designs is empty: give at least one design point, or leave it out for a sweep")
+        if not prob.design:
+            raise InvalidInput(f"problem {prob.name!r} has no design lengths: the design route needs some")
+        for x in self.points(prob):
+            fixed_design_copy(prob, x)  # checks every point
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        points = self.points(c.prob)
+        return _design_route(c, [fixed_design_copy(c.prob, x) for x in points], points, guess)
+
+
+@dataclass(frozen=True)
+class Resolution(Route):
+    """The true problem on ever finer meshes: every segment split in two per step."""
+
+    name: ClassVar[str] = "resolution"
+
+    def check(self, prob: Problem, method: Any) -> None:
+        if not as_method(method).supports_segments:
+            raise InvalidInput("the resolution route splits segments; method 'dmoc' has none (raise its n instead)")
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        return _resolution_route(c, guess)
+
+
+@dataclass(frozen=True)
+class Limits(Route):
+    """The input bounds removed (``start = inf``) or widened by ``start``, then tightened to the
+    true ones (first step ``step`` in ``lam``)."""
+
+    name: ClassVar[str] = "limits"
+    loose: ClassVar[Dict[str, str]] = {"start": "limits_start", "step": "limits_step"}
+    start: float = math.inf
+    step: float = 1.0
+
+    def check(self, prob: Problem, method: Any) -> None:
+        if not has_input_bounds(prob):
+            raise InvalidInput(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
+                               "the limits route tightens them (use 'direct')")
+
+    def solve_options(self, opts: Dict[str, Any], method: Any) -> None:
+        if as_method(method).collocation:
+            # the bounds between the nodes too: an active arc's polynomial overshoots a nodal bound
+            # (measured: the cart-pole with |F| <= 10 certified in 23 s with it, not in 120 s without)
+            opts.setdefault("bounds", "everywhere")
+
+    def follow(self, c: _Context, guess: Any) -> RouteResult:
+        return _limits_route(c, guess, float(self.start), float(self.step))
 
 
 def _iterations(sol: Solution) -> int:
@@ -600,13 +690,15 @@ def _feasible_start(prob: Problem, guess: Any) -> Any:
     return start, sim.y[:d, -1].copy(), sim.y[d:, -1].copy()
 
 
-def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
-                segments: Any, first_step: float, min_step: float, path: List[Dict[str, Any]],
-                t0: float) -> RouteResult:
+def _goal_route(c: _Context, guess: Any, first_step: float, mesh_ctx: Optional[_Context] = None) -> RouteResult:
+    """The goal moved from where the guess's replayed control ends (or a certified guess's own
+    end) to the true one. ``mesh_ctx``: the context whose first mesh the steps start on."""
+    c = mesh_ctx or c
+    prob = c.prob
     if isinstance(guess, Solution) and guess.certified and _same_start(guess, prob):
         # a certified motion is feasible as it stands: its own end is the first goal
         start, q_s, v_s = guess, np.asarray(guess.q[-1], float), np.asarray(guess.v[-1], float)
-        n, segments = guess.n, mesh(guess)
+        c = replace(c, n=guess.n, segments=c.mesh(guess))
     else:
         start, q_s, v_s = _feasible_start(prob, guess)
     qf = np.where(np.isnan(prob.qf), q_s, prob.qf)
@@ -621,13 +713,12 @@ def _goal_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, gu
         name = prob.name if lam >= 1.0 else f"{prob.name}@goal{lam:.4g}"
         return replace(prob, name=name, qf=q, vf=v)
 
-    return _lam_route("goal", at, lambda last, p: last, start, run, mesh, left, n, segments, first_step,
-                      min_step, path, t0, "the first step (the simulated goal) did not certify")
+    return _lam_route("goal", c, at, lambda last, p: last, start, first_step, c.min_step * 0.1,
+                      "the first step (the simulated goal) did not certify")
 
 
-def _horizon_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
-                   segments: Any, tf_start: Optional[float], first_step: float, min_step: float,
-                   path: List[Dict[str, Any]], t0: float) -> RouteResult:
+def _horizon_route(c: _Context, guess: Any, tf_start: Optional[float], first_step: float) -> RouteResult:
+    prob = c.prob
     hi = float(prob.tf_bounds[1])
     T0 = 2.0 * hi if tf_start is None else float(tf_start)
 
@@ -640,82 +731,25 @@ def _horizon_route(prob: Problem, run: Callable, mesh: Callable, left: Callable,
             return last
         return rescaled(last, float(np.clip(last.tf, lo_, hi_)), p)
 
-    return _lam_route("horizon", at, carry, guess, run, mesh, left, n, segments, first_step,
-                      min_step, path, t0, f"the first step (tf <= {T0:g}) did not certify",
+    return _lam_route("horizon", c, at, carry, guess, first_step, c.min_step * 0.1,
+                      f"the first step (tf <= {T0:g}) did not certify",
                       parameter=lambda lam: float(at(lam).tf_bounds[1]))
 
 
-def _lam_route(kind: str, at: Callable[[float], Problem], carry: Callable[[Solution, Problem], Any],
-               start: Any, run: Callable, mesh: Callable, left: Callable, n: int, segments: Any,
-               first_step: float, min_step: float, path: List[Dict[str, Any]], t0: float,
-               first_failed: str, parameter: Callable[[float], float] = float,
-               first_done: Optional[Solution] = None, step_budget: Optional[float] = None) -> RouteResult:
-    """A homotopy in ``lam`` from 0 to 1 over the problems ``at(lam)`` (``at(1)`` the true one),
-    each step warm-started from ``carry(last certified step, next problem)``; the step control of
-    the module notes (halve on failure, grow by half on success, to at most
-    ``max(0.5, first_step)``). ``first_done``: a certified solution of ``at(0)`` already in hand
-    (the route then starts at ``lam = first_step``). ``step_budget``: when given, a warm-started
-    step gets ``min(step_budget, max(20 s, 5 x the last passing step's time))``, as in the
-    ``log10 w`` routes, so failures fail fast (else every step may use ``step_budget``)."""
-    last: Optional[Solution] = first_done
-    lam, h, target = 0.0, float(first_step), (0.0 if first_done is None else min(float(first_step), 1.0))
-    last_ok_s = _seconds(first_done) if first_done is not None else math.nan
-    stop = ""
-    while True:
-        stop = _halt(left)
-        if stop:
-            break
-        p = at(target)
-        budget = None
-        if step_budget is not None and last is not None and math.isfinite(last_ok_s):
-            budget = min(step_budget, max(20.0, 5.0 * last_ok_s))
-        sol = run(p, start if last is None else carry(last, p), n if last is None else last.n,
-                  segments if last is None else mesh(last), parameter(target), budget)
-        if last is None and not sol.certified and sol.success and left() > 2.0:
-            # The first step converged but its refinement ran out of time: refine on from it.
-            path[-1]["accepted"] = False
-            sol = run(p, sol, sol.n, mesh(sol), parameter(target))
-        if sol.status == INTERRUPTED:
-            stop = "interrupted"
-            break
-        path[-1]["accepted"] = bool(sol.certified)
-        if sol.certified:
-            last, lam = sol, target
-            last_ok_s = path[-1].get("time_s", math.nan) if path else math.nan
-            if lam >= 1.0:
-                stop = "reached the true problem"
-                break
-            h = min(1.5 * h, max(0.5, first_step))
-            target = min(lam + h, 1.0)
-        else:
-            if last is None:
-                stop = first_failed
-                break
-            h *= 0.5
-            if h < min_step:
-                stop = f"step below {min_step:g} at lam = {lam:.4g}"
-                break
-            target = min(lam + h, 1.0)  # a halved step never passes the true problem
-    done = last is not None and lam >= 1.0
-    return RouteResult(kind, last if done else None, bool(done), path, stop, time.perf_counter() - t0,
-                       last, None if last is None else parameter(lam))
-
-
-def _limits_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
-                  segments: Any, start: float, first_step: float, min_step: float, step_budget: float,
-                  path: List[Dict[str, Any]], t0: float) -> RouteResult:
+def _limits_route(c: _Context, guess: Any, start: float, first_step: float) -> RouteResult:
     """The input bounds relaxed (removed for ``start = inf``), then tightened to the true ones
     (module notes, ``limits``)."""
+    prob, path, left = c.prob, c.path, c.left
     relaxed = limits_copy(prob, start)
-    sol = run(relaxed, guess, n, segments, start)
+    sol = c.run(relaxed, guess, c.n, c.segments, start)
     if not sol.certified and sol.success and sol.status != INTERRUPTED and left() > 2.0:
         # converged, but the refinement ran out of time: refine on from it
         path[-1]["accepted"] = False
-        sol = run(relaxed, sol, sol.n, mesh(sol), start)
+        sol = c.run(relaxed, sol, sol.n, c.mesh(sol), start)
     path[-1]["accepted"] = bool(sol.certified)
     if sol.status == INTERRUPTED or not sol.certified:
         stop = "interrupted" if sol.status == INTERRUPTED else "the first (relaxed) step did not certify"
-        return RouteResult("limits", None, False, path, stop, time.perf_counter() - t0, None, None)
+        return c.result("limits", None, stop)
     f0 = limits_factor(sol, prob)
     path[-1]["needs"] = f0  # the factor at which the bounds just hold the relaxed optimum
     f0 = min(f0, start) if math.isfinite(start) else f0
@@ -729,17 +763,15 @@ def _limits_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, 
     # f0 = 1: the relaxed optimum meets the true bounds; the true problem is the next (and only)
     # step, and a failure there has nothing to halve
     inside = f0 <= 1.0 + 1e-12
-    return _lam_route("limits", at, lambda last, p: last, sol, run, mesh, left, n, segments,
-                      1.0 if inside else first_step, 1.0 if inside else min_step, path, t0,
-                      "the first (relaxed) step did not certify", parameter=factor, first_done=sol,
-                      step_budget=step_budget)
+    return _lam_route("limits", c, at, lambda last, p: last, sol, 1.0 if inside else first_step,
+                      1.0 if inside else c.min_step * 0.1, "the first (relaxed) step did not certify",
+                      parameter=factor, first_done=sol, step_budget=c.step_budget)
 
 
-def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray], run: Callable,
-                  mesh: Callable, left: Callable, guess: Any, n: int, segments: Any,
-                  path: List[Dict[str, Any]], t0: float) -> RouteResult:
+def _design_route(c: _Context, fixed: List[Problem], points: List[np.ndarray], guess: Any) -> RouteResult:
     """Each fixed design solved and certified, then freed from there; the cheapest certified free
     optimum wins (ties: the earlier point)."""
+    prob, run, mesh, left, n, segments, path = c.prob, c.run, c.mesh, c.left, c.n, c.segments, c.path
     from pmoc_rs.solve import WARM_START_OPTIONS
 
     best: Optional[Solution] = None
@@ -763,15 +795,12 @@ def _design_route(prob: Problem, fixed: List[Problem], points: List[np.ndarray],
         path[-1].update(accepted=bool(free.certified), design="free")
         if free.certified and (best is None or free.cost < best.cost):
             best, best_fixed = free, sol
-    return RouteResult("design", best, best is not None, path,
-                       stop if best is not None else f"{stop}; no freed design certified",
-                       time.perf_counter() - t0, best_fixed,
-                       None)
+    return c.result("design", best, stop if best is not None else f"{stop}; no freed design certified", best_fixed)
 
 
-def _resolution_route(prob: Problem, run: Callable, mesh: Callable, left: Callable, guess: Any, n: int,
-                      segments: Any, max_nodes: int, path: List[Dict[str, Any]], t0: float) -> RouteResult:
+def _resolution_route(c: _Context, guess: Any) -> RouteResult:
     """Uniform h-refinement: every segment split in two per step, one solve each (module notes)."""
+    prob, run, left, n, segments, path, max_nodes = c.prob, c.run, c.left, c.n, c.segments, c.path, c.max_nodes
     from pmoc_rs.solve import segment_fractions
 
     fr = np.asarray(segment_fractions(segments), dtype=float)
@@ -798,5 +827,116 @@ def _resolution_route(prob: Problem, run: Callable, mesh: Callable, left: Callab
             break
         fr = np.sort(np.concatenate([fr, 0.5 * (fr[1:] + fr[:-1])]))
     done = last is not None and bool(last.certified)
-    return RouteResult("resolution", last if done else None, done, path, stop, time.perf_counter() - t0,
-                       last, None if last is None else float(len(mesh(last) or [0, 1]) - 1))
+    return c.result("resolution", last if done else None, stop, last,
+                    None if last is None else float(len(c.mesh(last) or [0, 1]) - 1))
+
+
+#: The registry: ``route(problem, NAME)`` follows ``ROUTES[NAME]`` (built from ``route``'s loose
+#: keywords, :meth:`Route.from_options`); ``route`` also takes a Route instance.
+ROUTES: Dict[str, type] = {r.name: r for r in (Direct, Actuation, Goal, SoftGoal, Horizon, Design, Resolution,
+                                                Limits)}
+
+
+def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name, *,
+          method: str = ROUTE_DISCRETIZATION.method.name,
+          n: int = ROUTE_DISCRETIZATION.n, segments: Any = ROUTE_DISCRETIZATION.segments, guess: Any = None,
+          w_start: float = Actuation.w_start, w_end: float = Actuation.w_end, step: float = Actuation.step,
+          min_step: float = 0.1, time_budget: float = ROUTE_TIME_BUDGET, step_budget: float = ROUTE_STEP_BUDGET,
+          certify_tol: float = ROUTE_REFINEMENT.tol, goal_step: float = Goal.first_step,
+          rho_start: float = SoftGoal.rho_start, rho_end: float = SoftGoal.rho_end,
+          tf_start: Optional[float] = Horizon.tf_start, designs: Optional[Sequence[Sequence[float]]] = Design.designs,
+          sweep: int = Design.sweep, limits_start: float = Limits.start, limits_step: float = Limits.step,
+          on_step: Optional[Callable[[Dict[str, Any]], None]] = None, **solve_options: Any) -> RouteResult:
+    """Follow the route ``kind`` to ``problem`` (see the module notes): a name of the registry
+    :data:`ROUTES` (its parameters from the loose keywords below) or a :class:`Route` instance
+    carrying its own (``Limits(start=4.0)``, ``SoftGoal(rho_end=1e5)``).
+
+    ``w_start``, ``w_end``: first and last passive weights (``actuation``); ``rho_start``,
+    ``rho_end``: first and last goal weights (``soft-goal``); ``step``: the first step in
+    ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
+    ``step_budget``: seconds per step; ``time_budget``: seconds for the route; ``tf_start``: the
+    first final-time bound (``horizon``, default twice the problem's); ``designs`` or ``sweep``:
+    the fixed design points, or how many to spread (``design``); ``limits_start``: the first
+    step's input-bound factor (``inf``: the bounds removed), ``limits_step``: the first step in
+    ``lam`` after it (``limits``). ``guess``:
+    default ``"rest"`` for ``soft-goal`` (a motion that satisfies the dynamics when the start is
+    an equilibrium), else ``"paper"``. Other options go to every :func:`pmoc_rs.solve`
+    (``max_nodes``, Ipopt options...).
+    """
+    from pmoc_rs import problems
+    from pmoc_rs.api import solve
+    from pmoc_rs.verify import verify
+
+    t0 = time.perf_counter()
+    prob = problems.resolve(problem)
+    if not isinstance(prob, Problem):
+        raise InvalidInput(f"problem must be a Problem or a preset name, got {problem!r}")
+    if not isinstance(kind, Route) and (not isinstance(kind, str) or kind not in ROUTES):
+        raise InvalidInput(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
+    for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
+                        ("time_budget", time_budget), ("step_budget", step_budget),
+                        ("rho_start", rho_start), ("rho_end", rho_end), ("goal_step", goal_step)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise InvalidInput(f"{name} must be a positive number, got {value!r}")
+    if w_end < w_start:
+        raise InvalidInput(f"w_end = {w_end} is below w_start = {w_start}")
+    if rho_end < rho_start:
+        raise InvalidInput(f"rho_end = {rho_end} is below rho_start = {rho_start}")
+    if tf_start is not None and not (isinstance(tf_start, (int, float)) and math.isfinite(tf_start)
+                                     and tf_start > 0):
+        raise InvalidInput(f"tf_start must be a positive number, got {tf_start!r}")
+    if not (isinstance(limits_start, (int, float)) and not isinstance(limits_start, bool)
+            and limits_start > 1.0):
+        raise InvalidInput(f"limits_start must be a factor > 1 (inf removes the bounds), got {limits_start!r}")
+    if not (isinstance(limits_step, (int, float)) and not isinstance(limits_step, bool)
+            and math.isfinite(limits_step) and 0.0 < limits_step <= 1.0):
+        raise InvalidInput(f"limits_step must be in (0, 1], got {limits_step!r}")
+    the_route = kind if isinstance(kind, Route) else ROUTES[kind].from_options(
+        w_start=w_start, w_end=w_end, step=step, goal_step=goal_step, rho_start=rho_start, rho_end=rho_end,
+        tf_start=tf_start, designs=designs, sweep=sweep, limits_start=limits_start, limits_step=limits_step)
+    the_route.check(prob, method)
+    g0 = guess if guess is not None else the_route.default_guess()
+    opts = dict(solve_options)
+    opts.setdefault("max_nodes", ROUTE_REFINEMENT.max_nodes)
+    opts.setdefault("max_rounds", ROUTE_REFINEMENT.max_rounds)
+    the_route.solve_options(opts, method)
+    path: List[Dict[str, Any]] = []
+
+    def left() -> float:
+        return time_budget - (time.perf_counter() - t0)
+
+    def run(p: Problem, g: Any, n_: int, seg: Any, parameter: Any, budget: Optional[float] = None,
+            extra: Optional[Dict[str, Any]] = None) -> Solution:
+        kw = {**(extra or {}), **opts}
+        if kw.pop("refine", True):
+            sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
+                        time_budget=max(1.0, min(budget or step_budget, left())), **kw)
+        else:
+            for k in ("max_nodes", "max_rounds", "refine_strategy", "on_round"):
+                kw.pop(k, None)
+            kw.setdefault("max_wall_time", max(1.0, min(budget or step_budget, left())))
+            sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)
+        cert = verify(sol, tol=certify_tol, replay=False)
+        ok = bool(sol.success and cert.certified)
+        rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
+               "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
+               "n_nodes": int(sol.t.size), "iterations": _iterations(sol), "time_s": _seconds(sol),
+               "status": sol.status}
+        path.append(rec)
+        if on_step is not None:
+            on_step(dict(rec))
+        sol.certified = ok
+        return sol
+
+    def mesh(sol: Solution) -> Any:
+        if sol.segment_bounds is None:
+            return None
+        f = (sol.segment_bounds / sol.tf).tolist()
+        f[0], f[-1] = 0.0, 1.0
+        return f
+
+    ctx = _Context(prob=prob, run=run, mesh=mesh, left=left, n=n, segments=segments, path=path, t0=t0,
+                   min_step=min_step, step_budget=step_budget, time_budget=time_budget,
+                   max_nodes=int(opts["max_nodes"]))
+    with job():
+        return the_route.follow(ctx, g0)
