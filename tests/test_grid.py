@@ -189,3 +189,36 @@ def test_interpolant_lies_in_the_hull_of_its_bernstein_coefficients(n: int, kind
     # The end coefficients are the end values (Bernstein interpolates at both ends).
     ends = g.interpolation_matrix(np.array([-1.0, 1.0])) @ f
     np.testing.assert_allclose(c[[0, -1]], ends, atol=slack)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 30), shift=st.floats(-0.4, 0.4), seed=st.integers(0, 1000))
+def test_rust_differentiation_matrix_is_exact_for_polynomials(n, shift, seed):
+    """``D`` of the Rust kernel (``pmoc_rs.piecewise.differentiation_matrix``) on arbitrary
+    distinct nodes: exact on polynomials of degree < n, and equal to the barycentric formula
+    written out in NumPy."""
+    from pmoc_rs.piecewise import differentiation_matrix
+
+    rng = np.random.default_rng(seed)
+    x = np.sort(np.cos(np.pi * (np.arange(n) + rng.uniform(0.1, 0.9, n)) / n)) * (1 - abs(shift)) + shift
+    if np.min(np.diff(x)) < 1e-3:
+        return
+    w = np.asarray(pm._core.barycentric_weights(x))
+    D = differentiation_matrix(x, w)
+    c = rng.normal(size=n)
+    p = np.polynomial.Polynomial(c)
+    scale = max(1.0, np.max(np.abs(p.deriv()(x))))
+    assert np.max(np.abs(D @ p(x) - p.deriv()(x))) <= 1e-9 * scale * n ** 2
+    diff = x[:, None] - x[None, :]
+    np.fill_diagonal(diff, 1.0)
+    ref = (w[None, :] / w[:, None]) / diff
+    np.fill_diagonal(ref, 0.0)
+    np.fill_diagonal(ref, -ref.sum(axis=1))
+    assert np.allclose(D, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_differentiation_matrix_bad_input():
+    with pytest.raises(ValueError, match="distinct"):
+        pm._core.differentiation_matrix(np.array([0.0, 0.0, 1.0]), np.array([1.0, -2.0, 1.0]))
+    with pytest.raises(ValueError, match="3 nodes but 2 weights"):
+        pm._core.differentiation_matrix(np.array([0.0, 0.5, 1.0]), np.array([1.0, -2.0]))

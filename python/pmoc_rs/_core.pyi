@@ -8,7 +8,7 @@ from typing import final
 
 __all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "InvalidInput", "Layout", "MAX_HULL_NODES", "NlpCore",
            "PmocError", "SingularMatrixError", "__version__",
-           "_panic_for_test", "barycentric_weights", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
+           "_panic_for_test", "barycentric_weights", "differentiation_matrix", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
            "interpolation_matrix", "simulate_step"]
 
 __version__: str
@@ -83,6 +83,7 @@ def barycentric_weights(nodes: NDArray[np.float64]) -> NDArray[np.float64]: ...
 def interpolation_matrix(
     nodes: NDArray[np.float64], weights: NDArray[np.float64], x: NDArray[np.float64]
 ) -> NDArray[np.float64]: ...
+def differentiation_matrix(nodes: NDArray[np.float64], weights: NDArray[np.float64]) -> NDArray[np.float64]: ...
 def _panic_for_test() -> None: ...
 
 @final

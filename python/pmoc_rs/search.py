@@ -492,9 +492,14 @@ class SearchResult:
             f"best certified: run {self.best_index}, cost {self.best.cost:.10g}, tf {self.best.tf:.6g}")
         if self.continued:
             by = self.runs_by_index()
-            parts = [f"run {i} ({by[i]['continued']['s']:.0f} s, residual {by[i]['continued']['from_residual']:.2e} -> "
-                     f"{by[i]['residual']:.2e}{', certified' if by[i]['certified'] else ''})"
-                     for i in self.continued if i in by and by[i].get("continued")]
+            def part(i: int) -> str:
+                r, c = by[i], by[i]["continued"]
+                if not c.get("gained"):
+                    return f"run {i} ({c['s']:.0f} s, no gain: residual stays {c['from_residual']:.2e})"
+                return (f"run {i} ({c['s']:.0f} s, residual {c['from_residual']:.2e} -> {r['residual']:.2e}"
+                        f"{', certified' if r['certified'] else ''})")
+
+            parts = [part(i) for i in self.continued if i in by and by[i].get("continued")]
             lines.append("nothing was certified within the run budgets; the time left went to " + ", ".join(parts))
         lines.append(f"{len(self.certified_runs)} of {len(self.runs)} runs certified; {best}; "
                      f"stop: {self.stop}; {self.wall_s:.1f} s")

@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Optional, Union
 
 import numpy as np
 
+from pmoc_rs.piecewise import PiecewisePolynomial
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Guess
 
@@ -187,9 +188,19 @@ class Solution:
         m = self.t.size // k
         return [(float(b[i]), float(b[i + 1]), slice(i * m, (i + 1) * m)) for i in range(k)]
 
-    def _eval(self, values: np.ndarray, t) -> np.ndarray:
-        from pmoc_rs import _core
+    @property
+    def breaks(self) -> np.ndarray:
+        """The pieces' interval ends: ``[0, tf]``, or the segment bounds."""
+        return np.array([0.0, self.tf]) if self.segment_bounds is None else np.asarray(self.segment_bounds, float)
 
+    def piecewise(self, name: str) -> "PiecewisePolynomial":
+        """The node values ``name`` (``"q"``, ``"v"`` or ``"u"``) as their piecewise polynomial
+        (:class:`pmoc_rs.piecewise.PiecewisePolynomial`)."""
+        if name not in ("q", "v", "u"):
+            raise InvalidInput(f"piecewise: name must be 'q', 'v' or 'u', got {name!r}")
+        return PiecewisePolynomial.from_nodes(self.t, getattr(self, name), self.breaks)
+
+    def _eval(self, values: np.ndarray, t) -> np.ndarray:
         arr = np.asarray(t, dtype=float)
         x = arr.reshape(-1)
         slack = _T_SLACK * self.tf
@@ -197,22 +208,7 @@ class Solution:
         if np.any(bad):
             raise InvalidInput(f"t = {x[bad][0]!r} is outside [0, tf] = [0, {self.tf!r}]")
         x = np.clip(x, 0.0, self.tf)
-        out = np.empty((x.size, values.shape[1]))
-        segs = self._segments()
-        if len(segs) == 1:
-            which = np.zeros(x.size, dtype=int)
-        else:
-            inner = np.array([a for a, _, _ in segs[1:]])
-            which = np.searchsorted(inner, x, side="right")
-        for s, (a, b, rows) in enumerate(segs):
-            pick = np.flatnonzero(which == s)
-            if pick.size == 0:
-                continue
-            nodes = np.ascontiguousarray(2.0 * (self.t[rows] - a) / (b - a) - 1.0)
-            weights = np.asarray(_core.barycentric_weights(nodes), dtype=float)
-            xs = np.ascontiguousarray(2.0 * (x[pick] - a) / (b - a) - 1.0)
-            A = np.asarray(_core.interpolation_matrix(nodes, np.ascontiguousarray(weights), xs), dtype=float)
-            out[pick] = A @ values[rows]
+        out = PiecewisePolynomial.from_nodes(self.t, values, self.breaks)(x)
         return out.reshape(arr.shape + (values.shape[1],))
 
     def q_at(self, t) -> np.ndarray:

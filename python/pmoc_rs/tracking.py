@@ -35,7 +35,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from pmoc_rs.errors import InvalidInput
-from pmoc_rs.verify import barycentric_at
+from pmoc_rs.piecewise import Piece, PiecewisePolynomial
 
 __all__ = ["Controller", "Trajectory", "SweepResult", "stabilize", "simulate", "robustness",
            "perturbed_chain", "DEFAULT_TOL_Q", "DEFAULT_TOL_V", "DEFAULT_SETTLE"]
@@ -55,30 +55,13 @@ _EQUILIBRIUM_TOL = 1e-6
 # ----------------------------------------------------------------------------------------------
 # The nominal trajectory, piece by piece
 # ----------------------------------------------------------------------------------------------
-@dataclass
-class _Piece:
-    """One polynomial segment of the solution: ``[a, b]``, reference nodes and ``(q, v, u)`` values."""
-
-    a: float
-    b: float
-    tau: np.ndarray
-    w: np.ndarray
-    values: np.ndarray  # (N, 3 n): q, v, u at the nodes
-
-    def at(self, t: float) -> np.ndarray:
-        """The rows' interpolants at ``t`` (barycentric formula; also at the piece's ends)."""
-        return barycentric_at(self.a, self.b, self.tau, self.w, self.values, t)
+#: One polynomial segment: ``[a, b]``, reference nodes and the values (here ``(q, v, u)`` rows).
+_Piece = Piece
 
 
-def _pieces(sol) -> List[_Piece]:
-    from pmoc_rs import _core
-
-    out = []
-    for a, b, rows in sol._segments():
-        tau = np.ascontiguousarray(2.0 * (sol.t[rows] - a) / (b - a) - 1.0)
-        w = np.asarray(_core.barycentric_weights(tau), float)
-        out.append(_Piece(a, b, tau, w, np.hstack([sol.q[rows], sol.v[rows], sol.u[rows]])))
-    return out
+def _pieces(sol) -> List[Piece]:
+    """The solution's pieces with ``(q, v, u)`` at the nodes (:mod:`pmoc_rs.piecewise`)."""
+    return PiecewisePolynomial.from_nodes(sol.t, np.hstack([sol.q, sol.v, sol.u]), sol.breaks).pieces
 
 
 def _piece_index(starts: np.ndarray, t: float) -> int:

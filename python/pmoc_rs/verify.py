@@ -70,6 +70,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from pmoc_rs.piecewise import Piece, barycentric_at, differentiation_matrix  # noqa: F401  (re-exported)
 from pmoc_rs.options import CERTIFY_TOL, N_CHECK
 from pmoc_rs.errors import InvalidInput
 
@@ -102,69 +103,33 @@ def _gauss(m: int) -> Tuple[np.ndarray, np.ndarray]:
     return _GAUSS[m]
 
 
-def differentiation_matrix(nodes: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
-    """``D`` on distinct ``nodes`` from barycentric weights (negative-sum diagonal)."""
-    from pmoc_rs import _core
-
-    x = np.ascontiguousarray(nodes, dtype=float)
-    w = np.asarray(_core.barycentric_weights(x), float) if weights is None else np.asarray(weights, float)
-    diff = x[:, None] - x[None, :]
-    np.fill_diagonal(diff, 1.0)
-    D = (w[None, :] / w[:, None]) / diff
-    np.fill_diagonal(D, 0.0)
-    np.fill_diagonal(D, -D.sum(axis=1))
-    return D
-
-
 @dataclass
-class _Piece:
-    """One polynomial segment: its interval, nodal values and derivative values at the nodes."""
+class _Piece(Piece):
+    """One polynomial segment (a :class:`pmoc_rs.piecewise.Piece` of ``q``) with the nodal values of
+    ``q'``, ``q''`` and ``u`` on the same nodes."""
 
-    a: float
-    b: float
-    tau: np.ndarray
-    w: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    u: np.ndarray
+    qd: np.ndarray = None
+    qdd: np.ndarray = None
+    u: np.ndarray = None
 
-    def matrix(self, t: np.ndarray) -> np.ndarray:
-        from pmoc_rs import _core
-
-        x = np.ascontiguousarray(np.clip(2.0 * (np.asarray(t, float) - self.a) / (self.b - self.a) - 1.0, -1.0, 1.0))
-        return np.asarray(_core.interpolation_matrix(np.ascontiguousarray(self.tau), np.ascontiguousarray(self.w), x), float)
+    @property
+    def q(self) -> np.ndarray:
+        return self.values
 
     def u_at(self, t: float) -> np.ndarray:
         """The control interpolant at one time (barycentric formula, for the ODE right-hand side)."""
         return barycentric_at(self.a, self.b, self.tau, self.w, self.u, t)
 
 
-def barycentric_at(a: float, b: float, tau: np.ndarray, w: np.ndarray, values: np.ndarray, t: float) -> np.ndarray:
-    """The interpolant of ``values`` (rows at the reference nodes ``tau`` of ``[a, b]``, barycentric
-    weights ``w``) at one time ``t``: the second barycentric formula, a node's row where ``t`` hits one.
-    One scalar time at a time, for right-hand sides (no matrix built)."""
-    x = 2.0 * (t - a) / (b - a) - 1.0
-    diff = x - tau
-    hit = np.flatnonzero(diff == 0.0)
-    if hit.size:
-        return values[hit[0]].copy()
-    c = w / diff
-    return (c @ values) / c.sum()
-
-
 def _pieces(sol) -> List[_Piece]:
-    from pmoc_rs import _core
-
+    """The solution's ``q`` pieces (:meth:`pmoc_rs.Solution.piecewise`) with ``q' = D q``,
+    ``q'' = D q'`` (the Rust differentiation matrix of each piece) and ``u``."""
+    pp = sol.piecewise("q")
     out = []
-    for a, b, rows in sol._segments():
-        t = sol.t[rows]
-        tau = np.ascontiguousarray(2.0 * (t - a) / (b - a) - 1.0)
-        w = np.asarray(_core.barycentric_weights(tau), float)
-        D = differentiation_matrix(tau, w) * (2.0 / (b - a))
-        q = sol.q[rows]
-        qd = D @ q
-        out.append(_Piece(a, b, tau, w, q, qd, D @ qd, sol.u[rows]))
+    for p, u in zip(pp.pieces, np.split(np.asarray(sol.u, float), len(pp.pieces))):
+        D = p.derivative_matrix()
+        qd = D @ p.values
+        out.append(_Piece(p.a, p.b, p.tau, p.w, p.values, qd, D @ qd, u))
     return out
 
 

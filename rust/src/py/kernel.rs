@@ -80,6 +80,31 @@ fn interpolation_matrix<'py>(
     mat_to_py(py, m)
 }
 
+/// The differentiation matrix on distinct `nodes` with their barycentric `weights`.
+#[pyfunction]
+fn differentiation_matrix<'py>(
+    py: Python<'py>,
+    nodes: PyReadonlyArray1<'py, f64>,
+    weights: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Arr2<'py>> {
+    let (nodes, weights) = (nodes.as_slice()?, weights.as_slice()?);
+    let m = detach(py, || {
+        if nodes.len() != weights.len() {
+            return crate::invalid!("{} nodes but {} weights", nodes.len(), weights.len());
+        }
+        crate::error::check_finite("nodes", nodes)?;
+        crate::error::check_finite("weights", weights)?;
+        crate::linalg::check_alloc(&format!("the differentiation matrix of {} nodes", nodes.len()), nodes.len().checked_mul(nodes.len()))?;
+        let mut sorted = nodes.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        if sorted.windows(2).any(|w| w[0] == w[1]) || weights.contains(&0.0) {
+            return crate::invalid!("the nodes must be distinct and the weights non-zero");
+        }
+        Ok(basis::differentiation_matrix(nodes, weights))
+    })?;
+    mat_to_py(py, m)
+}
+
 /// Panics inside `detach`, to test that a bug surfaces as RuntimeError (hidden; tests only).
 #[pyfunction]
 fn _panic_for_test(py: Python<'_>) -> PyResult<()> {
@@ -187,6 +212,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(golub_welsch, m)?)?;
     m.add_function(wrap_pyfunction!(barycentric_weights, m)?)?;
     m.add_function(wrap_pyfunction!(interpolation_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(differentiation_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_test, m)?)?;
     m.add_class::<GridCore>()?;
     Ok(())
