@@ -224,3 +224,18 @@ def test_cli_exit_codes(motion, tmp_path, capsys):
     np.savez(tmp_path / "nokeys.npz", t=np.zeros(3))
     assert main(["verify", str(tmp_path / "nokeys.npz")]) == 2
     assert "lacks the keys" in capsys.readouterr().err
+
+
+def test_refinement_hands_its_certificate_to_the_callers():
+    """solve(refine=True) keeps the certificate it computed on the solution; certificate_of reuses
+    it (same tolerance, default check times) and otherwise computes one; both say the same."""
+    from pmoc_rs.verify import certificate_of
+
+    sol = pm.solve("pendulum", method="ode", n=12, segments=2, guess="linear", refine=True, time_budget=30)
+    assert sol.certified and sol.certificate is not None and not sol.certificate.replay
+    assert certificate_of(sol) is sol.certificate
+    fresh = pm.verify(sol, replay=False)
+    assert fresh.certified == sol.certificate.certified
+    assert fresh.residual_rel == pytest.approx(sol.certificate.residual_rel, rel=1e-12, abs=1e-18)
+    assert certificate_of(sol, tol=1e-3) is not sol.certificate  # another tolerance: computed anew
+    assert pm.load(sol.to_bytes()).certificate is None  # files do not carry it

@@ -865,7 +865,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
     """
     from pmoc_rs import problems
     from pmoc_rs.api import solve
-    from pmoc_rs.verify import verify
+    from pmoc_rs.verify import certificate_of
 
     t0 = time.perf_counter()
     prob = problems.resolve(problem)
@@ -916,7 +916,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
                 kw.pop(k, None)
             kw.setdefault("max_wall_time", max(1.0, min(budget or step_budget, left())))
             sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)
-        cert = verify(sol, tol=certify_tol, replay=False)
+        cert = certificate_of(sol, certify_tol)
         ok = bool(sol.success and cert.certified)
         rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
                "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),

@@ -378,8 +378,11 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
                "refine_iterations": float(sum(r["iterations"] for r in rounds)), "cost_check_s": check_s}
     extra = {"status": INTERRUPTED, "success": False} if interrupted else {}
+    cert = round_certs.get(id(sol))
+    if cert is not None:
+        cert = dataclasses.replace(cert, cost_uncertainty=math.nan if uncertainty is None else float(uncertainty))
     return dataclasses.replace(sol, guess=first_guess, certified=certified_end, refinement=rounds,
-                               timings=timings, cost_uncertainty=uncertainty, **extra)
+                               timings=timings, cost_uncertainty=uncertainty, certificate=cert, **extra)
 
 
 def _hidden_switches(sol: Any, found: Sequence[Any]) -> bool:

@@ -390,9 +390,9 @@ def _certify(sol: Solution, tol: float, replay_tol: float) -> Any:
     """The certificate, with the replay only where the residual passed: replaying an unresolved
     trajectory of a 3-link chain can take DOP853 minutes and tells nothing new (its replay is
     then reported as not run, ``nan``)."""
-    from pmoc_rs.verify import verify
+    from pmoc_rs.verify import certificate_of, verify
 
-    cert = verify(sol, tol=tol, replay=False)
+    cert = certificate_of(sol, tol)
     if sol.success and cert.certified:
         cert = verify(sol, tol=tol, replay=True, replay_tol=replay_tol)
     return cert

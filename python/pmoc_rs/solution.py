@@ -131,6 +131,10 @@ class Solution:
     problem_data: Optional[Dict[str, Any]] = None
     #: The estimated discretization error of ``cost`` (absolute), or None (not estimated).
     cost_uncertainty: Optional[float] = None
+    #: The certificate (without the replay) that ``solve(refine=True)`` computed for this very
+    #: solution, so that callers need not compute it again (``pmoc_rs.search``, the routes);
+    #: None otherwise. Not stored in files (``pm.verify`` recomputes it from a file).
+    certificate: Any = field(default=None, repr=False, compare=False)
 
     @property
     def arcs(self) -> List[Any]:

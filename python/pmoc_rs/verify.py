@@ -75,7 +75,7 @@ from pmoc_rs.options import CERTIFY_TOL, N_CHECK
 from pmoc_rs.errors import InvalidInput
 
 __all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
-           "symplectic_defect", "differentiation_matrix"]
+           "symplectic_defect", "differentiation_matrix", "certificate_of"]
 
 #: Largest boundary-condition error a certified solution may have.
 BOUNDARY_TOL = 1e-8
@@ -465,6 +465,17 @@ def format_cost(cost: float, uncertainty: float) -> str:
     """``cost`` to the digits its uncertainty allows (all 10 when unknown)."""
     digits = cost_digits(cost, uncertainty)
     return f"{cost:.{10 if digits is None else digits}g}"
+
+
+def certificate_of(solution: Any, tol: float = CERTIFY_TOL) -> Certificate:
+    """The certificate of ``solution`` without the replay: the one ``solve(refine=True)`` computed
+    for it (``Solution.certificate``) when that used the same ``tol`` and the default check times,
+    else :func:`verify` now (``replay=False``). Refinement, the routes and the search then judge one
+    solution once instead of up to three times."""
+    c = getattr(solution, "certificate", None)
+    if c is not None and c.tol == tol and c.n_check == N_CHECK and not c.replay:
+        return c
+    return verify(solution, tol=tol, replay=False)
 
 
 def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = N_CHECK, tol: float = CERTIFY_TOL,
