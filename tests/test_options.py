@@ -27,7 +27,8 @@ def test_the_signatures_show_the_named_defaults():
     d, r = O.SOLVE_DISCRETIZATION, O.SOLVE_REFINEMENT
     s = _defaults(pm.solve)
     assert (s["method"], s["n"], s["grid"], s["segments"], s["bounds"]) == (d.method.name, d.n, d.grid, d.segments, d.bounds)
-    assert (s["certify_tol"], s["refine_strategy"], s["max_rounds"], s["max_nodes"]) == (r.tol, r.strategy, r.max_rounds, r.max_nodes)
+    assert (s["certify_tol"], s["refine_strategy"], s["max_rounds"], s["max_nodes"], s["refine_stall"]) == (
+        r.tol, r.strategy, r.max_rounds, r.max_nodes, r.stall)
     assert s["time_budget"] == O.SOLVE_TIME_BUDGET
     s = _defaults(solve_refined)
     assert (s["certify_tol"], s["strategy"], s["max_rounds"], s["max_nodes"], s["n_check"]) == (
@@ -41,7 +42,8 @@ def test_the_signatures_show_the_named_defaults():
     assert (s["time_budget"], s["run_budget"], s["replay_tol"]) == (O.SEARCH_TIME_BUDGET, O.RUN_BUDGET, O.REPLAY_TOL)
     assert DEFAULT_METHODS == (sd.method.name,)
     assert DEFAULT_SOLVE == {"n": sd.n, "segments": sd.segments, "refine": True, "certify_tol": sr.tol,
-                             "max_rounds": sr.max_rounds, "max_nodes": sr.max_nodes}
+                             "max_rounds": sr.max_rounds, "max_nodes": sr.max_nodes, "refine_stall": sr.stall}
+    assert sr.stall and not r.stall  # the search's runs stop when stalled, a single solve does not
     s = _defaults(verify)
     assert (s["n_check"], s["tol"]) == (O.N_CHECK, O.CERTIFY_TOL)
 

@@ -174,3 +174,26 @@ def test_rejected_rounds_are_never_repeated_and_the_end_is_certified(monkeypatch
     assert len({(r["n"], r["segments"]) for r in rounds}) == 5
     assert rounds[-1]["stop"].startswith("every retry from round 1 was rejected")
     assert not sol.certified and sol.t.size == rounds[1]["n_nodes"]
+
+
+def test_stall_rule_on_the_measured_acrobot_rounds():
+    """The stall rule (search runs): the acrobot's ``linear`` start (ode 24 x 4, measured rounds)
+    stops at 912 nodes, where its residual's rate per doubling (2.4x) would need ~1e7 nodes;
+    ``random:8``, pre-asymptotic up to 432 nodes and certified at 744, is let through; a residual
+    that does not fall at all stops as soon as the nodes grew 8-fold."""
+    from pmoc_rs.refine import _stalled
+
+    def rounds(rows):
+        return [{"n_nodes": n, "residual_rel": r, "success": True} for n, r in rows]
+
+    linear = [(96, 3.28), (192, 1.09), (336, 0.473), (552, 0.549), (912, 0.184)]
+    why = _stalled(rounds(linear), 1e-6, 1536)
+    assert why is not None and why.startswith("stalled") and "at 912" in why
+    assert _stalled(rounds(linear[:4]), 1e-6, 1536) is None  # 5.75x growth: too early to judge
+    random8 = [(96, 1.98), (192, 0.633), (288, 0.279), (432, 0.185), (504, 2.96e-2), (672, 5.52e-4)]
+    for k in range(1, len(random8) + 1):
+        assert _stalled(rounds(random8[:k]), 1e-6, 1536) is None
+    flat = [(96, 0.5), (192, 0.5), (384, 0.5), (768, 0.5)]
+    assert "1x per doubling" in _stalled(rounds(flat), 1e-6, 1536)
+    near = [(96, 3.0), (192, 1.0), (384, 1e-2), (768, 9e-4)]  # within 1e3 tol: keep refining
+    assert _stalled(rounds(near), 1e-6, 1536) is None

@@ -26,7 +26,8 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
           segments: Union[None, int, Sequence[float]] = _D.segments,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
           refine: Union[bool, Refinement] = False, certify_tol: float = _R.tol, refine_strategy: str = _R.strategy,
-          max_rounds: int = _R.max_rounds, max_nodes: int = _R.max_nodes, time_budget: float = SOLVE_TIME_BUDGET,
+          max_rounds: int = _R.max_rounds, max_nodes: int = _R.max_nodes, refine_stall: bool = _R.stall,
+          time_budget: float = SOLVE_TIME_BUDGET,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
           memory_limit: Optional[float] = None, bounds: str = _D.bounds,
           phases: Optional[Sequence[int]] = None, discretization: Optional[Discretization] = None,
@@ -62,8 +63,10 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
         exceeds ``certify_tol``, refine (``refine_strategy``: ``"auto"``, ``"h"`` splits the worst
         segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
         ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
-        ``certified`` and ``refinement`` say how it ended. A ``Refinement(tol, strategy, max_rounds,
-        max_nodes)`` turns refinement on with its own fields instead of the four keywords.
+        ``certified`` and ``refinement`` say how it ended. ``refine_stall=True`` also stops a
+        refinement whose residual, at the rate it fell per doubling of the nodes, would not reach
+        ``certify_tol`` within ``max_nodes`` (the search's runs do). A ``Refinement(tol, strategy,
+        max_rounds, max_nodes, stall)`` turns refinement on with its own fields instead of the keywords.
     memory_limit : float, optional
         Largest estimated memory (bytes) of the NLP and its factorization (default: half the
         machine's memory); above it the solve is refused with a ValueError naming what fits.
@@ -111,11 +114,12 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
     with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
         if ref is not None:
             ref = {"certify_tol": certify_tol, "refine_strategy": refine_strategy, "max_rounds": max_rounds,
-                   "max_nodes": max_nodes, **ref}
+                   "max_nodes": max_nodes, "refine_stall": refine_stall, **ref}
             return solve_refined(problem, method=disc["method"], n=disc["n"], grid=disc["grid"], metric=disc["metric"],
                                  guess=guess, segments=disc["segments"], certify_tol=ref["certify_tol"],
                                  strategy=ref["refine_strategy"], max_rounds=ref["max_rounds"],
-                                 max_nodes=ref["max_nodes"], time_budget=time_budget, hessian=hessian,
+                                 max_nodes=ref["max_nodes"], stall=ref["refine_stall"], time_budget=time_budget,
+                                 hessian=hessian,
                                  quadrature_points=disc["quadrature_points"], progress=progress, on_round=on_round,
                                  memory_limit=memory_limit, bounds=disc["bounds"], phases=phases, **ipopt_options)
         return solve_once(problem, disc["method"], disc["n"], disc["grid"], disc["metric"], guess, hessian=hessian,

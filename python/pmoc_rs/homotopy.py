@@ -912,7 +912,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
             sol = solve(p, method=method, n=n_, segments=seg, guess=g, refine=True, certify_tol=certify_tol,
                         time_budget=max(1.0, min(budget or step_budget, left())), **kw)
         else:
-            for k in ("max_nodes", "max_rounds", "refine_strategy", "on_round"):
+            for k in ("max_nodes", "max_rounds", "refine_strategy", "refine_stall", "on_round"):
                 kw.pop(k, None)
             kw.setdefault("max_wall_time", max(1.0, min(budget or step_budget, left())))
             sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)

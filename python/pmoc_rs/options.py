@@ -94,12 +94,18 @@ class Refinement:
     strategy: str = "auto"
     max_rounds: int = 6
     max_nodes: int = 1024
+    #: Stop a refinement whose residual, at the rate it fell per doubling of the nodes, would not
+    #: reach ``tol`` within ``max_nodes`` (``pmoc_rs.refine._stalled``): what a search wants of
+    #: its runs (the time goes to other starts), not a single solve (default off).
+    stall: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not (
                 math.isfinite(self.tol) and self.tol > 0):
             raise InvalidInput(f"certify_tol must be a positive number, got {self.tol!r}")
         _choice("refinement strategy", self.strategy, STRATEGIES)
+        if not isinstance(self.stall, bool):
+            raise InvalidInput(f"stall must be True or False, got {self.stall!r}")
         for name in ("max_rounds", "max_nodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
@@ -108,7 +114,7 @@ class Refinement:
     def kwargs(self) -> Dict[str, Any]:
         """The keyword arguments of ``pm.solve(..., refine=True)`` this refinement stands for."""
         return {"certify_tol": self.tol, "refine_strategy": self.strategy, "max_rounds": self.max_rounds,
-                "max_nodes": self.max_nodes}
+                "max_nodes": self.max_nodes, "refine_stall": self.stall}
 
 
 #: The certificate's residual tolerance (``pm.verify(tol=...)``, a refinement's target).
@@ -130,7 +136,7 @@ ROUTE_STEP_BUDGET = 200.0
 
 #: ``pm.search`` and ``pmoc search``: every run on this mesh, refined this far.
 SEARCH_DISCRETIZATION = Discretization(Ode(), n=24, segments=4)
-SEARCH_REFINEMENT = Refinement(max_rounds=10, max_nodes=1536)
+SEARCH_REFINEMENT = Refinement(max_rounds=10, max_nodes=1536, stall=True)
 SEARCH_TIME_BUDGET = 600.0
 #: Wall seconds per run of a search (each run also gets no more than what is left).
 RUN_BUDGET = 60.0

@@ -62,7 +62,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Optional, Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
@@ -183,7 +183,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                   segments: Any, certify_tol: float = SOLVE_REFINEMENT.tol, strategy: str = SOLVE_REFINEMENT.strategy,
                   max_rounds: int = SOLVE_REFINEMENT.max_rounds, max_nodes: int = SOLVE_REFINEMENT.max_nodes,
                   time_budget: float = SOLVE_TIME_BUDGET, n_check: int = N_CHECK, on_round: Any = None,
-                  **solve_kwargs: Any):
+                  stall: bool = SOLVE_REFINEMENT.stall, **solve_kwargs: Any):
     """Solve, certify, refine until certified or out of budget (see the module notes).
 
     Returns the last :class:`~pmoc_rs.Solution`, with ``certified`` set and ``refinement``
@@ -299,6 +299,10 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if time.perf_counter() - start > time_budget:
             rounds[-1]["stop"] = f"budget: {time_budget:g} s"
             break
+        stalled = _stalled(rounds, certify_tol, max_nodes) if stall and not inner else None
+        if stalled:
+            rounds[-1]["stop"] = stalled
+            break
         if rejected and last_switch == r:
             # A switch round the solver could not settle (the structure of a coarse round's
             # fragments): back to the anchor, refined the usual way, and no more switch rounds.
@@ -383,6 +387,47 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         cert = dataclasses.replace(cert, cost_uncertainty=math.nan if uncertainty is None else float(uncertainty))
     return dataclasses.replace(sol, guess=first_guess, certified=certified_end, refinement=rounds,
                                timings=timings, cost_uncertainty=uncertainty, certificate=cert, **extra)
+
+
+#: The stall rule (``Refinement.stall``): judged from this many rounds on, on the converged
+#: rounds' residuals, once the nodes have grown this many times, and only above this multiple of the
+#: tolerance; a refinement stops when, at the rate its residual fell per doubling of the nodes,
+#: certifying would take more than ``STALL_MARGIN`` times ``max_nodes``.
+STALL_MIN_ROUNDS = 4
+STALL_MIN_GROWTH = 8.0
+STALL_FLOOR = 1e3
+STALL_MARGIN = 4.0
+
+
+def _stalled(rounds: List[Dict[str, Any]], tol: float, max_nodes: int) -> Optional[str]:
+    """Why a refinement should stop as stalled (module notes, the stall rule), or None.
+
+    From the first to the last converged round the residual fell by ``g`` while the nodes grew by
+    ``2^k``: ``g^(1/k)`` per doubling. At that rate the last residual reaches ``tol`` after
+    ``log(res / tol) / log(rate)`` more doublings; beyond ``STALL_MARGIN * max_nodes`` nodes it
+    never will within the budget. Measured on the acrobot search's ``linear`` start (ode, 24 x 4):
+    3.3 at 96 nodes to 0.18 at 912 (2.4x per doubling), projected 1.2e7 nodes: it stops there after
+    32 s instead of running into its 60 s budget. The growth of 8 before judging is what lets a
+    pre-asymptotic run through: random:8 fell only 3x per doubling up to 432 nodes (1.98 to 0.185),
+    then 1.85e-1 -> 3e-2 -> 5.5e-4 -> 2.7e-7 and certified at 744 nodes (5.25x growth at 504)."""
+    if len(rounds) < STALL_MIN_ROUNDS:
+        return None
+    conv = [r for r in rounds if r["success"] and math.isfinite(r["residual_rel"]) and r["residual_rel"] > 0]
+    if len(conv) < 3:
+        return None
+    first, last = conv[0], conv[-1]
+    growth = last["n_nodes"] / first["n_nodes"]
+    if growth < STALL_MIN_GROWTH or last["residual_rel"] <= STALL_FLOOR * tol:
+        return None
+    gain = first["residual_rel"] / last["residual_rel"]
+    per = gain ** (1.0 / math.log2(growth)) if gain > 1.0 else 1.0
+    need = math.inf if per <= 1.0 + 1e-9 else math.log(last["residual_rel"] / tol) / math.log(per)
+    projected = last["n_nodes"] * 2.0 ** min(need, 60.0)
+    if projected <= STALL_MARGIN * max_nodes:
+        return None
+    return (f"stalled: the residual fell {per:.3g}x per doubling of the nodes ({first['residual_rel']:.2e} at "
+            f"{first['n_nodes']} -> {last['residual_rel']:.2e} at {last['n_nodes']}); certifying would take "
+            f"~{projected:.2g} nodes, above {max_nodes}")
 
 
 def _hidden_switches(sol: Any, found: Sequence[Any]) -> bool:

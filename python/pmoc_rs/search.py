@@ -89,7 +89,8 @@ BOUNDED_ROUTES: Tuple[str, ...] = ("limits", "direct")
 #: The solve options of every run unless the caller overrides them.
 DEFAULT_SOLVE: Dict[str, Any] = {"n": SEARCH_DISCRETIZATION.n, "segments": SEARCH_DISCRETIZATION.segments,
                                  "refine": True, "certify_tol": SEARCH_REFINEMENT.tol,
-                                 "max_rounds": SEARCH_REFINEMENT.max_rounds, "max_nodes": SEARCH_REFINEMENT.max_nodes}
+                                 "max_rounds": SEARCH_REFINEMENT.max_rounds, "max_nodes": SEARCH_REFINEMENT.max_nodes,
+                                 "refine_stall": SEARCH_REFINEMENT.stall}
 
 #: Largest restarted-replay deviation of a certified run (:func:`_replay_ok`). The replay
 #: integrates the true dynamics under the control, so it amplifies any residual by the motion's
@@ -650,7 +651,8 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     options = dict(DEFAULT_SOLVE)
     options.update(solve_options)
     if not options.get("refine", True):
-        options = {k: v for k, v in options.items() if k not in ("certify_tol", "max_rounds", "max_nodes")}
+        options = {k: v for k, v in options.items()
+                   if k not in ("certify_tol", "max_rounds", "max_nodes", "refine_stall")}
     # One cheap check of the options before any work: a bad option is bad input, not N failed runs.
     from pmoc_rs.solve import check_memory, segment_fractions
 
