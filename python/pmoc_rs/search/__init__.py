@@ -1,0 +1,367 @@
+"""Many starts, in parallel, with nothing lost: the way to certified optima of non-convex problems.
+
+The optimum a user gets from one solve depends on where Ipopt starts, and on the paper's problems
+most starts end at a worse local optimum or at one the grid does not resolve. :func:`search`
+runs many starts (the ``paper`` guess, ``linear``, seeded ``random:SEED`` perturbations, for one or
+more methods), solves and refines each until its certificate passes (:func:`pmoc_rs.solve` with
+``refine=True``), certifies the result once more with the replay (:func:`pmoc_rs.verify`), and
+ranks *certified* runs only.
+
+Notes
+-----
+Runs. Run ``i`` is the ``i``-th pair of the sequence ``(guess, method)`` taken guess-major over
+``guesses = [paper, linear, random:seed+1, random:seed+2, ...]`` and ``methods``; ``starts`` says
+how many runs. A run is *certified* when Ipopt converged in its returned round, the certificate
+passed (relative off-grid residual ``<= certify_tol``, boundary errors ``<= 1e-8``), and the
+replay of its control, restarted from the trajectory on every interval of at most ``tf/16``, stays
+within ``replay_tol`` (default 1e-5) of it (the whole-horizon replay is reported, not required:
+:func:`_replay_ok`).
+A run whose residual passes but whose replay does not is refined once more with a ten times
+tighter residual target before it is judged.
+
+Determinism. Every run is a pure function of the problem, its spec and the options, so the same
+seeds give the same records and the same best on any engine and any number of workers, as long as
+no run is cut by a wall-time limit (wall time is the one input that depends on the machine; runs
+cut by it say so in their ``status``). Early stopping (``patience``) is decided in run order, on
+the longest prefix of runs that has finished, and runs past the stopping point are dropped from the
+result even if they finished: the answer does not depend on which worker was faster.
+
+Engines. ``workers=1`` runs in this process; otherwise a local process pool (``spawn``; each
+worker imports the library and builds its own Rust core); or any
+:class:`concurrent.futures.Executor` (e.g. ``distributed.Client(...).get_executor()``); or a Dask
+scheduler address, which is opened with ``distributed.Client(address)`` so that Dask's own
+security configuration applies (``tls://`` addresses with the certificates named in the
+``distributed.comm.tls`` section of Dask's config; nothing here handles credentials). Problems and
+solutions travel by pickle; a worker that dies is Dask's to replace (it reruns the task).
+
+Store. With ``store=PATH`` every finished run goes at once into an SQLite file (stdlib
+``sqlite3``, WAL journal): its record and its solution ``.npz``. A search that is killed or
+interrupted and started again with the same store skips every run already there (keyed by a hash
+of the problem, the run's spec and the options).
+
+Interrupts. SIGINT stops the running solves at their next Ipopt iteration (pool workers are sent
+SIGINT too), keeps every finished run, and returns the result with ``stop = "interrupted"``;
+interrupted runs are not stored, so a resumed search reruns them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import os
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence, TextIO, Tuple, Union
+
+import numpy as np
+
+from pmoc_rs.errors import InvalidInput
+from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
+from pmoc_rs.problem import Problem
+from pmoc_rs.options import SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION
+from pmoc_rs.solution import load
+
+from pmoc_rs.search.engine import _interrupt_children, _pool_context, _pool_worker_init
+from pmoc_rs.search.result import SearchResult, _ProgressLine
+from pmoc_rs.search.run import _blank_record, _json_record, run_start
+from pmoc_rs.search.specs import (_IMPROVES, _MAX_CONTINUE_PASSES, _MIN_CONTINUE_S, BOUNDED_ROUTES, DEFAULT_METHODS,
+                                  DEFAULT_REPLAY_TOL, DEFAULT_RUN_BUDGET, DEFAULT_SOLVE, run_specs)
+from pmoc_rs.search.store import RunStore, _digest, _plain, problem_fingerprint
+
+__all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS", "DEFAULT_SOLVE",
+           "default_routes", "BOUNDED_ROUTES"]
+
+# --------------------------------------------------------------------------------------------
+# The search
+# --------------------------------------------------------------------------------------------
+
+def default_routes(problem: Problem) -> Tuple[str, ...]:
+    """The routes of a search that names none: :data:`BOUNDED_ROUTES` for a problem with finite
+    input bounds on an actuated joint, else ``("direct",)``."""
+    from pmoc_rs.homotopy import has_input_bounds
+
+    return BOUNDED_ROUTES if has_input_bounds(problem) else ("direct",)
+
+
+def _resolve_problem(problem: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
+    from pmoc_rs import problems
+
+    return problems.resolve(problem)
+
+
+def _check_positive(name: str, value: Any, integer: bool = False) -> None:
+    ok = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.number))
+    if isinstance(value, bool) or not ok or not (value > 0) or not math.isfinite(float(value)):
+        kind = "a positive integer" if integer else "a positive number"
+        raise InvalidInput(f"{name} must be {kind}, got {value!r}")
+
+
+def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional[int] = None, seed: int = 0,
+           workers: Optional[int] = None, executor: Optional[cf.Executor] = None,
+           scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
+           time_budget: float = SEARCH_TIME_BUDGET, run_budget: float = DEFAULT_RUN_BUDGET,
+           methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
+           routes: Optional[Sequence[str]] = None,
+           patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
+           progress: Optional[TextIO] = None, on_record: Optional[Callable[[Dict[str, Any]], None]] = None,
+           **solve_options: Any) -> SearchResult:
+    """Many starts, each solved, refined and certified; the best certified run wins.
+
+    Parameters
+    ----------
+    problem : Problem, preset name, or problem file path
+    starts : int, optional
+        Number of runs (default 12, or every given guess x method x route when ``guesses`` are
+        given); the sequence is described in the module notes.
+    seed : int
+        Offset of the ``random:SEED`` guesses (``random:seed+1``, ...).
+    workers : int, optional
+        Local processes (default: all cores; 1 runs in this process).
+    executor : concurrent.futures.Executor, optional
+        Where to run (e.g. ``distributed.Client(...).get_executor()``); overrides ``workers``.
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://HOST:PORT`` or ``tls://HOST:PORT``), opened with Dask's
+        own security configuration.
+    store : path, optional
+        SQLite file that keeps every finished run; an existing store resumes the search.
+    time_budget : float
+        Wall seconds for the whole search; each run gets ``min(run_budget, what is left)``.
+    run_budget : float
+        Wall seconds per run (its refinement's ``time_budget``).
+    methods : sequence of str
+        Methods to cross with the guesses (default :data:`DEFAULT_METHODS`).
+    guesses : sequence of str, optional
+        Explicit guess specs instead of the default sequence.
+    routes : sequence of str, optional
+        ``"direct"`` (solve and refine) and/or homotopy routes of :mod:`pmoc_rs.homotopy`
+        (``"goal"``, ``"actuation"``, ``"limits"``...), crossed with guesses and methods. Default
+        (:func:`default_routes`): ``("limits", "direct")`` for a problem with finite input
+        bounds, else ``("direct",)``.
+    patience : int, optional
+        Stop once the best certified cost has not improved for this many runs (in run order).
+    replay_tol : float
+        Largest replay deviation on ``[0, tf/2]`` of a certified run.
+    progress : text stream, optional
+        Where the live progress line goes (``None``: nowhere).
+    on_record : callable, optional
+        Called in this process with each run's record as it finishes.
+    **solve_options
+        Passed to :func:`pmoc_rs.solve` for every run, over :data:`DEFAULT_SOLVE` (e.g. ``n``,
+        ``segments``, ``grid``, ``metric``, Ipopt options).
+
+    Returns
+    -------
+    SearchResult
+    """
+    t_start = time.perf_counter()
+    prob = _resolve_problem(problem)
+    routes = default_routes(prob) if routes is None else tuple(routes)
+    if starts is None:  # every given guess x method x route, else 12 runs
+        starts = 12 if guesses is None else max(1, len(list(guesses)) * len(list(methods)) * len(list(routes)))
+    # A problem without a paper guess of its own starts from rest with tf at its upper bound
+    # instead (measured: the torque-limited pendulum's unbounded optimum from rest, cost 2.9532 at
+    # tf = 30 with |u| <= 0.60, against 9.2293 or 18.33 from linear at n = 16 or 24).
+    from pmoc_rs.problems import has_paper_guess
+
+    specs = run_specs(starts, seed, methods, guesses, routes, "paper" if has_paper_guess(prob) else "rest")
+    for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
+        _check_positive(name, value)
+    if patience is not None:
+        _check_positive("patience", patience, integer=True)
+    if workers is not None:
+        _check_positive("workers", workers, integer=True)
+    for key in ("method", "guess", "progress", "on_round", "time_budget"):
+        if key in solve_options:
+            raise InvalidInput(f"solve option {key!r} is set by the search itself; "
+                               f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
+    if executor is not None and scheduler is not None:
+        raise InvalidInput("give executor or scheduler, not both")
+    options = dict(DEFAULT_SOLVE)
+    options.update(solve_options)
+    if not options.get("refine", True):
+        options = {k: v for k, v in options.items()
+                   if k not in ("certify_tol", "max_rounds", "max_nodes", "refine_stall")}
+    # One cheap check of the options before any work: a bad option is bad input, not N failed runs.
+    from pmoc_rs.solve import check_memory, segment_fractions
+
+    n = options.get("n", SOLVE_DISCRETIZATION.n)
+    check_memory(prob, specs[0]["method"], int(n) if isinstance(n, (int, np.integer)) else 64,
+                 len(segment_fractions(options.get("segments"))) - 1)
+
+    fp = problem_fingerprint(prob)
+    search_key = _digest({"problem": fp, "options": _plain(options), "replay_tol": repr(float(replay_tol))})
+    keys = [_digest({"search": search_key, "guess": s["guess"], "method": s["method"], "route": s["route"]})
+            for s in specs]
+    db = RunStore(store) if store is not None else None
+
+    records: Dict[int, Dict[str, Any]] = {}
+    blobs: Dict[int, Optional[bytes]] = {}
+    show = _ProgressLine(progress, len(specs))
+    cutoff = [len(specs)]  # runs with index >= cutoff are not part of the result (patience)
+    stop = ["all runs done"]
+
+    def best_so_far() -> Tuple[Optional[int], Optional[float]]:
+        cands = [(r["cost"], i) for i, r in records.items() if i < cutoff[0] and r["certified"]]
+        if not cands:
+            return None, None
+        c, i = min(cands)
+        return i, c
+
+    def settle_patience() -> None:
+        if patience is None:
+            return
+        best_c, last_improve = None, None
+        i = 0
+        while i < cutoff[0] and i in records:
+            r = records[i]
+            if r["certified"] and (best_c is None or r["cost"] < best_c * (1 - _IMPROVES)):
+                best_c, last_improve = r["cost"], i
+            if last_improve is not None and i - last_improve >= patience:
+                cutoff[0] = i + 1
+                stop[0] = "patience"
+                return
+            i += 1
+
+    def accept(i: int, rec: Dict[str, Any], blob: Optional[bytes], from_store: bool = False) -> None:
+        if from_store:
+            rec = dict(rec, from_store=True)
+        records[i], blobs[i] = rec, blob
+        if db is not None and not from_store and rec["status"] not in (INTERRUPTED, "skipped"):
+            db.put(keys[i], search_key, rec, blob)
+        settle_patience()
+        if on_record is not None:
+            on_record(dict(rec))
+        done = [r for j, r in records.items() if j < cutoff[0]]
+        show(len(done), sum(r["certified"] for r in done), best_so_far()[1], rec)
+
+    for i in range(len(specs)):
+        if db is not None:
+            got = db.get(keys[i])
+            if got is not None:
+                accept(i, got[0], got[1], from_store=True)
+    deadline = time.time() + float(time_budget) - (time.perf_counter() - t_start)
+    todo = [i for i in range(len(specs)) if i not in records and i < cutoff[0]]
+
+    own_executor: Optional[cf.Executor] = None
+    client = None
+    if scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InvalidInput("scheduler= needs the 'distributed' package (pip install 'pmoc-rs[cluster]')") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, ValueError, TimeoutError) as exc:
+            raise InvalidInput(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
+        executor = client.get_executor()
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    inline = executor is None and (n_workers == 1 or len(todo) <= 1)
+
+    def execute(jobs: List[Tuple[int, Optional[bytes], float]], done_fn: Callable[..., None]) -> None:
+        """Runs ``(index, warm start or None, run budget)`` jobs inline or on the executor, handing
+        each result to ``done_fn(i, rec, blob)``; honours patience, SIGINT and the deadline."""
+        nonlocal executor, own_executor
+        if inline or len(jobs) <= 1 and executor is None:
+            for i, warm, budget in jobs:
+                if i >= cutoff[0]:
+                    break
+                if interrupt_requested():
+                    stop[0] = "interrupted"
+                    break
+                done_fn(i, *run_start(prob, specs[i], options, deadline, budget, replay_tol, warm))
+            return
+        if executor is None:
+            own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo) or 1),
+                                                  mp_context=_pool_context(), initializer=_pool_worker_init,
+                                                  initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
+            executor = own_executor
+        futures = {executor.submit(run_start, prob, specs[i], options, deadline, budget, replay_tol, warm): i
+                   for i, warm, budget in jobs}
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                i = futures[fut]
+                try:
+                    rec, blob = fut.result()
+                except cf.CancelledError:
+                    continue
+                except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
+                    rec = _json_record(_blank_record(specs[i], status="error", worker="?",
+                                                     reason=f"{type(exc).__name__}: {exc}", time_s=None))
+                    blob = None
+                done_fn(i, rec, blob)
+            for fut in list(pending):
+                if futures[fut] >= cutoff[0] and fut.cancel():
+                    pending.discard(fut)
+            if interrupt_requested() and stop[0] != "interrupted":
+                stop[0] = "interrupted"
+                for fut in list(pending):
+                    if fut.cancel():
+                        pending.discard(fut)
+                if own_executor is not None:
+                    _interrupt_children()
+            if time.time() > deadline + max(30.0, 0.1 * float(time_budget)):
+                stop[0] = "time budget"
+                for fut in list(pending):
+                    fut.cancel()
+                break
+
+    continued: List[int] = []
+
+    def continue_done(i: int, rec: Dict[str, Any], blob: Optional[bytes]) -> None:
+        """A continued run's result replaces its record when it certified or lowered the residual."""
+        old = records[i]
+        gained = bool(rec["certified"]) or (rec.get("residual") is not None and old.get("residual") is not None
+                                            and rec["residual"] < old["residual"])
+        info = {"s": rec.get("time_s"), "from_cost": old.get("cost"), "from_residual": old.get("residual"),
+                "from_nodes": old.get("n_nodes"), "gained": gained}
+        if gained and blob is not None:
+            rec = dict(rec, continued=info, time_s=(old.get("time_s") or 0.0) + (rec.get("time_s") or 0.0))
+            accept(i, rec, blob)
+        else:
+            records[i] = dict(old, continued=info)
+        continued.append(i)
+
+    with job():
+        try:
+            execute([(i, None, run_budget) for i in todo], accept)
+            # The time left after every run: when nothing is certified, it goes to the most
+            # promising runs (the lowest residuals with a solution), continued from where they
+            # stopped; a search that certified a run keeps its answer and returns the time.
+            for _ in range(_MAX_CONTINUE_PASSES):
+                left = deadline - time.time()
+                if stop[0] != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
+                    break
+                if any(r["certified"] for j, r in records.items() if j < cutoff[0]):
+                    break
+                cands = sorted((records[j]["residual"], j) for j in records
+                               if j < cutoff[0] and blobs.get(j) is not None and records[j].get("residual") is not None
+                               and records[j].get("continued", {}).get("gained", True))
+                if not cands:
+                    break
+                width = 1 if inline else max(1, min(n_workers, len(cands)))
+                picked = [j for _, j in cands[:width]]
+                execute([(j, blobs[j], left / (1 if not inline else len(picked))) for j in picked], continue_done)
+        finally:
+            if own_executor is not None:
+                own_executor.shutdown(wait=True, cancel_futures=True)
+            if client is not None:
+                client.close()
+    if interrupt_requested() or any(r["status"] == INTERRUPTED for r in records.values()):
+        stop[0] = "interrupted"
+    elif stop[0] == "all runs done" and any(r["status"] == "skipped" for r in records.values()):
+        stop[0] = "time budget"
+
+    runs = [records[i] for i in sorted(records) if i < cutoff[0]]
+    best_index, _ = best_so_far()
+    best = None
+    if best_index is not None and blobs.get(best_index) is not None:
+        best = load(blobs[best_index])
+        best.certified = True
+    if db is not None:
+        db.close()
+    show.close()
+    return SearchResult(problem=prob.name, runs=runs, best=best, best_index=best_index, stop=stop[0],
+                        wall_s=time.perf_counter() - t_start, store=None if store is None else os.fspath(store),
+                        options={k: _plain(v) for k, v in options.items()},
+                        continued=sorted(set(continued)))
