@@ -124,10 +124,9 @@ class NlpCore:
         """The NLP of ``spec``, a ``pmoc_rs.solve.NlpSpec`` (read attribute by attribute)."""
         ...
     @staticmethod
-    def dmoc(
-        chain: ChainCore, design: list[int], n_steps: int, q0: list[float], v0: list[float],
-        qf: list[float], vf: list[float], free_tf: bool, tf: float, equalities: list[tuple[list[float], float]],
-    ) -> NlpCore: ...
+    def dmoc(spec: object) -> NlpCore:
+        """The DMOC NLP of ``spec`` (a ``pmoc_rs.methods.NlpSpec``; ``spec.n`` uniform steps)."""
+        ...
     @property
     def n_vars(self) -> int: ...
     @property

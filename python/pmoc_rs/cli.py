@@ -141,6 +141,16 @@ class _Progress:
 # solve
 # --------------------------------------------------------------------------------------------
 
+def _add_refinement(p: argparse.ArgumentParser, R: Any, whose: str) -> None:
+    """``--certify-tol``, ``--max-rounds``, ``--max-nodes`` with the defaults of the Refinement ``R``."""
+    p.add_argument("--certify-tol", type=_positive_float, default=R.tol,
+                   help="largest relative off-grid residual of a certified solution (default: %(default)s)")
+    p.add_argument("--max-rounds", type=_positive_int, default=R.max_rounds,
+                   help=f"refinement rounds of {whose} (default: %(default)s)")
+    p.add_argument("--max-nodes", type=_positive_int, default=R.max_nodes,
+                   help=f"most nodes {whose} may reach (default: %(default)s)")
+
+
 def _add_solve(sub) -> None:
     from pmoc_rs.options import BOUNDS, SOLVE_DISCRETIZATION as D, SOLVE_REFINEMENT as R, SOLVE_TIME_BUDGET
 
@@ -171,12 +181,7 @@ def _add_solve(sub) -> None:
                         "what certifies bang-bang controls; default: %(default)s)")
     p.add_argument("--refine", action="store_true",
                    help="certify with pm.verify and refine until certified (exit 1 if the budget runs out)")
-    p.add_argument("--certify-tol", type=_positive_float, default=R.tol,
-                   help="largest relative off-grid residual of a certified solution (default: %(default)s)")
-    p.add_argument("--max-rounds", type=_positive_int, default=R.max_rounds,
-                   help="refinement rounds (default: %(default)s)")
-    p.add_argument("--max-nodes", type=_positive_int, default=R.max_nodes,
-                   help="most nodes a refinement may reach (default: %(default)s)")
+    _add_refinement(p, R, "a refinement")
     p.add_argument("--time-budget", type=_positive_float, default=SOLVE_TIME_BUDGET,
                    help="refinement wall-time budget in seconds (default: %(default)s)")
     p.set_defaults(handler=_cmd_solve)
@@ -378,12 +383,7 @@ def _add_search(sub) -> None:
                    help="stop once the best certified cost has not improved for this many runs")
     p.add_argument("-n", type=_positive_int, default=D.n, help="nodes per segment (default: %(default)s)")
     p.add_argument("--segments", type=_positive_int, default=D.segments, help="starting segments (default: %(default)s)")
-    p.add_argument("--certify-tol", type=_positive_float, default=R.tol,
-                   help="largest relative off-grid residual (default: %(default)s)")
-    p.add_argument("--max-rounds", type=_positive_int, default=R.max_rounds,
-                   help="refinement rounds per run (default: %(default)s)")
-    p.add_argument("--max-nodes", type=_positive_int, default=R.max_nodes,
-                   help="most nodes a run's refinement may reach (default: %(default)s)")
+    _add_refinement(p, R, "a run's refinement")
     p.add_argument("--bounds", choices=BOUNDS, default=D.bounds,
                    help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds; "
                         "default: %(default)s)")

@@ -309,10 +309,8 @@ class Dmoc(Method):
             raise InvalidInput('bounds="everywhere" does not apply to method \'dmoc\' (its forces are constant per step '
                                "and its q linear between the steps: the bounds at the steps hold everywhere already); "
                                'use bounds="nodes"')
-        lo, _ = problem.tf_bounds
-        return _core.NlpCore.dmoc(problem.chain._core, list(problem.design), n, problem.q0.tolist(),
-                                  problem.v0.tolist(), problem.qf.tolist(), problem.vf.tolist(), problem.free_tf,
-                                  float(lo), [(list(c), float(r)) for c, r in problem.design_equalities])
+        spec = nlp_spec(problem, self.name, n, grid)
+        return _core.NlpCore.dmoc(spec)
 
 
 #: The registry: ``pm.solve(method=NAME)`` builds ``METHODS[NAME]()``.

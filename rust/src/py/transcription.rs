@@ -125,27 +125,19 @@ impl NlpCore {
         NlpCore::wrap(py, inner)
     }
 
-    /// The DMOC NLP (method "dmoc"): `n_steps = K` uniform steps, one force per step.
+    /// The DMOC NLP (method "dmoc") of `spec` (a `pmoc_rs.methods.NlpSpec`): `spec.n = K`
+    /// uniform steps, one force per step; the spec's collocation fields (grid, segments, row
+    /// blocks) do not apply and must be empty.
     #[staticmethod]
-    #[pyo3(signature = (chain, design, n_steps, q0, v0, qf, vf, free_tf, tf, equalities))]
-    #[allow(clippy::too_many_arguments)]
-    fn dmoc(
-        py: Python<'_>,
-        chain: PyRef<'_, ChainCore>,
-        design: Vec<usize>,
-        n_steps: usize,
-        q0: Vec<f64>,
-        v0: Vec<f64>,
-        qf: Vec<f64>,
-        vf: Vec<f64>,
-        free_tf: bool,
-        tf: f64,
-        equalities: Vec<(Vec<f64>, f64)>,
-    ) -> PyResult<NlpCore> {
-        let chain = chain.inner.clone();
+    fn dmoc(py: Python<'_>, spec: SpecArg<'_>) -> PyResult<NlpCore> {
+        let chain = spec.chain.inner.clone();
+        let SpecArg { design, n, q0, v0, qf, vf, free_tf, tf, equalities, phases, path, hull, soft_goal, .. } = spec;
         let inner = detach(py, move || {
+            if !(phases.is_empty() && path.is_empty() && hull.is_empty() && soft_goal.is_empty()) {
+                return Err(Error::InvalidArgument("dmoc has no phases, path rows, hull rows or soft goal".into()));
+            }
             let design = Design::new(&chain, design)?;
-            DmocNlp::new(DmocSpec { chain, design, n_steps, q0, v0, qf, vf, free_tf, tf, equalities })
+            DmocNlp::new(DmocSpec { chain, design, n_steps: n, q0, v0, qf, vf, free_tf, tf, equalities })
         })?;
         NlpCore::wrap(py, inner)
     }

@@ -292,19 +292,26 @@ impl Nlp {
                 }
             }
         }
-        if let Some(hull) = &self.hull {
-            let (n, keep) = (self.n(), hull.b.rows);
-            let mut r = l.hull();
-            for ((offset, width), h) in hull.cols.iter().zip(&self.spec.hull) {
-                for seg in 0..l.n_segments {
-                    for i in 0..keep {
-                        c[r] = (0..n).map(|j| hull.b.get(i, j) * z[offset + (seg * n + j) * width + h.component]).sum();
-                        r += 1;
+        self.hull_entries(|r, col, b| c[r] += b * z[col]);
+        Ok(())
+    }
+
+    /// Every entry `(row, column, coefficient)` of the hull rows, row by row: the rows are linear,
+    /// `c_r = sum coefficient z[column]`, so this walk gives both their values and their Jacobian.
+    fn hull_entries(&self, mut f: impl FnMut(usize, usize, f64)) {
+        let Some(hull) = &self.hull else { return };
+        let (n, keep, l) = (self.n(), hull.b.rows, &self.layout);
+        let mut r = l.hull();
+        for ((offset, width), h) in hull.cols.iter().zip(&self.spec.hull) {
+            for seg in 0..l.n_segments {
+                for i in 0..keep {
+                    for j in 0..n {
+                        f(r, offset + (seg * n + j) * width + h.component, hull.b.get(i, j));
                     }
+                    r += 1;
                 }
             }
         }
-        Ok(())
     }
 
     /// The path and hull rows' Jacobian, in emission order (`data = None`: the structure).
@@ -321,20 +328,7 @@ impl Nlp {
                 }
             }
         }
-        if let Some(hull) = &self.hull {
-            let (n, keep) = (self.n(), hull.b.rows);
-            let mut r = l.hull();
-            for ((offset, width), h) in hull.cols.iter().zip(&self.spec.hull) {
-                for seg in 0..l.n_segments {
-                    for i in 0..keep {
-                        for j in 0..n {
-                            push(r, offset + (seg * n + j) * width + h.component, hull.b.get(i, j));
-                        }
-                        r += 1;
-                    }
-                }
-            }
-        }
+        self.hull_entries(|r, col, b| push(r, col, b));
     }
 
     /// Per soft goal entry its [`SoftTerm`] at `z` (`None`: the structure, values 0), over the
