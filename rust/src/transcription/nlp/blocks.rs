@@ -328,7 +328,7 @@ impl Nlp {
                 }
             }
         }
-        self.hull_entries(|r, col, b| push(r, col, b));
+        self.hull_entries(push);
     }
 
     /// Per soft goal entry its [`SoftTerm`] at `z` (`None`: the structure, values 0), over the
