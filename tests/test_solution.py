@@ -8,6 +8,8 @@ import subprocess
 import sys
 import zipfile
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -41,8 +43,7 @@ def test_interpolation_needs_only_node_times():
     ps = make_poly_solution(n=14, tf=2.0, node_fn=lambda n: nodes)
     sol = ps.sol
     # make_poly_solution pins t[0] = 0 and t[-1] = tf; undo that for an interior grid
-    sol.t = 2.0 * (nodes + 1.0) / 2.0
-    sol.q = np.polynomial.chebyshev.chebval(nodes, ps.coeffs[0]["q"]).T
+    sol = replace(sol, t=2.0 * (nodes + 1.0) / 2.0, q=np.polynomial.chebyshev.chebval(nodes, ps.coeffs[0]["q"]).T)
     t = np.linspace(0.0, 2.0, 33)
     np.testing.assert_allclose(sol.q_at(t), ps.exact("q", t), atol=1e-12)
 
@@ -245,7 +246,7 @@ def test_to_dict_is_json():
     assert back["params"] == {"l2": 0.25, "l3": 0.75}
     assert back["wall_s"] == 1.5 and back["eval_s"] == 0.9
     assert back["n"] == 6 and back["success"] is True and back["iterations"] == 42
-    sol.cost = math.nan
+    sol = replace(sol, cost=math.nan)
     assert json.loads(json.dumps(sol.to_dict(), allow_nan=False))["cost"] is None
 
 

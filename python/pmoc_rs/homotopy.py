@@ -925,8 +925,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
         path.append(rec)
         if on_step is not None:
             on_step(dict(rec))
-        sol.certified = ok
-        return sol
+        return replace(sol, certified=ok)
 
     def mesh(sol: Solution) -> Any:
         if sol.segment_bounds is None:

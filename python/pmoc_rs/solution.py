@@ -54,7 +54,7 @@ def _finite_or_none(x: float) -> Optional[float]:
     return x if math.isfinite(x) else None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Solution:
     """The result of :func:`pmoc_rs.solve` (or of :func:`load`).
 
@@ -144,7 +144,7 @@ class Solution:
         return arcs(self)
 
     def __post_init__(self) -> None:
-        self.t = np.asarray(self.t, dtype=float)
+        object.__setattr__(self, "t", np.asarray(self.t, dtype=float))
         if self.t.ndim != 1 or self.t.size < 1:
             raise InvalidInput(f"t must be a non-empty 1-d array, got shape {self.t.shape}")
         n_t = self.t.size
@@ -152,29 +152,29 @@ class Solution:
             arr = np.asarray(getattr(self, key), dtype=float)
             if arr.ndim != 2 or arr.shape[0] != n_t:
                 raise InvalidInput(f"{key} must have shape ({n_t}, d), got {arr.shape}")
-            setattr(self, key, arr)
+            object.__setattr__(self, key, arr)
         if not (self.q.shape == self.v.shape == self.u.shape):
             raise InvalidInput(f"q, v, u shapes differ: {self.q.shape}, {self.v.shape}, {self.u.shape}")
-        self.tf = float(self.tf)
+        object.__setattr__(self, "tf", float(self.tf))
         if not (math.isfinite(self.tf) and self.tf > 0):
             raise InvalidInput(f"tf must be finite and positive, got {self.tf!r}")
-        self.n = int(self.n)
-        self.cost = float(self.cost)
-        self.iterations = int(self.iterations)
-        self.success = bool(self.success)
-        self.params = {str(k): float(x) for k, x in self.params.items()}
+        object.__setattr__(self, "n", int(self.n))
+        object.__setattr__(self, "cost", float(self.cost))
+        object.__setattr__(self, "iterations", int(self.iterations))
+        object.__setattr__(self, "success", bool(self.success))
+        object.__setattr__(self, "params", {str(k): float(x) for k, x in self.params.items()})
         if self.cost_uncertainty is not None:
             cu = float(self.cost_uncertainty)
             if not (cu >= 0.0):
                 raise InvalidInput(f"cost_uncertainty must be >= 0 (or None), got {self.cost_uncertainty!r}")
-            self.cost_uncertainty = cu
+            object.__setattr__(self, "cost_uncertainty", cu)
         if self.segment_bounds is not None:
             b = np.asarray(self.segment_bounds, dtype=float)
             if b.ndim != 1 or b.size < 2 or np.any(np.diff(b) <= 0):
                 raise InvalidInput(f"segment_bounds must be ascending with >= 2 entries, got {b.tolist()}")
             if n_t % (b.size - 1) != 0:
                 raise InvalidInput(f"{n_t} node times do not split into {b.size - 1} equal segments")
-            self.segment_bounds = b
+            object.__setattr__(self, "segment_bounds", b)
 
     # ----------------------------------------------------------------------------------------
     # Interpolation

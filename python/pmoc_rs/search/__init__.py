@@ -47,6 +47,7 @@ interrupted runs are not stored, so a resumed search reruns them.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import math
 import os
 import time
@@ -357,7 +358,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     best = None
     if best_index is not None and blobs.get(best_index) is not None:
         best = load(blobs[best_index])
-        best.certified = True
+        best = dataclasses.replace(best, certified=True)
     if db is not None:
         db.close()
     show.close()

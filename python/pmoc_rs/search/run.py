@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import socket
@@ -84,8 +85,8 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                 nxt = solve(problem, method=spec["method"], guess=sol, **more)
                 if not nxt.success or nxt.status == INTERRUPTED:
                     break
-                nxt.refinement = list(sol.refinement or []) + list(nxt.refinement or [])
-                nxt.guess = sol.guess
+                nxt = dataclasses.replace(nxt, refinement=list(sol.refinement or []) + list(nxt.refinement or []),
+                                          guess=sol.guess)
                 sol = nxt
                 cert = _certify(sol, certify_tol, replay_tol)
                 replay_ok = _replay_ok(cert)
