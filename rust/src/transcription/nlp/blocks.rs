@@ -103,9 +103,9 @@ struct Tips {
     hess: Vec<f64>,
 }
 
-/// One row's value, gradient (m) and Hessian (m x m) over `(q_g, p)`.
-struct RowTerm {
-    value: f64,
+/// One row's gradient (m) and Hessian (m x m) over `(q_g, p)` (its value: [`Nlp::block_rows`]).
+#[derive(Debug)]
+pub(super) struct RowTerm {
     grad: Vec<f64>,
     hess: Vec<f64>,
 }
@@ -232,14 +232,25 @@ impl Nlp {
             if out.iter().any(|t| t.link == c.link) {
                 continue;
             }
-            let (mut x, mut g, mut h) = (vec![0.0; 2 * nn], vec![0.0; 2 * nn * m], vec![0.0; 2 * nn * m * m]);
-            tip_second_order(&self.spec.chain, &self.spec.design, c.link, q, self.p(z), &mut x, &mut g, &mut h)?;
+            // Nodes on threads (each node's derivatives depend on it alone: bitwise the same).
+            let parts = chunked(nn, 64, |lo, hi| {
+                let k = hi - lo;
+                let (mut x, mut g, mut h) = (vec![0.0; 2 * k], vec![0.0; 2 * k * m], vec![0.0; 2 * k * m * m]);
+                tip_second_order(&self.spec.chain, &self.spec.design, c.link, &q[lo * d..hi * d], self.p(z), &mut x, &mut g, &mut h)?;
+                Ok((x, g, h))
+            })?;
+            let (mut x, mut g, mut h) = (Vec::new(), Vec::new(), Vec::new());
+            for (a, b, cc) in parts {
+                x.extend(a);
+                g.extend(b);
+                h.extend(cc);
+            }
             out.push(Tips { link: c.link, x, grad: g, hess: h });
         }
         Ok(out)
     }
 
-    /// Per path constraint and node: `(h, grad h (m), hess h (m x m))` at `z`.
+    /// Per path constraint and node: `grad h (m)` and `hess h (m x m)` at `z`.
     fn path_terms(&self, z: &[f64]) -> Result<Vec<Vec<RowTerm>>> {
         let l = &self.layout;
         let (nn, m) = (l.n_nodes, l.n_links + l.n_design);
@@ -255,18 +266,19 @@ impl Nlp {
                         let gc = |k: usize| &g[(2 * i + k) * m..(2 * i + k + 1) * m];
                         let hc = |k: usize| &h[(2 * i + k) * m * m..(2 * i + k + 1) * m * m];
                         match &c.kind {
-                            PathKind::Tip { axis } => RowTerm { value: x[2 * i + axis], grad: gc(*axis).to_vec(), hess: hc(*axis).to_vec() },
-                            PathKind::KeepOut { center, radius } => {
+                            PathKind::Tip { axis } => RowTerm { grad: gc(*axis).to_vec(), hess: hc(*axis).to_vec() },
+                            PathKind::KeepOut { center, .. } => {
                                 let e = [x[2 * i] - center[0], x[2 * i + 1] - center[1]];
-                                let val = e[0] * e[0] + e[1] * e[1] - radius * radius;
                                 let grad: Vec<f64> = (0..m).map(|a| 2.0 * (e[0] * gc(0)[a] + e[1] * gc(1)[a])).collect();
                                 let hess: Vec<f64> = (0..m * m)
                                     .map(|ab| {
                                         let (a, b) = (ab / m, ab % m);
-                                        2.0 * (gc(0)[a] * gc(0)[b] + gc(1)[a] * gc(1)[b] + e[0] * hc(0)[ab] + e[1] * hc(1)[ab])
+                                        // grouped as 2 (grad^T grad + e . hess): the association of the
+                                        // NumPy rows it replaced, so that the solves keep their paths
+                                        2.0 * ((gc(0)[a] * gc(0)[b] + gc(1)[a] * gc(1)[b]) + (e[0] * hc(0)[ab] + e[1] * hc(1)[ab]))
                                     })
                                     .collect();
-                                RowTerm { value: val, grad, hess }
+                                RowTerm { grad, hess }
                             }
                         }
                     })
@@ -286,9 +298,24 @@ impl Nlp {
         let l = &self.layout;
         let nn = l.n_nodes;
         if !self.spec.path.is_empty() {
-            for (j, terms) in self.path_terms(z)?.iter().enumerate() {
-                for (g, t) in terms.iter().enumerate() {
-                    c[l.path() + j * nn + g] = t.value;
+            // Values only (the derivatives wait for the Jacobian): the end points in f64, the same
+            // arithmetic as the real parts of the hyper-dual sweep of `path_terms`.
+            let d = l.n_links;
+            let mut lengths = self.spec.chain.lengths().to_vec();
+            for (r, &i) in self.spec.design.links().iter().enumerate() {
+                lengths[i] = self.p(z)[r];
+            }
+            for (j, con) in self.spec.path.iter().enumerate() {
+                for g in 0..nn {
+                    let (x, y) = self.spec.chain.tip_t(&z[l.qi(g, 0)..l.qi(g, 0) + d], &lengths, con.link);
+                    c[l.path() + j * nn + g] = match &con.kind {
+                        PathKind::Tip { axis: 0 } => x,
+                        PathKind::Tip { .. } => y,
+                        PathKind::KeepOut { center, radius } => {
+                            let e = [x - center[0], y - center[1]];
+                            e[0] * e[0] + e[1] * e[1] - radius * radius
+                        }
+                    };
                 }
             }
         }
@@ -314,12 +341,17 @@ impl Nlp {
         }
     }
 
+    /// The path rows' terms at `loc.z`, computed once per point (shared by its Jacobian and Hessian).
+    fn path_cached<'a>(&self, loc: &'a Local) -> &'a Vec<Vec<RowTerm>> {
+        loc.path.get_or_init(|| self.path_terms(&loc.z)).as_ref().expect("the end points of a checked z")
+    }
+
     /// The path and hull rows' Jacobian, in emission order (`data = None`: the structure).
-    pub(super) fn emit_block_jacobian<P: FnMut(usize, usize, f64)>(&self, z: Option<&[f64]>, push: &mut P) {
+    pub(super) fn emit_block_jacobian<P: FnMut(usize, usize, f64)>(&self, data: Option<&Local>, push: &mut P) {
         let l = &self.layout;
         let nn = l.n_nodes;
         if !self.spec.path.is_empty() {
-            let terms = z.map(|z| self.path_terms(z).expect("z checked by the caller"));
+            let terms = data.map(|loc| self.path_cached(loc));
             for j in 0..self.spec.path.len() {
                 for g in 0..nn {
                     for (a, col) in self.path_cols(g).into_iter().enumerate() {
@@ -385,7 +417,7 @@ impl Nlp {
     /// The blocks' Hessian terms (lower triangle, `r >= c`) in emission order: the soft goal's
     /// `sigma sum w (grad e grad e^T + e hess e)`, then the path rows' `lambda hess h`. `data =
     /// None`: the structure.
-    pub(super) fn emit_block_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64])>, push: &mut P) {
+    pub(super) fn emit_block_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, push: &mut P) {
         let low = |a: usize, b: usize, v: f64, push: &mut P| if a >= b { push(a, b, v) } else { push(b, a, v) };
         let sigma = data.map(|d| d.1).unwrap_or(0.0);
         for SoftTerm { weight: w, e, grad: ge, second } in self.soft_terms(data.map(|d| d.0)) {
@@ -401,11 +433,11 @@ impl Nlp {
         if !self.spec.path.is_empty() {
             let l = &self.layout;
             let (nn, m) = (l.n_nodes, l.n_links + l.n_design);
-            let terms = data.map(|(z, _, _)| self.path_terms(z).expect("z checked by the caller"));
+            let terms = data.map(|(_, _, _, loc)| self.path_cached(loc));
             for j in 0..self.spec.path.len() {
                 for g in 0..nn {
                     let cols = self.path_cols(g);
-                    let lam = data.map(|(_, _, lambda)| lambda[l.path() + j * nn + g]).unwrap_or(0.0);
+                    let lam = data.map(|(_, _, lambda, _)| lambda[l.path() + j * nn + g]).unwrap_or(0.0);
                     for a in 0..m {
                         for b in 0..=a {
                             push(cols[a], cols[b], terms.as_ref().map(|t| lam * t[j][g].hess[a * m + b]).unwrap_or(0.0));

@@ -13,6 +13,9 @@ pub(super) struct Local {
     pub(super) jac: OnceLock<Result<Vec<Vec<f64>>>>,
     /// ODE: per node `x`, `a`, the factor of `M` and `da/dx` on first use.
     pub(super) ode: Option<OdeData>,
+    /// Path rows: per constraint and node the value, gradient and Hessian over `(q_g, p)`, on the
+    /// first Jacobian or Hessian call at `z` (the constraints need the values only).
+    pub(super) path: OnceLock<Result<Vec<Vec<super::blocks::RowTerm>>>>,
 }
 
 /// The `ode` nodes' local data at one `z` (node-major).
@@ -141,7 +144,7 @@ impl Nlp {
         } else {
             None
         };
-        let local = Arc::new(Local { z: z.to_vec(), sets, jac: OnceLock::new(), ode });
+        let local = Arc::new(Local { z: z.to_vec(), sets, jac: OnceLock::new(), ode, path: OnceLock::new() });
         *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(local.clone());
         Ok(local)
     }

@@ -21,7 +21,7 @@ impl Nlp {
             debug_assert_eq!(v.len(), self.n_core_hess);
             v.resize(self.hess_rows.len(), 0.0);
             let mut i = 0;
-            self.emit_block_hessian(Some((z, sigma, lambda)), &mut |_, _, x| {
+            self.emit_block_hessian(Some((z, sigma, lambda, &loc)), &mut |_, _, x| {
                 v[self.block_hess_pos[i]] += x;
                 i += 1;
             });

@@ -249,7 +249,7 @@ impl Nlp {
                 push(l.durations(), l.scale() + ph, f);
             }
         }
-        self.emit_block_jacobian(data.map(|(z, _)| z), &mut push);
+        self.emit_block_jacobian(data.map(|(_, loc)| loc), &mut push);
     }
 
 }
