@@ -250,6 +250,11 @@ def plot_search(result, path: Optional[Union[str, "os.PathLike[str]"]] = None):
                    label=f"best {best.cost:.6g}")
     if done:
         ax.set_yscale("log")
+        tfs = [r["tf"] for r in done]
+        lo, hi = min(tfs), max(tfs)
+        if hi - lo <= 1e-6 * max(abs(hi), 1.0):  # one tf up to round-off (a bound): no offset axis
+            ax.set_xlim(lo - 0.05 * max(abs(lo), 1.0), hi + 0.05 * max(abs(hi), 1.0))
+        ax.ticklabel_format(axis="x", useOffset=False)
     ax.set_xlabel("tf")
     ax.set_ylabel("cost")
     ax.set_title(f"{result.problem}: {len(result.runs)} runs, {len(cert)} certified")
