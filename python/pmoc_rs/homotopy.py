@@ -927,14 +927,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
             on_step(dict(rec))
         return replace(sol, certified=ok)
 
-    def mesh(sol: Solution) -> Any:
-        if sol.segment_bounds is None:
-            return None
-        f = (sol.segment_bounds / sol.tf).tolist()
-        f[0], f[-1] = 0.0, 1.0
-        return f
-
-    ctx = _Context(prob=prob, run=run, mesh=mesh, left=left, n=n, segments=segments, path=path, t0=t0,
+    ctx = _Context(prob=prob, run=run, mesh=lambda sol: sol.fractions, left=left, n=n, segments=segments, path=path, t0=t0,
                    min_step=min_step, step_budget=step_budget, time_budget=time_budget,
                    max_nodes=int(opts["max_nodes"]))
     with job():

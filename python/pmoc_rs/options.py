@@ -35,7 +35,7 @@ from typing import Any, Dict, Optional, Tuple, Union
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.methods import Method, Ode, Pmoc, _check_n, as_method, segment_fractions
 
-__all__ = ["Discretization", "Refinement", "GRIDS", "BOUNDS", "STRATEGIES",
+__all__ = ["Discretization", "Refinement", "check_choice", "GRIDS", "BOUNDS", "STRATEGIES",
            "SOLVE_DISCRETIZATION", "SOLVE_REFINEMENT", "SOLVE_TIME_BUDGET",
            "ROUTE_DISCRETIZATION", "ROUTE_REFINEMENT", "ROUTE_TIME_BUDGET", "ROUTE_STEP_BUDGET",
            "SEARCH_DISCRETIZATION", "SEARCH_REFINEMENT", "SEARCH_TIME_BUDGET", "RUN_BUDGET", "REPLAY_TOL",
@@ -48,7 +48,8 @@ BOUNDS = ("nodes", "everywhere")
 STRATEGIES = ("auto", "h", "p")
 
 
-def _choice(name: str, value: object, valid: Tuple[str, ...]) -> str:
+def check_choice(name: str, value: object, valid: Tuple[str, ...]) -> str:
+    """``value`` when it is one of ``valid``, else an InvalidInput naming it and the valid ones."""
     if not isinstance(value, str) or value not in valid:
         raise InvalidInput(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
     return value
@@ -70,8 +71,8 @@ class Discretization:
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", as_method(self.method))
         object.__setattr__(self, "n", _check_n(self.n))
-        _choice("grid", self.grid, GRIDS)
-        _choice("bounds", self.bounds, BOUNDS)
+        check_choice("grid", self.grid, GRIDS)
+        check_choice("bounds", self.bounds, BOUNDS)
         if self.segments is not None:
             segment_fractions(self.segments)  # validated
             if not (isinstance(self.segments, numbers.Integral) and not isinstance(self.segments, bool)):
@@ -103,12 +104,12 @@ class Refinement:
         if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not (
                 math.isfinite(self.tol) and self.tol > 0):
             raise InvalidInput(f"certify_tol must be a positive number, got {self.tol!r}")
-        _choice("refinement strategy", self.strategy, STRATEGIES)
+        check_choice("refinement strategy", self.strategy, STRATEGIES)
         if not isinstance(self.stall, bool):
             raise InvalidInput(f"stall must be True or False, got {self.stall!r}")
         for name in ("max_rounds", "max_nodes"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise InvalidInput(f"{name} must be a non-negative integer, got {value!r}")
 
     def kwargs(self) -> Dict[str, Any]:

@@ -134,8 +134,3 @@ class PiecewisePolynomial:
         """The piecewise derivative (on each piece the derivative of its polynomial)."""
         return PiecewisePolynomial([Piece(p.a, p.b, p.tau, p.w, p.derivative_matrix() @ p.values)
                                     for p in self.pieces])
-
-    def with_values(self, values: Sequence[np.ndarray]) -> "PiecewisePolynomial":
-        """The same pieces (nodes, weights) with other values, one array of rows per piece."""
-        return PiecewisePolynomial([Piece(p.a, p.b, p.tau, p.w, np.asarray(v, float))
-                                    for p, v in zip(self.pieces, values)])

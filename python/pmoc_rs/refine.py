@@ -67,7 +67,7 @@ from typing import Optional, Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 from pmoc_rs.methods import as_method
-from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES
+from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES, Refinement, check_choice
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
 from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
@@ -107,8 +107,7 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
                           strategy: str = "auto", max_n: int = 10**9) -> Tuple[int, List[float]]:
     """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate; a
     raise of the degree above ``max_n`` nodes per segment becomes a split."""
-    if strategy not in STRATEGIES:
-        raise InvalidInput(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
+    check_choice("refinement strategy", strategy, STRATEGIES)
     b = [float(x) for x in bounds]
     if (strategy == "p" or (strategy == "auto" and n < 16)) and math.ceil(1.5 * n) <= max_n:
         return int(math.ceil(1.5 * n)), b
@@ -126,11 +125,7 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
 def _fractions(sol: Any) -> List[float]:
     """``sol``'s segment bounds as fractions of its tf, the ends exactly 0 and 1 (where the
     bounds moved to, for a solve with phases)."""
-    if sol.segment_bounds is None:
-        return [0.0, 1.0]
-    own = [float(x) for x in np.asarray(sol.segment_bounds) / sol.tf]
-    own[0], own[-1] = 0.0, 1.0
-    return own
+    return sol.fractions or [0.0, 1.0]
 
 
 def _own_bounds(sol: Any, bounds: Sequence[float], phases: Any) -> List[float]:
@@ -192,13 +187,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     """
     from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested
 
-    if not (isinstance(certify_tol, (int, float)) and certify_tol > 0 and math.isfinite(certify_tol)):
-        raise InvalidInput(f"certify_tol must be a positive number, got {certify_tol!r}")
-    if strategy not in STRATEGIES:
-        raise InvalidInput(f"unknown refinement strategy {strategy!r}; valid: {', '.join(STRATEGIES)}")
-    for name, value in (("max_rounds", max_rounds), ("max_nodes", max_nodes)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise InvalidInput(f"{name} must be a non-negative integer, got {value!r}")
+    Refinement(certify_tol, strategy, max_rounds, max_nodes, stall)  # the one check of these options
     if not (time_budget > 0):
         raise InvalidInput(f"time_budget must be positive, got {time_budget!r}")
     max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9

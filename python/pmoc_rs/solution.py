@@ -197,6 +197,16 @@ class Solution:
         """The pieces' interval ends: ``[0, tf]``, or the segment bounds."""
         return np.array([0.0, self.tf]) if self.segment_bounds is None else np.asarray(self.segment_bounds, float)
 
+    @property
+    def fractions(self) -> Optional[List[float]]:
+        """The segment bounds as fractions of ``tf``, the ends exactly 0 and 1 (None for one
+        polynomial): the mesh a solve on the same segments takes (``segments=``)."""
+        if self.segment_bounds is None:
+            return None
+        f = [float(x) for x in np.asarray(self.segment_bounds) / self.tf]
+        f[0], f[-1] = 0.0, 1.0
+        return f
+
     def piecewise(self, name: str) -> "PiecewisePolynomial":
         """The node values ``name`` (``"q"``, ``"v"`` or ``"u"``) as their piecewise polynomial
         (:class:`pmoc_rs.piecewise.PiecewisePolynomial`)."""

@@ -27,7 +27,7 @@ from pmoc_rs import _core
 from pmoc_rs._ipopt import run_ipopt
 from pmoc_rs.methods import (METHODS, METRICS, HullBound, Method, NlpSpec, _check_n, as_method, nlp_spec,
                              segment_fractions)
-from pmoc_rs.options import BOUNDS, GRIDS
+from pmoc_rs.options import BOUNDS, GRIDS, check_choice
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.solution import Solution
 
@@ -82,12 +82,6 @@ def _same_mesh(guess: Any, method: str, n: int, grid: str, segments: Any) -> boo
     return theirs.size == len(mine) and bool(np.allclose(theirs, mine, rtol=0.0, atol=1e-12))
 
 _INF = 1e20
-
-
-def _check_choice(name: str, value: object, valid: tuple) -> str:
-    if not isinstance(value, str) or value not in valid:
-        raise InvalidInput(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-    return value
 
 
 def _guess_array(name: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
@@ -150,7 +144,7 @@ def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str =
     (box bounds between the nodes, :func:`hull_bounds`); ``phases`` (one entry per segment,
     :func:`check_phases`) lets the phase boundaries move."""
     meth = as_method(method, metric, quadrature_points)
-    bounds = _check_choice("bounds", bounds, BOUNDS)
+    bounds = check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise InvalidInput(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
     n_segments = len(segment_fractions(segments)) - 1 if meth.supports_segments else 1
@@ -352,7 +346,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         from pmoc_rs import problems as _problems
         problem = _problems.resolve(problem)
     meth = as_method(method, metric, quadrature_points)
-    grid = _check_choice("grid", grid, GRIDS)
+    grid = check_choice("grid", grid, GRIDS)
     n = _check_n(n)
     if isinstance(guess, Guess):
         g, guess_name = guess, guess.source or "guess"

@@ -55,10 +55,6 @@ _EQUILIBRIUM_TOL = 1e-6
 # ----------------------------------------------------------------------------------------------
 # The nominal trajectory, piece by piece
 # ----------------------------------------------------------------------------------------------
-#: One polynomial segment: ``[a, b]``, reference nodes and the values (here ``(q, v, u)`` rows).
-_Piece = Piece
-
-
 def _pieces(sol) -> List[Piece]:
     """The solution's pieces with ``(q, v, u)`` at the nodes (:mod:`pmoc_rs.piecewise`)."""
     return PiecewisePolynomial.from_nodes(sol.t, np.hstack([sol.q, sol.v, sol.u]), sol.breaks).pieces
@@ -192,7 +188,7 @@ class Controller:
         gains = [_gain_piece(self, s) for s in range(len(self._pieces))]
         # One interpolant per segment for what the control law needs at a time: the nominal
         # (degree N - 1 <= m - 1, so represented exactly on the gain's m points) beside the gain.
-        self._joint = [_Piece(g.a, g.b, g.tau, g.w, np.hstack([np.array([p.at(float(t)) for t in g.a + (g.b - g.a)
+        self._joint = [Piece(g.a, g.b, g.tau, g.w, np.hstack([np.array([p.at(float(t)) for t in g.a + (g.b - g.a)
                                                                           * (g.tau + 1.0) / 2.0]), g.values]))
                        for p, g in zip(self._pieces, gains)]
 
@@ -285,7 +281,7 @@ def _exact_gain(ctl: "Controller", s: int, t: float) -> np.ndarray:
     return K
 
 
-def _gain_piece(ctl: "Controller", s: int) -> _Piece:
+def _gain_piece(ctl: "Controller", s: int) -> Piece:
     """The gain on piece ``s`` as a polynomial interpolant at Chebyshev–Lobatto points, the degree
     doubled until it matches the exact gain between its points to :data:`GAIN_TOL` relative."""
     from pmoc_rs import _core
@@ -297,7 +293,7 @@ def _gain_piece(ctl: "Controller", s: int) -> _Piece:
         tau = np.cos(np.pi * np.arange(m)[::-1] / (m - 1))  # ascending Chebyshev–Lobatto points
         ts = p.a + (p.b - p.a) * (tau + 1.0) / 2.0
         vals = np.array([_exact_gain(ctl, s, float(t))[act].ravel() for t in ts])
-        piece = _Piece(p.a, p.b, tau, np.asarray(_core.barycentric_weights(np.ascontiguousarray(tau)), float), vals)
+        piece = Piece(p.a, p.b, tau, np.asarray(_core.barycentric_weights(np.ascontiguousarray(tau)), float), vals)
         mid = np.cos(np.pi * (np.arange(m - 1)[::-1] + 0.5) / (m - 1))
         tm = p.a + (p.b - p.a) * (mid + 1.0) / 2.0
         err = max(float(np.max(np.abs(piece.at(float(t)) - _exact_gain(ctl, s, float(t))[act].ravel()))) for t in tm)
@@ -368,7 +364,7 @@ def stabilize(sol, Q: Any = None, R: Any = None, Qf: Any = None) -> Controller:
     for s in range(len(pieces) - 1, -1, -1):
         p = pieces[s]
 
-        def rhs(t: float, y: np.ndarray, p: _Piece = p) -> np.ndarray:
+        def rhs(t: float, y: np.ndarray, p: Piece = p) -> np.ndarray:
             z = p.at(t)
             A, B = _linearize(chain, z[:n], z[n:2 * n], z[2 * n:], act)
             P = y.reshape(2 * n, 2 * n)

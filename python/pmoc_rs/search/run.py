@@ -7,7 +7,7 @@ import math
 import os
 import socket
 import time
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 
 from pmoc_rs._ipopt import INTERRUPTED, job
@@ -62,7 +62,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     opts["time_budget"] = float(min(run_budget, left))
     if warm is not None:
         spec = dict(spec, route="direct", guess=load(warm))
-        opts.update(n=spec["guess"].n, segments=_fractions(spec["guess"]))
+        opts.update(n=spec["guess"].n, segments=spec["guess"].fractions)
     certify_tol = float(opts.get("certify_tol", 1e-6))
     blob = None
     try:
@@ -81,7 +81,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                    and tighter > certify_tol * 0.5 and run_end - time.perf_counter() > _MIN_RUN_S):
                 tighter *= 0.1
                 more = dict(opts, certify_tol=tighter, time_budget=run_end - time.perf_counter(), n=sol.n,
-                            segments=_fractions(sol))
+                            segments=sol.fractions)
                 nxt = solve(problem, method=spec["method"], guess=sol, **more)
                 if not nxt.success or nxt.status == INTERRUPTED:
                     break
@@ -116,15 +116,6 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
         rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
     rec["time_s"] = time.perf_counter() - t0
     return _json_record(rec), blob
-
-
-def _fractions(sol: Solution) -> Optional[List[float]]:
-    """``sol``'s segment bounds as fractions of its ``tf`` (None for one polynomial)."""
-    if sol.segment_bounds is None:
-        return None
-    fractions = (sol.segment_bounds / sol.tf).tolist()
-    fractions[0], fractions[-1] = 0.0, 1.0
-    return fractions
 
 
 def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> Solution:
