@@ -163,6 +163,18 @@ def has_input_bounds(problem: Problem) -> bool:
     return bool(np.any(np.isfinite(lo[act])) or np.any(np.isfinite(hi[act])))
 
 
+def unpenalized_bounded_inputs(problem: Problem) -> List[int]:
+    """The actuated joints (0-based) with a finite input bound and no effort weight: removing their
+    bounds leaves their forces free and the relaxed problem without an optimum (a minimum-time
+    problem's torques grow without limit as tf shrinks), so the ``limits`` route does not apply."""
+    if problem.u_bounds is None:
+        return []
+    act = np.flatnonzero(np.asarray(problem.chain.actuated, bool))
+    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
+    r = np.asarray(problem.effort_weights, float)
+    return [int(j) for k, j in enumerate(act) if (np.isfinite(lo[j]) or np.isfinite(hi[j])) and not r[k] > 0.0]
+
+
 def _limits_centre(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The point the ``limits`` route scales the bounds about: 0 where ``[lo, hi]`` contains it,
     else the midpoint (the finite end where the other is infinite)."""
@@ -607,6 +619,11 @@ class Limits(Route):
         if not has_input_bounds(prob):
             raise InvalidInput(f"problem {prob.name!r} has no finite input bounds on an actuated joint: "
                                "the limits route tightens them (use 'direct')")
+        free = unpenalized_bounded_inputs(prob)
+        if free:
+            raise InvalidInput(f"problem {prob.name!r}: the bounded inputs of joints {[j + 1 for j in free]} carry no "
+                               "effort weight, so without their bounds the relaxed problem has no optimum: the limits "
+                               "route does not apply (use 'direct')")
 
     def solve_options(self, opts: Dict[str, Any], method: Any) -> None:
         if as_method(method).collocation:

@@ -196,6 +196,9 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     bounds = segment_fractions(segments)
     rounds: List[Dict[str, Any]] = []
     own_wall = "max_wall_time" not in solve_kwargs
+    # Phased rounds keep the bounds on the whole interpolant when a state bound is active (or the
+    # caller asked for it); on input arcs alone the nodes' bounds (module notes, switches).
+    hull_phases = [solve_kwargs.get("bounds") == "everywhere"]
 
     def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False,
             cap: Any = None):
@@ -208,7 +211,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             # the box bounds on the whole interpolant, else the boundaries move to where the
             # polynomials can cut the corners between the nodes (module notes).
             kw = {**POLISH_OPTIONS, **kw, "phases": phases_}
-            if n_ <= MAX_HULL_NODES:
+            if n_ <= MAX_HULL_NODES and hull_phases[0]:
                 kw["bounds"] = "everywhere"
         if own_wall:
             left = time_budget - (time.perf_counter() - start)
@@ -249,7 +252,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             switches = switch_times(found, sol.tf)
             if phases is None:
                 inner = switches
-            elif switch_mesh(found, sol.tf, len(bounds) - 1)[1][-1] != phases[-1]:
+            elif switch_mesh(found, sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
                 inner = switches
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
                        "phases": None if phases is None else int(max(phases)) + 1,
@@ -299,12 +302,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if inner and not rejected:
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
-            new_bounds, new_phases = switch_mesh(found, sol.tf, len(bounds) - 1)
+            new_bounds, new_phases = switch_mesh(found, sol.tf, len(bounds) - 1, solution=sol)
             rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
             if n * (len(new_bounds) - 1) > max_nodes:
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
                 break
             bounds, phases = new_bounds, new_phases
+            hull_phases[0] = hull_phases[0] or any(a.kind != "u" for a in found)
             sol = run(n, bounds, sol, phases)
             round_phases[id(sol)] = phases
             last_switch = r + 1

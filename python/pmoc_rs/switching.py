@@ -200,15 +200,17 @@ def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.
     return out
 
 
-def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float = 1e-3) -> tuple:
+def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float = 1e-3,
+                solution: Any = None) -> tuple:
     """The mesh whose phase boundaries are the switch times of ``found``: ``(bounds, phases)``,
     bounds as fractions of ``tf``; each phase gets ``max(1, round(length * n_segments))`` equal
     segments (the current density). Switches closer than ``min_gap`` (fraction) to each other are
     one switch at their midpoint (a bang-bang jump: the phase between a mesh's two copies of it
     collapsed to its smallest size, measured 4e-4 tf on the double integrator), and those closer
-    to an end are dropped."""
+    to an end are dropped. With ``solution`` (the solution ``found`` was read from), a bang-bang
+    jump is located from its nodes (:func:`_jump_times`)."""
     groups: List[List[float]] = []
-    for x in _jump_times(found, tf):
+    for x in _jump_times(found, tf, solution=solution):
         f = x / tf
         if groups and f - groups[-1][-1] <= min_gap:
             groups[-1].append(f)
@@ -224,24 +226,66 @@ def switch_mesh(found: Sequence[Arc], tf: float, n_segments: int, min_gap: float
     return bounds, phases
 
 
-def _jump_times(found: Sequence[Arc], tf: float, min_nodes: int = 2) -> List[float]:
+#: A bang-bang jump left unresolved on a mesh: at most this many nodes strictly between an arc of
+#: a force on one bound and the next arc of the same force on the other (the polynomial rings
+#: across the jump: measured on a minimum-time 2-link arm at 4 x 24 nodes, 1 to 3 nodes of which
+#: the arcs' half-spacing estimates, 0.021 and 0.086 s apart, left two copies of two jumps).
+JUMP_NODES = 3
+
+
+def _jump_times(found: Sequence[Arc], tf: float, min_nodes: int = 2, solution: Any = None) -> List[float]:
     """The switch times with every bang-bang jump taken once: an arc of a force or coordinate
     followed, less than two node gaps later, by an arc of the same one on its other bound meets it
-    at the midpoint (the nodes between are the unresolved jump, not an arc off the bounds)."""
+    at the midpoint (the nodes between are the unresolved jump, not an arc off the bounds).
+
+    With ``solution``, a pair with at most :data:`JUMP_NODES` nodes between its arcs is one jump
+    too, put where the nodal values cross the middle of the two bounds (linear between the nodes;
+    the midpoint of the gap when they do not cross)."""
     kept = [a for a in found if a.nodes >= min_nodes]
     times = set(switch_times(kept, tf))
     by: Dict[tuple, List[Arc]] = {}
     for a in kept:
         by.setdefault((a.kind, a.joint), []).append(a)
-    for arcs_ in by.values():
+    t = None if solution is None else np.asarray(solution.t, dtype=float)
+    for (kind, joint), arcs_ in by.items():
         arcs_.sort(key=lambda a: a.start)
         for p, q in zip(arcs_, arcs_[1:]):
             gap = q.start - p.end
-            if p.side != q.side and 0.0 <= gap <= max(1e-3 * tf, 2.0 * (p.end_uncertainty + q.start_uncertainty)):
+            if p.side == q.side or gap < 0.0:
+                continue
+            near = gap <= max(1e-3 * tf, 2.0 * (p.end_uncertainty + q.start_uncertainty))
+            at = 0.5 * (p.end + q.start)
+            if t is not None:
+                inside = np.flatnonzero((t > p.end) & (t < q.start))
+                if np.unique(t[inside]).size <= JUMP_NODES:
+                    near = True
+                    at = _crossing(t, np.asarray(getattr(solution, kind), dtype=float)[:, joint],
+                                   p.end, q.start, 0.5 * (p.bound + q.bound), at)
+            if near:
                 times.discard(p.end)
                 times.discard(q.start)
-                times.add(0.5 * (p.end + q.start))
+                times.add(at)
     return sorted(times)
+
+
+def _crossing(t: np.ndarray, x: np.ndarray, a: float, b: float, level: float, default: float) -> float:
+    """Where the nodal values ``x`` cross ``level`` between ``a`` and ``b`` (linear between the
+    nodes, from the last node at or before ``a`` to the first at or after ``b``; junction copies
+    taken in order), or ``default`` when they do not cross once."""
+    lo = np.flatnonzero(t <= a)
+    hi = np.flatnonzero(t >= b)
+    if lo.size == 0 or hi.size == 0:
+        return default
+    idx = np.arange(lo[-1], hi[0] + 1)
+    s = x[idx] - level
+    cross = [k for k in range(idx.size - 1) if s[k] * s[k + 1] < 0.0]
+    if len(cross) != 1:
+        return default
+    k = cross[0]
+    t0, t1 = t[idx[k]], t[idx[k + 1]]
+    if t1 <= t0:
+        return float(t0)  # a jump across a junction's two copies: the junction
+    return float(t0 + (t1 - t0) * s[k] / (s[k] - s[k + 1]))
 
 
 def switch_times(found: Sequence[Arc], tf: float, merge: float = 1e-9, min_nodes: int = 2) -> List[float]:

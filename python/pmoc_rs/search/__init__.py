@@ -77,10 +77,14 @@ __all__ = ["search", "SearchResult", "RunStore", "run_specs", "DEFAULT_METHODS",
 
 def default_routes(problem: Problem) -> Tuple[str, ...]:
     """The routes of a search that names none: :data:`BOUNDED_ROUTES` for a problem with finite
-    input bounds on an actuated joint, else ``("direct",)``."""
-    from pmoc_rs.homotopy import has_input_bounds
+    input bounds on an actuated joint whose forces all carry an effort weight, else
+    ``("direct",)`` (a minimum-time problem's bounded forces without effort weight: the ``limits``
+    route's relaxed problem would have no optimum)."""
+    from pmoc_rs.homotopy import has_input_bounds, unpenalized_bounded_inputs
 
-    return BOUNDED_ROUTES if has_input_bounds(problem) else ("direct",)
+    if has_input_bounds(problem) and not unpenalized_bounded_inputs(problem):
+        return BOUNDED_ROUTES
+    return ("direct",)
 
 
 def _resolve_problem(problem: Union[Problem, str, "os.PathLike[str]"]) -> Problem:
