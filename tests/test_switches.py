@@ -13,6 +13,7 @@ Closed forms (Bryson & Ho, *Applied Optimal Control*, 1975, §3.11; docs/switche
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ import pytest
 import pmoc_rs as pm
 from pmoc_rs.problem_file import loads
 from pmoc_rs.switching import Arc, interior_switches, switch_mesh, switch_times
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 CARRIAGE = """
 [chain]
@@ -308,3 +311,99 @@ def test_a_touch_point_hidden_inside_a_segment_is_not_claimed_exact():
     err = abs(sol.cost - breakwell_cost(0.2))
     assert sol.certified and err > 1e-3
     assert sol.cost_uncertainty is not None and sol.cost_uncertainty >= err
+
+
+# --- the minimum-time 2-link arm: bang-bang on both joints, against a shooting solution ----------
+ARM = pm.problems.load(EXAMPLES / "arm_min_time.toml")
+
+
+def _arm_shooting():
+    """The exact bang-bang motion of ``examples/arm_min_time.toml`` by shooting, independent of the
+    library: Spong's closed-form two-link equations (no gravity, uniform rods of 1 m, 1 kg),
+    u0 = +1 then -1 (switch ta), u1 = +1, -1, +1 (switches tb < tc), integrated by DOP853 at 1e-13;
+    the four switch/end times solve the four end conditions q(tf) = (pi/2, 0), v(tf) = 0."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve
+
+    ic, lc = 1.0 / 12.0, 0.5
+
+    def rhs(_t, x, u):
+        q, v = x[:2], x[2:]
+        c2, h = math.cos(q[1]), lc * math.sin(q[1])
+        m11, m12, m22 = 2 * ic + lc**2 + 1 + lc**2 + 2 * lc * c2, ic + lc**2 + lc * c2, ic + lc**2
+        cv = np.array([-2 * h * v[0] * v[1] - h * v[1] ** 2, h * v[0] ** 2])
+        return np.r_[v, np.linalg.solve([[m11, m12], [m12, m22]], np.asarray(u, float) - cv)]
+
+    def miss(z):
+        tb, ta, tc, tf = z
+        x = np.zeros(4)
+        for a, b, u in ((0.0, tb, (1, 1)), (tb, ta, (1, -1)), (ta, tc, (-1, -1)), (tc, tf, (-1, 1))):
+            x = solve_ivp(rhs, (a, b), x, args=(u,), method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+        return x - np.array([math.pi / 2, 0.0, 0.0, 0.0])
+
+    z = fsolve(miss, [0.78, 1.31, 2.19, 2.62], xtol=1e-14)
+    assert np.max(np.abs(miss(z))) < 1e-12
+    return z
+
+
+@pytest.mark.parametrize("method", ["ode", "pmoc"])
+def test_minimum_time_arm_is_certified_at_the_shooting_solution(method):
+    """The switch round (its phases on the three jumps, read off 4 x 24 nodes) certifies, the time
+    agrees with the shooting solution's to 1e-9 relative (measured 2.8e-10 ode, 3.7e-10 pmoc), the
+    uncertainty covers the error, and the arcs' ends are the shooting switch times."""
+    from pmoc_rs.options import SEARCH_REFINEMENT
+
+    tb, ta, tc, tf = _arm_shooting()
+    sol = pm.solve(ARM, method=method, n=24, segments=4, guess="linear", refine=SEARCH_REFINEMENT,
+                   time_budget=60, print_level=0)
+    assert sol.certified
+    err = abs(sol.tf - tf)
+    assert err <= 1e-9 * tf
+    assert sol.cost_uncertainty is not None and err <= sol.cost_uncertainty <= 1e-7
+    assert any(r["phases"] == 4 for r in sol.refinement)
+    assert len(sol.arcs) == 5, [str(a) for a in sol.arcs]
+    u0 = sorted((a for a in sol.arcs if a.joint == 0), key=lambda a: a.start)
+    u1 = sorted((a for a in sol.arcs if a.joint == 1), key=lambda a: a.start)
+    assert [a.side for a in u0] == ["upper", "lower"] and [a.side for a in u1] == ["upper", "lower", "upper"]
+    np.testing.assert_allclose([u0[0].end, u0[1].start], [ta, ta], atol=1e-6)
+    np.testing.assert_allclose([u1[0].end, u1[1].start, u1[1].end, u1[2].start], [tb, tb, tc, tc], atol=1e-6)
+
+
+def test_a_jump_over_a_few_nodes_is_one_switch_at_the_crossing():
+    """Opposite-side arcs of one force with at most JUMP_NODES nodes between them are one jump,
+    put where the nodal values cross the bounds' middle; a longer transition keeps both ends."""
+    from types import SimpleNamespace
+
+    from pmoc_rs.switching import _jump_times
+
+    t = np.linspace(0.0, 1.0, 21)
+    u = np.where(t < 0.5, 1.0, -1.0)[:, None].copy()
+    u[10, 0], u[11, 0] = 0.5, -0.5  # two nodes off the bounds: crossing at 0.525
+    up = Arc("u", 0, "upper", 1.0, 0.0, 0.475, 0.0, 0.025, 10)
+    lo = Arc("u", 0, "lower", -1.0, 0.6, 1.0, 0.025, 0.0, 9)
+    sol = SimpleNamespace(t=t, u=u)
+    assert _jump_times([up, lo], 1.0) == [0.475, 0.6]  # without the nodes: gap 0.125 > 2 (0.025 + 0.025)
+    assert _jump_times([up, lo], 1.0, solution=sol) == [pytest.approx(0.525)]
+    far = Arc("u", 0, "lower", -1.0, 0.775, 1.0, 0.025, 0.0, 5)  # 6 nodes between: a real transition
+    assert _jump_times([up, far], 1.0, solution=sol) == [0.475, 0.775]
+
+
+def test_minimum_time_problems_do_not_take_the_limits_route():
+    """Without bounds, a force with no effort weight has no optimum to start the limits route from."""
+    from pmoc_rs.homotopy import unpenalized_bounded_inputs
+    from pmoc_rs.search import BOUNDED_ROUTES, default_routes
+
+    assert unpenalized_bounded_inputs(ARM) == [0, 1]
+    assert default_routes(ARM) == ("direct",)
+    pendulum = pm.problems.load(EXAMPLES / "torque_limited_pendulum.toml")
+    assert unpenalized_bounded_inputs(pendulum) == [] and default_routes(pendulum) == BOUNDED_ROUTES
+    with pytest.raises(ValueError, match=r"joints \[1, 2\] carry no effort weight"):
+        pm.route(ARM, "limits")
+
+
+def test_search_certifies_the_minimum_time_arm():
+    """`pmoc search examples/arm_min_time.toml` in small: two starts, both certified at tf*."""
+    tf = _arm_shooting()[-1]
+    res = pm.search(ARM, starts=2, workers=1, time_budget=60)
+    assert res.best is not None and res.best.certified
+    assert abs(res.best.tf - tf) <= 1e-9 * tf

@@ -48,7 +48,9 @@ bounds where the solver moved them.
 A certified result gets ``cost_uncertainty``: a bounded one on a fixed mesh is first polished on
 its own mesh (bounds exact, tolerance 1e-12; kept when it certifies too), then re-solved with a
 quarter more nodes per segment (at most 600 nodes; else the previous converged round's cost is the
-comparison) and ``cost_uncertainty = |J - J_check|``; ``refinement[-1]["cost_check"]`` says which.
+comparison) and ``cost_uncertainty = |J - J_check|``, scaled up as the check's difference
+understates the error (``1 / (1 - n/m)`` with switches inside segments, algebraic convergence;
+``RESOLVED_RATIO / (RESOLVED_RATIO - 1)`` = 2 otherwise); ``refinement[-1]["cost_check"]`` says which.
 
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
 seconds of wall time (each warm-started round's Ipopt gets ``max_wall_time`` = the remaining time,
@@ -92,6 +94,11 @@ SWITCH_RESIDUAL = 1e-2
 #: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
 #: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
 CHECK_MAX_NODES = 600
+#: ... and, on a mesh that resolves the switches, takes the error at n nodes to fall at least this
+#: many times by the check's m: cost_uncertainty = |J_n - J_m| * ratio / (ratio - 1) >= e_n. Measured
+#: on the minimum-time 2-link arm (ode, 4 phases, errors against a shooting solution to 1e-14):
+#: e = 7.3e-10 at n = 24, 4.4e-11 at 30 (a ratio of 17), so |J_24 - J_30| = 6.9e-10 < e_24 alone.
+RESOLVED_RATIO = 2.0
 
 
 def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
@@ -468,7 +475,10 @@ def _cost_uncertainty(sol: Any, cert: Any, rounds: List[Dict[str, Any]], phases:
         if m <= max_n:
             check = run(m, bounds, sol, phases, polish=bool(found), cap=_check_cap(rounds))
             if check.success:
-                diff = abs(float(check.cost) - float(sol.cost)) / ((1.0 - n / m) if unresolved else 1.0)
+                # Resolved: |J_n - J_m| = e_n - e_m is e_n only when e_m << e_n; the estimate
+                # assumes no more than e_m <= e_n / RESOLVED_RATIO (spectral convergence).
+                diff = abs(float(check.cost) - float(sol.cost)) * (
+                    1.0 / (1.0 - n / m) if unresolved else RESOLVED_RATIO / (RESOLVED_RATIO - 1.0))
                 return max(diff, floor), f"re-solved with n = {m}", time.perf_counter() - t0
     # Otherwise a converged round on a coarser mesh (fewer nodes: an over-estimate when the costs
     # converge); none: not estimated.

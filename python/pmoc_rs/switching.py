@@ -140,8 +140,32 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
                     # density inside (Breakwell: u = 0 on the arc), so the arc's inner nodes sit
                     # within the barrier's slack (2e-8 measured) with multipliers ~1e-7 of the atoms'.
                     on = _bridge(on, gap <= mult_gap_tol * size)
+                    # At a switch the multiplier passes through 0 (a bang-bang switching function:
+                    # 5e-8 of its scale one node before a moved boundary, 1.8e-6 off the bound; the
+                    # 2-link minimum-time arm): near-bound nodes from a run up to a junction are on.
+                    on = _extend_to_junctions(on, gap <= mult_gap_tol * size, t, junctions, tf)
                 out.extend(_runs(kind, j, side, float(b), t, on, tf, junctions))
     return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
+
+
+def _extend_to_junctions(on: np.ndarray, near: np.ndarray, t: np.ndarray, junctions: np.ndarray,
+                         tf: float) -> np.ndarray:
+    """``on`` with every stretch of ``near`` nodes from a run's end up to a segment junction's node
+    (and the junction's node itself) switched on, forwards and backwards."""
+    if junctions.size == 0 or not np.any(on):
+        return on
+    at_j = np.min(np.abs(t[:, None] - junctions[None, :]), axis=1) <= 1e-9 * max(1.0, tf)
+    out = on.copy()
+    m = t.size
+    for i in np.flatnonzero(on):
+        for step in (1, -1):
+            k = i + step
+            while 0 <= k < m and not on[k] and near[k] and not at_j[k]:
+                k += step
+            if 0 <= k < m and not on[k] and near[k] and at_j[k]:
+                lo, hi = sorted((i + step, k))
+                out[lo:hi + 1] = True
+    return out
 
 
 def _bridge(on: np.ndarray, near: np.ndarray) -> np.ndarray:
