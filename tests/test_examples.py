@@ -20,6 +20,7 @@ EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 #: What the README quotes beyond its example table, as the script prints it.
 QUOTED = {
     "drake_acrobot": ("closed loop: |q - q*| 1.41e-05",),
+    "arm_min_time": ("differ by 7.3e-10",),
 }
 
 
