@@ -91,6 +91,18 @@ MAX_SWITCH_ROUNDS = 3
 #: fragments: measured on a minimum-time 2-link arm at 4 x 8 nodes, residual 2.6e-2, 13 switches of
 #: which most were node noise; at 4 x 12, residual 4e-3, the structure of the finer meshes).
 SWITCH_RESIDUAL = 1e-2
+#: ... and made only of arcs with at least this many active nodes and this fraction of tf: shorter
+#: ones are touch points or arcs a phase of their own cannot hold (the bounded Drake acrobot: a 7 ms
+#: arc of u <= 8, 0.1 % of tf, on 2 of 36 nodes; its switch round failed at residual 5e-3 from
+#: 2.8e-7, and again at 1.3e-2 once a split had put 11 nodes on it), refined instead by a split at
+#: the worst violation (``_refined_mesh``), which certified it.
+SWITCH_MIN_NODES = 3
+SWITCH_MIN_LENGTH = 0.01
+
+
+def _phase_arcs(found: Sequence[Any], tf: float) -> List[Any]:
+    """The arcs a switch round puts phases on (``SWITCH_MIN_NODES``, ``SWITCH_MIN_LENGTH``)."""
+    return [a for a in found if a.nodes >= SWITCH_MIN_NODES and a.end - a.start >= SWITCH_MIN_LENGTH * tf]
 #: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
 #: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
 CHECK_MAX_NODES = 600
@@ -99,6 +111,9 @@ CHECK_MAX_NODES = 600
 #: on the minimum-time 2-link arm (ode, 4 phases, errors against a shooting solution to 1e-14):
 #: e = 7.3e-10 at n = 24, 4.4e-11 at 30 (a ratio of 17), so |J_24 - J_30| = 6.9e-10 < e_24 alone.
 RESOLVED_RATIO = 2.0
+#: A split at a bound violation's worst point is made when that point is at least this fraction of
+#: the segment's length from both its ends (else the midpoint).
+SPLIT_MARGIN = 0.1
 
 
 def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
@@ -111,9 +126,11 @@ def segment_residuals(solution: Any, n_check: int = 2000) -> np.ndarray:
 
 
 def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndarray, tol: float,
-                          strategy: str = "auto", max_n: int = 10**9) -> Tuple[int, List[float]]:
+                          strategy: str = "auto", max_n: int = 10**9,
+                          at: Optional[Sequence[float]] = None) -> Tuple[int, List[float]]:
     """The next ``(n, bounds)`` (bounds as fractions of ``tf``) after a failed certificate; a
-    raise of the degree above ``max_n`` nodes per segment becomes a split."""
+    raise of the degree above ``max_n`` nodes per segment becomes a split, at the segment's
+    midpoint or, where ``at`` gives one (a fraction of ``tf``, nan for none), there."""
     check_choice("refinement strategy", strategy, STRATEGIES)
     b = [float(x) for x in bounds]
     if (strategy == "p" or (strategy == "auto" and n < 16)) and math.ceil(1.5 * n) <= max_n:
@@ -124,7 +141,8 @@ def refine_discretization(n: int, bounds: Sequence[float], seg_residual: np.ndar
     out = [b[0]]
     for i in range(len(b) - 1):
         if i in bad:
-            out.append(0.5 * (b[i] + b[i + 1]))
+            cut = at[i] if at is not None and math.isfinite(at[i]) else 0.5 * (b[i] + b[i + 1])
+            out.append(float(cut))
         out.append(b[i + 1])
     return n, out
 
@@ -163,9 +181,18 @@ def _refined_mesh(sol: Any, n: int, bounds: Sequence[float], how: str, tol: floa
     if how == "all":
         b = [float(x) for x in bounds]
         return n, sorted(b + [0.5 * (x + y) for x, y in zip(b, b[1:])])
-    viol = bound_violation_profile(sol, n_check)
-    worst = np.maximum(segment_residuals(sol, n_check) / tol, viol / BOUND_TOL)
-    return refine_discretization(n, bounds, worst * tol, tol, how, max_n)
+    viol, when = bound_violation_profile(sol, n_check, at=True)
+    res = segment_residuals(sol, n_check) / tol
+    worst = np.maximum(res, viol / BOUND_TOL)
+    # A segment failed by a bound violation alone (its residual within the tolerance) is split where the
+    # violation is worst, unless that is near its ends: a short arc or touch point between the
+    # nodes then lies on a junction, where the nodes cluster (the bounded Drake acrobot: u over its
+    # bound by 1.5e-3 between the two nodes of a 7 ms arc; split there, by 0 with 11 nodes on it).
+    b = np.asarray(bounds, dtype=float)
+    frac = when / float(sol.tf)
+    inner = (b[:-1] + SPLIT_MARGIN * np.diff(b) < frac) & (frac < b[1:] - SPLIT_MARGIN * np.diff(b))
+    at = np.where((viol > BOUND_TOL) & (res <= 1.0) & inner, frac, np.nan)
+    return refine_discretization(n, bounds, worst * tol, tol, how, max_n, at=at)
 
 
 def _retry_mesh(anchor: Any, mesh: Tuple[int, List[float]], tried: set, tol: float, n_check: int,
@@ -256,10 +283,10 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # segment early); on a phased mesh only a change of the structure (the number of phases).
         inner: List[float] = []
         if sol.success and as_method(method).collocation and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
-            switches = switch_times(found, sol.tf)
+            switches = switch_times(_phase_arcs(found, sol.tf), sol.tf)
             if phases is None:
                 inner = switches
-            elif switch_mesh(found, sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
+            elif switch_mesh(_phase_arcs(found, sol.tf), sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
                 inner = switches
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
                        "phases": None if phases is None else int(max(phases)) + 1,
@@ -274,7 +301,12 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the anchor (the best round) in a way not tried from it yet (module notes).
         # A switch round changed the structure: its residual is no jump from the anchor's.
-        jump = last_switch != r and cert.residual_rel > max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol)
+        # ... unless the round it came from was resolved already (only bounds failing) and the switch
+        # round is not (the bounded Drake acrobot: from 2.8e-7 to 5e-3 onto a 7 ms arc's phase).
+        if last_switch != r:
+            jump = cert.residual_rel > max(_JUMP * anchor[0], _JUMP_FLOOR * certify_tol)
+        else:
+            jump = anchor[0] <= certify_tol and cert.residual_rel > max(_JUMP * anchor[0], certify_tol)
         rejected = anchor[1] is not None and (not sol.success or (not certified and jump))
         rounds[-1]["rejected"] = bool(rejected)
         if sol.success and cert.residual_rel < best[0]:
@@ -283,7 +315,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             best_certified = (float(cert.residual_rel), sol, r)
         elif certified and last_switch == r:
             best_certified = (float(cert.residual_rel), sol, r)  # a certified switch round supersedes
-        if sol.success and (cert.residual_rel < anchor[0] or last_switch == r):
+        if sol.success and not rejected and (cert.residual_rel < anchor[0] or last_switch == r):
             anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, _own_bounds(sol, bounds, phases)), set()
             anchor_phases = phases
         if certified and not inner:
@@ -309,7 +341,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if inner and not rejected:
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
-            new_bounds, new_phases = switch_mesh(found, sol.tf, len(bounds) - 1, solution=sol)
+            new_bounds, new_phases = switch_mesh(_phase_arcs(found, sol.tf), sol.tf, len(bounds) - 1, solution=sol)
             rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
             if n * (len(new_bounds) - 1) > max_nodes:
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"

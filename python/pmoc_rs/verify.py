@@ -334,14 +334,14 @@ def link_ends(chain, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
-    """The worst violation of the stored problem's box bounds on q, u (and v = q') and of its path
-    constraints (in length units) over the check times, between the nodes too; ``(0, "")``
-    without a stored problem, bounds or path constraints."""
+def _violations(sol, ev: Dict[str, np.ndarray]) -> List[Tuple[str, np.ndarray]]:
+    """Per bound kind (``"q"``, ``"v"``, ``"u"``, ``"path (...)"``), the worst violation at each
+    check time of ``ev`` (negative inside), for the stored problem's box bounds on q, u (and v =
+    q') and its path constraints (in length units); empty without a stored problem."""
     data = getattr(sol, "problem_data", None)
-    worst, where = 0.0, ""
+    out: List[Tuple[str, np.ndarray]] = []
     if not data:
-        return worst, where
+        return out
     act = np.asarray(sol.chain.actuated, bool)
     for key, values in (("q_bounds", ev["q"]), ("v_bounds", ev["qd"]), ("u_bounds", ev["u"])):
         b = data.get(key)
@@ -350,9 +350,9 @@ def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
         lo = np.array([float(x) for x in b[0]])
         hi = np.array([float(x) for x in b[1]])
         cols = act if key == "u_bounds" else np.ones(lo.size, bool)
-        over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
-        if over.size and float(np.max(over)) > worst:
-            worst, where = float(np.max(over)), key[0]
+        if np.any(cols) and values.shape[0]:
+            over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
+            out.append((key[0], np.max(over, axis=1)))
     paths = data.get("path_constraints") or ()
     if paths:
         from pmoc_rs.problem import PathConstraint
@@ -360,8 +360,18 @@ def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
         ends = link_ends(sol.chain, ev["q"])
         for c in (PathConstraint.from_dict(x) for x in paths):
             over = c.violation(ends[:, c.link])
-            if over.size and float(np.max(over)) > worst:
-                worst, where = float(np.max(over)), f"path ({c.kind}, link {c.link})"
+            if over.size:
+                out.append((f"path ({c.kind}, link {c.link})", np.asarray(over, float).reshape(ev["q"].shape[0], -1).max(axis=1)))
+    return out
+
+
+def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
+    """The worst violation of the stored problem's bounds and path constraints over the check
+    times, between the nodes too (:func:`_violations`); ``(0, "")`` without any."""
+    worst, where = 0.0, ""
+    for what, over in _violations(sol, ev):
+        if over.size and float(np.max(over)) > worst:
+            worst, where = float(np.max(over)), what
     return worst, where
 
 
@@ -689,18 +699,25 @@ def symplectic_defect(jacobian: np.ndarray) -> float:
 # Residual profile (for refinement)
 # --------------------------------------------------------------------------------------------
 
-def bound_violation_profile(solution, n_check: int = N_CHECK) -> Tuple[np.ndarray, np.ndarray]:
-    """Per segment, the worst violation of the stored problem's box bounds at the check times
-    (``(K,)``; zeros without bounds). Used by :mod:`pmoc_rs.refine` to split where it is."""
+def bound_violation_profile(solution, n_check: int = N_CHECK, at: bool = False):
+    """Per segment, the worst violation of the stored problem's box bounds and path constraints
+    at the check times (``(K,)``; zeros without bounds); with ``at``, also the check time of each
+    segment's worst (``(K,)``, nan where nothing is violated). Used by :mod:`pmoc_rs.refine` to
+    split where it is."""
     pieces = _pieces(solution)
     tc, which = _check_times(pieces, n_check)
     ev = _evaluate(pieces, tc, which)
+    over = np.zeros(tc.size)
+    for _, v in _violations(solution, ev):
+        over = np.maximum(over, v)
     out = np.zeros(len(pieces))
+    when = np.full(len(pieces), np.nan)
     for s in range(len(pieces)):
-        pick = which == s
-        if np.any(pick):
-            out[s] = _bound_violation(solution, {k: v[pick] for k, v in ev.items()})[0]
-    return out
+        pick = np.flatnonzero(which == s)
+        if pick.size and float(np.max(over[pick])) > 0.0:
+            k = pick[int(np.argmax(over[pick]))]
+            out[s], when[s] = float(over[k]), float(tc[k])
+    return (out, when) if at else out
 
 
 def residual_profile(solution, n_check: int = N_CHECK) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
