@@ -407,3 +407,38 @@ def test_search_certifies_the_minimum_time_arm():
     res = pm.search(ARM, starts=2, workers=1, time_budget=60)
     assert res.best is not None and res.best.certified
     assert abs(res.best.tf - tf) <= 1e-9 * tf
+
+
+def test_a_split_lands_where_given_else_at_the_midpoint():
+    from pmoc_rs.refine import refine_discretization
+
+    n, b = refine_discretization(24, [0.0, 0.5, 1.0], np.array([1.0, 1.0]), 1e-6, "h", at=[0.2, math.nan])
+    assert n == 24 and b == [0.0, 0.2, 0.5, 0.75, 1.0]
+    assert refine_discretization(24, [0.0, 1.0], np.array([1.0]), 1e-6, "h")[1] == [0.0, 0.5, 1.0]
+
+
+def test_the_worst_bound_violation_is_located_per_segment():
+    """Breakwell (x <= 0.1) on 2 x 8 nodes with the bound at the nodes only: x overshoots between
+    the nodes; the profile's per-segment maxima are the certificate's, located inside each segment
+    where the interpolant is that far over the bound."""
+    from pmoc_rs.verify import bound_violation_profile
+
+    sol = pm.solve(breakwell(0.1), method="ode", n=8, segments=2, guess="linear", print_level=0)
+    viol, when = bound_violation_profile(sol, at=True)
+    assert np.any(viol > 1e-6)
+    assert np.max(viol) == pytest.approx(pm.verify(sol, replay=False).bound_violation, rel=1e-12)
+    assert np.array_equal(viol, bound_violation_profile(sol))
+    b = np.asarray(sol.segment_bounds)
+    for k in np.flatnonzero(viol > 0):
+        assert b[k] <= when[k] <= b[k + 1]
+        assert float(sol.q_at(np.array([when[k]]))[0, 0]) - 0.1 == pytest.approx(viol[k], rel=1e-9)
+    assert np.all(np.isnan(when[viol == 0]))
+
+
+def test_switch_rounds_leave_out_arcs_too_short_to_hold_a_phase():
+    from pmoc_rs.refine import SWITCH_MIN_LENGTH, SWITCH_MIN_NODES, _phase_arcs
+
+    long_ = Arc("u", 0, "upper", 1.0, 0.0, 0.5, 0.0, 0.01, 20)
+    few = Arc("u", 0, "upper", 1.0, 1.0, 1.2, 0.01, 0.01, SWITCH_MIN_NODES - 1)
+    brief = Arc("u", 0, "lower", -1.0, 1.5, 1.5 + 0.5 * SWITCH_MIN_LENGTH * 2.0, 0.01, 0.01, 12)
+    assert _phase_arcs([long_, few, brief], 2.0) == [long_]
