@@ -64,11 +64,14 @@ def test_the_command_line_shows_the_same_defaults():
     assert f"(default: {r.max_nodes})" in " ".join(text.split())
     sd, sr = O.SEARCH_DISCRETIZATION, O.SEARCH_REFINEMENT
     acts, text = _actions("search")
-    want = {"n": sd.n, "segments": sd.segments, "certify_tol": sr.tol, "max_rounds": sr.max_rounds,
+    want = {"n": None, "segments": None, "certify_tol": sr.tol, "max_rounds": sr.max_rounds,
             "max_nodes": sr.max_nodes, "bounds": sd.bounds, "time_budget": O.SEARCH_TIME_BUDGET,
             "run_budget": O.RUN_BUDGET, "replay_tol": O.REPLAY_TOL}
     assert {k: acts[k].default for k in want} == want
     flat = " ".join(text.split())
+    sb = O.SEARCH_BOUNDED_DISCRETIZATION
+    assert f"(default: {sd.n}; {sb.n} for a problem with finite input bounds)" in flat
+    assert f"(default: {sd.segments}; {sb.segments} for a problem with finite input bounds)" in flat
     assert f"(default: {O.RUN_BUDGET})" in flat and f"(default: {sr.max_nodes})" in flat
     acts, _ = _actions("verify")
     assert (acts["n_check"].default, acts["tol"].default) == (O.N_CHECK, O.CERTIFY_TOL)

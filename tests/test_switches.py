@@ -404,9 +404,20 @@ def test_minimum_time_problems_do_not_take_the_limits_route():
 def test_search_certifies_the_minimum_time_arm():
     """`pmoc search examples/arm_min_time.toml` in small: two starts, both certified at tf*."""
     tf = _arm_shooting()[-1]
+    from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION as SB
+
     res = pm.search(ARM, starts=2, workers=1, time_budget=60)
     assert res.best is not None and res.best.certified
-    assert abs(res.best.tf - tf) <= 1e-9 * tf
+    # 16 nodes per segment: measured 6.4e-9 off (2.4e-9 relative), its uncertainty 1.3e-8
+    assert abs(res.best.tf - tf) <= min(1e-8 * tf, res.best.cost_uncertainty)
+    # input bounds: the runs start on the bounded default mesh, unless n or segments are given
+    assert (res.best.refinement[0]["n"], res.best.refinement[0]["segments"]) == (SB.n, SB.segments)
+    assert (res.options["n"], res.options["segments"]) == (SB.n, SB.segments)
+    res = pm.search(ARM, starts=1, workers=1, time_budget=10, n=24, max_rounds=0)
+    assert (res.options["n"], res.options["segments"]) == (24, SB.segments)
+    res = pm.search("pendulum", starts=1, workers=1, time_budget=10, max_rounds=0)
+    sd = pm.options.SEARCH_DISCRETIZATION
+    assert (res.options["n"], res.options["segments"]) == (sd.n, sd.segments)  # no input bounds
 
 
 def test_a_split_lands_where_given_else_at_the_midpoint():

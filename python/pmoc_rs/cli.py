@@ -346,7 +346,7 @@ def _cmd_paper(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 def _add_search(sub) -> None:
-    from pmoc_rs.options import (BOUNDS, REPLAY_TOL, RUN_BUDGET, SEARCH_DISCRETIZATION as D,
+    from pmoc_rs.options import (BOUNDS, REPLAY_TOL, RUN_BUDGET, SEARCH_BOUNDED_DISCRETIZATION as DB, SEARCH_DISCRETIZATION as D,
                                  SEARCH_REFINEMENT as R, SEARCH_TIME_BUDGET)
 
     p = sub.add_parser("search", help="many starts in parallel; the best certified optimum",
@@ -381,8 +381,10 @@ def _add_search(sub) -> None:
                    help="wall seconds per run (default: %(default)s)")
     p.add_argument("--patience", type=_positive_int, default=None,
                    help="stop once the best certified cost has not improved for this many runs")
-    p.add_argument("-n", type=_positive_int, default=D.n, help="nodes per segment (default: %(default)s)")
-    p.add_argument("--segments", type=_positive_int, default=D.segments, help="starting segments (default: %(default)s)")
+    p.add_argument("-n", type=_positive_int, default=None,
+                   help=f"nodes per segment (default: {D.n}; {DB.n} for a problem with finite input bounds)")
+    p.add_argument("--segments", type=_positive_int, default=None,
+                   help=f"starting segments (default: {D.segments}; {DB.segments} for a problem with finite input bounds)")
     _add_refinement(p, R, "a run's refinement")
     p.add_argument("--bounds", choices=BOUNDS, default=D.bounds,
                    help="box bounds at the nodes, or on the whole polynomial (as pmoc solve --bounds; "

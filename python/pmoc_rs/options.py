@@ -38,7 +38,7 @@ from pmoc_rs.methods import Method, Ode, Pmoc, _check_n, as_method, segment_frac
 __all__ = ["Discretization", "Refinement", "check_choice", "GRIDS", "BOUNDS", "STRATEGIES",
            "SOLVE_DISCRETIZATION", "SOLVE_REFINEMENT", "SOLVE_TIME_BUDGET",
            "ROUTE_DISCRETIZATION", "ROUTE_REFINEMENT", "ROUTE_TIME_BUDGET", "ROUTE_STEP_BUDGET",
-           "SEARCH_DISCRETIZATION", "SEARCH_REFINEMENT", "SEARCH_TIME_BUDGET", "RUN_BUDGET", "REPLAY_TOL",
+           "SEARCH_DISCRETIZATION", "SEARCH_BOUNDED_DISCRETIZATION", "SEARCH_REFINEMENT", "SEARCH_TIME_BUDGET", "RUN_BUDGET", "REPLAY_TOL",
            "N_CHECK", "CERTIFY_TOL"]
 
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
@@ -137,6 +137,13 @@ ROUTE_STEP_BUDGET = 200.0
 
 #: ``pm.search`` and ``pmoc search``: every run on this mesh, refined this far.
 SEARCH_DISCRETIZATION = Discretization(Ode(), n=24, segments=4)
+#: ... and for a problem with finite input bounds (unless n or segments are given): more, shorter
+#: segments. Measured (``pmoc search FILE --time-budget 120``, 12 starts, 24 x 4 -> 16 x 8): the
+#: double pendulum |u| <= 2 10 -> 12 certified, best 0.3434725 -> 0.2939319, 69 -> 23 s; Drake's
+#: acrobot |u| <= 8 1 -> 2, 48.66219 -> 43.45269; Kelly's cart-pole |F| <= 10 2 -> 4, 58.86580 ->
+#: 58.86946; the torque-limited pendulum 4 -> 5, 2.953197 both; the minimum-time arm 12 both,
+#: 13.6 -> 22 s (docs/switches.md).
+SEARCH_BOUNDED_DISCRETIZATION = Discretization(Ode(), n=16, segments=8)
 SEARCH_REFINEMENT = Refinement(max_rounds=10, max_nodes=1536, stall=True)
 SEARCH_TIME_BUDGET = 600.0
 #: Wall seconds per run of a search (each run also gets no more than what is left).

@@ -38,9 +38,13 @@ The rounds record ``rejected`` and, after a rejection, ``next`` (what the next r
 Switches (``docs/theory.md`` §7, switches and the cost's accuracy): after every converged round the
 arcs of its active box bounds are read off (:mod:`pmoc_rs.switching`). When a switch lies inside a
 segment, or the switching structure differs from the current phases, the next round is a *switch
-round* (at most ``MAX_SWITCH_ROUNDS``): phase boundaries at the switches, moving, the bounds kept
-on the whole interpolant (``bounds="everywhere"`` up to 24 nodes per segment), Ipopt polished
-(:data:`pmoc_rs.solve.POLISH_OPTIONS`), warm-started. A certified round with switches inside its
+round* (at most ``MAX_SWITCH_ROUNDS``): phase boundaries at the switches (a bang-bang jump over a
+few nodes taken once, where the nodal values cross; arcs of fewer than ``SWITCH_MIN_NODES`` nodes
+or ``SWITCH_MIN_LENGTH`` of tf left out), moving, the bounds kept on the whole interpolant
+(``bounds="everywhere"`` up to 24 nodes per segment) when a state bound is active (input arcs
+alone: at the nodes), Ipopt polished (:data:`pmoc_rs.solve.POLISH_OPTIONS`), warm-started. A switch
+round is exempt from the jump rule unless the round it came from was resolved already. A segment
+that fails by a bound violation alone is split at its worst violation. A certified round with switches inside its
 segments is not the end: its cost is off by the kink's error (Breakwell with the bounds everywhere:
 4.446163 for 4.444444). Later splits keep each new segment in its parent's phase, and the phase
 bounds where the solver moved them.

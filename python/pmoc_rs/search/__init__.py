@@ -58,7 +58,7 @@ import numpy as np
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
-from pmoc_rs.options import SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION
+from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION
 from pmoc_rs.solution import load
 
 from pmoc_rs.search.engine import _interrupt_children, _pool_context, _pool_worker_init
@@ -151,7 +151,9 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         Called in this process with each run's record as it finishes.
     **solve_options
         Passed to :func:`pmoc_rs.solve` for every run, over :data:`DEFAULT_SOLVE` (e.g. ``n``,
-        ``segments``, ``grid``, ``metric``, Ipopt options).
+        ``segments``, ``grid``, ``metric``, Ipopt options); for a problem with finite input
+        bounds ``n`` and ``segments`` default to :data:`~pmoc_rs.options.SEARCH_BOUNDED_DISCRETIZATION`
+        (16 x 8) instead (None: the default).
 
     Returns
     -------
@@ -180,8 +182,13 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                                f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
     if executor is not None and scheduler is not None:
         raise InvalidInput("give executor or scheduler, not both")
+    from pmoc_rs.homotopy import has_input_bounds
+
     options = dict(DEFAULT_SOLVE)
-    options.update(solve_options)
+    if has_input_bounds(prob):
+        # more, shorter segments where forces saturate (options.SEARCH_BOUNDED_DISCRETIZATION)
+        options.update(n=SEARCH_BOUNDED_DISCRETIZATION.n, segments=SEARCH_BOUNDED_DISCRETIZATION.segments)
+    options.update({k: v for k, v in solve_options.items() if not (k in ("n", "segments") and v is None)})
     if not options.get("refine", True):
         options = {k: v for k, v in options.items()
                    if k not in ("certify_tol", "max_rounds", "max_nodes", "refine_stall")}
