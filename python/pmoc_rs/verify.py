@@ -702,21 +702,25 @@ def symplectic_defect(jacobian: np.ndarray) -> float:
 def bound_violation_profile(solution, n_check: int = N_CHECK, at: bool = False):
     """Per segment, the worst violation of the stored problem's box bounds and path constraints
     at the check times (``(K,)``; zeros without bounds); with ``at``, also the check time of each
-    segment's worst (``(K,)``, nan where nothing is violated). Used by :mod:`pmoc_rs.refine` to
-    split where it is."""
+    segment's worst violation of a box bound (``(K,)``, nan where no box bound is violated; path
+    constraints are not located). Used by :mod:`pmoc_rs.refine` to split where it is."""
     pieces = _pieces(solution)
     tc, which = _check_times(pieces, n_check)
     ev = _evaluate(pieces, tc, which)
     over = np.zeros(tc.size)
-    for _, v in _violations(solution, ev):
+    box = np.zeros(tc.size)
+    for what, v in _violations(solution, ev):
         over = np.maximum(over, v)
+        if what in ("q", "v", "u"):
+            box = np.maximum(box, v)
     out = np.zeros(len(pieces))
     when = np.full(len(pieces), np.nan)
     for s in range(len(pieces)):
         pick = np.flatnonzero(which == s)
-        if pick.size and float(np.max(over[pick])) > 0.0:
-            k = pick[int(np.argmax(over[pick]))]
-            out[s], when[s] = float(over[k]), float(tc[k])
+        if pick.size:
+            out[s] = max(0.0, float(np.max(over[pick])))
+            if float(np.max(box[pick])) > 0.0:
+                when[s] = float(tc[pick[int(np.argmax(box[pick]))]])
     return (out, when) if at else out
 
 
