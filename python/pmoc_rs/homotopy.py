@@ -154,25 +154,26 @@ def horizon_copy(problem: Problem, tf_max: float) -> Problem:
     return replace(problem, name=f"{problem.name}@tf<={t:.4g}", tf_bounds=(min(lo, t), t))
 
 
+def _bounded_inputs(problem: Problem) -> List[tuple]:
+    """``(k, j)`` for every actuated joint ``j`` (the ``k``-th actuated one) with a finite input bound."""
+    if problem.u_bounds is None:
+        return []
+    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
+    act = np.flatnonzero(np.asarray(problem.chain.actuated, bool))
+    return [(k, int(j)) for k, j in enumerate(act) if np.isfinite(lo[j]) or np.isfinite(hi[j])]
+
+
 def has_input_bounds(problem: Problem) -> bool:
     """Whether an actuated joint of ``problem`` has a finite input bound (the ``limits`` route's domain)."""
-    if problem.u_bounds is None:
-        return False
-    act = np.asarray(problem.chain.actuated, bool)
-    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
-    return bool(np.any(np.isfinite(lo[act])) or np.any(np.isfinite(hi[act])))
+    return bool(_bounded_inputs(problem))
 
 
 def unpenalized_bounded_inputs(problem: Problem) -> List[int]:
     """The actuated joints (0-based) with a finite input bound and no effort weight: removing their
     bounds leaves their forces free and the relaxed problem without an optimum (a minimum-time
     problem's torques grow without limit as tf shrinks), so the ``limits`` route does not apply."""
-    if problem.u_bounds is None:
-        return []
-    act = np.flatnonzero(np.asarray(problem.chain.actuated, bool))
-    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
     r = np.asarray(problem.effort_weights, float)
-    return [int(j) for k, j in enumerate(act) if (np.isfinite(lo[j]) or np.isfinite(hi[j])) and not r[k] > 0.0]
+    return [j for k, j in _bounded_inputs(problem) if not r[k] > 0.0]
 
 
 def _limits_centre(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

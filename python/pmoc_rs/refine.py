@@ -236,7 +236,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     own_wall = "max_wall_time" not in solve_kwargs
     # Phased rounds keep the bounds on the whole interpolant when a state bound is active (or the
     # caller asked for it); on input arcs alone the nodes' bounds (module notes, switches).
-    hull_phases = [solve_kwargs.get("bounds") == "everywhere"]
+    hull_phases = solve_kwargs.get("bounds") == "everywhere"
 
     def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False,
             cap: Any = None):
@@ -246,10 +246,11 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if phases_ is not None:
             # Moving boundaries: the bounds kept exactly and the KKT conditions tight, so the
             # switches are found to the digits the cost is reported to (unless the caller says);
-            # the box bounds on the whole interpolant, else the boundaries move to where the
-            # polynomials can cut the corners between the nodes (module notes).
+            # with a state bound active, the box bounds on the whole interpolant, else the
+            # boundaries move to where the polynomials can cut the corners between the nodes
+            # (module notes; hull_phases).
             kw = {**POLISH_OPTIONS, **kw, "phases": phases_}
-            if n_ <= MAX_HULL_NODES and hull_phases[0]:
+            if n_ <= MAX_HULL_NODES and hull_phases:
                 kw["bounds"] = "everywhere"
         if own_wall:
             left = time_budget - (time.perf_counter() - start)
@@ -280,6 +281,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         round_certs[id(sol)] = cert
         certified = bool(cert.certified and sol.success)
         found = sol.arcs  # [] for dmoc
+        on_phases = _phase_arcs(found, sol.tf)  # the arcs a switch round would put phases on
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
         # On a fixed mesh any switch counts (an arc that ends on a junction may be a switch smeared
@@ -287,10 +289,10 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         # segment early); on a phased mesh only a change of the structure (the number of phases).
         inner: List[float] = []
         if sol.success and as_method(method).collocation and switch_rounds < MAX_SWITCH_ROUNDS and cert.residual_rel <= SWITCH_RESIDUAL:
-            switches = switch_times(_phase_arcs(found, sol.tf), sol.tf)
+            switches = switch_times(on_phases, sol.tf)
             if phases is None:
                 inner = switches
-            elif switch_mesh(_phase_arcs(found, sol.tf), sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
+            elif switch_mesh(on_phases, sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
                 inner = switches
         rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
                        "phases": None if phases is None else int(max(phases)) + 1,
@@ -345,13 +347,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if inner and not rejected:
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
-            new_bounds, new_phases = switch_mesh(_phase_arcs(found, sol.tf), sol.tf, len(bounds) - 1, solution=sol)
+            new_bounds, new_phases = switch_mesh(on_phases, sol.tf, len(bounds) - 1, solution=sol)
             rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
             if n * (len(new_bounds) - 1) > max_nodes:
                 rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
                 break
             bounds, phases = new_bounds, new_phases
-            hull_phases[0] = hull_phases[0] or any(a.kind != "u" for a in found)
+            hull_phases = hull_phases or any(a.kind != "u" for a in found)
             sol = run(n, bounds, sol, phases)
             round_phases[id(sol)] = phases
             last_switch = r + 1

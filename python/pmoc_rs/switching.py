@@ -108,6 +108,9 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
     act = [bool(a) for a in solution.chain.actuated]
     sb = getattr(solution, "segment_bounds", None)
     junctions = np.zeros(0) if sb is None else np.asarray(sb, dtype=float)[1:-1]
+    # the nodes on a segment junction (both copies), for every bound below
+    at_j = (np.min(np.abs(t[:, None] - junctions[None, :]), axis=1) <= 1e-9 * max(1.0, tf) if junctions.size
+            else np.zeros(t.size, dtype=bool))
     out: List[Arc] = []
     for kind, (lo, hi) in boxes.items():
         values = np.asarray(getattr(solution, kind), dtype=float)
@@ -143,20 +146,18 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
                     # At a switch the multiplier passes through 0 (a bang-bang switching function:
                     # 5e-8 of its scale one node before a moved boundary, 1.8e-6 off the bound; the
                     # 2-link minimum-time arm): near-bound nodes from a run up to a junction are on.
-                    on = _extend_to_junctions(on, gap <= mult_gap_tol * size, t, junctions, tf)
-                out.extend(_runs(kind, j, side, float(b), t, on, tf, junctions))
+                    on = _extend_to_junctions(on, gap <= mult_gap_tol * size, at_j)
+                out.extend(_runs(kind, j, side, float(b), t, on, tf, at_j))
     return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
 
 
-def _extend_to_junctions(on: np.ndarray, near: np.ndarray, t: np.ndarray, junctions: np.ndarray,
-                         tf: float) -> np.ndarray:
+def _extend_to_junctions(on: np.ndarray, near: np.ndarray, at_j: np.ndarray) -> np.ndarray:
     """``on`` with every stretch of ``near`` nodes from a run's end up to a segment junction's node
-    (and the junction's node itself) switched on, forwards and backwards."""
-    if junctions.size == 0 or not np.any(on):
+    (``at_j``, and the junction's node itself) switched on, forwards and backwards."""
+    if not np.any(at_j) or not np.any(on):
         return on
-    at_j = np.min(np.abs(t[:, None] - junctions[None, :]), axis=1) <= 1e-9 * max(1.0, tf)
     out = on.copy()
-    m = t.size
+    m = on.size
     for i in np.flatnonzero(on):
         for step in (1, -1):
             k = i + step
@@ -179,13 +180,10 @@ def _bridge(on: np.ndarray, near: np.ndarray) -> np.ndarray:
 
 
 def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.ndarray, tf: float,
-          junctions: np.ndarray) -> List[Arc]:
-    """The runs of ``on`` as arcs; an outermost active node at a segment junction is the switch
+          at_j: np.ndarray) -> List[Arc]:
+    """The runs of ``on`` as arcs; an outermost active node at a segment junction (``at_j``) is the switch
     itself (a mesh whose boundaries moved onto the switches), otherwise the switch is put halfway
     to the inactive neighbour."""
-    def at_junction(x: float) -> bool:
-        return junctions.size > 0 and float(np.min(np.abs(junctions - x))) <= 1e-9 * max(1.0, tf)
-
     out = []
     i, m = 0, t.size
     while i < m:
@@ -203,13 +201,13 @@ def _runs(kind: str, joint: int, side: str, bound: float, t: np.ndarray, on: np.
             k = m - 1
         if i == 0:
             start, du = float(t[0]), 0.0
-        elif at_junction(t[i]) or t[i] == t[i - 1]:
+        elif at_j[i] or t[i] == t[i - 1]:
             start, du = float(t[i]), 0.5 * (t[i] - t[i - 2 if t[i] == t[i - 1] and i >= 2 else i - 1])
         else:
             start, du = 0.5 * (t[i - 1] + t[i]), 0.5 * (t[i] - t[i - 1])
         if k == m - 1:
             end, de = float(t[-1]), 0.0
-        elif at_junction(t[k]) or t[k + 1] == t[k]:
+        elif at_j[k] or t[k + 1] == t[k]:
             end, de = float(t[k]), 0.5 * (t[k + 2 if t[k + 1] == t[k] and k + 2 < m else k + 1] - t[k])
         else:
             end, de = 0.5 * (t[k] + t[k + 1]), 0.5 * (t[k + 1] - t[k])

@@ -361,7 +361,7 @@ def _violations(sol, ev: Dict[str, np.ndarray]) -> List[Tuple[str, np.ndarray]]:
         for c in (PathConstraint.from_dict(x) for x in paths):
             over = c.violation(ends[:, c.link])
             if over.size:
-                out.append((f"path ({c.kind}, link {c.link})", np.asarray(over, float).reshape(ev["q"].shape[0], -1).max(axis=1)))
+                out.append((f"path ({c.kind}, link {c.link})", np.asarray(over, float)))
     return out
 
 
