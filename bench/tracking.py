@@ -127,9 +127,7 @@ def _cartpole() -> None:
           "final max \\|v - v*\\| | ok |\n|---|---|---|---|---|---|---|---|")
     for margin in (0.0, 0.02, 0.05, 0.1, 0.2, math.inf):
         lim = 5.0 * (1 + margin)
-        data = dict(sol.problem_data)
-        data["u_bounds"] = [[-lim, -lim], [lim, lim]]
-        s = dataclasses.replace(sol, problem_data=data)
+        s = dataclasses.replace(sol, problem=dataclasses.replace(sol.problem, u_bounds=([-lim, -lim], [lim, lim])))
         ctl = pm.stabilize(s)
         x0 = np.concatenate([s.q_at(0.0) + 0.02, s.v_at(0.0)])
         for settle in (3.0, 6.0):

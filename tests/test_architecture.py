@@ -9,7 +9,7 @@ from pathlib import Path
 import pmoc_rs
 
 LAYERS = [
-    {"_core", "errors", "_ipopt", "chain", "grid", "quadrature", "piecewise", "animate", "plotting"},
+    {"_core", "errors", "_ipopt", "chain", "grid", "quadrature", "piecewise", "records", "animate", "plotting"},
     {"problem", "problem_file"},
     {"methods"},
     {"options"},

@@ -247,7 +247,7 @@ def test_solution_file_carries_the_damping(damped_solutions, tmp_path):
     np.testing.assert_array_equal(back.chain.forward_dynamics(sol.q, sol.v, sol.u),
                                   sol.chain.forward_dynamics(sol.q, sol.v, sol.u))
     assert back.problem_data["chain"]["damping"] == [B_PENDULUM]
-    assert Problem.from_dict(back.problem_data).chain.damping.tolist() == [B_PENDULUM]
+    assert back.problem.chain.damping.tolist() == [B_PENDULUM]
     assert pm.verify(path).certified
     with np.load(path) as f:
         assert np.array_equal(f["damping"], [B_PENDULUM])

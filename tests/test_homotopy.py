@@ -11,6 +11,7 @@ import pytest
 import pmoc_rs as pm
 from pmoc_rs.homotopy import actuated_copy, route
 from pmoc_rs.search import run_specs
+from pmoc_rs.records import Step
 
 
 def test_actuated_copy_weights_the_passive_joints():
@@ -251,7 +252,7 @@ def test_lam_route_never_steps_past_the_true_problem():
     def run(p, g, n, seg, parameter, budget=None, extra=None):
         seen.append(parameter)
         ok = parameter < 1.0 or seen.count(1.0) > 2
-        path.append({})
+        path.append(Step())
         return SimpleNamespace(certified=ok, success=True, status="solve_succeeded", n=8)
 
     for first in (0.25, 1.0):

@@ -13,6 +13,7 @@ import pytest
 import pmoc_rs as pm
 from pmoc_rs import homotopy
 from pmoc_rs.homotopy import has_input_bounds, limits_copy, limits_factor
+from pmoc_rs.records import Step
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDULUM = ROOT / "examples" / "torque_limited_pendulum.toml"
@@ -80,7 +81,7 @@ def test_limits_steps_tighten_monotonically_and_halve_on_failure():
         last = next((r["parameter"] for r in reversed(path) if r["certified"]), None)
         last = 8.0 if last == math.inf else last  # the relaxed optimum needs 8 x the bound
         ok = last is None or f >= last / 1.5
-        path.append({"parameter": parameter, "certified": ok, "time_s": 1.0, "factor": f})
+        path.append(Step(parameter=parameter, certified=ok, time_s=1.0, extra={"factor": f}))
         solved.append(p)
         return fake(p, f, ok)
 
@@ -104,7 +105,7 @@ def test_limits_route_certifies_the_torque_limited_pendulum():
     assert pm.verify(sol).certified
     u = sol.u_at(np.linspace(0.0, sol.tf, 20001))
     assert np.abs(u).max() <= 2.0 + 1e-6 and np.abs(sol.u).max() <= 2.0 + 1e-6
-    assert sol.problem == "torque-limited-pendulum"  # the true problem, not a relaxed copy
+    assert sol.name == "torque-limited-pendulum"  # the true problem, not a relaxed copy
     params = [r["parameter"] for r in res.path if r["accepted"]]
     assert params[0] == math.inf and params[-1] == 1.0
     assert all(b < a for a, b in zip(params, params[1:]))

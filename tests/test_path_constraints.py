@@ -55,7 +55,7 @@ def test_certificate_checks_path_constraints_between_the_nodes():
     ends = link_ends(sol.chain, sol.q_at(np.linspace(0, sol.tf, 2001)))[:, 0]
     mid = ends[len(ends) // 2]
     bad = replace(p, path_constraints=(pm.keep_out(0, tuple(mid), 0.1),))
-    judged = replace(sol, problem_data=bad.to_dict())
+    judged = replace(sol, problem=bad)
     cert = pm.verify(judged)
     assert not cert.certified and cert.bound_violation > 0.05
     assert any("path (keep_out, link 0)" in r for r in cert.reasons)

@@ -181,10 +181,11 @@ def test_stall_rule_on_the_measured_acrobot_rounds():
     stops at 912 nodes, where its residual's rate per doubling (2.4x) would need ~1e7 nodes;
     ``random:8``, pre-asymptotic up to 432 nodes and certified at 744, is let through; a residual
     that does not fall at all stops as soon as the nodes grew 8-fold."""
+    from pmoc_rs.records import Round
     from pmoc_rs.refine import _stalled
 
     def rounds(rows):
-        return [{"n_nodes": n, "residual_rel": r, "success": True} for n, r in rows]
+        return [Round(n_nodes=n, residual_rel=r, success=True) for n, r in rows]
 
     linear = [(96, 3.28), (192, 1.09), (336, 0.473), (552, 0.549), (912, 0.184)]
     why = _stalled(rounds(linear), 1e-6, 1536)

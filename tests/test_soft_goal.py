@@ -60,14 +60,13 @@ def test_certificate_counts_the_penalty_and_skips_soft_targets(tmp_path):
     assert np.max(np.abs(miss)) > 1e-3  # a soft goal is missed, and that is not a boundary error
     assert cert.boundary["qf"] == 0.0 and cert.boundary["vf"] == 0.0
     assert cert.certified, cert.reasons
-    effort = pm.verify(replace(sol, problem_data=replace(p, goal_weights=None).to_dict())).cost_recomputed
+    effort = pm.verify(replace(sol, problem=replace(p, goal_weights=None))).cost_recomputed
     assert cert.cost_recomputed == pytest.approx(effort + 0.5 * (2.0 * miss[0] ** 2 + 0.5 * miss[1] ** 2), rel=1e-9)
     assert abs(cert.cost_error) < 1e-8
     f = tmp_path / "soft.npz"
     sol.save(f)
     again = pm.load(f)
-    assert np.array_equal(again.problem_data["goal_weights"], [2.0, 0.5]) or \
-        list(map(float, again.problem_data["goal_weights"])) == [2.0, 0.5]
+    assert np.array_equal(again.problem.goal_weights, [2.0, 0.5])
     assert pm.verify(again).cost_recomputed == pytest.approx(cert.cost_recomputed, rel=1e-12)
     assert pm.Problem.from_dict(p.to_dict()).goal_weights.tolist() == [2.0, 0.5]
 
@@ -118,7 +117,7 @@ def test_soft_goal_route_certifies_the_pendulum():
     # the closing goal stage: from where the last soft step ends (lam = 0), then the whole way
     closing = [r for r in res.path if r.get("stage") == "goal"]
     assert [r["parameter"] for r in closing] == [0.0, 1.0] and all(r["certified"] for r in closing)
-    assert res.solution.problem == "pendulum" and not res.solution.problem_data.get("goal_weights", [0])[0]
+    assert res.solution.name == "pendulum" and not res.solution.problem.soft_goal
     cert = pm.verify(res.solution)
     assert cert.certified and cert.boundary_error < 1e-8
     assert res.solution.cost == pytest.approx(0.169862, abs=2e-6)
@@ -149,7 +148,7 @@ def test_a_route_resumes_from_its_last_certified_step():
     first = route("pendulum", "soft-goal", n=16, segments=4, time_budget=120, rho_end=100.0)
     assert first.last_step is not None and first.last_step.certified
     assert first.last_parameter == pytest.approx(100.0)
-    assert first.last_step.problem_data["goal_weights"][0] == pytest.approx(100.0)
+    assert first.last_step.problem.goal_weights[0] == pytest.approx(100.0)
     more = route("pendulum", "soft-goal", n=16, segments=4, time_budget=120, guess=first.last_step,
                  rho_start=first.last_parameter, rho_end=1e4)
     assert more.certified and more.path[0]["parameter"] == pytest.approx(100.0)

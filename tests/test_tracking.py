@@ -103,9 +103,9 @@ def _carriage_at_rest(mass=2.0, tf=3.0, n=12):
     t = tf * (1 - np.cos(np.pi * np.arange(n) / (n - 1))) / 2
     z = np.zeros((n, 1))
     problem = pm.Problem(name="carriage", chain=chain, q0=[0.0], v0=[0.0], qf=[0.0], vf=[0.0], tf_bounds=(tf, tf))
-    return pm.Solution(problem="carriage", method="ode", grid="chebyshev-lobatto", metric="-", n=n, t=t, q=z, v=z,
+    return pm.Solution(problem=problem, method="ode", grid="chebyshev-lobatto", metric="-", n=n, t=t, q=z, v=z,
                        u=z, tf=tf, params={}, chain=chain, cost=0.0, iterations=0, status="solve_succeeded",
-                       success=True, timings={}, problem_data=problem.to_dict())
+                       success=True, timings={})
 
 
 def test_riccati_matches_the_closed_form_of_the_double_integrator():
@@ -147,16 +147,16 @@ def test_an_unstabilizable_goal_is_a_clear_error():
     base = _carriage_at_rest()
     z = np.zeros((base.t.size, 2))
     problem = pm.Problem(name="two", chain=chain, q0=[0, 0], v0=[0, 0], qf=[0, 0], vf=[0, 0], tf_bounds=(3.0, 3.0))
-    sol = dataclasses.replace(base, chain=chain, q=z, v=z, u=z, problem_data=problem.to_dict())
+    sol = dataclasses.replace(base, chain=chain, q=z, v=z, u=z, problem=problem)
     with pytest.raises(ValueError, match="not stabilizable"):
         pm.stabilize(sol)
 
 
 def test_goals_that_cannot_be_held_are_clear_errors(acrobot):
-    tilted = dataclasses.replace(acrobot, problem_data={**acrobot.problem_data, "qf": [math.pi / 2, 0.0]})
+    tilted = dataclasses.replace(acrobot, problem=dataclasses.replace(acrobot.problem, qf=[math.pi / 2, 0.0]))
     with pytest.raises(ValueError, match="not an equilibrium.*passive joint 0"):
         pm.stabilize(tilted)
-    moving = dataclasses.replace(acrobot, problem_data={**acrobot.problem_data, "vf": [1.0, 0.0]})
+    moving = dataclasses.replace(acrobot, problem=dataclasses.replace(acrobot.problem, vf=[1.0, 0.0]))
     with pytest.raises(ValueError, match="not rest"):
         pm.stabilize(moving)
 
@@ -261,8 +261,8 @@ def test_an_outside_simulator_needs_only_the_nominal_and_the_gains(acrobot, acro
 
 
 def test_saturation_is_honoured(acrobot):
-    limited = dataclasses.replace(acrobot, problem_data={**acrobot.problem_data,
-                                                         "u_bounds": [[-math.inf, -0.5], [math.inf, 0.5]]})
+    limited = dataclasses.replace(acrobot, problem=dataclasses.replace(
+        acrobot.problem, u_bounds=([-math.inf, -0.5], [math.inf, 0.5])))
     ctl = pm.stabilize(limited)
     x0 = np.concatenate([limited.q_at(0.0) + 0.05, limited.v_at(0.0)])
     traj = pm.simulate(limited, ctl, x0=x0, t_end=6.0)
@@ -340,8 +340,7 @@ def test_a_passive_cart_cannot_be_held():
     base = _carriage_at_rest()
     n = base.t.size
     z = np.zeros((n, 3))
-    sol = dataclasses.replace(base, problem="cart-double-pendulum", chain=p.chain, q=np.tile(p.qf, (n, 1)), v=z, u=z,
-                              problem_data=p.to_dict())
+    sol = dataclasses.replace(base, problem=p, chain=p.chain, q=np.tile(p.qf, (n, 1)), v=z, u=z)
     with pytest.raises(ValueError, match=r"not stabilizable with the actuated joints \[1, 2\]"):
         pm.stabilize(sol)
 

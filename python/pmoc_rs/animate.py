@@ -82,7 +82,7 @@ def animate_solution(sol, path: Union[str, "os.PathLike[str]"], *, frames: int =
     (trace,) = ax.plot([], [], color="tab:orange", lw=1)
     clock = ax.text(0.03, 0.95, "", transform=ax.transAxes, va="top", fontsize="small")
     ax.set_title(title if title is not None else
-                 f"{sol.problem}: {sol.method}, n = {sol.n}\ncost {sol.cost:.4g}, tf {sol.tf:.4g}",
+                 f"{sol.name}: {sol.method}, n = {sol.n}\ncost {sol.cost:.4g}, tf {sol.tf:.4g}",
                  fontsize="small")
 
     def draw(i: int):

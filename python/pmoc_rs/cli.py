@@ -566,7 +566,7 @@ def _cmd_track(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     ok = sum(s.ok for s in res.samples)
     if args.json:
         d = res.to_dict()
-        d.update(file=args.file, problem=sol.problem, perturb=args.perturb, mass_error=args.mass_error,
+        d.update(file=args.file, problem=sol.name, perturb=args.perturb, mass_error=args.mass_error,
                  seed=args.seed, settle=args.settle, controller="open loop" if ctl is None else "tvlqr")
         if ctl is not None:
             d["goal_gain"] = np.asarray(ctl.goal_gain).tolist()
@@ -575,7 +575,7 @@ def _cmd_track(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         worst_q = max(s.error_q for s in res.samples)
         worst_v = max(s.error_v for s in res.samples)
         mode = "open loop" if ctl is None else "closed loop (time-varying LQR, then the goal's LQR)"
-        out.write(f"{sol.problem}: {mode}, {len(res.samples)} sample(s), perturb {args.perturb:g} rad, "
+        out.write(f"{sol.name}: {mode}, {len(res.samples)} sample(s), perturb {args.perturb:g} rad, "
                   f"mass error {args.mass_error:g}\n")
         out.write(f"  within tolerance  {ok} of {len(res.samples)} (|q - q*| <= {args.tol_q:g}, "
                   f"|v - v*| <= {args.tol_v:g} at t = {t_end:.4g})\n")

@@ -92,6 +92,7 @@ from pmoc_rs.options import (ROUTE_DISCRETIZATION, ROUTE_REFINEMENT, ROUTE_STEP_
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
+from pmoc_rs.records import Step
 from pmoc_rs.solution import Solution
 
 __all__ = ["route", "RouteResult", "ROUTES", "actuated_copy", "soft_goal_copy", "horizon_copy",
@@ -116,7 +117,7 @@ class RouteResult:
     route: str
     solution: Optional[Solution]
     certified: bool
-    path: List[Dict[str, Any]] = field(default_factory=list)
+    path: List[Step] = field(default_factory=list)
     stop: str = ""
     wall_s: float = 0.0
     last_step: Optional[Solution] = None
@@ -320,7 +321,7 @@ def rescaled(sol: Solution, tf: float, problem: Problem) -> Any:
     # the node values too (the same mesh fractions at the scaled times), junction jumps of u kept
     nodes = {"t": np.asarray(sol.t, float) / s, "q": np.asarray(sol.q, float), "v": s * np.asarray(sol.v, float),
              "u": scaled_u(np.asarray(sol.q, float), np.asarray(sol.u, float), np.asarray(sol.v, float))}
-    return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.problem} scaled to tf = {tf:.6g}",
+    return Guess(tf=float(tf), params=params, q=q, v=v, u=u, source=f"{sol.name} scaled to tf = {tf:.6g}",
                  nodes=nodes)
 
 
@@ -336,7 +337,7 @@ class _Context:
     left: Callable[[], float]
     n: int
     segments: Any
-    path: List[Dict[str, Any]]
+    path: List[Step]
     t0: float
     min_step: float
     step_budget: float
@@ -381,14 +382,14 @@ def _continue(attempt: Callable[[float, Any, int, Any, Optional[float]], Solutio
                       budget)
         if last is None and not sol.certified and sol.success and sol.status != INTERRUPTED and c.left() > 2.0:
             # The first step converged but its refinement ran out of time: refine on from it.
-            c.path[-1]["accepted"] = False
+            c.path[-1] = c.path[-1].with_(accepted=False)
             sol = attempt(target, sol, sol.n, c.mesh(sol), budget)
         if sol.status == INTERRUPTED:
             return last, x, "interrupted"
-        c.path[-1]["accepted"] = bool(sol.certified)
+        c.path[-1] = c.path[-1].with_(accepted=bool(sol.certified))
         if sol.certified:
             last, x = sol, target
-            last_ok_s = c.path[-1].get("time_s", math.nan)
+            last_ok_s = c.path[-1].time_s
             if x >= x1:
                 return last, x, ""
             h = min(1.5 * h, max_step)
@@ -419,14 +420,13 @@ def _log_route(kind: str, c: _Context, make: Callable[[float], Problem], guess: 
         if finish is not None:
             n0 = len(c.path)
             end = finish(last)
-            for r in c.path[n0:]:
-                r["stage"] = end.route
+            c.path[n0:] = [r.with_(stage=end.route) for r in c.path[n0:]]
             final = end.solution
             if not stop or final is not None:
                 stop = end.stop
         else:
             final = c.run(c.prob, last, last.n, c.mesh(last), math.inf)
-            c.path[-1]["accepted"] = bool(final.certified)
+            c.path[-1] = c.path[-1].with_(accepted=bool(final.certified))
             if not stop:
                 stop = "reached the true problem" + ("" if final.certified else " (not certified)")
     return c.result(kind, final, stop, last, None if last is None else 10.0 ** lw)
@@ -638,7 +638,7 @@ class Limits(Route):
 
 def _iterations(sol: Solution) -> int:
     """Ipopt iterations of a step: every refinement round's, or the one solve's."""
-    return int(sum(r["iterations"] for r in sol.refinement) if sol.refinement else sol.iterations)
+    return int(sum(r.iterations for r in sol.refinement) if sol.refinement else sol.iterations)
 
 
 def _seconds(sol: Solution) -> float:
@@ -648,12 +648,9 @@ def _seconds(sol: Solution) -> float:
 def _same_start(sol: Solution, prob: Problem) -> bool:
     """Whether ``sol`` moves ``prob``'s chain from ``prob``'s start state (so that, certified, it is
     a feasible motion of ``prob`` with another goal)."""
-    data = sol.problem_data or {}
-    try:
-        q0 = np.asarray(data.get("q0"), float)
-        v0 = np.asarray(data.get("v0"), float)
-    except (TypeError, ValueError):
+    if sol.problem is None:
         return False
+    q0, v0 = sol.problem.q0, sol.problem.v0
     chain = sol.chain if not prob.design else None
     return (sol.n_links == prob.n_links and q0.shape == prob.q0.shape and v0.shape == prob.v0.shape
             and np.array_equal(q0, prob.q0, equal_nan=True) and np.array_equal(v0, prob.v0, equal_nan=True)
@@ -762,14 +759,14 @@ def _limits_route(c: _Context, guess: Any, start: float, first_step: float) -> R
     sol = c.run(relaxed, guess, c.n, c.segments, start)
     if not sol.certified and sol.success and sol.status != INTERRUPTED and left() > 2.0:
         # converged, but the refinement ran out of time: refine on from it
-        path[-1]["accepted"] = False
+        path[-1] = path[-1].with_(accepted=False)
         sol = c.run(relaxed, sol, sol.n, c.mesh(sol), start)
-    path[-1]["accepted"] = bool(sol.certified)
+    path[-1] = path[-1].with_(accepted=bool(sol.certified))
     if sol.status == INTERRUPTED or not sol.certified:
         stop = "interrupted" if sol.status == INTERRUPTED else "the first (relaxed) step did not certify"
         return c.result("limits", None, stop)
     f0 = limits_factor(sol, prob)
-    path[-1]["needs"] = f0  # the factor at which the bounds just hold the relaxed optimum
+    path[-1] = path[-1].with_(needs=f0)  # the factor at which the bounds just hold the relaxed optimum
     f0 = min(f0, start) if math.isfinite(start) else f0
 
     def factor(lam: float) -> float:
@@ -802,7 +799,7 @@ def _design_route(c: _Context, fixed: List[Problem], points: List[np.ndarray], g
             break
         label = [float(v) for v in x]
         sol = run(p_fixed, guess, n, segments, label)
-        path[-1].update(accepted=bool(sol.certified), design="fixed")
+        path[-1] = path[-1].with_(accepted=bool(sol.certified), design="fixed")
         if sol.status == INTERRUPTED:
             stop = "interrupted"
             break
@@ -810,7 +807,7 @@ def _design_route(c: _Context, fixed: List[Problem], points: List[np.ndarray], g
             continue
         g = replace(sol.as_guess(), params=np.asarray(x, dtype=float), source=f"{p_fixed.name} optimum")
         free = run(prob, g, sol.n, mesh(sol), label, extra=dict(WARM_START_OPTIONS))
-        path[-1].update(accepted=bool(free.certified), design="free")
+        path[-1] = path[-1].with_(accepted=bool(free.certified), design="free")
         if free.certified and (best is None or free.cost < best.cost):
             best, best_fixed = free, sol
     return c.result("design", best, stop if best is not None else f"{stop}; no freed design certified", best_fixed)
@@ -830,7 +827,7 @@ def _resolution_route(c: _Context, guess: Any) -> RouteResult:
         if stop:
             break
         sol = run(prob, g, n, fr.tolist(), int(fr.size - 1), extra={"refine": False})
-        path[-1]["accepted"] = bool(sol.success)
+        path[-1] = path[-1].with_(accepted=bool(sol.success))
         if sol.status == INTERRUPTED:
             stop = "interrupted"
             break
@@ -918,7 +915,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
     opts.setdefault("max_nodes", ROUTE_REFINEMENT.max_nodes)
     opts.setdefault("max_rounds", ROUTE_REFINEMENT.max_rounds)
     the_route.solve_options(opts, method)
-    path: List[Dict[str, Any]] = []
+    path: List[Step] = []
 
     def left() -> float:
         return time_budget - (time.perf_counter() - t0)
@@ -936,13 +933,12 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
             sol = solve(p, method=method, n=n_, segments=seg, guess=g, **kw)
         cert = certificate_of(sol, certify_tol)
         ok = bool(sol.success and cert.certified)
-        rec = {"step": len(path), "parameter": parameter, "cost": float(sol.cost), "tf": float(sol.tf),
-               "residual": float(cert.residual_rel), "certified": ok, "success": bool(sol.success),
-               "n_nodes": int(sol.t.size), "iterations": _iterations(sol), "time_s": _seconds(sol),
-               "status": sol.status}
+        rec = Step(step=len(path), parameter=parameter, cost=float(sol.cost), tf=float(sol.tf),
+                   residual=float(cert.residual_rel), certified=ok, success=bool(sol.success),
+                   n_nodes=int(sol.t.size), iterations=_iterations(sol), time_s=_seconds(sol), status=sol.status)
         path.append(rec)
         if on_step is not None:
-            on_step(dict(rec))
+            on_step(rec.to_dict())
         return replace(sol, certified=ok)
 
     ctx = _Context(prob=prob, run=run, mesh=lambda sol: sol.fractions, left=left, n=n, segments=segments, path=path, t0=t0,

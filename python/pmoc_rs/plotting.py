@@ -68,7 +68,7 @@ def plot_solution(sol, path: Optional[Union[str, "os.PathLike[str]"]] = None):
     k = 1 if sol.segment_bounds is None else sol.segment_bounds.size - 1
     res = f"{k} x {sol.n} nodes" if k > 1 else f"n = {sol.n}"
     cert = {None: "", True: ", certified", False: ", NOT certified"}[sol.certified]
-    fig.suptitle(f"{sol.problem}: {sol.method}, {res}, cost = {sol.cost:.4g}, tf = {sol.tf:.4g}{cert}"
+    fig.suptitle(f"{sol.name}: {sol.method}, {res}, cost = {sol.cost:.4g}, tf = {sol.tf:.4g}{cert}"
                  + ("" if sol.success else f" [{sol.status}]"))
     if path is not None:
         fig.savefig(os.fspath(path), dpi=120)
@@ -235,14 +235,14 @@ def plot_search(result, path: Optional[Union[str, "os.PathLike[str]"]] = None):
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     FigureCanvasAgg(fig)
     ax, ax_best = fig.subplots(1, 2)
-    done = [r for r in result.runs if r.get("cost") is not None and r.get("tf") is not None]
-    cert = [r for r in done if r["certified"]]
-    unc = [r for r in done if not r["certified"]]
+    done = [r for r in result.runs if r.cost is not None and r.tf is not None]
+    cert = [r for r in done if r.certified]
+    unc = [r for r in done if not r.certified]
     if unc:
-        ax.scatter([r["tf"] for r in unc], [max(r["cost"], 1e-12) for r in unc], facecolors="none",
+        ax.scatter([r.tf for r in unc], [max(r.cost, 1e-12) for r in unc], facecolors="none",
                    edgecolors="tab:gray", label=f"not certified ({len(unc)})")
     if cert:
-        ax.scatter([r["tf"] for r in cert], [max(r["cost"], 1e-12) for r in cert], color="tab:blue",
+        ax.scatter([r.tf for r in cert], [max(r.cost, 1e-12) for r in cert], color="tab:blue",
                    label=f"certified ({len(cert)})")
     best = result.best
     if best is not None:
@@ -250,7 +250,7 @@ def plot_search(result, path: Optional[Union[str, "os.PathLike[str]"]] = None):
                    label=f"best {best.cost:.6g}")
     if done:
         ax.set_yscale("log")
-        tfs = [r["tf"] for r in done]
+        tfs = [r.tf for r in done]
         lo, hi = min(tfs), max(tfs)
         if hi - lo <= 1e-6 * max(abs(hi), 1.0):  # one tf up to round-off (a bound): no offset axis
             ax.set_xlim(lo - 0.05 * max(abs(lo), 1.0), hi + 0.05 * max(abs(hi), 1.0))

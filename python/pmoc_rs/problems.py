@@ -474,7 +474,7 @@ _RANDOM = re.compile(r"random:(.*)\Z", re.DOTALL)
 def _from_solution(problem: Problem, sol) -> Guess:
     d = problem.n_links
     if sol.q.shape[1] != d:
-        raise InvalidInput(f"guess solution of {sol.problem!r} has {sol.q.shape[1]} coordinates, "
+        raise InvalidInput(f"guess solution of {sol.name!r} has {sol.q.shape[1]} coordinates, "
                            f"problem {problem.name!r} has {d}")
     g = sol.as_guess()
     if g.params.shape != (len(problem.design),):

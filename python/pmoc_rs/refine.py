@@ -54,7 +54,7 @@ its own mesh (bounds exact, tolerance 1e-12; kept when it certifies too), then r
 quarter more nodes per segment (at most 600 nodes; else the previous converged round's cost is the
 comparison) and ``cost_uncertainty = |J - J_check|``, scaled up as the check's difference
 understates the error (``1 / (1 - n/m)`` with switches inside segments, algebraic convergence;
-``RESOLVED_RATIO / (RESOLVED_RATIO - 1)`` = 2 otherwise); ``refinement[-1]["cost_check"]`` says which.
+``RESOLVED_RATIO / (RESOLVED_RATIO - 1)`` = 2 otherwise); ``refinement[-1].cost_check`` says which.
 
 The budget: at most ``max_rounds`` refinements, ``max_nodes`` nodes in all, ``time_budget``
 seconds of wall time (each warm-started round's Ipopt gets ``max_wall_time`` = the remaining time,
@@ -73,6 +73,7 @@ from typing import Optional, Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 from pmoc_rs.methods import as_method
+from pmoc_rs.records import Round
 from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES, Refinement, check_choice
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
@@ -232,7 +233,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     phases: Any = solve_kwargs.pop("phases", None)  # the phase of each segment once boundaries move
     start = time.perf_counter()
     bounds = segment_fractions(segments)
-    rounds: List[Dict[str, Any]] = []
+    rounds: List[Round] = []
     own_wall = "max_wall_time" not in solve_kwargs
     # Phased rounds keep the bounds on the whole interpolant when a state bound is active (or the
     # caller asked for it); on input arcs alone the nodes' bounds (module notes, switches).
@@ -256,7 +257,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             left = time_budget - (time.perf_counter() - start)
             # A warm-started round that will converge does so in a fraction of the time the
             # rounds so far took; one that wanders off is cut early, rejected and retried.
-            spent = sum(r["time_s"] for r in rounds)
+            spent = sum(r.time_s for r in rounds)
             limit = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
             kw["max_wall_time"] = max(1.0, limit if cap is None else min(limit, cap))
         return solve_once(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
@@ -294,15 +295,15 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                 inner = switches
             elif switch_mesh(on_phases, sol.tf, len(bounds) - 1, solution=sol)[1][-1] != phases[-1]:
                 inner = switches
-        rounds.append({"round": r, "n": n, "segments": len(bounds) - 1, "n_nodes": int(sol.t.size),
-                       "phases": None if phases is None else int(max(phases)) + 1,
-                       "switches": [float(x) for x in switch_times(found, sol.tf)],
-                       "cost": float(sol.cost), "residual_rel": float(cert.residual_rel),
-                       "boundary_error": float(cert.boundary_error), "iterations": int(sol.iterations),
-                       "status": sol.status, "success": bool(sol.success), "certified": certified,
-                       "time_s": float(sol.timings.get("total_s", math.nan))})
+        rounds.append(Round(round=r, n=n, segments=len(bounds) - 1, n_nodes=int(sol.t.size),
+                            phases=None if phases is None else int(max(phases)) + 1,
+                            switches=tuple(float(x) for x in switch_times(found, sol.tf)),
+                            cost=float(sol.cost), residual_rel=float(cert.residual_rel),
+                            boundary_error=float(cert.boundary_error), iterations=int(sol.iterations),
+                            status=sol.status, success=bool(sol.success), certified=certified,
+                            time_s=float(sol.timings.get("total_s", math.nan))))
         if on_round is not None:
-            on_round(dict(rounds[-1]))
+            on_round(rounds[-1].to_dict())
         # A round that did not converge, or whose residual jumped far above the best so far,
         # drifted to another (unresolved) optimum: it is rejected, and the next round restarts
         # from the anchor (the best round) in a way not tried from it yet (module notes).
@@ -314,7 +315,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         else:
             jump = anchor[0] <= certify_tol and cert.residual_rel > max(_JUMP * anchor[0], certify_tol)
         rejected = anchor[1] is not None and (not sol.success or (not certified and jump))
-        rounds[-1]["rejected"] = bool(rejected)
+        rounds[-1] = rounds[-1].with_(rejected=bool(rejected))
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
         if certified and best_certified[1] is None:
@@ -325,20 +326,20 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, _own_bounds(sol, bounds, phases)), set()
             anchor_phases = phases
         if certified and not inner:
-            rounds[-1]["stop"] = "certified"
+            rounds[-1] = rounds[-1].with_(stop="certified")
             break
         if interrupt_requested() or sol.status == INTERRUPTED:
-            rounds[-1]["stop"] = "interrupted"
+            rounds[-1] = rounds[-1].with_(stop="interrupted")
             break
         if r == max_rounds:
-            rounds[-1]["stop"] = f"budget: {max_rounds} refinement rounds"
+            rounds[-1] = rounds[-1].with_(stop=f"budget: {max_rounds} refinement rounds")
             break
         if time.perf_counter() - start > time_budget:
-            rounds[-1]["stop"] = f"budget: {time_budget:g} s"
+            rounds[-1] = rounds[-1].with_(stop=f"budget: {time_budget:g} s")
             break
         stalled = _stalled(rounds, certify_tol, max_nodes) if stall and not inner else None
         if stalled:
-            rounds[-1]["stop"] = stalled
+            rounds[-1] = rounds[-1].with_(stop=stalled)
             break
         if rejected and last_switch == r:
             # A switch round the solver could not settle (the structure of a coarse round's
@@ -348,9 +349,9 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             # The switching structure: phase boundaries at the switches, moving; warm-started.
             switch_rounds += 1
             new_bounds, new_phases = switch_mesh(on_phases, sol.tf, len(bounds) - 1, solution=sol)
-            rounds[-1]["next"] = f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases"
+            rounds[-1] = rounds[-1].with_(next=f"switches: {len(inner)} off the phase boundaries, {max(new_phases) + 1} phases")
             if n * (len(new_bounds) - 1) > max_nodes:
-                rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
+                rounds[-1] = rounds[-1].with_(stop=f"budget: {max_nodes} nodes")
                 break
             bounds, phases = new_bounds, new_phases
             hull_phases = hull_phases or any(a.kind != "u" for a in found)
@@ -367,38 +368,38 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             retry = _retry_mesh(anchor[1], anchor_mesh, tried, certify_tol, n_check, max_n, max_nodes)
             if retry is not None:
                 base, (new_n, new_bounds) = anchor[1], retry[1]
-                rounds[-1]["next"] = f"retry from round {anchor[2]}: {retry[0]}"
+                rounds[-1] = rounds[-1].with_(next=f"retry from round {anchor[2]}: {retry[0]}")
             elif not sol.success:
-                rounds[-1]["stop"] = (f"every retry from round {anchor[2]} was rejected or would exceed "
-                                      f"{max_nodes} nodes")
+                rounds[-1] = rounds[-1].with_(stop=(f"every retry from round {anchor[2]} was rejected or would exceed "
+                                      f"{max_nodes} nodes"))
                 break
             else:
                 # Every other way from the anchor jumped as well: the jump is what finer meshes
                 # agree on, so the refinement follows it from this round.
                 anchor, anchor_mesh, tried = (float(cert.residual_rel), sol, r), (n, _own_bounds(sol, bounds, phases)), set()
                 anchor_phases = phases
-                rounds[-1]["next"] = "follow this round (every retry from the anchor jumped too)"
+                rounds[-1] = rounds[-1].with_(next="follow this round (every retry from the anchor jumped too)")
         if base is sol:
             new_n, new_bounds = _refined_mesh(sol, n, bounds, strategy, certify_tol, n_check, max_n)
         if base is anchor[1]:
             tried.add(_mesh_key(new_n, new_bounds))  # a retry never repeats a round from the anchor
         if new_n * (len(new_bounds) - 1) > max_nodes:
-            rounds[-1]["stop"] = f"budget: {max_nodes} nodes"
+            rounds[-1] = rounds[-1].with_(stop=f"budget: {max_nodes} nodes")
             break
         phases = (_carry_phases(bounds, phases, new_bounds) if base is sol
                   else _carry_phases(anchor_mesh[1], anchor_phases, new_bounds))
         n, bounds = new_n, new_bounds
         sol = run(n, bounds, base, phases)
         round_phases[id(sol)] = phases
-    interrupted = rounds[-1].get("stop") == "interrupted"
-    certified_end = bool(rounds[-1]["certified"])
+    interrupted = rounds[-1].stop == "interrupted"
+    certified_end = bool(rounds[-1].certified)
     if not certified_end and not interrupted and best_certified[1] is not None:
         # A certified round followed by switch rounds that did not certify: the certified one.
         sol, certified_end = best_certified[1], True
-        rounds[-1]["stop"] += f"; returned round {best_certified[2]} (certified)"
+        rounds[-1] = rounds[-1].with_(stop=rounds[-1].stop + f"; returned round {best_certified[2]} (certified)")
     elif not certified_end and not interrupted and best[1] is not None and best[1] is not sol:
         sol = best[1]
-        rounds[-1]["stop"] += f"; returned round {best[2]} (smallest residual among converged rounds)"
+        rounds[-1] = rounds[-1].with_(stop=rounds[-1].stop + f"; returned round {best[2]} (smallest residual among converged rounds)")
     uncertainty, check_s = None, 0.0
     sol_phases = round_phases.get(id(sol), phases)
     if certified_end and not interrupted and sol_phases is None and sol.arcs and sol.t.size <= CHECK_MAX_NODES:
@@ -407,18 +408,18 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         polished = run(int(sol.n), _fractions(sol), sol, None, polish=True, cap=_check_cap(rounds))
         polished_cert = verify(polished, tol=certify_tol, n_check=n_check, replay=False) if polished.success else None
         if polished_cert is not None and polished_cert.certified:
-            rounds[-1]["polished"] = {"cost": float(polished.cost), "iterations": int(polished.iterations)}
+            rounds[-1] = rounds[-1].with_(polished={"cost": float(polished.cost), "iterations": int(polished.iterations)})
             sol = polished
             round_certs[id(sol)] = polished_cert
     if certified_end and not interrupted:
-        polished_tol = POLISH_OPTIONS["tol"] if (sol_phases is not None or "polished" in rounds[-1]) else 1e-8
+        polished_tol = POLISH_OPTIONS["tol"] if (sol_phases is not None or rounds[-1].polished is not None) else 1e-8
         uncertainty, how, check_s = _cost_uncertainty(sol, round_certs[id(sol)], rounds, sol_phases, run,
                                                       time_budget - (time.perf_counter() - start), max_n,
                                                       float(solve_kwargs.get("tol", polished_tol)))
-        rounds[-1]["cost_check"] = how
+        rounds[-1] = rounds[-1].with_(cost_check=how)
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.
     timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
-               "refine_iterations": float(sum(r["iterations"] for r in rounds)), "cost_check_s": check_s}
+               "refine_iterations": float(sum(r.iterations for r in rounds)), "cost_check_s": check_s}
     extra = {"status": INTERRUPTED, "success": False} if interrupted else {}
     cert = round_certs.get(id(sol))
     if cert is not None:
@@ -437,7 +438,7 @@ STALL_FLOOR = 1e3
 STALL_MARGIN = 4.0
 
 
-def _stalled(rounds: List[Dict[str, Any]], tol: float, max_nodes: int) -> Optional[str]:
+def _stalled(rounds: List[Round], tol: float, max_nodes: int) -> Optional[str]:
     """Why a refinement should stop as stalled (module notes, the stall rule), or None.
 
     From the first to the last converged round the residual fell by ``g`` while the nodes grew by
@@ -450,21 +451,21 @@ def _stalled(rounds: List[Dict[str, Any]], tol: float, max_nodes: int) -> Option
     then 1.85e-1 -> 3e-2 -> 5.5e-4 -> 2.7e-7 and certified at 744 nodes (5.25x growth at 504)."""
     if len(rounds) < STALL_MIN_ROUNDS:
         return None
-    conv = [r for r in rounds if r["success"] and math.isfinite(r["residual_rel"]) and r["residual_rel"] > 0]
+    conv = [r for r in rounds if r.success and math.isfinite(r.residual_rel) and r.residual_rel > 0]
     if len(conv) < 3:
         return None
     first, last = conv[0], conv[-1]
-    growth = last["n_nodes"] / first["n_nodes"]
-    if growth < STALL_MIN_GROWTH or last["residual_rel"] <= STALL_FLOOR * tol:
+    growth = last.n_nodes / first.n_nodes
+    if growth < STALL_MIN_GROWTH or last.residual_rel <= STALL_FLOOR * tol:
         return None
-    gain = first["residual_rel"] / last["residual_rel"]
+    gain = first.residual_rel / last.residual_rel
     per = gain ** (1.0 / math.log2(growth)) if gain > 1.0 else 1.0
-    need = math.inf if per <= 1.0 + 1e-9 else math.log(last["residual_rel"] / tol) / math.log(per)
-    projected = last["n_nodes"] * 2.0 ** min(need, 60.0)
+    need = math.inf if per <= 1.0 + 1e-9 else math.log(last.residual_rel / tol) / math.log(per)
+    projected = last.n_nodes * 2.0 ** min(need, 60.0)
     if projected <= STALL_MARGIN * max_nodes:
         return None
-    return (f"stalled: the residual fell {per:.3g}x per doubling of the nodes ({first['residual_rel']:.2e} at "
-            f"{first['n_nodes']} -> {last['residual_rel']:.2e} at {last['n_nodes']}); certifying would take "
+    return (f"stalled: the residual fell {per:.3g}x per doubling of the nodes ({first.residual_rel:.2e} at "
+            f"{first.n_nodes} -> {last.residual_rel:.2e} at {last.n_nodes}); certifying would take "
             f"~{projected:.2g} nodes, above {max_nodes}")
 
 
@@ -485,12 +486,12 @@ def _hidden_switches(sol: Any, found: Sequence[Any]) -> bool:
     return False
 
 
-def _check_cap(rounds: List[Dict[str, Any]]) -> float:
+def _check_cap(rounds: List[Round]) -> float:
     """Seconds for a polish or check solve: what the rounds took, at least 10 s."""
-    return max(10.0, sum(r["time_s"] for r in rounds if math.isfinite(r["time_s"])))
+    return max(10.0, sum(r.time_s for r in rounds if math.isfinite(r.time_s)))
 
 
-def _cost_uncertainty(sol: Any, cert: Any, rounds: List[Dict[str, Any]], phases: Any,
+def _cost_uncertainty(sol: Any, cert: Any, rounds: List[Round], phases: Any,
                       run: Any, time_left: float, max_n: int, ipopt_tol: float) -> Tuple[Any, str, float]:
     """The a-posteriori estimate of a certified cost's discretization error (module notes, "How
     accurate the cost is"): ``(estimate or None, how, seconds)``."""
@@ -520,7 +521,7 @@ def _cost_uncertainty(sol: Any, cert: Any, rounds: List[Dict[str, Any]], phases:
                 return max(diff, floor), f"re-solved with n = {m}", time.perf_counter() - t0
     # Otherwise a converged round on a coarser mesh (fewer nodes: an over-estimate when the costs
     # converge); none: not estimated.
-    prev = [r for r in rounds if r["success"] and r["n_nodes"] < sol.t.size]
+    prev = [r for r in rounds if r.success and r.n_nodes < sol.t.size]
     if prev:
-        return max(abs(float(prev[-1]["cost"]) - float(sol.cost)), floor), f"round {prev[-1]['round']}", time.perf_counter() - t0
+        return max(abs(float(prev[-1].cost) - float(sol.cost)), floor), f"round {prev[-1].round}", time.perf_counter() - t0
     return None, "none", time.perf_counter() - t0

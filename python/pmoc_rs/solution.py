@@ -33,6 +33,7 @@ import numpy as np
 from pmoc_rs.piecewise import PiecewisePolynomial
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Guess
+from pmoc_rs.records import Round
 
 __all__ = ["Solution", "load", "REQUIRED_KEYS"]
 
@@ -60,8 +61,15 @@ class Solution:
 
     Attributes
     ----------
-    problem, method, grid, metric : str
-        What was solved and how (``grid`` and ``metric`` as passed to ``solve``).
+    problem : pmoc_rs.Problem or None
+        The problem that was solved: boundary values, bounds, cost weights, path constraints
+        (``pmoc_rs.verify`` judges the solution by it). Give a name (a ``str``) instead for a
+        trajectory whose problem is not known (a file written before ``problem_json``): then
+        ``problem`` is None and ``name`` holds the name.
+    name : str
+        The problem's name (``problem.name``).
+    method, grid, metric : str
+        How it was solved (``grid`` and ``metric`` as passed to ``solve``).
     n : int
         Nodes per polynomial (per segment for hp solutions).
     t : ndarray (N,)
@@ -91,8 +99,8 @@ class Solution:
         Per-iteration solver records (e.g. ``{"iter", "obj", "inf_pr", "inf_du"}``).
     certified : bool or None
         Whether :func:`pmoc_rs.verify` passed (set by ``solve(refine=True)``; ``None`` otherwise).
-    refinement : list of dict
-        The rounds of ``solve(refine=True)``.
+    refinement : list of pmoc_rs.records.Round
+        The rounds of ``solve(refine=True)`` (frozen records that also read as mappings).
     cost_uncertainty : float or None
         The estimated discretization error of ``cost`` (absolute; ``pmoc_rs.refine``, "How
         accurate the cost is"), set by ``solve(refine=True)`` on a certified result; ``None``
@@ -101,7 +109,7 @@ class Solution:
         The switching structure (computed on access): where each box bound is active.
     """
 
-    problem: str
+    problem: Any
     method: str
     grid: str
     metric: str
@@ -124,17 +132,17 @@ class Solution:
     history: List[Dict[str, Any]] = field(default_factory=list)
     #: Whether the certificate passed (``None``: never checked); set by ``solve(refine=True)``.
     certified: Optional[bool] = None
-    #: The refinement rounds of ``solve(refine=True)``: resolution, cost, residual, time each.
-    refinement: List[Dict[str, Any]] = field(default_factory=list)
-    #: The whole problem that was solved (:meth:`pmoc_rs.Problem.to_dict`): boundary values, bounds,
-    #: cost weights. ``pmoc_rs.verify`` judges the solution by it; ``None`` in files written before it.
-    problem_data: Optional[Dict[str, Any]] = None
+    #: The refinement rounds of ``solve(refine=True)`` (:class:`pmoc_rs.records.Round`): resolution,
+    #: cost, residual, time each.
+    refinement: List[Round] = field(default_factory=list)
     #: The estimated discretization error of ``cost`` (absolute), or None (not estimated).
     cost_uncertainty: Optional[float] = None
     #: The certificate (without the replay) that ``solve(refine=True)`` computed for this very
     #: solution, so that callers need not compute it again (``pmoc_rs.search``, the routes);
     #: None otherwise. Not stored in files (``pm.verify`` recomputes it from a file).
     certificate: Any = field(default=None, repr=False, compare=False)
+    #: The problem's name; set from ``problem`` (a Problem or a name), given only with ``problem=None``.
+    name: str = ""
 
     @property
     def arcs(self) -> List[Any]:
@@ -143,7 +151,25 @@ class Solution:
 
         return arcs(self)
 
+    @property
+    def problem_data(self) -> Optional[Dict[str, Any]]:
+        """The problem as a plain dict (:meth:`pmoc_rs.Problem.to_dict`, what files store as
+        ``problem_json``), or None when the problem is not known."""
+        return None if self.problem is None else self.problem.to_dict()
+
     def __post_init__(self) -> None:
+        from pmoc_rs.problem import Problem
+
+        if isinstance(self.problem, str):
+            object.__setattr__(self, "name", self.problem)
+            object.__setattr__(self, "problem", None)
+        elif isinstance(self.problem, Problem):
+            object.__setattr__(self, "name", self.problem.name)
+        elif self.problem is not None:
+            raise InvalidInput(f"problem must be a pmoc_rs.Problem or a name, got {type(self.problem).__name__}")
+        if not isinstance(self.name, str):
+            raise InvalidInput(f"name must be a string, got {self.name!r}")
+        object.__setattr__(self, "refinement", [Round.from_dict(r) for r in self.refinement])
         object.__setattr__(self, "t", np.asarray(self.t, dtype=float))
         if self.t.ndim != 1 or self.t.size < 1:
             raise InvalidInput(f"t must be a non-empty 1-d array, got shape {self.t.shape}")
@@ -245,7 +271,7 @@ class Solution:
         the node values too, which a solve on the same mesh takes as they are)."""
         return Guess(tf=self.tf, params=np.array(list(self.params.values()), dtype=float),
                      q=self.q_at, u=self.u_at, v=self.v_at,
-                     source=f"solution of {self.problem} ({self.method}, n={self.n}, {self.grid})",
+                     source=f"solution of {self.name} ({self.method}, n={self.n}, {self.grid})",
                      nodes={"t": np.asarray(self.t, float), "q": np.asarray(self.q, float),
                             "v": np.asarray(self.v, float), "u": np.asarray(self.u, float)})
 
@@ -253,7 +279,7 @@ class Solution:
         """A JSON-able summary (``pmoc solve --json``); non-finite numbers become ``None``."""
         timings = {k: _finite_or_none(x) for k, x in self.timings.items()}
         return {
-            "problem": self.problem,
+            "problem": self.name,
             "method": self.method,
             "n": self.n,
             "grid": self.grid,
@@ -274,7 +300,7 @@ class Solution:
             "certified": self.certified,
             "cost_uncertainty": None if self.cost_uncertainty is None else _finite_or_none(self.cost_uncertainty),
             "arcs": [a.to_dict() for a in self.arcs],
-            "refinement": [{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in r.items()}
+            "refinement": [{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in r.to_dict().items()}
                            for r in self.refinement],
         }
 
@@ -303,7 +329,7 @@ class Solution:
             "joint_types": np.array(list(types), dtype=str),
             "actuated": np.asarray(chain.actuated, dtype=bool),
             "damping": np.asarray(chain.damping, dtype=float),
-            "problem": np.array(self.problem, dtype=str),
+            "problem": np.array(self.name, dtype=str),
             "method": np.array(self.method, dtype=str),
             "grid": np.array(self.grid, dtype=str),
             "metric": np.array(self.metric, dtype=str),
@@ -317,13 +343,13 @@ class Solution:
             "guess": np.array(self.guess, dtype=str),
             "timings_json": np.array(json.dumps(self.timings), dtype=str),
             "history_json": np.array(json.dumps(self.history), dtype=str),
-            "refinement_json": np.array(json.dumps(self.refinement), dtype=str),
+            "refinement_json": np.array(json.dumps([r.to_dict() for r in self.refinement]), dtype=str),
             "certified": np.array("" if self.certified is None else str(bool(self.certified)), dtype=str),
         }
         if self.cost_uncertainty is not None:
             data["cost_uncertainty"] = np.array(float(self.cost_uncertainty), dtype=float)
-        if self.problem_data is not None:
-            data["problem_json"] = np.array(json.dumps(self.problem_data), dtype=str)
+        if self.problem is not None:
+            data["problem_json"] = np.array(json.dumps(self.problem.to_dict()), dtype=str)
         for name, value in self.multipliers.items():
             data[_MULT_PREFIX + name] = np.asarray(value)
         if self.segment_bounds is not None:
@@ -458,26 +484,30 @@ def _from_arrays(f: Dict[str, np.ndarray], path: str) -> Solution:
     history = json.loads(_str(f["history_json"])) if "history_json" in f else []
     multipliers = {k[len(_MULT_PREFIX):]: v for k, v in f.items() if k.startswith(_MULT_PREFIX)}
     refinement = json.loads(_str(f["refinement_json"])) if "refinement_json" in f else []
+    if not isinstance(refinement, list):
+        raise InvalidInput(f"refinement_json is not a list of rounds, got {type(refinement).__name__}")
     problem_data = json.loads(_str(f["problem_json"])) if "problem_json" in f else None
     if problem_data is not None and not isinstance(problem_data, dict):
         raise InvalidInput("problem_json is not an object")
+    problem: Any = _str(f["problem"])  # a name only: a file written before problem_json
     if problem_data is not None:
         # The stored problem is what verify, tracking and the switching structure read: a file
         # whose problem does not parse is refused here, naming the key (not a KeyError later).
         from pmoc_rs.problem import Problem
 
         try:
-            Problem.from_dict(problem_data)
+            problem = Problem.from_dict(problem_data)
         except ValueError as exc:
             raise InvalidInput(f"problem_json: {exc}") from None
+
     cert_text = _str(f["certified"]) if "certified" in f else ""
     certified = None if cert_text == "" else cert_text == "True"
     cost_uncertainty = float(f["cost_uncertainty"]) if "cost_uncertainty" in f else None
-    return Solution(problem=_str(f["problem"]), method=_str(f["method"]), grid=_str(f["grid"]),
+    return Solution(problem=problem, method=_str(f["method"]), grid=_str(f["grid"]),
                     metric=_str(f["metric"]), n=n, t=f["t"], q=f["q"], v=f["v"], u=f["u"],
                     tf=float(f["tf"]), params=params, chain=chain, cost=float(f["cost"]),
                     iterations=int(f["iterations"]), status=_str(f["status"]),
                     success=_flag(f["success"], "success"), timings=timings, multipliers=multipliers,
                     guess=_str(f["guess"]) if "guess" in f else "", segment_bounds=segment_bounds,
-                    history=history, certified=certified, refinement=refinement, problem_data=problem_data,
+                    history=history, certified=certified, refinement=refinement,
                     cost_uncertainty=cost_uncertainty)

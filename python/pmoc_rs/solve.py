@@ -418,11 +418,11 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
             mult[f"{b.name}_bound"] = m
     total = time.perf_counter() - t_start
     return Solution(
-        problem=problem.name, method=meth.name, grid=out.get("grid", grid), metric=meth.metric,
+        problem=problem, method=meth.name, grid=out.get("grid", grid), metric=meth.metric,
         n=n, t=out["t"], q=out["q"], v=out["v"], u=out["u"], tf=out["tf"],
         params={f"l{i + 1}": float(x) for i, x in zip(problem.design, out["p"])}, chain=chain,
         cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
         success=res.success,
         timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
         multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
-        history=res.history, problem_data=problem.to_dict())
+        history=res.history)

@@ -81,15 +81,15 @@ class Arc:
                 f"[{self.start:.6g}, {self.end:.6g}] ({self.nodes} nodes)")
 
 
-def _boxes(problem_data: Optional[Dict[str, Any]], method: str, d: int) -> Dict[str, tuple]:
-    if not problem_data:
+def _boxes(problem: Any, method: str, d: int) -> Dict[str, tuple]:
+    if problem is None:
         return {}
     out = {}
     for kind in ("q", "v", "u"):
-        box = problem_data.get(f"{kind}_bounds")
+        box = getattr(problem, f"{kind}_bounds")
         if box is None or (kind == "v" and not getattr(METHODS.get(method), "has_velocity", False)):
             continue
-        lo, hi = (np.asarray([float(x) for x in b], dtype=float) for b in box)  # "inf" strings parse
+        lo, hi = box
         if lo.size == d:
             out[kind] = (lo, hi)
     return out
@@ -101,7 +101,7 @@ def arcs(solution: Any, gap_tol: float = GAP_TOL, mult_tol: float = MULT_TOL,
     problem is active, sorted by start time (see the module notes)."""
     t = np.asarray(solution.t, dtype=float)
     d = int(solution.q.shape[1])
-    boxes = _boxes(getattr(solution, "problem_data", None), solution.method, d)
+    boxes = _boxes(getattr(solution, "problem", None), solution.method, d)
     if not getattr(METHODS.get(solution.method), "collocation", False) or not boxes:
         return []
     tf = float(solution.tf)

@@ -261,7 +261,7 @@ class Controller:
         return us - K @ (np.asarray(x, float) - xs)
 
     def __repr__(self) -> str:
-        return (f"Controller({self.solution.problem!r}, tf={self.tf:.6g}, {len(self._pieces)} pieces, "
+        return (f"Controller({self.solution.name!r}, tf={self.tf:.6g}, {len(self._pieces)} pieces, "
                 f"goal eigenvalues max Re {float(np.max(self.goal_eigenvalues.real)):.3g})")
 
 
@@ -494,12 +494,10 @@ class Trajectory:
 
 
 def _bounds(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
-    data = getattr(sol, "problem_data", None) or {}
-    b = data.get("u_bounds")
+    b = None if sol.problem is None else sol.problem.u_bounds
     if b is None:
         return None
-    lo = np.array([float(x) for x in b[0]])
-    hi = np.array([float(x) for x in b[1]])
+    lo, hi = b
     if np.all(np.isinf(lo)) and np.all(np.isinf(hi)):
         return None
     return lo, hi

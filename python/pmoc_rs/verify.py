@@ -18,7 +18,7 @@ Certificate fields (all maxima are over joints and times; angles in radians):
 
 ``boundary``
     ``|q(0) - q0|, |q'(0) - v0|, |q(tf) - qf|, |q'(tf) - vf|`` with the targets of the problem
-    stored in the solution (``problem_data``, ``boundary_source = "problem"``); for older files
+    of the solution (``Solution.problem``, ``boundary_source = "problem"``); for older files
     without it, those of the preset ``pm.problems.get(problem)`` when the file names one
     (``"preset"``), else the stored end-node values ``q[0], v[0], q[-1], v[-1]`` (``"nodes"``: a
     check that cannot fail, said as such). Soft final values (``goal_weights > 0``) are cost
@@ -275,9 +275,9 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     name, else the solution's own end nodes (a check that cannot fail, said as ``"nodes"``)."""
     from pmoc_rs import problems
 
-    data = getattr(sol, "problem_data", None)
-    if data is not None:
-        vals = [np.array([float(x) for x in data[k]], dtype=float) for k in ("q0", "v0", "qf", "vf")]
+    prob = sol.problem
+    if prob is not None:
+        vals = [np.array(getattr(prob, k), dtype=float) for k in ("q0", "v0", "qf", "vf")]
         if all(v.shape == (sol.n_links,) for v in vals):
             soft = _soft_goal(sol)
             if soft is not None:  # soft final values are a cost term, not a boundary condition
@@ -286,8 +286,8 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
                 vals[3] = np.where(soft[0][d:] > 0, np.nan, vals[3])
             return ("problem", *vals)
         raise InvalidInput(f"the solution's stored problem has {vals[0].size} joints, its trajectory {sol.n_links}")
-    if sol.problem in problems.names():
-        p = problems.get(sol.problem)
+    if sol.name in problems.names():
+        p = problems.get(sol.name)
         if p.n_links == sol.n_links:
             return "preset", p.q0, p.v0, p.qf, p.vf
     return "nodes", sol.q[0], sol.v[0], sol.q[-1], sol.v[-1]
@@ -295,15 +295,13 @@ def _targets(sol) -> Tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 def _soft_goal(sol) -> Optional[Tuple[np.ndarray, np.ndarray]]:
     """``(weights, targets)`` (2 d,) of the stored problem's soft goal, or None for a hard goal."""
-    data = getattr(sol, "problem_data", None)
-    if data is None or data.get("goal_weights") is None:
+    prob = sol.problem
+    if prob is None or not prob.soft_goal:
         return None
-    w = np.array([float(x) for x in data["goal_weights"]], dtype=float)
+    w = np.asarray(prob.goal_weights, dtype=float)
     if w.shape != (2 * sol.n_links,):
         raise InvalidInput(f"the stored goal_weights {w.tolist()} do not match {sol.n_links} joints")
-    if not np.any(w > 0):
-        return None
-    return w, np.array([float(x) for x in list(data["qf"]) + list(data["vf"])], dtype=float)
+    return w, np.concatenate([prob.qf, prob.vf]).astype(float)
 
 
 def _target_error(value: np.ndarray, target: np.ndarray) -> float:
@@ -338,27 +336,23 @@ def _violations(sol, ev: Dict[str, np.ndarray]) -> List[Tuple[str, np.ndarray]]:
     """Per bound kind (``"q"``, ``"v"``, ``"u"``, ``"path (...)"``), the worst violation at each
     check time of ``ev`` (negative inside), for the stored problem's box bounds on q, u (and v =
     q') and its path constraints (in length units); empty without a stored problem."""
-    data = getattr(sol, "problem_data", None)
+    prob = sol.problem
     out: List[Tuple[str, np.ndarray]] = []
-    if not data:
+    if prob is None:
         return out
     act = np.asarray(sol.chain.actuated, bool)
     for key, values in (("q_bounds", ev["q"]), ("v_bounds", ev["qd"]), ("u_bounds", ev["u"])):
-        b = data.get(key)
+        b = getattr(prob, key)
         if b is None:
             continue
-        lo = np.array([float(x) for x in b[0]])
-        hi = np.array([float(x) for x in b[1]])
+        lo, hi = b
         cols = act if key == "u_bounds" else np.ones(lo.size, bool)
         if np.any(cols) and values.shape[0]:
             over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
             out.append((key[0], np.max(over, axis=1)))
-    paths = data.get("path_constraints") or ()
-    if paths:
-        from pmoc_rs.problem import PathConstraint
-
+    if prob.path_constraints:
         ends = link_ends(sol.chain, ev["q"])
-        for c in (PathConstraint.from_dict(x) for x in paths):
+        for c in prob.path_constraints:
             over = c.violation(ends[:, c.link])
             if over.size:
                 out.append((f"path ({c.kind}, link {c.link})", np.asarray(over, float)))
@@ -376,13 +370,13 @@ def _bound_violation(sol, ev: Dict[str, np.ndarray]) -> Tuple[float, str]:
 
 
 def _cost_weights(sol, n_act: int) -> Tuple[np.ndarray, float]:
-    data = getattr(sol, "problem_data", None)
-    if data is None or data.get("effort_weights") is None:
+    prob = sol.problem
+    if prob is None:
         return np.ones(n_act), 0.0
-    r = np.array([float(x) for x in data["effort_weights"]], dtype=float)
+    r = np.asarray(prob.effort_weights, dtype=float)
     if r.shape != (n_act,):
         raise InvalidInput(f"the stored effort_weights {r.tolist()} do not match {n_act} actuated joints")
-    return r, float(data.get("time_weight", 0.0))
+    return r, float(prob.time_weight)
 
 
 def _flow(chain, d: int, p: _Piece):
@@ -595,7 +589,7 @@ def verify(solution: Union[Any, str, "os.PathLike[str]"], *, n_check: int = N_CH
         reasons.append(f"restarted replay off by {rep['restarted']:.2e} (> {r_tol:.1e}): the control does "
                        "not produce the trajectory under the true dynamics")
     return Certificate(
-        problem=sol.problem, method=sol.method, grid=sol.grid, metric=sol.metric, n=sol.n,
+        problem=sol.name, method=sol.method, grid=sol.grid, metric=sol.metric, n=sol.n,
         n_nodes=int(sol.t.size), n_segments=len(pieces), tf=sol.tf, tol=float(tol), boundary_source=source,
         boundary=bnd, boundary_error=bnd_err, residual_scale=scale, residual_nodes_abs=abs_nodes,
         residual_nodes_rel=abs_nodes / denom, residual_abs=abs_off, residual_rel=rel_off,

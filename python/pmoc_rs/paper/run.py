@@ -54,7 +54,7 @@ def _refine_lead(problem: str, key: str, start, cfg: PaperConfig, deadline: floa
                           "time_budget": left, "max_wall_time": float(min(cfg.max_wall_time, left))}
     t0 = time.perf_counter()
     sol = solve(problem, method=method, n=start.n, metric=metric, guess=start, **kw)
-    rounds = _num(list(getattr(sol, "refinement", []) or []))
+    rounds = _num([r.to_dict() for r in sol.refinement])
     cert = _certify(sol, cfg, replay=False)
     stops = [r.get("stop") for r in rounds if isinstance(r, dict) and r.get("stop")]
     final = {"n": int(sol.n), "n_nodes": int(sol.t.size),

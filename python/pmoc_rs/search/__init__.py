@@ -63,6 +63,7 @@ from pmoc_rs.solution import load
 
 from pmoc_rs.search.engine import _interrupt_children, _pool_context, _pool_worker_init
 from pmoc_rs.search.result import SearchResult, _ProgressLine
+from pmoc_rs.records import Run
 from pmoc_rs.search.run import _blank_record, _json_record, run_start
 from pmoc_rs.search.specs import (_IMPROVES, _MAX_CONTINUE_PASSES, _MIN_CONTINUE_S, BOUNDED_ROUTES, DEFAULT_METHODS,
                                   DEFAULT_REPLAY_TOL, DEFAULT_RUN_BUDGET, DEFAULT_SOLVE, run_specs)
@@ -205,14 +206,14 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
             for s in specs]
     db = RunStore(store) if store is not None else None
 
-    records: Dict[int, Dict[str, Any]] = {}
+    records: Dict[int, Run] = {}
     blobs: Dict[int, Optional[bytes]] = {}
     show = _ProgressLine(progress, len(specs))
     cutoff = [len(specs)]  # runs with index >= cutoff are not part of the result (patience)
     stop = ["all runs done"]
 
     def best_so_far() -> Tuple[Optional[int], Optional[float]]:
-        cands = [(r["cost"], i) for i, r in records.items() if i < cutoff[0] and r["certified"]]
+        cands = [(r.cost, i) for i, r in records.items() if i < cutoff[0] and r.certified]
         if not cands:
             return None, None
         c, i = min(cands)
@@ -225,25 +226,25 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         i = 0
         while i < cutoff[0] and i in records:
             r = records[i]
-            if r["certified"] and (best_c is None or r["cost"] < best_c * (1 - _IMPROVES)):
-                best_c, last_improve = r["cost"], i
+            if r.certified and (best_c is None or r.cost < best_c * (1 - _IMPROVES)):
+                best_c, last_improve = r.cost, i
             if last_improve is not None and i - last_improve >= patience:
                 cutoff[0] = i + 1
                 stop[0] = "patience"
                 return
             i += 1
 
-    def accept(i: int, rec: Dict[str, Any], blob: Optional[bytes], from_store: bool = False) -> None:
+    def accept(i: int, rec: Run, blob: Optional[bytes], from_store: bool = False) -> None:
         if from_store:
-            rec = dict(rec, from_store=True)
+            rec = rec.with_(from_store=True)
         records[i], blobs[i] = rec, blob
-        if db is not None and not from_store and rec["status"] not in (INTERRUPTED, "skipped"):
+        if db is not None and not from_store and rec.status not in (INTERRUPTED, "skipped"):
             db.put(keys[i], search_key, rec, blob)
         settle_patience()
         if on_record is not None:
-            on_record(dict(rec))
+            on_record(rec.to_dict())
         done = [r for j, r in records.items() if j < cutoff[0]]
-        show(len(done), sum(r["certified"] for r in done), best_so_far()[1], rec)
+        show(len(done), sum(r.certified for r in done), best_so_far()[1], rec)
 
     for i in range(len(specs)):
         if db is not None:
@@ -320,18 +321,18 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
 
     continued: List[int] = []
 
-    def continue_done(i: int, rec: Dict[str, Any], blob: Optional[bytes]) -> None:
+    def continue_done(i: int, rec: Run, blob: Optional[bytes]) -> None:
         """A continued run's result replaces its record when it certified or lowered the residual."""
         old = records[i]
-        gained = bool(rec["certified"]) or (rec.get("residual") is not None and old.get("residual") is not None
-                                            and rec["residual"] < old["residual"])
-        info = {"s": rec.get("time_s"), "from_cost": old.get("cost"), "from_residual": old.get("residual"),
-                "from_nodes": old.get("n_nodes"), "gained": gained}
+        gained = bool(rec.certified) or (rec.residual is not None and old.residual is not None
+                                         and rec.residual < old.residual)
+        info = {"s": rec.time_s, "from_cost": old.cost, "from_residual": old.residual,
+                "from_nodes": old.n_nodes, "gained": gained}
         if gained and blob is not None:
-            rec = dict(rec, continued=info, time_s=(old.get("time_s") or 0.0) + (rec.get("time_s") or 0.0))
+            rec = rec.with_(continued=info, time_s=(old.time_s or 0.0) + (rec.time_s or 0.0))
             accept(i, rec, blob)
         else:
-            records[i] = dict(old, continued=info)
+            records[i] = old.with_(continued=info)
         continued.append(i)
 
     with job():
@@ -344,11 +345,11 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                 left = deadline - time.time()
                 if stop[0] != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
                     break
-                if any(r["certified"] for j, r in records.items() if j < cutoff[0]):
+                if any(r.certified for j, r in records.items() if j < cutoff[0]):
                     break
-                cands = sorted((records[j]["residual"], j) for j in records
-                               if j < cutoff[0] and blobs.get(j) is not None and records[j].get("residual") is not None
-                               and records[j].get("continued", {}).get("gained", True))
+                cands = sorted((records[j].residual, j) for j in records
+                               if j < cutoff[0] and blobs.get(j) is not None and records[j].residual is not None
+                               and (records[j].continued or {}).get("gained", True))
                 if not cands:
                     break
                 width = 1 if inline else max(1, min(n_workers, len(cands)))
@@ -359,9 +360,9 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                 own_executor.shutdown(wait=True, cancel_futures=True)
             if client is not None:
                 client.close()
-    if interrupt_requested() or any(r["status"] == INTERRUPTED for r in records.values()):
+    if interrupt_requested() or any(r.status == INTERRUPTED for r in records.values()):
         stop[0] = "interrupted"
-    elif stop[0] == "all runs done" and any(r["status"] == "skipped" for r in records.values()):
+    elif stop[0] == "all runs done" and any(r.status == "skipped" for r in records.values()):
         stop[0] = "time budget"
 
     runs = [records[i] for i in sorted(records) if i < cutoff[0]]

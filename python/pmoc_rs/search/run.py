@@ -12,6 +12,7 @@ from typing import Any, Dict, Optional, Tuple
 
 from pmoc_rs._ipopt import INTERRUPTED, job
 from pmoc_rs.problem import Problem
+from pmoc_rs.records import Run
 from pmoc_rs.options import (SEARCH_DISCRETIZATION, SEARCH_REFINEMENT)
 from pmoc_rs.solution import Solution, load
 
@@ -30,19 +31,14 @@ def _worker_name() -> str:
         return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _blank_record(spec: Dict[str, Any], **fields: Any) -> Dict[str, Any]:
+def _blank_record(spec: Dict[str, Any], **fields: Any) -> Run:
     """A run's record before (or without) a result: the spec, every field empty, then ``fields``."""
-    rec: Dict[str, Any] = dict(spec)
-    rec.update({"status": "", "success": False, "certified": False, "cost": None, "tf": None,
-                "lengths": None, "params": {}, "residual": None, "replay": None, "replay_restarted": None, "n_nodes": None,
-                "segments": None, "iterations": None, "time_s": 0.0, "worker": "", "reason": ""})
-    rec.update(fields)
-    return rec
+    return Run.from_dict({**spec, **fields})
 
 
 def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
               run_budget: float, replay_tol: float,
-              warm: Optional[bytes] = None) -> Tuple[Dict[str, Any], Optional[bytes]]:
+              warm: Optional[bytes] = None) -> Tuple[Run, Optional[bytes]]:
     """Solve, refine and certify one start; never raises (a failure is a record that says why).
 
     ``deadline`` is the search's end as a ``time.time()`` stamp; the run gets
@@ -56,7 +52,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
     rec = _blank_record(spec, worker=_worker_name())
     left = deadline - time.time()
     if left < _MIN_RUN_S:
-        rec.update(status="skipped", reason=f"time budget: {max(left, 0):.1f} s left at start")
+        rec = rec.with_(status="skipped", reason=f"time budget: {max(left, 0):.1f} s left at start")
         return rec, None
     opts = dict(options)
     opts["time_budget"] = float(min(run_budget, left))
@@ -99,22 +95,22 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
             reason = f"Ipopt: {sol.status}" + (f"; {reason}" if reason else "")
         if cert.replay and cert.replay_status != "not run" and not replay_ok:
             reason += ("; " if reason else "") + f"restarted replay {cert.replay_restarted:.2e} > {replay_tol:.0e}"
-        if rounds and "stop" in rounds[-1] and not certified:
-            reason += ("; " if reason else "") + str(rounds[-1]["stop"])
-        rec.update(status=sol.status, success=bool(sol.success), certified=certified,
-                   cost=float(sol.cost), tf=float(sol.tf), lengths=[float(x) for x in sol.chain.lengths],
+        if rounds and rounds[-1].stop is not None and not certified:
+            reason += ("; " if reason else "") + rounds[-1].stop
+        rec = rec.with_(status=sol.status, success=bool(sol.success), certified=certified,
+                   cost=float(sol.cost), tf=float(sol.tf), lengths=tuple(float(x) for x in sol.chain.lengths),
                    params=dict(sol.params), residual=float(cert.residual_rel), replay=float(cert.replay_half),
                    replay_restarted=float(cert.replay_restarted),
                    n_nodes=int(sol.t.size),
                    segments=1 if sol.segment_bounds is None else int(sol.segment_bounds.size - 1),
-                   iterations=int(sum(r["iterations"] for r in rounds)) if rounds else int(sol.iterations),
+                   iterations=int(sum(r.iterations for r in rounds)) if rounds else int(sol.iterations),
                    reason=reason)
         blob = sol.to_bytes()
     except ValueError as exc:  # bad options: the same for every run; reported, not raised
-        rec.update(status="bad input", reason=" ".join(str(exc).split()))
+        rec = rec.with_(status="bad input", reason=" ".join(str(exc).split()))
     except Exception as exc:  # noqa: BLE001 - a run never takes the search down
-        rec.update(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-    rec["time_s"] = time.perf_counter() - t0
+        rec = rec.with_(status="error", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+    rec = rec.with_(time_s=time.perf_counter() - t0)
     return _json_record(rec), blob
 
 
@@ -167,7 +163,8 @@ def _certify(sol: Solution, tol: float, replay_tol: float) -> Any:
     return cert
 
 
-def _json_record(rec: Dict[str, Any]) -> Dict[str, Any]:
+def _json_record(rec: Run) -> Run:
+    """``rec`` with its non-finite numbers as None (what JSON, the store and ``--json`` carry)."""
     def fix(x: Any) -> Any:
         if isinstance(x, float) and not math.isfinite(x):
             return None
@@ -177,4 +174,4 @@ def _json_record(rec: Dict[str, Any]) -> Dict[str, Any]:
             return [fix(v) for v in x]
         return x
 
-    return fix(rec)
+    return Run.from_dict(fix(rec.to_dict()))

@@ -14,6 +14,7 @@ import numpy as np
 
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Problem
+from pmoc_rs.records import Run
 
 from pmoc_rs.search.specs import _SCHEMA
 
@@ -73,20 +74,21 @@ class RunStore:
         if schema != str(_SCHEMA):
             raise InvalidInput(f"store {self.path!r} has schema {schema}, this library writes {_SCHEMA}")
 
-    def get(self, key: str) -> Optional[Tuple[Dict[str, Any], Optional[bytes]]]:
+    def get(self, key: str) -> Optional[Tuple[Run, Optional[bytes]]]:
         row = self._db.execute("SELECT record, solution FROM runs WHERE key = ?", (key,)).fetchone()
         if row is None:
             return None
-        return json.loads(row[0]), (bytes(row[1]) if row[1] is not None else None)
+        return Run.from_dict(json.loads(row[0])), (bytes(row[1]) if row[1] is not None else None)
 
-    def put(self, key: str, search_key: str, record: Dict[str, Any], solution: Optional[bytes]) -> None:
+    def put(self, key: str, search_key: str, record: Union[Run, Dict[str, Any]], solution: Optional[bytes]) -> None:
+        rec = Run.from_dict(record)
         self._db.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?)",
-                         (key, search_key, int(record["index"]), json.dumps(record), solution, time.time()))
+                         (key, search_key, int(rec.index), json.dumps(rec.to_dict()), solution, time.time()))
         self._db.commit()
 
-    def records(self, search_key: Optional[str] = None) -> List[Dict[str, Any]]:
+    def records(self, search_key: Optional[str] = None) -> List[Run]:
         q = "SELECT record FROM runs" + (" WHERE search = ?" if search_key else "") + " ORDER BY idx"
-        return [json.loads(r[0]) for r in self._db.execute(q, (search_key,) if search_key else ())]
+        return [Run.from_dict(json.loads(r[0])) for r in self._db.execute(q, (search_key,) if search_key else ())]
 
     def close(self) -> None:
         self._db.close()
