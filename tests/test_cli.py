@@ -88,7 +88,7 @@ def test_option_parsing():
     args = cli.build_parser().parse_args(
         ["solve", "3crobot", "-n", "32", "--ipopt", "a=1", "b=x", "--ipopt", "c=2.5", "--max-iter", "7"])
     assert args.ipopt == [("a", 1), ("b", "x"), ("c", 2.5)]
-    assert (args.problem, args.n, args.max_iter, args.method, args.guess) == ("3crobot", 32, 7, "pmoc", "paper")
+    assert (args.problem, args.n, args.max_iter, args.method, args.guess) == ("3crobot", 32, 7, None, "paper")  # None: pm.solve picks (pmoc)
 
 
 class _FakeTTY(io.StringIO):

@@ -5,6 +5,7 @@ solves as the keywords."""
 
 import argparse
 import inspect
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,8 @@ def _defaults(f):
 def test_the_signatures_show_the_named_defaults():
     d, r = O.SOLVE_DISCRETIZATION, O.SOLVE_REFINEMENT
     s = _defaults(pm.solve)
-    assert (s["method"], s["n"], s["grid"], s["segments"], s["bounds"]) == (d.method.name, d.n, d.grid, d.segments, d.bounds)
+    # method, n, segments: None, "not given" (options.solve_discretization picks them, below)
+    assert (s["method"], s["n"], s["grid"], s["segments"], s["bounds"]) == (None, None, d.grid, None, d.bounds)
     assert (s["certify_tol"], s["refine_strategy"], s["max_rounds"], s["max_nodes"], s["refine_stall"]) == (
         r.tol, r.strategy, r.max_rounds, r.max_nodes, r.stall)
     assert s["time_budget"] == O.SOLVE_TIME_BUDGET
@@ -57,11 +59,14 @@ def _actions(command):
 def test_the_command_line_shows_the_same_defaults():
     d, r = O.SOLVE_DISCRETIZATION, O.SOLVE_REFINEMENT
     acts, text = _actions("solve")
-    want = {"method": d.method.name, "n": d.n, "grid": d.grid, "segments": d.segments, "bounds": d.bounds,
+    want = {"method": None, "n": None, "grid": d.grid, "segments": None, "bounds": d.bounds,
             "certify_tol": r.tol, "max_rounds": r.max_rounds, "max_nodes": r.max_nodes,
             "time_budget": O.SOLVE_TIME_BUDGET}
     assert {k: acts[k].default for k in want} == want
     assert f"(default: {r.max_nodes})" in " ".join(text.split())
+    sd, sb = O.SEARCH_DISCRETIZATION, O.SEARCH_BOUNDED_DISCRETIZATION
+    assert (f"(default: {d.method.name}; with --refine and none of --method, -n, --segments: the search's "
+            f"{sd.method.name} on {sd.segments} x {sd.n} nodes, {sb.segments} x {sb.n} with input bounds)") in " ".join(text.split())
     sd, sr = O.SEARCH_DISCRETIZATION, O.SEARCH_REFINEMENT
     acts, text = _actions("search")
     want = {"n": None, "segments": None, "certify_tol": sr.tol, "max_rounds": sr.max_rounds,
@@ -75,6 +80,31 @@ def test_the_command_line_shows_the_same_defaults():
     assert f"(default: {O.RUN_BUDGET})" in flat and f"(default: {sr.max_nodes})" in flat
     acts, _ = _actions("verify")
     assert (acts["n_check"].default, acts["tol"].default) == (O.N_CHECK, O.CERTIFY_TOL)
+
+
+def test_what_a_solve_that_names_no_mesh_gets():
+    """Not refined: the paper's pmoc, n = 64, one polynomial. Refined and naming none of method, n,
+    segments: the search's mesh for the problem (19 of 20 acrobot cold starts certified there, 2 of
+    20 on the paper's mesh: options.solve_discretization). Naming any one keeps the rest the paper's."""
+    acro = pm.problems.get("acrobot")
+    limited = pm.problems.load(Path(__file__).parent.parent / "examples" / "torque_limited_pendulum.toml")
+    d, sd, sb = O.SOLVE_DISCRETIZATION, O.SEARCH_DISCRETIZATION, O.SEARCH_BOUNDED_DISCRETIZATION
+    assert O.solve_discretization(acro, False, None, None, None) == (d.method.name, d.n, None)
+    assert O.solve_discretization(acro, True, None, None, None) == (sd.method, sd.n, sd.segments)
+    assert O.solve_discretization(limited, True, None, None, None) == (sb.method, sb.n, sb.segments)
+    assert O.solve_discretization(acro, True, None, 32, None) == (d.method.name, 32, None)
+    assert O.solve_discretization(acro, True, "dae", None, None) == ("dae", d.n, None)
+    plain = pm.solve("acrobot", max_iter=1)
+    assert (plain.method, plain.n, plain.segment_bounds) == ("pmoc", 64, None)
+
+
+@pytest.mark.parametrize("k", [2, 9])
+def test_a_bare_refined_solve_certifies_a_cold_start(k):
+    """The issue's case: ``pm.solve("acrobot", guess="random:k", refine=True)`` with nothing else
+    (measured: random:1..20 all certify, 3-29 s each; random:2 and random:9 take 5 s)."""
+    sol = pm.solve("acrobot", guess=f"random:{k}", refine=True)
+    assert sol.certified and sol.method == "ode" and sol.n == 24
+    assert sol.cost == pytest.approx(2.1186113924, rel=1e-8)
 
 
 def test_typed_objects_are_validated_and_frozen():

@@ -7,7 +7,8 @@ from __future__ import annotations
 from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 from pmoc_rs.methods import Method
-from pmoc_rs.options import SOLVE_DISCRETIZATION, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, Discretization, Refinement, resolve
+from pmoc_rs.options import (SOLVE_DISCRETIZATION, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, Budget, Discretization,
+                             Refinement, resolve, solve_discretization)
 from pmoc_rs.problem import Guess, Problem
 from pmoc_rs.refine import solve_refined
 from pmoc_rs.solution import Solution
@@ -19,15 +20,15 @@ __all__ = ["solve"]
 _D, _R = SOLVE_DISCRETIZATION, SOLVE_REFINEMENT
 
 
-def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.name, n: int = _D.n,
+def solve(problem: Union[Problem, str], method: Union[str, Method, None] = None, n: Optional[int] = None,
           grid: str = _D.grid, metric: str = "gauss",
           guess: Union[str, Solution, Guess, Any] = "paper", *, hessian: str = "exact",
           quadrature_points: Optional[int] = None,
-          segments: Union[None, int, Sequence[float]] = _D.segments,
+          segments: Union[None, int, Sequence[float]] = None,
           progress: Optional[Callable[[Dict[str, float]], None]] = None,
           refine: Union[bool, Refinement] = False, certify_tol: float = _R.tol, refine_strategy: str = _R.strategy,
           max_rounds: int = _R.max_rounds, max_nodes: int = _R.max_nodes, refine_stall: bool = _R.stall,
-          time_budget: float = SOLVE_TIME_BUDGET,
+          time_budget: Union[float, Budget] = SOLVE_TIME_BUDGET,
           on_round: Optional[Callable[[Dict[str, Any]], None]] = None,
           memory_limit: Optional[float] = None, bounds: str = _D.bounds,
           phases: Optional[Sequence[int]] = None, discretization: Optional[Discretization] = None,
@@ -38,6 +39,11 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
     ----------
     problem : Problem or str
         A problem, or the name of a preset (:func:`pmoc_rs.problems.get`).
+    method, n, segments : the discretization; what is not given is the paper's (``"pmoc"``,
+        ``n = 64``, one polynomial), except that a refined solve (``refine=True``) that gives none
+        of the three starts on the search's mesh: ``ode`` on 4 segments of 24 nodes (8 of 16 with
+        finite input bounds), where acrobot cold starts certify 19 of 20 instead of 2 of 20
+        (:func:`pmoc_rs.options.solve_discretization`).
     method : {"pmoc", "dae", "ode", "galerkin", "dmoc"} or :class:`pmoc_rs.methods.Method`
         A name of the registry :data:`pmoc_rs.methods.METHODS`, or an instance carrying its own
         options (``Pmoc(metric="lobatto")``, ``Galerkin(points=40)``; then ``metric`` and
@@ -62,7 +68,8 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
         Solve, certify (:func:`pmoc_rs.verify`), and while the relative off-grid residual
         exceeds ``certify_tol``, refine (``refine_strategy``: ``"auto"``, ``"h"`` splits the worst
         segments, ``"p"`` raises ``n``) and solve again warm-started, within ``max_rounds``,
-        ``max_nodes`` and ``time_budget`` seconds (:mod:`pmoc_rs.refine`). The result's
+        ``max_nodes`` and ``time_budget`` seconds (a number or a :class:`pmoc_rs.options.Budget`;
+        :mod:`pmoc_rs.refine`). The result's
         ``certified`` and ``refinement`` say how it ended. ``refine_stall=True`` also stops a
         refinement whose residual, at the rate it fell per doubling of the nodes, would not reach
         ``certify_tol`` within ``max_nodes`` (the search's runs do). A ``Refinement(tol, strategy,
@@ -108,6 +115,12 @@ def solve(problem: Union[Problem, str], method: Union[str, Method] = _D.method.n
     """
     from pmoc_rs._ipopt import job
 
+    from pmoc_rs import problems as _problems
+
+    # Resolved once (a preset built, a problem file read), not again in every refinement round.
+    problem = _problems.resolve(problem)
+    refining = refine is True or isinstance(refine, Refinement)
+    method, n, segments = solve_discretization(problem, refining and discretization is None, method, n, segments)
     disc, ref = resolve(discretization, refine, {
         "method": method, "n": n, "grid": grid, "metric": metric, "quadrature_points": quadrature_points,
         "segments": segments, "bounds": bounds})

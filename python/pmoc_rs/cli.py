@@ -153,13 +153,16 @@ def _add_refinement(p: argparse.ArgumentParser, R: Any, whose: str) -> None:
 
 def _add_solve(sub) -> None:
     from pmoc_rs.options import BOUNDS, SOLVE_DISCRETIZATION as D, SOLVE_REFINEMENT as R, SOLVE_TIME_BUDGET
+    from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION as SB, SEARCH_DISCRETIZATION as S
 
     p = sub.add_parser("solve", help="solve a preset problem",
                        description="Solve a preset problem and print a summary (or JSON).")
     p.add_argument("problem", help="problem name (acrobot, 3crobot, 3crobot-l, pendulum, "
                                    "cart-double-pendulum, chain-N) or a problem file FILE.toml")
-    p.add_argument("--method", default=D.method.name, help="transcription (default: %(default)s)")
-    p.add_argument("-n", type=_positive_int, default=D.n, help="number of nodes (default: %(default)s)")
+    p.add_argument("--method", default=None,
+                   help=f"transcription (default: {D.method.name}; with --refine and none of --method, -n, --segments: "
+                        f"the search's {S.method.name} on {S.segments} x {S.n} nodes, {SB.segments} x {SB.n} with input bounds)")
+    p.add_argument("-n", type=_positive_int, default=None, help=f"number of nodes per segment (default: {D.n}; see --method)")
     p.add_argument("--grid", default=D.grid, help="node grid (default: %(default)s)")
     p.add_argument("--metric", default="gauss", help="metric (default: gauss)")
     p.add_argument("--guess", default="paper",
@@ -174,8 +177,8 @@ def _add_solve(sub) -> None:
     p.add_argument("--tol", type=_positive_float, default=None, help="Ipopt tol")
     p.add_argument("--ipopt", type=_key_value, nargs="+", action="extend", default=[],
                    metavar="KEY=VALUE", help="further Ipopt options")
-    p.add_argument("--segments", type=_positive_int, default=D.segments, metavar="K",
-                   help="K equal segments of n nodes each (hp; default: one polynomial)")
+    p.add_argument("--segments", type=_positive_int, default=None, metavar="K",
+                   help="K equal segments of n nodes each (hp; default: one polynomial; see --method)")
     p.add_argument("--bounds", choices=BOUNDS, default=D.bounds,
                    help="box bounds at the nodes, or on the whole polynomial (Bernstein hull; needs n <= 24; "
                         "what certifies bang-bang controls; default: %(default)s)")

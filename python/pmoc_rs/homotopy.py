@@ -87,7 +87,7 @@ from typing import Any, Callable, ClassVar, Dict, List, Optional, Sequence, Unio
 import numpy as np
 
 from pmoc_rs.methods import as_method
-from pmoc_rs.options import (ROUTE_DISCRETIZATION, ROUTE_REFINEMENT, ROUTE_STEP_BUDGET,
+from pmoc_rs.options import (Budget, ROUTE_DISCRETIZATION, ROUTE_REFINEMENT, ROUTE_STEP_BUDGET,
                              ROUTE_TIME_BUDGET)
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
@@ -157,11 +157,7 @@ def horizon_copy(problem: Problem, tf_max: float) -> Problem:
 
 def _bounded_inputs(problem: Problem) -> List[tuple]:
     """``(k, j)`` for every actuated joint ``j`` (the ``k``-th actuated one) with a finite input bound."""
-    if problem.u_bounds is None:
-        return []
-    lo, hi = (np.asarray(b, float).reshape(-1) for b in problem.u_bounds)
-    act = np.flatnonzero(np.asarray(problem.chain.actuated, bool))
-    return [(k, int(j)) for k, j in enumerate(act) if np.isfinite(lo[j]) or np.isfinite(hi[j])]
+    return list(problem.bounded_inputs())
 
 
 def has_input_bounds(problem: Problem) -> bool:
@@ -636,11 +632,6 @@ class Limits(Route):
         return _limits_route(c, guess, float(self.start), float(self.step))
 
 
-def _iterations(sol: Solution) -> int:
-    """Ipopt iterations of a step: every refinement round's, or the one solve's."""
-    return int(sum(r.iterations for r in sol.refinement) if sol.refinement else sol.iterations)
-
-
 def _seconds(sol: Solution) -> float:
     return float(sol.timings.get("refine_total_s", sol.timings.get("total_s", math.nan)))
 
@@ -856,7 +847,8 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
           method: str = ROUTE_DISCRETIZATION.method.name,
           n: int = ROUTE_DISCRETIZATION.n, segments: Any = ROUTE_DISCRETIZATION.segments, guess: Any = None,
           w_start: float = Actuation.w_start, w_end: float = Actuation.w_end, step: float = Actuation.step,
-          min_step: float = 0.1, time_budget: float = ROUTE_TIME_BUDGET, step_budget: float = ROUTE_STEP_BUDGET,
+          min_step: float = 0.1, time_budget: Union[float, Budget] = ROUTE_TIME_BUDGET,
+          step_budget: float = ROUTE_STEP_BUDGET,
           certify_tol: float = ROUTE_REFINEMENT.tol, goal_step: float = Goal.first_step,
           rho_start: float = SoftGoal.rho_start, rho_end: float = SoftGoal.rho_end,
           tf_start: Optional[float] = Horizon.tf_start, designs: Optional[Sequence[Sequence[float]]] = Design.designs,
@@ -869,7 +861,8 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
     ``w_start``, ``w_end``: first and last passive weights (``actuation``); ``rho_start``,
     ``rho_end``: first and last goal weights (``soft-goal``); ``step``: the first step in
     ``log10 w`` or ``log10 rho``; ``goal_step``: the first step in ``lam`` (``goal``);
-    ``step_budget``: seconds per step; ``time_budget``: seconds for the route; ``tf_start``: the
+    ``step_budget``: seconds per step; ``time_budget``: seconds for the route (or a
+    :class:`~pmoc_rs.options.Budget`, whose ``step`` then replaces ``step_budget``); ``tf_start``: the
     first final-time bound (``horizon``, default twice the problem's); ``designs`` or ``sweep``:
     the fixed design points, or how many to spread (``design``); ``limits_start``: the first
     step's input-bound factor (``inf``: the bounds removed), ``limits_step``: the first step in
@@ -888,8 +881,9 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
         raise InvalidInput(f"problem must be a Problem or a preset name, got {problem!r}")
     if not isinstance(kind, Route) and (not isinstance(kind, str) or kind not in ROUTES):
         raise InvalidInput(f"unknown route {kind!r}; valid: {', '.join(ROUTES)}")
+    loose_budget = () if isinstance(time_budget, Budget) else (("time_budget", time_budget), ("step_budget", step_budget))
     for name, value in (("w_start", w_start), ("w_end", w_end), ("step", step), ("min_step", min_step),
-                        ("time_budget", time_budget), ("step_budget", step_budget),
+                        *loose_budget,
                         ("rho_start", rho_start), ("rho_end", rho_end), ("goal_step", goal_step)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise InvalidInput(f"{name} must be a positive number, got {value!r}")
@@ -917,8 +911,9 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
     the_route.solve_options(opts, method)
     path: List[Step] = []
 
-    def left() -> float:
-        return time_budget - (time.perf_counter() - t0)
+    the_budget = time_budget if isinstance(time_budget, Budget) else Budget(total=time_budget, step=step_budget)
+    time_budget, step_budget = the_budget.total, the_budget.step
+    left = the_budget.clock().left
 
     def run(p: Problem, g: Any, n_: int, seg: Any, parameter: Any, budget: Optional[float] = None,
             extra: Optional[Dict[str, Any]] = None) -> Solution:
@@ -935,7 +930,7 @@ def route(problem: Union[Problem, str], kind: Union[str, Route] = Actuation.name
         ok = bool(sol.success and cert.certified)
         rec = Step(step=len(path), parameter=parameter, cost=float(sol.cost), tf=float(sol.tf),
                    residual=float(cert.residual_rel), certified=ok, success=bool(sol.success),
-                   n_nodes=int(sol.t.size), iterations=_iterations(sol), time_s=_seconds(sol), status=sol.status)
+                   n_nodes=int(sol.t.size), iterations=sol.total_iterations, time_s=_seconds(sol), status=sol.status)
         path.append(rec)
         if on_step is not None:
             on_step(rec.to_dict())

@@ -1,5 +1,5 @@
-"""Options as types: the discretization and the refinement, each a frozen dataclass with its
-defaults written once, and the defaults of every entry point (``pm.solve``, ``pm.route``,
+"""Options as types: the discretization, the refinement and the time budget, each a frozen
+dataclass with its defaults written once, and the defaults of every entry point (``pm.solve``, ``pm.route``,
 ``pm.search`` and the command line) as named instances here.
 
 The keyword arguments of ``pm.solve`` and the others keep working (``../shared/API.md``); their
@@ -11,7 +11,9 @@ segments=4), refine=Refinement(max_nodes=2048))``.
 Why the entry points differ:
 
 - ``pm.solve`` keeps the paper's single polynomial of ``n = 64`` (the API promises it) and a
-  refinement that stops at 1024 nodes.
+  refinement that stops at 1024 nodes; a refined solve that names no method, ``n`` or segments
+  starts on the search's mesh instead (:func:`solve_discretization`: 19 of 20 acrobot cold starts
+  certified there, 2 of 20 on the paper's mesh).
 - ``pm.search`` runs ``ode`` on 4 segments of 24 nodes, to 1536 nodes in 10 rounds: measured on
   acrobot cold starts (random:1..20), these runs certify 17 of 20 where a bare
   ``pm.solve(..., refine=True)`` on the paper's mesh certifies 2 of 20 (``docs/search.md``).
@@ -29,13 +31,16 @@ from __future__ import annotations
 
 import math
 import numbers
+import time
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Tuple, Union
 
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.methods import Method, Ode, Pmoc, _check_n, as_method, segment_fractions
 
-__all__ = ["Discretization", "Refinement", "check_choice", "GRIDS", "BOUNDS", "STRATEGIES",
+__all__ = ["Discretization", "Refinement", "Budget", "Clock", "as_budget", "check_choice",
+           "search_discretization", "solve_discretization",
+           "SOLVE_BUDGET", "ROUTE_BUDGET", "SEARCH_BUDGET", "GRIDS", "BOUNDS", "STRATEGIES",
            "SOLVE_DISCRETIZATION", "SOLVE_REFINEMENT", "SOLVE_TIME_BUDGET",
            "ROUTE_DISCRETIZATION", "ROUTE_REFINEMENT", "ROUTE_TIME_BUDGET", "ROUTE_STEP_BUDGET",
            "SEARCH_DISCRETIZATION", "SEARCH_BOUNDED_DISCRETIZATION", "SEARCH_REFINEMENT", "SEARCH_TIME_BUDGET", "RUN_BUDGET", "REPLAY_TOL",
@@ -118,22 +123,91 @@ class Refinement:
                 "max_nodes": self.max_nodes, "refine_stall": self.stall}
 
 
+def _seconds(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0):
+        raise InvalidInput(f"{name} must be a positive number of seconds, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Wall-clock seconds: ``total`` for the whole call (a solve with its refinement, a route, a
+    search), ``run`` for each run of a search and ``step`` for each step of a route (each also
+    gets no more than what is left of ``total``). ``run`` and ``step`` matter only to the entry
+    point that has runs or steps.
+
+    ``pm.solve(..., time_budget=Budget(120))``, ``pm.route(..., time_budget=Budget(300, step=60))``
+    and ``pm.search(..., time_budget=Budget(600, run=90))`` take one; a number is ``total`` alone
+    (with the entry point's default ``run`` / ``step``)."""
+
+    total: float = 600.0
+    run: float = 60.0
+    step: float = 200.0
+
+    def __post_init__(self) -> None:
+        for name in ("total", "run", "step"):
+            object.__setattr__(self, name, _seconds(f"time budget {name}" if name != "total" else "time_budget",
+                                                    getattr(self, name)))
+
+    def clock(self) -> "Clock":
+        """This budget, started now."""
+        return Clock(deadline=time.time() + self.total, total=self.total)
+
+
+@dataclass(frozen=True)
+class Clock:
+    """A started :class:`Budget`: its end as a ``time.time()`` stamp, so that it means the same in a
+    worker process (the search's runs) as where it started. The one way refinement, the routes and
+    the search tell how much time is left."""
+
+    deadline: float
+    total: float
+
+    def left(self) -> float:
+        """Seconds left (negative once past the end)."""
+        return self.deadline - time.time()
+
+    def spent(self) -> float:
+        """Seconds since the start."""
+        return self.total - self.left()
+
+    def expired(self) -> bool:
+        return self.left() <= 0.0
+
+    def cap(self, seconds: float, floor: float = 1.0) -> float:
+        """``seconds``, but no more than what is left, and at least ``floor`` (a solve that is
+        started gets a chance to return)."""
+        return max(floor, min(float(seconds), self.left()))
+
+
+def as_budget(value: Union[float, Budget, None], default: "Budget") -> Budget:
+    """A :class:`Budget` from an entry point's ``time_budget`` (a Budget, or seconds: ``total``
+    with ``default``'s ``run`` and ``step``)."""
+    if isinstance(value, Budget):
+        return value
+    if value is None:
+        return default
+    return Budget(total=_seconds("time_budget", value), run=default.run, step=default.step)
+
+
 #: The certificate's residual tolerance (``pm.verify(tol=...)``, a refinement's target).
 CERTIFY_TOL = Refinement.tol
 #: ``pm.solve`` and ``pmoc solve``: the paper's mesh, and its refinement.
 SOLVE_DISCRETIZATION = Discretization()
 SOLVE_REFINEMENT = Refinement()
 #: Wall seconds of a refined solve.
-SOLVE_TIME_BUDGET = 600.0
+SOLVE_BUDGET = Budget(total=600.0)
+SOLVE_TIME_BUDGET = SOLVE_BUDGET.total
 #: Off-grid check times of the certificate.
 N_CHECK = 2000
 
 #: ``pm.route`` (``pmoc_rs.homotopy``): every step on this mesh, the last one refined this far.
 ROUTE_DISCRETIZATION = Discretization(Ode(), n=24, segments=8)
 ROUTE_REFINEMENT = Refinement(max_rounds=12, max_nodes=2048)
-ROUTE_TIME_BUDGET = 600.0
-#: Wall seconds per step of a route.
-ROUTE_STEP_BUDGET = 200.0
+#: Wall seconds of a route, and per step.
+ROUTE_BUDGET = Budget(total=600.0, step=200.0)
+ROUTE_TIME_BUDGET = ROUTE_BUDGET.total
+ROUTE_STEP_BUDGET = ROUTE_BUDGET.step
 
 #: ``pm.search`` and ``pmoc search``: every run on this mesh, refined this far.
 SEARCH_DISCRETIZATION = Discretization(Ode(), n=24, segments=4)
@@ -145,11 +219,34 @@ SEARCH_DISCRETIZATION = Discretization(Ode(), n=24, segments=4)
 #: 13.6 -> 22 s (docs/switches.md).
 SEARCH_BOUNDED_DISCRETIZATION = Discretization(Ode(), n=16, segments=8)
 SEARCH_REFINEMENT = Refinement(max_rounds=10, max_nodes=1536, stall=True)
-SEARCH_TIME_BUDGET = 600.0
-#: Wall seconds per run of a search (each run also gets no more than what is left).
-RUN_BUDGET = 60.0
+#: Wall seconds of a search, and per run (each run also gets no more than what is left).
+SEARCH_BUDGET = Budget(total=600.0, run=60.0)
+SEARCH_TIME_BUDGET = SEARCH_BUDGET.total
+RUN_BUDGET = SEARCH_BUDGET.run
 #: Largest restarted-replay deviation of a certified search run (``pmoc_rs.search._replay_ok``).
 REPLAY_TOL = 1e-5
+
+
+def search_discretization(problem: Any) -> Discretization:
+    """The search's mesh for ``problem`` (a :class:`~pmoc_rs.Problem`): :data:`SEARCH_BOUNDED_DISCRETIZATION`
+    when an actuated joint has a finite input bound, else :data:`SEARCH_DISCRETIZATION`."""
+    return SEARCH_BOUNDED_DISCRETIZATION if problem.bounded_inputs() else SEARCH_DISCRETIZATION
+
+
+def solve_discretization(problem: Any, refine: Union[bool, Refinement, None], method: Any, n: Optional[int],
+                         segments: Any) -> Tuple[Any, int, Any]:
+    """``(method, n, segments)`` of ``pm.solve`` (None: not given). A solve that names none of the
+    three and refines gets the search's mesh for its problem (:func:`search_discretization`):
+    measured on acrobot cold starts (``guess="random:k"``, k = 1..20), ``pm.solve(..., refine=True)``
+    certified 2 of 20 on the paper's single polynomial of 64 nodes (``pmoc``; the issue's
+    measurement) and 19 of 20 on ``ode``, 4 segments of 24 nodes (3-29 s each; the 20th ran out of
+    its 6 rounds and certifies with ``max_rounds=10, max_nodes=1536``; docs/search.md). Otherwise what is not given is
+    :data:`SOLVE_DISCRETIZATION`'s (the paper's ``pmoc``, ``n = 64``, one polynomial)."""
+    if refine and method is None and n is None and segments is None:
+        d = search_discretization(problem)
+        return d.method, d.n, d.segments
+    return (SOLVE_DISCRETIZATION.method.name if method is None else method,
+            SOLVE_DISCRETIZATION.n if n is None else n, segments)
 
 
 def resolve(discretization: Optional[Discretization], refine: Union[bool, Refinement, None],

@@ -308,6 +308,15 @@ class Problem:
             if tw == 0.0 and na > 0:
                 raise InvalidInput("the cost is identically 0: give some effort_weights > 0 or a time_weight > 0")
 
+    def bounded_inputs(self) -> Tuple[Tuple[int, int], ...]:
+        """``(k, j)`` for every actuated joint ``j`` (the ``k``-th actuated one) with a finite input
+        bound (lower or upper)."""
+        if self.u_bounds is None:
+            return ()
+        lo, hi = self.u_bounds
+        act = np.flatnonzero(np.asarray(self.chain.actuated, bool))
+        return tuple((k, int(j)) for k, j in enumerate(act) if np.isfinite(lo[j]) or np.isfinite(hi[j]))
+
     def free_mask(self) -> dict:
         """``{"q0", "v0", "qf", "vf"}`` -> bool arrays (d,): True where the coordinate is free."""
         return {k: np.isnan(getattr(self, k)) for k in ("q0", "v0", "qf", "vf")}

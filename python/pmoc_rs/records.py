@@ -21,9 +21,36 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Dict, FrozenSet, Iterator, Optional, Tuple
 
+import numpy as np
+
 from pmoc_rs.errors import InvalidInput
 
-__all__ = ["Record", "Round", "Step", "Run"]
+__all__ = ["Record", "Round", "Step", "Run", "json_safe"]
+
+
+def json_safe(x: Any) -> Any:
+    """A JSON-able copy of ``x``: records as their :meth:`~Record.to_dict`, NumPy scalars and
+    arrays as Python numbers and lists, non-finite floats as None (JSON has no NaN), mappings
+    with string keys, tuples as lists, anything else as its ``str``. The one sanitiser of what
+    leaves the library as JSON (certificates, search records, the paper's results)."""
+    if isinstance(x, Record):
+        x = x.to_dict()
+    if x is None or isinstance(x, str):
+        return x
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, Mapping):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    return str(x)
 
 
 @dataclass(frozen=True, eq=False)

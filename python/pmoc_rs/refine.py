@@ -68,14 +68,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Optional, Any, Dict, List, Sequence, Tuple
+from typing import Optional, Any, Dict, List, Sequence, Tuple, Union
 
 import numpy as np
 
 from pmoc_rs.methods import as_method
 from pmoc_rs.records import Round
-from pmoc_rs.options import N_CHECK, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES, Refinement, check_choice
-from pmoc_rs.errors import InvalidInput
+from pmoc_rs.options import (N_CHECK, SOLVE_BUDGET, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, STRATEGIES, Budget,
+                             Refinement, as_budget, check_choice)
 from pmoc_rs.solve import MAX_HULL_NODES, POLISH_OPTIONS, segment_fractions, solve_once
 from pmoc_rs.switching import interior_switches, switch_mesh, switch_times
 from pmoc_rs.verify import BOUND_TOL, bound_violation_profile, residual_profile, verify
@@ -216,7 +216,7 @@ def _retry_mesh(anchor: Any, mesh: Tuple[int, List[float]], tried: set, tol: flo
 def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, guess: Any,
                   segments: Any, certify_tol: float = SOLVE_REFINEMENT.tol, strategy: str = SOLVE_REFINEMENT.strategy,
                   max_rounds: int = SOLVE_REFINEMENT.max_rounds, max_nodes: int = SOLVE_REFINEMENT.max_nodes,
-                  time_budget: float = SOLVE_TIME_BUDGET, n_check: int = N_CHECK, on_round: Any = None,
+                  time_budget: Union[float, Budget] = SOLVE_TIME_BUDGET, n_check: int = N_CHECK, on_round: Any = None,
                   stall: bool = SOLVE_REFINEMENT.stall, **solve_kwargs: Any):
     """Solve, certify, refine until certified or out of budget (see the module notes).
 
@@ -227,8 +227,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested
 
     Refinement(certify_tol, strategy, max_rounds, max_nodes, stall)  # the one check of these options
-    if not (time_budget > 0):
-        raise InvalidInput(f"time_budget must be positive, got {time_budget!r}")
+    clock = as_budget(time_budget, SOLVE_BUDGET).clock()
     max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
     phases: Any = solve_kwargs.pop("phases", None)  # the phase of each segment once boundaries move
     start = time.perf_counter()
@@ -254,7 +253,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             if n_ <= MAX_HULL_NODES and hull_phases:
                 kw["bounds"] = "everywhere"
         if own_wall:
-            left = time_budget - (time.perf_counter() - start)
+            left = clock.left()
             # A warm-started round that will converge does so in a fraction of the time the
             # rounds so far took; one that wanders off is cut early, rejected and retried.
             spent = sum(r.time_s for r in rounds)
@@ -334,8 +333,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if r == max_rounds:
             rounds[-1] = rounds[-1].with_(stop=f"budget: {max_rounds} refinement rounds")
             break
-        if time.perf_counter() - start > time_budget:
-            rounds[-1] = rounds[-1].with_(stop=f"budget: {time_budget:g} s")
+        if clock.expired():
+            rounds[-1] = rounds[-1].with_(stop=f"budget: {clock.total:g} s")
             break
         stalled = _stalled(rounds, certify_tol, max_nodes) if stall and not inner else None
         if stalled:
@@ -414,7 +413,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     if certified_end and not interrupted:
         polished_tol = POLISH_OPTIONS["tol"] if (sol_phases is not None or rounds[-1].polished is not None) else 1e-8
         uncertainty, how, check_s = _cost_uncertainty(sol, round_certs[id(sol)], rounds, sol_phases, run,
-                                                      time_budget - (time.perf_counter() - start), max_n,
+                                                      clock.left(), max_n,
                                                       float(solve_kwargs.get("tol", polished_tol)))
         rounds[-1] = rounds[-1].with_(cost_check=how)
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.

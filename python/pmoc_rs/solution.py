@@ -33,7 +33,7 @@ import numpy as np
 from pmoc_rs.piecewise import PiecewisePolynomial
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs.problem import Guess
-from pmoc_rs.records import Round
+from pmoc_rs.records import Round, json_safe
 
 __all__ = ["Solution", "load", "REQUIRED_KEYS"]
 
@@ -48,11 +48,6 @@ _MULT_PREFIX = "multipliers__"
 MAX_FILE_BYTES = 4 << 30
 # Relative tolerance on t outside [0, tf] that is still accepted (rounding of t = tf (tau+1)/2).
 _T_SLACK = 1e-13
-
-
-def _finite_or_none(x: float) -> Optional[float]:
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -150,6 +145,11 @@ class Solution:
         from pmoc_rs.switching import arcs
 
         return arcs(self)
+
+    @property
+    def total_iterations(self) -> int:
+        """Ipopt iterations of every refinement round (``solve(refine=True)``), else of the one solve."""
+        return int(sum(r.iterations for r in self.refinement)) if self.refinement else int(self.iterations)
 
     @property
     def problem_data(self) -> Optional[Dict[str, Any]]:
@@ -277,8 +277,8 @@ class Solution:
 
     def to_dict(self) -> Dict[str, Any]:
         """A JSON-able summary (``pmoc solve --json``); non-finite numbers become ``None``."""
-        timings = {k: _finite_or_none(x) for k, x in self.timings.items()}
-        return {
+        timings = self.timings
+        return json_safe({
             "problem": self.name,
             "method": self.method,
             "n": self.n,
@@ -288,9 +288,9 @@ class Solution:
             "status": self.status,
             "success": self.success,
             "iterations": self.iterations,
-            "cost": _finite_or_none(self.cost),
-            "tf": _finite_or_none(self.tf),
-            "params": {k: _finite_or_none(x) for k, x in self.params.items()},
+            "cost": self.cost,
+            "tf": self.tf,
+            "params": self.params,
             "wall_s": timings.get("total_s"),
             "eval_s": timings.get("callbacks_s"),
             "n_links": self.n_links,
@@ -298,11 +298,10 @@ class Solution:
             "segments": None if self.segment_bounds is None else int(self.segment_bounds.size - 1),
             "timings": timings,
             "certified": self.certified,
-            "cost_uncertainty": None if self.cost_uncertainty is None else _finite_or_none(self.cost_uncertainty),
+            "cost_uncertainty": self.cost_uncertainty,
             "arcs": [a.to_dict() for a in self.arcs],
-            "refinement": [{k: (_finite_or_none(v) if isinstance(v, float) else v) for k, v in r.to_dict().items()}
-                           for r in self.refinement],
-        }
+            "refinement": list(self.refinement),
+        })
 
     # ----------------------------------------------------------------------------------------
     # File format

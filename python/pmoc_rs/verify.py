@@ -73,6 +73,7 @@ import numpy as np
 from pmoc_rs.piecewise import Piece, barycentric_at, differentiation_matrix  # noqa: F401  (re-exported)
 from pmoc_rs.options import CERTIFY_TOL, N_CHECK
 from pmoc_rs.errors import InvalidInput
+from pmoc_rs.records import json_safe
 
 __all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL", "BOUNDARY_TOL", "BOUND_TOL", "link_ends", "momentum_drift", "dmoc_momentum_drift", "simulate_step",
            "symplectic_defect", "differentiation_matrix", "certificate_of"]
@@ -171,19 +172,7 @@ def _gravity(chain, q: np.ndarray) -> np.ndarray:
 # The certificate
 # --------------------------------------------------------------------------------------------
 
-def _num(x: Any) -> Any:
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, dict):
-        return {k: _num(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_num(v) for v in x]
-    return x
+_num = json_safe  # the package's one JSON sanitiser (pmoc_rs.records)
 
 
 @dataclass

@@ -6,30 +6,13 @@ import math
 import time
 from typing import Any, Dict, Optional, TextIO, TypedDict
 
-import numpy as np
+from pmoc_rs.records import json_safe
 
 from pmoc_rs.paper.config import PaperConfig, _CONFIG
 from pmoc_rs.methods import as_method
 
 
-def _num(x: Any) -> Any:
-    """JSON-able copy: numpy scalars to Python, non-finite floats to None."""
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {str(k): _num(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_num(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _num(x.tolist())
-    if x is None or isinstance(x, str):
-        return x
-    return str(x)
+_num = json_safe  # JSON-able copy: numpy scalars to Python, non-finite floats to None
 
 
 def _g(x: Optional[float], fmt: str = ".4g") -> str:

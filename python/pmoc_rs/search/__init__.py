@@ -58,7 +58,7 @@ import numpy as np
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
-from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION
+from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION, Budget, Clock
 from pmoc_rs.solution import load
 
 from pmoc_rs.search.engine import _interrupt_children, _pool_context, _pool_worker_init
@@ -104,7 +104,7 @@ def _check_positive(name: str, value: Any, integer: bool = False) -> None:
 def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional[int] = None, seed: int = 0,
            workers: Optional[int] = None, executor: Optional[cf.Executor] = None,
            scheduler: Optional[str] = None, store: Union[None, str, "os.PathLike[str]"] = None,
-           time_budget: float = SEARCH_TIME_BUDGET, run_budget: float = DEFAULT_RUN_BUDGET,
+           time_budget: Union[float, Budget] = SEARCH_TIME_BUDGET, run_budget: float = DEFAULT_RUN_BUDGET,
            methods: Sequence[str] = DEFAULT_METHODS, guesses: Optional[Sequence[str]] = None,
            routes: Optional[Sequence[str]] = None,
            patience: Optional[int] = None, replay_tol: float = DEFAULT_REPLAY_TOL,
@@ -129,8 +129,9 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
         own security configuration.
     store : path, optional
         SQLite file that keeps every finished run; an existing store resumes the search.
-    time_budget : float
-        Wall seconds for the whole search; each run gets ``min(run_budget, what is left)``.
+    time_budget : float or pmoc_rs.options.Budget
+        Wall seconds for the whole search; each run gets ``min(run_budget, what is left)``. A
+        :class:`~pmoc_rs.options.Budget` gives both (its ``run`` replaces ``run_budget``).
     run_budget : float
         Wall seconds per run (its refinement's ``time_budget``).
     methods : sequence of str
@@ -171,8 +172,11 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     from pmoc_rs.problems import has_paper_guess
 
     specs = run_specs(starts, seed, methods, guesses, routes, "paper" if has_paper_guess(prob) else "rest")
-    for name, value in (("time_budget", time_budget), ("run_budget", run_budget), ("replay_tol", replay_tol)):
+    loose_budget = () if isinstance(time_budget, Budget) else (("time_budget", time_budget), ("run_budget", run_budget))
+    for name, value in (*loose_budget, ("replay_tol", replay_tol)):
         _check_positive(name, value)
+    the_budget = time_budget if isinstance(time_budget, Budget) else Budget(total=time_budget, run=run_budget)
+    time_budget, run_budget = the_budget.total, the_budget.run
     if patience is not None:
         _check_positive("patience", patience, integer=True)
     if workers is not None:
@@ -251,7 +255,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
             got = db.get(keys[i])
             if got is not None:
                 accept(i, got[0], got[1], from_store=True)
-    deadline = time.time() + float(time_budget) - (time.perf_counter() - t_start)
+    clock = Clock(deadline=time.time() + float(time_budget) - (time.perf_counter() - t_start), total=float(time_budget))
     todo = [i for i in range(len(specs)) if i not in records and i < cutoff[0]]
 
     own_executor: Optional[cf.Executor] = None
@@ -280,14 +284,14 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                 if interrupt_requested():
                     stop[0] = "interrupted"
                     break
-                done_fn(i, *run_start(prob, specs[i], options, deadline, budget, replay_tol, warm))
+                done_fn(i, *run_start(prob, specs[i], options, clock, budget, replay_tol, warm))
             return
         if executor is None:
             own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo) or 1),
                                                   mp_context=_pool_context(), initializer=_pool_worker_init,
                                                   initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
             executor = own_executor
-        futures = {executor.submit(run_start, prob, specs[i], options, deadline, budget, replay_tol, warm): i
+        futures = {executor.submit(run_start, prob, specs[i], options, clock, budget, replay_tol, warm): i
                    for i, warm, budget in jobs}
         pending = set(futures)
         while pending:
@@ -313,7 +317,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                         pending.discard(fut)
                 if own_executor is not None:
                     _interrupt_children()
-            if time.time() > deadline + max(30.0, 0.1 * float(time_budget)):
+            if clock.left() < -max(30.0, 0.1 * float(time_budget)):
                 stop[0] = "time budget"
                 for fut in list(pending):
                     fut.cancel()
@@ -342,7 +346,7 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
             # promising runs (the lowest residuals with a solution), continued from where they
             # stopped; a search that certified a run keeps its answer and returns the time.
             for _ in range(_MAX_CONTINUE_PASSES):
-                left = deadline - time.time()
+                left = clock.left()
                 if stop[0] != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
                     break
                 if any(r.certified for j, r in records.items() if j < cutoff[0]):

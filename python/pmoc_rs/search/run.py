@@ -12,8 +12,8 @@ from typing import Any, Dict, Optional, Tuple
 
 from pmoc_rs._ipopt import INTERRUPTED, job
 from pmoc_rs.problem import Problem
-from pmoc_rs.records import Run
-from pmoc_rs.options import (SEARCH_DISCRETIZATION, SEARCH_REFINEMENT)
+from pmoc_rs.records import Run, json_safe
+from pmoc_rs.options import SEARCH_DISCRETIZATION, SEARCH_REFINEMENT, Clock
 from pmoc_rs.solution import Solution, load
 
 from pmoc_rs.search.specs import _MIN_RUN_S
@@ -36,13 +36,13 @@ def _blank_record(spec: Dict[str, Any], **fields: Any) -> Run:
     return Run.from_dict({**spec, **fields})
 
 
-def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], deadline: float,
+def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], clock: Clock,
               run_budget: float, replay_tol: float,
               warm: Optional[bytes] = None) -> Tuple[Run, Optional[bytes]]:
     """Solve, refine and certify one start; never raises (a failure is a record that says why).
 
-    ``deadline`` is the search's end as a ``time.time()`` stamp; the run gets
-    ``min(run_budget, deadline - now)`` seconds. Returns the record and the solution's ``.npz``.
+    ``clock`` is the search's started budget; the run gets ``min(run_budget, what it has left)``
+    seconds. Returns the record and the solution's ``.npz``.
     ``warm``: the ``.npz`` of where an earlier attempt of this run stopped; the run then
     continues from it, on its own mesh, directly on the problem (the search's leftover time).
     """
@@ -50,7 +50,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
 
     t0 = time.perf_counter()
     rec = _blank_record(spec, worker=_worker_name())
-    left = deadline - time.time()
+    left = clock.left()
     if left < _MIN_RUN_S:
         rec = rec.with_(status="skipped", reason=f"time budget: {max(left, 0):.1f} s left at start")
         return rec, None
@@ -103,7 +103,7 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], d
                    replay_restarted=float(cert.replay_restarted),
                    n_nodes=int(sol.t.size),
                    segments=1 if sol.segment_bounds is None else int(sol.segment_bounds.size - 1),
-                   iterations=int(sum(r.iterations for r in rounds)) if rounds else int(sol.iterations),
+                   iterations=sol.total_iterations,
                    reason=reason)
         blob = sol.to_bytes()
     except ValueError as exc:  # bad options: the same for every run; reported, not raised
@@ -165,13 +165,4 @@ def _certify(sol: Solution, tol: float, replay_tol: float) -> Any:
 
 def _json_record(rec: Run) -> Run:
     """``rec`` with its non-finite numbers as None (what JSON, the store and ``--json`` carry)."""
-    def fix(x: Any) -> Any:
-        if isinstance(x, float) and not math.isfinite(x):
-            return None
-        if isinstance(x, dict):
-            return {k: fix(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [fix(v) for v in x]
-        return x
-
-    return Run.from_dict(fix(rec.to_dict()))
+    return Run.from_dict(json_safe(rec))
