@@ -84,7 +84,7 @@ def test_the_command_line_shows_the_same_defaults():
 
 def test_what_a_solve_that_names_no_mesh_gets():
     """Not refined: the paper's pmoc, n = 64, one polynomial. Refined and naming none of method, n,
-    segments: the search's mesh for the problem (19 of 20 acrobot cold starts certified there, 2 of
+    segments: the search's mesh for the problem (19 of 20 acrobot cold starts certified there, 5 of
     20 on the paper's mesh: options.solve_discretization). Naming any one keeps the rest the paper's."""
     acro = pm.problems.get("acrobot")
     limited = pm.problems.load(Path(__file__).parent.parent / "examples" / "torque_limited_pendulum.toml")
@@ -101,7 +101,7 @@ def test_what_a_solve_that_names_no_mesh_gets():
 @pytest.mark.parametrize("k", [2, 9])
 def test_a_bare_refined_solve_certifies_a_cold_start(k):
     """The issue's case: ``pm.solve("acrobot", guess="random:k", refine=True)`` with nothing else
-    (measured: random:1..20 all certify, 3-29 s each; random:2 and random:9 take 5 s)."""
+    (measured: random:1..19 certify, median 8.6 s; random:2 and random:9 take 5 s)."""
     sol = pm.solve("acrobot", guess=f"random:{k}", refine=True)
     assert sol.certified and sol.method == "ode" and sol.n == 24
     assert sol.cost == pytest.approx(2.1186113924, rel=1e-8)

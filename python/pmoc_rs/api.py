@@ -42,7 +42,7 @@ def solve(problem: Union[Problem, str], method: Union[str, Method, None] = None,
     method, n, segments : the discretization; what is not given is the paper's (``"pmoc"``,
         ``n = 64``, one polynomial), except that a refined solve (``refine=True``) that gives none
         of the three starts on the search's mesh: ``ode`` on 4 segments of 24 nodes (8 of 16 with
-        finite input bounds), where acrobot cold starts certify 19 of 20 instead of 2 of 20
+        finite input bounds), where acrobot cold starts certify 19 of 20 instead of 5 of 20
         (:func:`pmoc_rs.options.solve_discretization`).
     method : {"pmoc", "dae", "ode", "galerkin", "dmoc"} or :class:`pmoc_rs.methods.Method`
         A name of the registry :data:`pmoc_rs.methods.METHODS`, or an instance carrying its own

@@ -13,10 +13,11 @@ Why the entry points differ:
 - ``pm.solve`` keeps the paper's single polynomial of ``n = 64`` (the API promises it) and a
   refinement that stops at 1024 nodes; a refined solve that names no method, ``n`` or segments
   starts on the search's mesh instead (:func:`solve_discretization`: 19 of 20 acrobot cold starts
-  certified there, 2 of 20 on the paper's mesh).
+  certified there, 5 of 20 on the paper's mesh).
 - ``pm.search`` runs ``ode`` on 4 segments of 24 nodes, to 1536 nodes in 10 rounds: measured on
   acrobot cold starts (random:1..20), these runs certify 17 of 20 where a bare
-  ``pm.solve(..., refine=True)`` on the paper's mesh certifies 2 of 20 (``docs/search.md``).
+  ``pm.solve(..., refine=True)`` on the paper's mesh certifies 2 of 20 (the issue's measurement; 5 of 20 at 120 s each in
+  ``bench/bare_refine.py``; ``docs/search.md``).
 - ``pm.route`` steps through intermediate problems on 8 segments of 24 nodes and lets its last
   step refine further (2048 nodes, 12 rounds): its steps are warm-started, so each round is cheap.
 
@@ -237,10 +238,11 @@ def solve_discretization(problem: Any, refine: Union[bool, Refinement, None], me
                          segments: Any) -> Tuple[Any, int, Any]:
     """``(method, n, segments)`` of ``pm.solve`` (None: not given). A solve that names none of the
     three and refines gets the search's mesh for its problem (:func:`search_discretization`):
-    measured on acrobot cold starts (``guess="random:k"``, k = 1..20), ``pm.solve(..., refine=True)``
-    certified 2 of 20 on the paper's single polynomial of 64 nodes (``pmoc``; the issue's
-    measurement) and 19 of 20 on ``ode``, 4 segments of 24 nodes (3-29 s each; the 20th ran out of
-    its 6 rounds and certifies with ``max_rounds=10, max_nodes=1536``; docs/search.md). Otherwise what is not given is
+    measured on acrobot cold starts (``guess="random:k"``, k = 1..20, ``bench/bare_refine.py``,
+    120 s each), ``pm.solve(..., refine=True)`` certified 5 of 20 on the paper's single polynomial
+    of 64 nodes (``pmoc``; median 120 s, the budget) and 19 of 20 on ``ode``, 4 segments of 24
+    nodes (median 8.6 s; the 20th ran out of its 6 rounds and certifies with ``max_rounds=10,
+    max_nodes=1536``); docs/search.md. Otherwise what is not given is
     :data:`SOLVE_DISCRETIZATION`'s (the paper's ``pmoc``, ``n = 64``, one polynomial)."""
     if refine and method is None and n is None and segments is None:
         d = search_discretization(problem)

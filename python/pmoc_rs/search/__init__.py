@@ -59,9 +59,9 @@ from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
 from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION, Budget, Clock
-from pmoc_rs.solution import load
+from pmoc_rs.solution import Solution, load
 
-from pmoc_rs.search.engine import _interrupt_children, _pool_context, _pool_worker_init
+from pmoc_rs.search.engine import Engine, FuturesEngine, InlineEngine
 from pmoc_rs.search.result import SearchResult, _ProgressLine
 from pmoc_rs.records import Run
 from pmoc_rs.search.run import _blank_record, _json_record, run_start
@@ -208,57 +208,25 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
     search_key = _digest({"problem": fp, "options": _plain(options), "replay_tol": repr(float(replay_tol))})
     keys = [_digest({"search": search_key, "guess": s["guess"], "method": s["method"], "route": s["route"]})
             for s in specs]
-    db = RunStore(store) if store is not None else None
+    run = _Search(prob=prob, specs=specs, options=options, keys=keys, search_key=search_key,
+                  db=RunStore(store) if store is not None else None, budget=the_budget, t_start=t_start,
+                  replay_tol=float(replay_tol), patience=patience, on_record=on_record,
+                  show=_ProgressLine(progress, len(specs)))
+    try:
+        run.execute_all(_engines(workers, executor, scheduler, len(run.todo())))
+    finally:
+        run.close()
+    return SearchResult(problem=prob.name, runs=run.runs(), best=run.best(), best_index=run.best_so_far()[0],
+                        stop=run.stop, wall_s=time.perf_counter() - t_start,
+                        store=None if store is None else os.fspath(store),
+                        options={k: _plain(v) for k, v in options.items()}, continued=sorted(set(run.continued)))
 
-    records: Dict[int, Run] = {}
-    blobs: Dict[int, Optional[bytes]] = {}
-    show = _ProgressLine(progress, len(specs))
-    cutoff = [len(specs)]  # runs with index >= cutoff are not part of the result (patience)
-    stop = ["all runs done"]
 
-    def best_so_far() -> Tuple[Optional[int], Optional[float]]:
-        cands = [(r.cost, i) for i, r in records.items() if i < cutoff[0] and r.certified]
-        if not cands:
-            return None, None
-        c, i = min(cands)
-        return i, c
-
-    def settle_patience() -> None:
-        if patience is None:
-            return
-        best_c, last_improve = None, None
-        i = 0
-        while i < cutoff[0] and i in records:
-            r = records[i]
-            if r.certified and (best_c is None or r.cost < best_c * (1 - _IMPROVES)):
-                best_c, last_improve = r.cost, i
-            if last_improve is not None and i - last_improve >= patience:
-                cutoff[0] = i + 1
-                stop[0] = "patience"
-                return
-            i += 1
-
-    def accept(i: int, rec: Run, blob: Optional[bytes], from_store: bool = False) -> None:
-        if from_store:
-            rec = rec.with_(from_store=True)
-        records[i], blobs[i] = rec, blob
-        if db is not None and not from_store and rec.status not in (INTERRUPTED, "skipped"):
-            db.put(keys[i], search_key, rec, blob)
-        settle_patience()
-        if on_record is not None:
-            on_record(rec.to_dict())
-        done = [r for j, r in records.items() if j < cutoff[0]]
-        show(len(done), sum(r.certified for r in done), best_so_far()[1], rec)
-
-    for i in range(len(specs)):
-        if db is not None:
-            got = db.get(keys[i])
-            if got is not None:
-                accept(i, got[0], got[1], from_store=True)
-    clock = Clock(deadline=time.time() + float(time_budget) - (time.perf_counter() - t_start), total=float(time_budget))
-    todo = [i for i in range(len(specs)) if i not in records and i < cutoff[0]]
-
-    own_executor: Optional[cf.Executor] = None
+def _engines(workers: Optional[int], executor: Optional[cf.Executor], scheduler: Optional[str],
+             n_todo: int) -> Tuple[Engine, Engine]:
+    """``(engine for many jobs, engine for one)``: this process when there is one worker (or one
+    run), else the executor given, a Dask scheduler's, or a local process pool made on first use;
+    a single job without an executor given runs in this process."""
     client = None
     if scheduler is not None:
         try:
@@ -271,114 +239,151 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
             raise InvalidInput(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
         executor = client.get_executor()
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    inline = executor is None and (n_workers == 1 or len(todo) <= 1)
+    inline = InlineEngine()
+    if executor is None and (n_workers == 1 or n_todo <= 1):
+        return inline, inline
+    many = FuturesEngine(executor, n_workers, client)
+    return many, (many if executor is not None else inline)
 
-    def execute(jobs: List[Tuple[int, Optional[bytes], float]], done_fn: Callable[..., None]) -> None:
-        """Runs ``(index, warm start or None, run budget)`` jobs inline or on the executor, handing
-        each result to ``done_fn(i, rec, blob)``; honours patience, SIGINT and the deadline."""
-        nonlocal executor, own_executor
-        if inline or len(jobs) <= 1 and executor is None:
-            for i, warm, budget in jobs:
-                if i >= cutoff[0]:
-                    break
-                if interrupt_requested():
-                    stop[0] = "interrupted"
-                    break
-                done_fn(i, *run_start(prob, specs[i], options, clock, budget, replay_tol, warm))
+
+class _Search:
+    """One search's state while its runs execute: the records and solutions by run index, the
+    patience cutoff, why it stopped; the engine calls back into it (:class:`engine.Controller`)."""
+
+    def __init__(self, *, prob: Problem, specs: List[Dict[str, Any]], options: Dict[str, Any], keys: List[str],
+                 search_key: str, db: Optional[RunStore], budget: Budget, t_start: float, replay_tol: float,
+                 patience: Optional[int], on_record: Optional[Callable[[Dict[str, Any]], None]],
+                 show: _ProgressLine) -> None:
+        self.prob, self.specs, self.options, self.keys, self.search_key = prob, specs, options, keys, search_key
+        self.db, self.run_budget, self.replay_tol = db, budget.run, replay_tol
+        self.patience, self.on_record, self.show = patience, on_record, show
+        self.records: Dict[int, Run] = {}
+        self.blobs: Dict[int, Optional[bytes]] = {}
+        self.cutoff = len(specs)  # runs with index >= cutoff are not part of the result (patience)
+        self.stop = "all runs done"
+        self.continued: List[int] = []
+        self.engines: Tuple[Engine, ...] = ()
+        if db is not None:
+            for i in range(len(specs)):
+                got = db.get(keys[i])
+                if got is not None:
+                    self.accept(i, got[0], got[1], from_store=True)
+        # The search's clock: its budget less what the set-up and the store took.
+        self.clock = Clock(deadline=time.time() + budget.total - (time.perf_counter() - t_start), total=budget.total)
+
+    # The engine's controller -------------------------------------------------------------
+    def interrupted(self) -> bool:
+        return interrupt_requested()
+
+    def overdue(self) -> bool:
+        return self.clock.left() < -max(30.0, 0.1 * self.clock.total)
+
+    def failed(self, i: int, exc: BaseException) -> Tuple[Run, Optional[bytes]]:
+        return _json_record(_blank_record(self.specs[i], status="error", worker="?",
+                                          reason=f"{type(exc).__name__}: {exc}", time_s=None)), None
+
+    # Records -------------------------------------------------------------------------------
+    def todo(self) -> List[int]:
+        return [i for i in range(len(self.specs)) if i not in self.records and i < self.cutoff]
+
+    def kept(self) -> List[Run]:
+        return [r for j, r in self.records.items() if j < self.cutoff]
+
+    def best_so_far(self) -> Tuple[Optional[int], Optional[float]]:
+        cands = [(r.cost, i) for i, r in self.records.items() if i < self.cutoff and r.certified]
+        if not cands:
+            return None, None
+        c, i = min(cands)
+        return i, c
+
+    def settle_patience(self) -> None:
+        if self.patience is None:
             return
-        if executor is None:
-            own_executor = cf.ProcessPoolExecutor(max_workers=min(n_workers, len(todo) or 1),
-                                                  mp_context=_pool_context(), initializer=_pool_worker_init,
-                                                  initargs=(max(1, (os.cpu_count() or 1) // n_workers),))
-            executor = own_executor
-        futures = {executor.submit(run_start, prob, specs[i], options, clock, budget, replay_tol, warm): i
-                   for i, warm, budget in jobs}
-        pending = set(futures)
-        while pending:
-            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                i = futures[fut]
-                try:
-                    rec, blob = fut.result()
-                except cf.CancelledError:
-                    continue
-                except Exception as exc:  # noqa: BLE001 - a lost worker, unpicklable result
-                    rec = _json_record(_blank_record(specs[i], status="error", worker="?",
-                                                     reason=f"{type(exc).__name__}: {exc}", time_s=None))
-                    blob = None
-                done_fn(i, rec, blob)
-            for fut in list(pending):
-                if futures[fut] >= cutoff[0] and fut.cancel():
-                    pending.discard(fut)
-            if interrupt_requested() and stop[0] != "interrupted":
-                stop[0] = "interrupted"
-                for fut in list(pending):
-                    if fut.cancel():
-                        pending.discard(fut)
-                if own_executor is not None:
-                    _interrupt_children()
-            if clock.left() < -max(30.0, 0.1 * float(time_budget)):
-                stop[0] = "time budget"
-                for fut in list(pending):
-                    fut.cancel()
-                break
+        best_c, last_improve = None, None
+        i = 0
+        while i < self.cutoff and i in self.records:
+            r = self.records[i]
+            if r.certified and (best_c is None or r.cost < best_c * (1 - _IMPROVES)):
+                best_c, last_improve = r.cost, i
+            if last_improve is not None and i - last_improve >= self.patience:
+                self.cutoff = i + 1
+                self.stop = "patience"
+                return
+            i += 1
 
-    continued: List[int] = []
+    def accept(self, i: int, rec: Run, blob: Optional[bytes], from_store: bool = False) -> None:
+        if from_store:
+            rec = rec.with_(from_store=True)
+        self.records[i], self.blobs[i] = rec, blob
+        if self.db is not None and not from_store and rec.status not in (INTERRUPTED, "skipped"):
+            self.db.put(self.keys[i], self.search_key, rec, blob)
+        self.settle_patience()
+        if self.on_record is not None:
+            self.on_record(rec.to_dict())
+        done = self.kept()
+        self.show(len(done), sum(r.certified for r in done), self.best_so_far()[1], rec)
 
-    def continue_done(i: int, rec: Run, blob: Optional[bytes]) -> None:
+    def continue_done(self, i: int, rec: Run, blob: Optional[bytes]) -> None:
         """A continued run's result replaces its record when it certified or lowered the residual."""
-        old = records[i]
+        old = self.records[i]
         gained = bool(rec.certified) or (rec.residual is not None and old.residual is not None
                                          and rec.residual < old.residual)
         info = {"s": rec.time_s, "from_cost": old.cost, "from_residual": old.residual,
                 "from_nodes": old.n_nodes, "gained": gained}
         if gained and blob is not None:
-            rec = rec.with_(continued=info, time_s=(old.time_s or 0.0) + (rec.time_s or 0.0))
-            accept(i, rec, blob)
+            self.accept(i, rec.with_(continued=info, time_s=(old.time_s or 0.0) + (rec.time_s or 0.0)), blob)
         else:
-            records[i] = old.with_(continued=info)
-        continued.append(i)
+            self.records[i] = old.with_(continued=info)
+        self.continued.append(i)
 
-    with job():
-        try:
-            execute([(i, None, run_budget) for i in todo], accept)
-            # The time left after every run: when nothing is certified, it goes to the most
-            # promising runs (the lowest residuals with a solution), continued from where they
-            # stopped; a search that certified a run keeps its answer and returns the time.
+    # Execution -----------------------------------------------------------------------------
+    def _jobs(self, picked: Sequence[Tuple[int, Optional[bytes], float]]) -> List[Any]:
+        return [(i, run_start, (self.prob, self.specs[i], self.options, self.clock, budget, self.replay_tol, warm))
+                for i, warm, budget in picked]
+
+    def execute_all(self, engines: Tuple[Engine, Engine]) -> None:
+        """Every run not in the store, then -- when none is certified -- the time left to the most
+        promising runs (the lowest residuals with a solution), continued from where they stopped;
+        a search that certified a run keeps its answer and returns the time."""
+        self.engines = engines
+        many, one = engines
+        with job():
+            todo = self.todo()
+            (many if len(todo) > 1 else one).run(self._jobs([(i, None, self.run_budget) for i in todo]),
+                                                 self.accept, self)
             for _ in range(_MAX_CONTINUE_PASSES):
-                left = clock.left()
-                if stop[0] != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
+                left = self.clock.left()
+                if self.stop != "all runs done" or interrupt_requested() or left < _MIN_CONTINUE_S:
                     break
-                if any(r.certified for j, r in records.items() if j < cutoff[0]):
+                if any(r.certified for r in self.kept()):
                     break
-                cands = sorted((records[j].residual, j) for j in records
-                               if j < cutoff[0] and blobs.get(j) is not None and records[j].residual is not None
-                               and (records[j].continued or {}).get("gained", True))
+                cands = sorted((r.residual, j) for j, r in self.records.items()
+                               if j < self.cutoff and self.blobs.get(j) is not None and r.residual is not None
+                               and (r.continued or {}).get("gained", True))
                 if not cands:
                     break
-                width = 1 if inline else max(1, min(n_workers, len(cands)))
+                inline = isinstance(many, InlineEngine)
+                width = 1 if inline else max(1, min(getattr(many, "workers", 1), len(cands)))
                 picked = [j for _, j in cands[:width]]
-                execute([(j, blobs[j], left / (1 if not inline else len(picked))) for j in picked], continue_done)
-        finally:
-            if own_executor is not None:
-                own_executor.shutdown(wait=True, cancel_futures=True)
-            if client is not None:
-                client.close()
-    if interrupt_requested() or any(r.status == INTERRUPTED for r in records.values()):
-        stop[0] = "interrupted"
-    elif stop[0] == "all runs done" and any(r.status == "skipped" for r in records.values()):
-        stop[0] = "time budget"
+                jobs = self._jobs([(j, self.blobs[j], left / (1 if not inline else len(picked))) for j in picked])
+                (many if len(jobs) > 1 else one).run(jobs, self.continue_done, self)
+        if interrupt_requested() or any(r.status == INTERRUPTED for r in self.records.values()):
+            self.stop = "interrupted"
+        elif self.stop == "all runs done" and any(r.status == "skipped" for r in self.records.values()):
+            self.stop = "time budget"
 
-    runs = [records[i] for i in sorted(records) if i < cutoff[0]]
-    best_index, _ = best_so_far()
-    best = None
-    if best_index is not None and blobs.get(best_index) is not None:
-        best = load(blobs[best_index])
-        best = dataclasses.replace(best, certified=True)
-    if db is not None:
-        db.close()
-    show.close()
-    return SearchResult(problem=prob.name, runs=runs, best=best, best_index=best_index, stop=stop[0],
-                        wall_s=time.perf_counter() - t_start, store=None if store is None else os.fspath(store),
-                        options={k: _plain(v) for k, v in options.items()},
-                        continued=sorted(set(continued)))
+    def runs(self) -> List[Run]:
+        return [self.records[i] for i in sorted(self.records) if i < self.cutoff]
+
+    def best(self) -> Optional[Solution]:
+        i, _ = self.best_so_far()
+        if i is None or self.blobs.get(i) is None:
+            return None
+        return dataclasses.replace(load(self.blobs[i]), certified=True)
+
+    def close(self) -> None:
+        for e in {id(e): e for e in self.engines}.values():
+            e.close()
+        if self.db is not None:
+            self.db.close()
+        self.show.close()
