@@ -453,3 +453,22 @@ def test_switch_rounds_leave_out_arcs_too_short_to_hold_a_phase():
     few = Arc("u", 0, "upper", 1.0, 1.0, 1.2, 0.01, 0.01, SWITCH_MIN_NODES - 1)
     brief = Arc("u", 0, "lower", -1.0, 1.5, 1.5 + 0.5 * SWITCH_MIN_LENGTH * 2.0, 0.01, 0.01, 12)
     assert _phase_arcs([long_, few, brief], 2.0) == [long_]
+
+
+def test_the_open_problem_files_load_with_what_docs_switches_says():
+    """The two input-bounded files docs/switches.md measures and has not certified (or not at the
+    cheapest known cost): Drake's acrobot with |u| <= 8 and the minimum-time cart + double
+    pendulum, |F| <= 50. The search's defaults for them: 16 x 8 nodes; limits + direct for the
+    acrobot, direct only for the minimum-time problem (its force has no effort weight)."""
+    from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, search_discretization
+    from pmoc_rs.search import BOUNDED_ROUTES, default_routes
+
+    drake = pm.problems.load(EXAMPLES / "drake_acrobot_limited.toml")
+    base = pm.problems.load(EXAMPLES / "drake_acrobot.toml")
+    assert drake.u_bounds[1].tolist() == [math.inf, 8.0] and base.u_bounds is None
+    assert drake.chain.damping.tolist() == base.chain.damping.tolist() == [0.1, 0.1]
+    cdp = pm.problems.load(EXAMPLES / "cart_double_pendulum_min_time.toml")
+    assert cdp.chain.joint_types == "PRR" and cdp.u_bounds[1][0] == 50.0
+    assert cdp.time_weight == 1.0 and cdp.effort_weights.tolist() == [0.0] and cdp.tf_bounds == (0.5, 10.0)
+    assert search_discretization(drake) == search_discretization(cdp) == SEARCH_BOUNDED_DISCRETIZATION
+    assert default_routes(drake) == BOUNDED_ROUTES and default_routes(cdp) == ("direct",)
