@@ -87,7 +87,7 @@ def main(argv=None) -> int:
         sol = pm.solve(prob, method=method, n=24, segments=4, guess="linear", refine=True, time_budget=120,
                        print_level=0)
         wall = time.perf_counter() - t0
-        it = int(sum(r["iterations"] for r in sol.refinement))
+        it = sol.total_iterations
         unc = "-" if sol.cost_uncertainty is None else f"{sol.cost_uncertainty:.1e}"
         rows.append((f"pmoc-rs {method}, {sol.t.size} nodes", "yes" if sol.certified else "no", sol.tf, unc, it, wall))
     try:

@@ -43,7 +43,7 @@ def run(problem: str, method: str, metric: str, args) -> dict:
                  "certificate": base_cert.to_dict()},
         "refined": {"status": ref.status, "success": ref.success, "certified": bool(ref.certified and cert.certified),
                     "cost": ref.cost, "tf": ref.tf, "params": ref.params, "segments": k, "n": ref.n,
-                    "n_nodes": int(ref.t.size), "rounds": ref.refinement, "time_s": t_ref,
+                    "n_nodes": int(ref.t.size), "rounds": [r.to_dict() for r in ref.refinement], "time_s": t_ref,
                     "certificate": cert.to_dict()},
     }
 

@@ -64,7 +64,7 @@ def main(argv=None) -> int:
                          "median_s": statistics.median(times) if times else None, "wall_s": wall,
                          "uncertified": [f"{r['guess']}: {r['status']} {r['reason'][:60]}" for r in res.runs
                                          if not r["certified"]]})
-            records[f"{method}/{rt}"] = res.runs
+            records[f"{method}/{rt}"] = [r.to_dict() for r in res.runs]
     base = rows[0]
     print(provenance())
     print(f"problem {args.problem}, guesses {args.seeds}, run budget {args.run_budget:g} s, "
