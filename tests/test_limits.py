@@ -111,6 +111,7 @@ def test_limits_route_certifies_the_torque_limited_pendulum():
     assert all(b < a for a, b in zip(params, params[1:]))
 
 
+@pytest.mark.slow  # a 12-run search: ~35 s
 def test_search_routes_an_input_bounded_problem_through_limits():
     from pmoc_rs.search import default_routes, run_specs
 
