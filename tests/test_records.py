@@ -129,3 +129,20 @@ def test_route_takes_a_budget_object():
     assert all(s.time_s <= 20.0 + 10.0 for s in res.path)
     with pytest.raises(ValueError, match="time_budget must be a positive number"):
         pm.route("pendulum", "soft-goal", time_budget=-1.0)
+
+
+@pytest.mark.parametrize("stop, status", [("budget", "route stopped"), ("interrupted", "interrupted")])
+def test_a_route_that_stops_short_is_an_outcome_not_an_error(monkeypatch, stop, status):
+    """A run whose route ended before the true problem (out of budget: measured on Drake's acrobot
+    with |u| <= 8, the limits route from random:1 after 42 s) was recorded as ``status = "error"``
+    with a RuntimeError; it is ``"route stopped"`` (``"interrupted"`` when SIGINT ended it, so a
+    resumed search reruns it) with the route's stop reason."""
+    from pmoc_rs import homotopy
+    from pmoc_rs.search.run import run_start
+
+    monkeypatch.setattr(homotopy, "route", lambda *a, **k: homotopy.RouteResult("limits", None, False, [Step()], stop))
+    rec, blob = run_start(pm.problems.get("pendulum"), {"index": 0, "guess": "linear", "method": "ode",
+                                                        "route": "limits"},
+                          {"refine": True}, Budget(30.0).clock(), 10.0, 1e-5)
+    assert isinstance(rec, Run) and rec.status == status and blob is None
+    assert rec.reason == f"route 'limits' did not reach the problem: {stop} (1 steps)"

@@ -197,7 +197,9 @@ class Step(Record):
 @dataclass(frozen=True, eq=False)
 class Run(Record):
     """One run of :func:`pmoc_rs.search`: its start (``index``, ``guess``, ``method``, ``route``),
-    how it ended (Ipopt ``status``, ``success``, ``certified``, and ``reason`` when not), its cost,
+    how it ended (Ipopt ``status``, or ``"skipped"``, ``"route stopped"`` (a route that ended before
+    the true problem), ``"bad input"``, ``"error"``; ``success``, ``certified``, and ``reason`` when
+    not), its cost,
     tf, chain lengths, design ``params``, relative ``residual``, replay deviations (over [0, tf/2]
     and restarted), nodes, segments, iterations, seconds and worker; ``continued`` when leftover
     time went to it (``{"s", "from_cost", "from_residual", "gained"}``) and ``from_store`` when it

@@ -106,6 +106,8 @@ def run_start(problem: Problem, spec: Dict[str, Any], options: Dict[str, Any], c
                    iterations=sol.total_iterations,
                    reason=reason)
         blob = sol.to_bytes()
+    except _RouteStopped as exc:
+        rec = rec.with_(status=INTERRUPTED if exc.stop == "interrupted" else "route stopped", reason=str(exc))
     except ValueError as exc:  # bad options: the same for every run; reported, not raised
         rec = rec.with_(status="bad input", reason=" ".join(str(exc).split()))
     except Exception as exc:  # noqa: BLE001 - a run never takes the search down
@@ -126,9 +128,18 @@ def _via_route(problem: Problem, spec: Dict[str, Any], opts: Dict[str, Any]) -> 
                 certify_tol=opts.get("certify_tol", SEARCH_REFINEMENT.tol),
                 time_budget=opts["time_budget"], step_budget=opts["time_budget"], **kw)
     if res.solution is None:
-        raise RuntimeError(f"route {spec['route']!r} did not reach the problem: {res.stop} "
-                           f"({len(res.path)} steps)")
+        raise _RouteStopped(res.stop, f"route {spec['route']!r} did not reach the problem: {res.stop} "
+                                      f"({len(res.path)} steps)")
     return res.solution
+
+
+class _RouteStopped(Exception):
+    """A route that ended (out of budget, stuck, interrupted) before the true problem: the run's
+    outcome, not an error."""
+
+    def __init__(self, stop: str, message: str) -> None:
+        super().__init__(message)
+        self.stop = stop
 
 
 #: How the certificate words a failed restarted replay.
