@@ -281,12 +281,17 @@ def test_dask_scheduler_address(cluster, pendulum_serial):
 
 
 @pytest.mark.cluster
-def test_dask_bad_scheduler():
+def test_dask_bad_scheduler(monkeypatch):
+    import importlib
+
+    search_pkg = importlib.import_module("pmoc_rs.search")  # the package (pm.search is the function)
+    monkeypatch.setattr(search_pkg, "DASK_CONNECT_TIMEOUT", 2.0)  # the default 20 s, shortened
     with pytest.raises(ValueError, match="tcp://127.0.0.1:9"):
         pm.search("pendulum", starts=1, scheduler="tcp://127.0.0.1:9")
 
 
 @pytest.mark.cluster
+@pytest.mark.slow  # a reference search and a killed worker: ~45 s
 def test_dask_worker_killed_mid_search(cluster):
     """One worker is killed (SIGKILL) while runs are in flight: Dask reruns its task elsewhere
     (its nanny restarts the worker) and the result equals the local pool's."""

@@ -222,6 +222,10 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                         options={k: _plain(v) for k, v in options.items()}, continued=sorted(set(run.continued)))
 
 
+#: Seconds to wait for a Dask scheduler before the address counts as bad input.
+DASK_CONNECT_TIMEOUT = 20.0
+
+
 def _engines(workers: Optional[int], executor: Optional[cf.Executor], scheduler: Optional[str],
              n_todo: int) -> Tuple[Engine, Engine]:
     """``(engine for many jobs, engine for one)``: this process when there is one worker (or one
@@ -234,7 +238,7 @@ def _engines(workers: Optional[int], executor: Optional[cf.Executor], scheduler:
         except ImportError:
             raise InvalidInput("scheduler= needs the 'distributed' package (pip install 'pmoc-rs[cluster]')") from None
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{DASK_CONNECT_TIMEOUT:g}s")
         except (OSError, ValueError, TimeoutError) as exc:
             raise InvalidInput(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
         executor = client.get_executor()
