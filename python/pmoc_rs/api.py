@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Dict, Optional, Sequence, Union
 
+from pmoc_rs import problems as _problems
 from pmoc_rs.methods import Method
 from pmoc_rs.options import (SOLVE_DISCRETIZATION, SOLVE_REFINEMENT, SOLVE_TIME_BUDGET, Budget, Discretization,
                              Refinement, resolve, solve_discretization)
@@ -114,8 +115,6 @@ def solve(problem: Union[Problem, str], method: Union[str, Method, None] = None,
         NLP would not fit in memory (the message says which ``n`` would).
     """
     from pmoc_rs._ipopt import job
-
-    from pmoc_rs import problems as _problems
 
     # Resolved once (a preset built, a problem file read), not again in every refinement round.
     problem = _problems.resolve(problem)

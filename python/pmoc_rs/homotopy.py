@@ -155,14 +155,9 @@ def horizon_copy(problem: Problem, tf_max: float) -> Problem:
     return replace(problem, name=f"{problem.name}@tf<={t:.4g}", tf_bounds=(min(lo, t), t))
 
 
-def _bounded_inputs(problem: Problem) -> List[tuple]:
-    """``(k, j)`` for every actuated joint ``j`` (the ``k``-th actuated one) with a finite input bound."""
-    return list(problem.bounded_inputs())
-
-
 def has_input_bounds(problem: Problem) -> bool:
     """Whether an actuated joint of ``problem`` has a finite input bound (the ``limits`` route's domain)."""
-    return bool(_bounded_inputs(problem))
+    return bool(problem.bounded_inputs())
 
 
 def unpenalized_bounded_inputs(problem: Problem) -> List[int]:
@@ -170,7 +165,7 @@ def unpenalized_bounded_inputs(problem: Problem) -> List[int]:
     bounds leaves their forces free and the relaxed problem without an optimum (a minimum-time
     problem's torques grow without limit as tf shrinks), so the ``limits`` route does not apply."""
     r = np.asarray(problem.effort_weights, float)
-    return [j for k, j in _bounded_inputs(problem) if not r[k] > 0.0]
+    return [j for k, j in problem.bounded_inputs() if not r[k] > 0.0]
 
 
 def _limits_centre(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

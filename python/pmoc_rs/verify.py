@@ -172,9 +172,6 @@ def _gravity(chain, q: np.ndarray) -> np.ndarray:
 # The certificate
 # --------------------------------------------------------------------------------------------
 
-_num = json_safe  # the package's one JSON sanitiser (pmoc_rs.records)
-
-
 @dataclass
 class Certificate:
     """What :func:`verify` found (fields: module docstring). ``certified``: relative off-grid
@@ -227,7 +224,7 @@ class Certificate:
 
     def to_dict(self) -> Dict[str, Any]:
         """A JSON-able dict (non-finite numbers become ``None``)."""
-        return _num(asdict(self))
+        return json_safe(asdict(self))
 
     def summary(self) -> str:
         """A few lines for humans."""

@@ -58,7 +58,7 @@ import numpy as np
 from pmoc_rs.errors import InvalidInput
 from pmoc_rs._ipopt import INTERRUPTED, interrupt_requested, job
 from pmoc_rs.problem import Problem
-from pmoc_rs.options import SEARCH_BOUNDED_DISCRETIZATION, SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION, Budget, Clock
+from pmoc_rs.options import SEARCH_TIME_BUDGET, SOLVE_DISCRETIZATION, Budget, Clock, search_discretization
 from pmoc_rs.solution import Solution, load
 
 from pmoc_rs.search.engine import Engine, FuturesEngine, InlineEngine
@@ -187,12 +187,9 @@ def search(problem: Union[Problem, str, "os.PathLike[str]"], *, starts: Optional
                                f"use {'methods' if key == 'method' else 'guesses' if key == 'guess' else key}")
     if executor is not None and scheduler is not None:
         raise InvalidInput("give executor or scheduler, not both")
-    from pmoc_rs.homotopy import has_input_bounds
-
-    options = dict(DEFAULT_SOLVE)
-    if has_input_bounds(prob):
-        # more, shorter segments where forces saturate (options.SEARCH_BOUNDED_DISCRETIZATION)
-        options.update(n=SEARCH_BOUNDED_DISCRETIZATION.n, segments=SEARCH_BOUNDED_DISCRETIZATION.segments)
+    # more, shorter segments where forces saturate (options.SEARCH_BOUNDED_DISCRETIZATION)
+    mesh = search_discretization(prob)
+    options = {**DEFAULT_SOLVE, "n": mesh.n, "segments": mesh.segments}
     options.update({k: v for k, v in solve_options.items() if not (k in ("n", "segments") and v is None)})
     if not options.get("refine", True):
         options = {k: v for k, v in options.items()
