@@ -52,6 +52,7 @@ PROBLEMS: Dict[str, Any] = {
     "3crobot-ode-12x127": ("3crobot", dict(method="ode", n=12, segments=127, guess="paper")),
     "3crobot-ode-8x200": ("3crobot", dict(method="ode", n=8, segments=200, guess="paper")),
     "3crobot-pmoc-24x58": ("3crobot", dict(method="pmoc", n=24, segments=58, guess="paper")),
+    "3crobot-dae-24x58": ("3crobot", dict(method="dae", n=24, segments=58, guess="paper")),
     "five-link-obstacle-dae-12x115": (five_link_obstacle, dict(method="dae", n=12, segments=115, guess="linear")),
     "acrobot-ode-24x4": ("acrobot", dict(method="ode", n=24, segments=4, guess="paper")),
 }

@@ -98,7 +98,7 @@ def _segment_bounds(segments: Any) -> List[float]:
 
 
 def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto",
-               metric: str = "gauss", segments: Any = None) -> Dict[str, Any]:
+               metric: str = "gauss", segments: Any = None, velocities: bool = True) -> Dict[str, Any]:
     """The NLP of ``build_core(problem, method, n, grid, metric, segments=segments)`` in CasADi SX:
     ``{'x', 'f', 'g'}``, with the layout of ``rust/src/transcription/layout.rs``.
 
@@ -112,7 +112,11 @@ def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto
       ``ode``: kinematic rows ``D_tau Q - h_k V`` (all ``N d``), then dynamic rows
       ``D_tau V - h_k a(q, V, u, p)``, ``a = M(q)^{-1} (u - B v + L_q - L_vq v)`` with ``M``,
       ``L_q``, ``L_vq v`` by CasADi's AD of the symbolic Lagrangian and ``casadi.solve`` on the
-      symbolic ``M``;
+      symbolic ``M``; that is ``velocities=True`` (the default ``pmoc_rs.methods.Ode()``). The
+      condensed ``ode`` (``velocities=False``, ``Ode("eliminated")``) has no ``V``: its rows
+      are the dynamic rows with ``V = D_tau Q / h_k`` (no kinematic rows), its junctions and
+      boundary rows those of ``dae``'s layout with velocity continuity
+      ``l(1) D_tau Q_j / h_j - l(-1) D_tau Q_{j+1} / h_{j+1}`` for the momentum rows;
     - junctions ``j = 0..K-2`` (``2d`` rows each): ``l(1) Q_j - l(-1) Q_{j+1}``, then momentum
       matching ``L_v(end of j) - L_v(start of j+1)`` (``ode``: ``l(1) V_j - l(-1) V_{j+1}``);
     - boundary: ``l(-1) Q_0 - q0``, ``l(-1) D_tau Q_0 - h_0 v0`` (``ode``: ``l(-1) V_0 - v0``),
@@ -152,7 +156,7 @@ def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto
     design = list(problem.design)
     npar = len(design)
     free = bool(problem.free_tf)
-    has_v = method == "ode"
+    has_v = method == "ode" and bool(velocities)
     nn = n * nseg
     nu0 = nn * d * (2 if has_v else 1)                       # start of U
     nv = nu0 + nn * na + int(free) + npar
@@ -179,15 +183,18 @@ def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto
     D = ca.DM(dt)
     node_major = lambda m: ca.reshape(m.T, m.numel(), 1)    # noqa: E731  (rows g d + k)
     rows: List[Any] = []
-    if has_v:
+    if method == "ode":
         us = ca.SX.sym("u", d)
         mass = ca.jacobian(lv, vs)
         rhs = us - ca.DM(damping) * vs + lq - ca.jtimes(lv, qs, vs)
         acc = ca.Function("a", [qs, vs, us, ps], [ca.solve(mass, rhs)])
+        if not has_v:  # condensed: V = D_tau Q / h_k
+            V = ca.vertcat(*[ca.mtimes(D, Q[seg[k], :]) / h[k] for k in range(nseg)])
         A = acc.map(nn)(Q.T, V.T, UF.T, ca.repmat(p, 1, nn)).T   # (N x d)
-        kin = [ca.mtimes(D, Q[seg[k], :]) - h[k] * V[seg[k], :] for k in range(nseg)]
         dyn = [ca.mtimes(D, V[seg[k], :]) - h[k] * A[seg[k], :] for k in range(nseg)]
-        rows += [node_major(r) for r in kin] + [node_major(r) for r in dyn]
+        if has_v:
+            rows += [node_major(ca.mtimes(D, Q[seg[k], :]) - h[k] * V[seg[k], :]) for k in range(nseg)]
+        rows += [node_major(r) for r in dyn]
     else:
         dl = ca.Function("dL", [qs, vs, ps], [lq, lv])
         X = ca.vertcat(*[ca.mtimes(D, Q[seg[k], :]) for k in range(nseg)])
@@ -208,7 +215,7 @@ def casadi_nlp(problem: Any, method: str, n: int, grid: str = "chebyshev-lobatto
     L0d, LFd = ca.DM(l0 @ dt).T, ca.DM(lf @ dt).T
     for j in range(nseg - 1):
         rows.append((ca.mtimes(LF, Q[seg[j], :]) - ca.mtimes(L0, Q[seg[j + 1], :])).T)
-        if has_v:
+        if method == "ode":
             rows.append((ca.mtimes(LF, V[seg[j], :]) - ca.mtimes(L0, V[seg[j + 1], :])).T)
         else:
             # Momentum matching: L_v at each side's end point, v = 2 (l D_tau Q) / (f s).

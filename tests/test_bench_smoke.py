@@ -22,6 +22,7 @@ import linear_algebra  # noqa: E402
 
 import pmoc_rs as pm  # noqa: E402
 from pmoc_rs import problems  # noqa: E402
+from pmoc_rs.methods import Ode  # noqa: E402
 from pmoc_rs.solve import build_core  # noqa: E402
 
 try:
@@ -45,8 +46,12 @@ def _compare(problem, method: str, n: int, segments: int, seed: int = 1) -> None
     random point, to round-off relative to the largest entry."""
     import casadi as ca
 
-    core = build_core(problem, method, n, "chebyshev-lobatto", "gauss", segments=segments)
-    nlp = vs_casadi.casadi_nlp(problem, method, n, segments=segments)
+    # "ode": the default Ode() (velocity unknowns); "ode-c": the condensed Ode("eliminated").
+    condensed = method == "ode-c"
+    method = "ode" if condensed else method
+    meth = Ode("eliminated") if condensed else method
+    core = build_core(problem, meth, n, "chebyshev-lobatto", "gauss", segments=segments)
+    nlp = vs_casadi.casadi_nlp(problem, method, n, segments=segments, velocities=not condensed)
     assert nlp["x"].numel() == core.n_vars and nlp["g"].numel() == core.n_cons
     rng = np.random.default_rng(seed)
     z = rng.uniform(-1.0, 1.0, core.n_vars)
@@ -79,14 +84,14 @@ def _compare(problem, method: str, n: int, segments: int, seed: int = 1) -> None
 @needs_casadi
 @pytest.mark.parametrize("segments", [1, 3])
 @pytest.mark.parametrize("name", ["acrobot", "3crobot-l"])
-@pytest.mark.parametrize("method", ["pmoc", "dae", "ode"])
+@pytest.mark.parametrize("method", ["pmoc", "dae", "ode", "ode-c"])
 def test_casadi_nlp_matches_nlpcore(name: str, method: str, segments: int) -> None:
     _compare(problems.get(name), method, 10 if segments == 1 else 6, segments)
 
 
 @needs_casadi
 @pytest.mark.parametrize("free_tf", [True, False])
-@pytest.mark.parametrize("method", ["pmoc", "dae", "ode"])
+@pytest.mark.parametrize("method", ["pmoc", "dae", "ode", "ode-c"])
 def test_casadi_nlp_damping_weights_free_ends(method: str, free_tf: bool) -> None:
     """Viscous damping, effort and time weights, a passive middle joint, free (nan) final
     values, fixed or free tf, two segments."""

@@ -9,7 +9,7 @@ from typing import final
 __all__ = ["Block", "ChainCore", "ConvergenceError", "GridCore", "InvalidInput", "Layout", "MAX_HULL_NODES", "NlpCore",
            "PmocError", "SingularMatrixError", "__version__",
            "_panic_for_test", "barycentric_weights", "differentiation_matrix", "dynamics_jacobian", "gauss", "gauss_lobatto", "gauss_radau", "golub_welsch",
-           "interpolation_matrix", "simulate_step"]
+           "interpolation_matrix", "ipopt_solve", "simulate_step"]
 
 __version__: str
 MAX_HULL_NODES: int
@@ -115,6 +115,17 @@ def simulate_step(
     chain: ChainCore, q0: list[float], p0: list[float], u: NDArray[np.float64], h: float, n: int,
     grid: str, metric: str, method: str, quadrature_points: int | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int, float]: ...
+
+# --- Ipopt's C interface (pmoc_rs._ipopt's "c" driver) ---
+
+def ipopt_solve(
+    core: NlpCore, library: str, x0: NDArray[np.float64], lb: NDArray[np.float64], ub: NDArray[np.float64],
+    cl: NDArray[np.float64], cu: NDArray[np.float64], options: list[tuple[str, str | int | float]],
+    intermediate: object | None = None,
+) -> dict[str, object]:
+    """Ipopt (the library at ``library``) on ``core``: callbacks in Rust, the GIL released; a dict
+    of ``status``, ``x``, ``g``, ``obj_val``, ``mult_g``, ``mult_x_L``, ``mult_x_U``, ``callbacks_s``."""
+    ...
 
 # --- transcription ---
 @final

@@ -1,5 +1,13 @@
 """The only module that imports cyipopt: one Ipopt run on an NLP given by callbacks.
 
+Two drivers run the same Ipopt (the library cyipopt's wheel ships): ``"c"``, Ipopt's C interface
+called from Rust (``_core.ipopt_solve``: the callbacks evaluate the Rust NLP and write into
+Ipopt's arrays with the GIL released, nothing per value in Python), the default whenever that
+library is found; and ``"cyipopt"``, cyipopt's ``Problem`` (its callbacks copy each Jacobian and
+Hessian value through a Python index, ~90 ns per value: 45 ms per iteration at 1392 nodes of
+the condensed ``ode``). ``PMOC_IPOPT_DRIVER=cyipopt`` forces the latter (``bench/`` compares
+them), ``PMOC_IPOPT_LIBRARY`` names another libipopt 3.14.
+
 Known traps handled here (from cyipopt's users): Ipopt wants the Hessian's lower triangle
 only (the Rust core emits exactly that); ``n`` and ``m`` must be plain Python ints; option
 values are strictly typed (an int option given as a float is an error, so values are checked
@@ -189,6 +197,45 @@ def available_linear_solvers() -> list:
     return found
 
 
+#: The values of ``PMOC_IPOPT_DRIVER``.
+DRIVERS = ("c", "cyipopt")
+
+
+def ipopt_library() -> Optional[str]:
+    """The path of the Ipopt shared library that cyipopt's wheel ships (``PMOC_IPOPT_LIBRARY``
+    when set), or None when there is none to open (then cyipopt drives Ipopt)."""
+    import glob
+    import importlib.util
+    import os
+
+    env = os.environ.get("PMOC_IPOPT_LIBRARY")
+    if env:
+        if not os.path.isfile(env):
+            raise InvalidInput(f"PMOC_IPOPT_LIBRARY={env!r} is not a file")
+        return env
+    spec = importlib.util.find_spec("ipopt_wrapper")  # cyipopt's extension module
+    if spec is None or not spec.origin:
+        return None
+    site = os.path.dirname(spec.origin)
+    found = sorted(glob.glob(os.path.join(site, "cyipopt_wheels.libs", "libipopt*.so*")))
+    return found[0] if found else None
+
+
+def driver() -> str:
+    """The driver :func:`run_ipopt` uses (module doc): ``PMOC_IPOPT_DRIVER`` when set, else
+    ``"c"`` when :func:`ipopt_library` finds the library, else ``"cyipopt"``."""
+    import os
+
+    env = os.environ.get("PMOC_IPOPT_DRIVER")
+    if env:
+        if env not in DRIVERS:
+            raise InvalidInput(f"PMOC_IPOPT_DRIVER={env!r}; valid: {', '.join(DRIVERS)}")
+        if env == "c" and ipopt_library() is None:
+            raise InvalidInput("PMOC_IPOPT_DRIVER=c but no Ipopt library was found (set PMOC_IPOPT_LIBRARY)")
+        return env
+    return "c" if ipopt_library() is not None else "cyipopt"
+
+
 #: Set by the SIGINT handler that :func:`interruptible` installs; read by every Ipopt iteration.
 _INTERRUPT = threading.Event()
 
@@ -259,28 +306,30 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
               cl: Optional[np.ndarray] = None, cu: Optional[np.ndarray] = None) -> IpoptResult:
     """Solves ``min f(z) s.t. cl <= c(z) <= cu, lb <= z <= ub`` with Ipopt (MUMPS); ``cl = cu = 0``
     (equalities) unless given."""
-    import cyipopt
-
     if hessian not in ("exact", "limited-memory"):
         raise InvalidInput(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
     cb = _Callbacks(core, progress)
     n, m = int(core.n_vars), int(core.n_cons)
     cl = np.zeros(m) if cl is None else np.asarray(cl, dtype=float)
     cu = np.zeros(m) if cu is None else np.asarray(cu, dtype=float)
-    nlp = cyipopt.Problem(n=n, m=m, problem_obj=cb, lb=lb, ub=ub, cl=cl, cu=cu)
     opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian,
                             "honor_original_bounds": "yes"}
     opts.update(options)
-    for key, value in opts.items():
-        typed = _typed_option(key, value)
-        try:
-            nlp.add_option(key, typed)
-        except (TypeError, ValueError) as exc:  # unknown name or value of the wrong kind
-            raise InvalidInput(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
+    typed = [(key, _typed_option(key, value)) for key, value in opts.items()]
+    from pmoc_rs import _core
+
+    # The C driver evaluates the Rust NLP directly: a Python wrapper around it (a bench's timer)
+    # goes through cyipopt.
+    library = ipopt_library() if driver() == "c" and isinstance(core, _core.NlpCore) else None
+    x0 = np.ascontiguousarray(x0, dtype=float)
     t0 = time.perf_counter()
     with interruptible():
         try:
-            x, info = nlp.solve(np.ascontiguousarray(x0, dtype=float))
+            if library is not None:
+                info = _solve_c(core, library, x0, lb, ub, cl, cu, typed, cb)
+                x = info["x"]
+            else:
+                x, info = _solve_cyipopt(core, x0, lb, ub, cl, cu, typed, cb)
         except SingularMatrixError as exc:
             # Physical chains have an SPD mass matrix at every q: singular means degenerate data.
             raise InvalidInput(f"the chain's mass matrix became singular during the solve ({exc}): degenerate "
@@ -296,11 +345,45 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         if "linear_solver" in opts:
             extra = f"; linear solvers available in this Ipopt build: {', '.join(available_linear_solvers())}"
         raise InvalidInput(f"Ipopt rejected the options {given} (invalid_option){extra}")
-    msg = info.get("status_msg", b"")
+    msg = info.get("status_msg", status.replace("_", " "))
     msg = msg.decode() if isinstance(msg, bytes) else str(msg)
     return IpoptResult(
         x=np.asarray(x, dtype=float), status_code=code, status=status,
         message=msg, success=code in SUCCESS_CODES, iterations=cb.iterations, obj=float(info["obj_val"]),
         mult_g=np.asarray(info["mult_g"], dtype=float), mult_x_L=np.asarray(info["mult_x_L"], dtype=float),
-        mult_x_U=np.asarray(info["mult_x_U"], dtype=float), ipopt_s=ipopt_s, callbacks_s=cb.seconds,
+        mult_x_U=np.asarray(info["mult_x_U"], dtype=float), ipopt_s=ipopt_s,
+        callbacks_s=float(info.get("callbacks_s", cb.seconds)),
         history=cb.history)
+
+
+def _solve_cyipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray, cl: np.ndarray, cu: np.ndarray,
+                   typed: list, cb: _Callbacks) -> tuple:
+    """One run through cyipopt's ``Problem`` (the fallback driver)."""
+    import cyipopt
+
+    nlp = cyipopt.Problem(n=int(core.n_vars), m=int(core.n_cons), problem_obj=cb, lb=lb, ub=ub, cl=cl, cu=cu)
+    for key, value in typed:
+        try:
+            nlp.add_option(key, value)
+        except (TypeError, ValueError) as exc:  # unknown name or value of the wrong kind
+            raise InvalidInput(f"Ipopt rejected the option {key}={value!r}: {' '.join(str(exc).split())}") from None
+    return nlp.solve(x0)
+
+
+def _solve_c(core: Any, library: str, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray, cl: np.ndarray,
+             cu: np.ndarray, typed: list, cb: _Callbacks) -> Dict[str, Any]:
+    """One run through Ipopt's C interface from Rust (``_core.ipopt_solve``); ``cb.intermediate``
+    is called once per iteration, as cyipopt calls it."""
+    import cyipopt  # noqa: F401  (loads libipopt with its bundled MUMPS, which have no RPATH of their own)
+
+    from pmoc_rs import _core
+
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    try:
+        return _core.ipopt_solve(core, library, x0, f64(lb), f64(ub), f64(cl), f64(cu), typed, cb.intermediate)
+    except InvalidInput:
+        raise
+    except ValueError as exc:  # a rejected option: the message names it
+        if "option" not in str(exc):
+            raise
+        raise InvalidInput(" ".join(str(exc).split())) from None

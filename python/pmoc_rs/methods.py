@@ -119,11 +119,15 @@ class NlpSpec:
     path: Tuple[PathConstraint, ...] = ()
     hull: Tuple[HullBound, ...] = ()
     soft_goal: Tuple[Tuple[int, float], ...] = ()
+    #: ``ode`` only: the nodal velocities as unknowns (with kinematic rows) instead of eliminated
+    #: (``V = D_tau Q / h``, the condensed NLP; docs/theory.md §4).
+    velocities: bool = False
 
 
 def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str = "gauss",
              quadrature_points: Optional[int] = None, segments: Any = None,
-             phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = ()) -> NlpSpec:
+             phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = (),
+             velocities: bool = False) -> NlpSpec:
     """The :class:`NlpSpec` of ``problem`` for the Rust method name ``method``."""
     fixed = {k: tuple(np.nan_to_num(getattr(problem, k), nan=0.0).tolist()) for k in ("q0", "v0", "qf", "vf")}
     return NlpSpec(
@@ -134,7 +138,7 @@ def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str = "ga
         effort_weights=tuple(float(x) for x in problem.effort_weights), time_weight=float(problem.time_weight),
         phases=tuple(phases or ()), path=tuple(problem.path_constraints), hull=tuple(hull),
         soft_goal=tuple((int(i), float(problem.goal_weights[i])) for i in np.flatnonzero(problem.goal_weights > 0)),
-        **fixed)
+        velocities=bool(velocities), **fixed)
 
 
 @dataclass(frozen=True)
@@ -145,7 +149,8 @@ class Method:
 
     #: The name of ``pm.solve(method=...)``, of solution files and of the Rust transcription.
     name: ClassVar[str] = ""
-    #: Whether nodal velocities are unknowns of the NLP (``v_bounds`` need them).
+    #: Whether the method can hold nodal velocities as unknowns of the NLP (``v_bounds`` need
+    #: them); whether a given NLP does is :meth:`velocity_unknowns`.
     has_velocity: ClassVar[bool] = False
     #: Whether the nodes are polynomial nodes, segment by segment (hp meshes, moving phase
     #: boundaries, Bernstein hull rows, the switching structure); False for step methods.
@@ -176,12 +181,16 @@ class Method:
             raise InvalidInput(f"quadrature_points={quadrature_points!r} only applies to method 'galerkin'")
         return cls()
 
+    def velocity_unknowns(self, problem: Problem) -> bool:
+        """Whether the NLP of ``problem`` holds the nodal velocities as unknowns."""
+        return self.has_velocity
+
     def width(self, problem: Problem) -> int:
         """Unknowns per node: the coordinates, their velocities where those are unknowns, the
         actuated forces."""
         d = int(problem.chain.n_links)
         na = int(np.count_nonzero(np.asarray(problem.chain.actuated, bool)))
-        return (2 * d if self.has_velocity else d) + na
+        return (2 * d if self.velocity_unknowns(problem) else d) + na
 
     def estimate_memory(self, problem: Problem, n: int, n_segments: int) -> float:
         """An upper estimate (bytes) of what the NLP and its factorization need. Per segment the
@@ -195,7 +204,10 @@ class Method:
 
     def check(self, problem: Problem, phases: Optional[Sequence[int]], hull: Sequence[HullBound]) -> None:
         """An InvalidInput when the problem asks for what this method cannot do."""
-        if problem.v_bounds is not None and not self.has_velocity:
+        if problem.v_bounds is not None and not self.velocity_unknowns(problem):
+            if self.has_velocity:
+                raise InvalidInput(f"v_bounds need the velocities as unknowns: {self!r} eliminates them "
+                                   "(use the default Ode(), velocities='unknowns')")
             raise InvalidInput(f"v_bounds need method 'ode' (the only one with velocity unknowns), not {self.name!r}")
         if problem.path_constraints and not self.supports_path:
             raise InvalidInput(f"method {self.name!r} has no path constraints; {len(problem.path_constraints)} given "
@@ -245,12 +257,43 @@ class Dae(Method):
     name: ClassVar[str] = "dae"
 
 
+#: The values of ``Ode(velocities=...)``.
+ODE_VELOCITIES = ("unknowns", "eliminated")
+
+
 @dataclass(frozen=True)
 class Ode(Method):
-    """Collocation of the first-order ODE ``q' = v, v' = a(q, v, u)``: velocities are unknowns."""
+    """Collocation of the first-order ODE ``q' = v, v' = a(q, v, u)`` at the nodes.
+
+    ``velocities``: ``"unknowns"`` (the default) keeps the nodal velocities ``V`` as unknowns with
+    the kinematic rows ``D Q = V`` (``v_bounds`` are bounds on ``V``); ``"eliminated"`` solves the
+    condensed NLP, in which ``V = D_tau Q / h`` (exactly what the kinematic rows impose) and only
+    ``q``, ``u`` are unknowns. Both are the same NLP in exact arithmetic (same feasible set, same
+    optimum). The condensed one has a third fewer unknowns, half the dynamics rows and a KKT
+    matrix MUMPS factors with ~5x less work at 1000+ nodes (3-link 24 x 58: 144 against 297 ms
+    per iteration), but Ipopt converges on it in more iterations from cold starts (its rows hold
+    ``D_tau^2``, entries ~n^4; on the acrobot search 2-10x the iterations per run, 133 s against
+    46 s: docs/performance.md), so it is the choice for large meshes from good starts, not the
+    default."""
 
     name: ClassVar[str] = "ode"
     has_velocity: ClassVar[bool] = True
+    velocities: str = "unknowns"
+
+    def __post_init__(self) -> None:
+        if self.velocities not in ODE_VELOCITIES:
+            raise InvalidInput(f"Ode velocities must be one of {', '.join(ODE_VELOCITIES)}, got {self.velocities!r}")
+
+    def __repr__(self) -> str:
+        return "Ode()" if self.velocities == "unknowns" else f"Ode(velocities={self.velocities!r})"
+
+    def velocity_unknowns(self, problem: Problem) -> bool:
+        return self.velocities == "unknowns"
+
+    def build(self, problem: Problem, n: int, grid: str, segments: Any = None,
+              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = ()) -> Any:
+        return _core.NlpCore(nlp_spec(problem, self.name, n, grid, "gauss", None, segments, phases, hull,
+                                      velocities=self.velocity_unknowns(problem)))
 
 
 #: Most Gauss–Legendre points of galerkin.

@@ -180,7 +180,7 @@ def hull_bounds(problem: Problem, method: Union[str, Method]) -> List[HullBound]
     ``v`` (``ode``) and ``u`` (actuated joints) with a finite bound, in that order."""
     act = np.flatnonzero(problem.chain.actuated)
     out = []
-    for name in ("q", "v", "u") if as_method(method).has_velocity else ("q", "u"):
+    for name in ("q", "v", "u") if as_method(method).velocity_unknowns(problem) else ("q", "u"):
         box = _box(problem, name, list(act))
         if box is None:
             continue

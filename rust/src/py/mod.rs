@@ -5,6 +5,7 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod ipopt;
 mod kernel;
 mod mechanics;
 mod tracking;
@@ -14,6 +15,7 @@ mod verification;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    ipopt::register(m)?;
     kernel::register(m)?;
     mechanics::register(m)?;
     tracking::register(m)?;

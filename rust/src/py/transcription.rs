@@ -23,11 +23,12 @@ pub struct NlpCore {
     layout: Py<LayoutPy>,
 }
 
-fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>) -> crate::Result<Method> {
+fn parse_method(method: &str, metric: &str, n: usize, points: Option<usize>, velocities: bool) -> crate::Result<Method> {
     Ok(match method {
         "pmoc" => Method::Pmoc(MetricKind::parse(metric)?),
         "dae" => Method::Dae,
-        "ode" => Method::Ode,
+        "ode" if velocities => Method::Ode,
+        "ode" => Method::OdeCondensed,
         "galerkin" => Method::Galerkin { points: points.unwrap_or((3 * n).div_ceil(2)) },
         other => {
             return Err(Error::InvalidArgument(format!(
@@ -62,6 +63,8 @@ struct SpecArg<'py> {
     path: Vec<PathArg>,
     hull: Vec<HullArg>,
     soft_goal: Vec<(usize, f64)>,
+    /// `ode` only: the velocities as unknowns (else eliminated, the condensed NLP).
+    velocities: bool,
 }
 
 /// A path constraint (`pmoc_rs.PathConstraint`), read by attribute: kind `"tip"` (its `axis`,
@@ -109,9 +112,9 @@ impl NlpCore {
     #[new]
     fn new(py: Python<'_>, spec: SpecArg<'_>) -> PyResult<NlpCore> {
         let chain = spec.chain.inner.clone();
-        let SpecArg { design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points, segments, effort_weights, time_weight, phases, path, hull, soft_goal, .. } = spec;
+        let SpecArg { design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points, segments, effort_weights, time_weight, phases, path, hull, soft_goal, velocities, .. } = spec;
         let inner = detach(py, move || {
-            let method = parse_method(&method, &metric, n, quadrature_points)?;
+            let method = parse_method(&method, &metric, n, quadrature_points, velocities)?;
             let grid = GridKind::parse(&grid)?;
             let design = Design::new(&chain, design)?;
             let path = path.into_iter().map(PathArg::parse).collect::<crate::Result<Vec<_>>>()?;
@@ -211,6 +214,11 @@ impl NlpCore {
 }
 
 impl NlpCore {
+    /// The NLP (for the Ipopt driver, `py/ipopt.rs`).
+    pub(super) fn transcription(&self) -> &dyn Transcription {
+        &*self.inner
+    }
+
     fn wrap<T: Transcription + 'static>(py: Python<'_>, inner: T) -> PyResult<NlpCore> {
         let layout = Py::new(py, LayoutPy::from(&inner.decision_layout()))?;
         Ok(NlpCore { inner: Box::new(inner), layout })

@@ -70,12 +70,13 @@ fn check_derivatives(nlp: &Nlp, seed: u64) -> (f64, f64, f64) {
     check_nlp(nlp, &z, &lambda, sigma, &name)
 }
 
-const METHODS: [Method; 6] = [
+const METHODS: [Method; 7] = [
     Method::Pmoc(MetricKind::Gauss),
     Method::Pmoc(MetricKind::Lobatto),
     Method::Pmoc(MetricKind::Quadrature),
     Method::Dae,
     Method::Ode,
+    Method::OdeCondensed,
     Method::Galerkin { points: 8 },
 ];
 
@@ -324,7 +325,7 @@ fn damping_changes_the_rows_and_zero_damping_changes_nothing() {
         let moved: Vec<usize> = (0..a.len()).filter(|&i| a[i] != b[i]).collect();
         assert!(!moved.is_empty(), "{method:?}: damping did not change the rows");
         assert!(moved.iter().all(|&i| i < nd), "{method:?}: damping changed non-dynamics rows {moved:?}");
-        if method != Method::Ode {
+        if !method.is_ode() {
             assert!(moved.iter().all(|&i| i % 2 == 0), "{method:?}: damping on joint 0 changed joint 1 rows {moved:?}");
         }
     }
@@ -761,7 +762,7 @@ fn row_blocks_derivatives_match_finite_differences() {
             }
         }
     }
-    assert_eq!(n_checked, 72);
+    assert_eq!(n_checked, 84);
 }
 
 #[test]
@@ -850,4 +851,82 @@ fn bad_row_blocks_are_errors() {
         let err = Nlp::new(sp).err().expect("a bad block is an error").to_string();
         assert!(err.contains(want), "{err:?} lacks {want:?}");
     }
+}
+
+/// The condensed `ode`'s `z` lifted to the velocity-unknown NLP's: `V = D_tau Q / h`.
+fn lift_condensed(cond: &Nlp, full: &Nlp, z: &[f64]) -> Vec<f64> {
+    let (lc, lv) = (cond.layout(), full.layout());
+    let nq = lc.n_nodes * lc.n_links;
+    let mut out = z[..nq].to_vec();
+    out.extend(cond.q_derivative(z).unwrap());
+    out.extend_from_slice(&z[nq..]);
+    assert_eq!(out.len(), lv.n_vars());
+    out
+}
+
+#[test]
+fn condensed_ode_is_the_velocity_unknown_ode_at_v_equal_dq() {
+    // At V = D_tau Q / h the kinematic rows vanish and every other row and the cost of the
+    // velocity-unknown NLP equal the condensed NLP's: the same NLP on fewer unknowns. Over
+    // free and fixed tf, segments, moving boundaries, design lengths, damping and row blocks.
+    let mut cases = vec![];
+    for &free in &[true, false] {
+        let (c, d) = three_link_design();
+        cases.push(spec(c, d, Method::Ode, GridKind::LegendreGauss, 5, free));
+        let (c, d) = acrobot();
+        let mut sp = with_blocks(spec(c, d, Method::Ode, GridKind::ChebyshevLobatto, 6, free));
+        sp.hull.retain(|h| h.block != Sampled::V);
+        sp.segments = vec![0.0, 0.3, 0.55, 1.0];
+        cases.push(sp.clone());
+        sp.phases = vec![0, 0, 1];
+        cases.push(sp);
+        for (chain, design, grid) in damped_chains().into_iter().take(2) {
+            let mut sp = spec(chain, design, Method::Ode, grid, 5, free);
+            sp.segments = vec![0.0, 0.4, 1.0];
+            sp.time_weight = 0.3;
+            cases.push(sp);
+        }
+    }
+    let mut worst = 0.0_f64;
+    for (ci, sp) in cases.into_iter().enumerate() {
+        let full = Nlp::new(sp.clone()).unwrap();
+        let cond = Nlp::new(Spec { method: Method::OdeCondensed, ..sp }).unwrap();
+        let (lc, lv) = (cond.layout().clone(), full.layout().clone());
+        assert!(!lc.has_velocity && lv.has_velocity);
+        assert_eq!(lv.n_vars() - lc.n_vars(), lc.n_nodes * lc.n_links);
+        assert_eq!(lv.n_cons() - lc.n_cons(), lc.n_nodes * lc.n_links);
+        let z = random_z(&cond, &mut Lcg(900 + ci as u64));
+        let zv = lift_condensed(&cond, &full, &z);
+        let (cc, cv) = (cond.constraints(&z).unwrap(), full.constraints(&zv).unwrap());
+        let nd = lc.n_nodes * lc.n_links;
+        let scale = 1.0 + cv.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        // Kinematic rows vanish; dynamic rows and everything after agree row for row.
+        for (i, x) in cv[..nd].iter().enumerate() {
+            assert!(x.abs() <= 1e-12 * scale, "case {ci}: kinematic row {i} = {x:e}");
+        }
+        // The boundary velocity rows are linear in (Q, s) for the condensed NLP: l D_tau Q - h v,
+        // h times the ode's l V - v (h the first / last segment's half length).
+        let half = |seg: usize| {
+            let s = if lc.n_phases > 0 { z[lc.scale() + cond.spec().phases[seg]] } else if lc.free_tf { z[lc.tf()] } else { cond.spec().tf };
+            0.5 * s * (cond.spec().segments[seg + 1] - cond.spec().segments[seg])
+        };
+        let (b, d, k) = (lc.boundary(), lc.n_links, lc.n_segments);
+        for (i, (a, b_)) in cc.iter().zip(&cv[nd..]).enumerate() {
+            let b_ = if (b + d..b + 2 * d).contains(&i) {
+                b_ * half(0)
+            } else if (b + 3 * d..b + 4 * d).contains(&i) {
+                b_ * half(k - 1)
+            } else {
+                *b_
+            };
+            let (a, b) = (a, &b_);
+            let e = (a - b).abs() / scale;
+            worst = worst.max(e);
+            assert!(e <= 1e-12, "case {ci}: row {i}: condensed {a:e} vs ode {b:e}");
+        }
+        let (ja, jb) = (cond.objective(&z).unwrap(), full.objective(&zv).unwrap());
+        assert!((ja - jb).abs() <= 1e-13 * (1.0 + jb.abs()), "case {ci}: cost {ja} vs {jb}");
+        assert_eq!(cond.node_values(&z).unwrap().v, full.node_values(&zv).unwrap().v);
+    }
+    eprintln!("condensed vs velocity-unknown ode: worst row difference {worst:.1e}");
 }

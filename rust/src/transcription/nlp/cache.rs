@@ -27,6 +27,8 @@ pub(super) struct OdeData {
     pub(super) a: Vec<f64>,
     /// Lower Cholesky factors of the mass matrices (`N d^2`).
     pub(super) chol: Vec<f64>,
+    /// `D_tau^2 Q` per node (`N d`; the condensed `ode` only, else empty).
+    pub(super) ddq: Vec<f64>,
     /// `da/dx` (`N d n_x`), computed on the first Jacobian or Hessian call at `z`.
     pub(super) jac: OnceLock<Result<Vec<f64>>>,
 }
@@ -115,16 +117,26 @@ impl Nlp {
             col.values(&self.spec.design, &qp.data, &xp.data, s, set.f, p, &mut f)?;
             sets.push((xs, f));
         }
-        let ode = if self.spec.method == Method::Ode {
+        let ode = if self.spec.method.is_ode() {
             let node = self.ode_node();
             let nx = node.n_x();
             let nn = self.layout.n_nodes;
             let mut xs = vec![0.0; nn * nx];
+            // The condensed ode's velocities V = D_tau Q / h and D_tau^2 Q, per segment.
+            let (vel, ddq) = if self.condensed() {
+                let mut ddq = Vec::with_capacity(nn * d);
+                for seg in 0..self.layout.n_segments {
+                    ddq.extend(self.dtau2.matmul(&self.seg_mat(z, 0, seg)).data);
+                }
+                (self.q_derivative(z)?, ddq)
+            } else {
+                (vec![], vec![])
+            };
             for g in 0..nn {
                 let x = &mut xs[g * nx..(g + 1) * nx];
                 for k in 0..d {
                     x[k] = z[self.layout.qi(g, k)];
-                    x[d + k] = z[self.layout.vi(g, k)];
+                    x[d + k] = if self.condensed() { vel[g * d + k] } else { z[self.layout.vi(g, k)] };
                 }
                 for a_ in 0..self.act.len() {
                     x[2 * d + a_] = z[self.layout.ui(g, a_)];
@@ -140,7 +152,7 @@ impl Nlp {
                 Ok((a, chol))
             })?;
             let (a, chol): (Vec<Vec<f64>>, Vec<Vec<f64>>) = parts.into_iter().unzip();
-            Some(OdeData { xs, a: a.concat(), chol: chol.concat(), jac: OnceLock::new() })
+            Some(OdeData { xs, a: a.concat(), chol: chol.concat(), ddq, jac: OnceLock::new() })
         } else {
             None
         };

@@ -12,7 +12,7 @@ impl Nlp {
         check_finite("lambda", lambda)?;
         check_finite("obj_factor", &[sigma])?;
         let loc = self.local(z)?;
-        if self.spec.method == Method::Ode {
+        if self.spec.method.is_ode() {
             self.ode_jac(&loc)?;
         }
         let (mut r, mut c, mut v) = (vec![], vec![], Vec::with_capacity(self.hess_rows.len()));
@@ -156,7 +156,9 @@ impl Nlp {
         let sigma = data.map(|(_, sg, _, _)| sg).unwrap_or(0.0);
         // Segment `seg`'s s (1 for the structure).
         let s_at = |seg: usize| data.map(|(z, ..)| self.seg_s(z, seg)).unwrap_or(1.0);
-        if self.spec.method == Method::Ode {
+        if self.condensed() {
+            self.emit_condensed_hessian(data, sigma, &mut push);
+        } else if self.spec.method == Method::Ode {
             self.emit_ode_hessian(data, sigma, &mut push);
         } else {
             let slots = self.s_slots();

@@ -25,7 +25,7 @@ impl Nlp {
     /// Jacobian values in the order of [`Nlp::jacobian_structure`].
     pub fn jacobian(&self, z: &[f64]) -> Result<Vec<f64>> {
         let loc = self.local(z)?;
-        if self.spec.method == Method::Ode {
+        if self.spec.method.is_ode() {
             self.ode_jac(&loc)?;
         } else {
             self.local_jac(&loc)?;
@@ -137,7 +137,9 @@ impl Nlp {
             vals.push(v);
         };
         let val = |f: &dyn Fn() -> f64| if data.is_some() { f() } else { 0.0 };
-        if self.spec.method == Method::Ode {
+        if self.condensed() {
+            self.emit_condensed_jacobian(data, &mut push);
+        } else if self.spec.method == Method::Ode {
             self.emit_ode_jacobian(data, &mut push);
         } else {
             let jacs = data.map(|(_, loc)| self.local_jac(loc).expect("checked in jacobian()"));
@@ -204,6 +206,8 @@ impl Nlp {
                     for &i in &nz0 {
                         push(base + d + k, l.vi((j + 1) * n + i, k), -self.l0[i]);
                     }
+                } else if self.condensed() {
+                    self.emit_condensed_junction_jacobian(data.map(|(z, _)| z), j, k, &mut push);
                 }
             }
         }

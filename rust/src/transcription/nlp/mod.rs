@@ -60,6 +60,7 @@ mod cache;
 mod hessian;
 mod jacobian;
 mod ode;
+mod ode_condensed;
 mod operators;
 mod rows;
 
@@ -80,19 +81,28 @@ use crate::spectral::{Grid, GridKind, MetricKind};
 pub enum Method {
     Pmoc(MetricKind),
     Dae,
+    /// `ode` with the nodal velocities `V` as unknowns (and kinematic rows `D_tau Q = h V`).
     Ode,
+    /// `ode` with the velocities eliminated, `V = D_tau Q / h` (`ode_condensed`): the same
+    /// feasible set and optimum on a third fewer unknowns.
+    OdeCondensed,
     /// De-aliased, exactly variational PMOC with `points` Gauss–Legendre points.
     Galerkin { points: usize },
 }
 
 impl Method {
+    /// Whether the rows are the forward dynamics at the nodes (either `ode`).
+    pub fn is_ode(&self) -> bool {
+        matches!(self, Method::Ode | Method::OdeCondensed)
+    }
+
     pub const NAMES: [&'static str; 4] = ["pmoc", "dae", "ode", "galerkin"];
 
     pub fn name(&self) -> &'static str {
         match self {
             Method::Pmoc(_) => "pmoc",
             Method::Dae => "dae",
-            Method::Ode => "ode",
+            Method::Ode | Method::OdeCondensed => "ode",
             Method::Galerkin { .. } => "galerkin",
         }
     }
@@ -143,6 +153,8 @@ pub struct Nlp {
     act: Vec<usize>,
     grid: Grid,
     dtau: Mat,
+    /// `D_tau^2` (the condensed `ode`'s rows).
+    dtau2: Mat,
     /// Quadrature weights on `[-1, 1]` of one segment.
     w: Vec<f64>,
     /// Cost weight of every node: `f_seg w_i` (so `J = (s/2) sum_g wn_g |U_g|^2`).
@@ -271,7 +283,7 @@ impl Nlp {
                 (vec![(Op::Identity, wf.px, Op::Dense(wf.op_q.clone()), Op::Dense(e), Op::Dense(wf.op_q), n)], 1.0)
             }
             Method::Dae => (vec![(Op::Identity, dtau.clone(), Op::Identity, Op::Dense(dtau.clone()), Op::Identity, n)], -1.0),
-            Method::Ode => (vec![], 1.0),
+            Method::Ode | Method::OdeCondensed => (vec![], 1.0),
             Method::Galerkin { points } => {
                 let wf = WeakForm::galerkin(&grid, points)?;
                 let (a, ad, atw, dtatw) = (wf.pq.expect("galerkin points"), wf.px, wf.op_q, wf.op_v);
@@ -312,7 +324,7 @@ impl Nlp {
                 });
             }
         }
-        if spec.method != Method::Ode {
+        if !spec.method.is_ode() {
             // Momentum matching at the junctions: L_v(end of seg j) - L_v(start of seg j+1) = 0.
             for j in 0..n_seg.saturating_sub(1) {
                 let row_base = layout.junctions() + j * 2 * d + d;
@@ -341,6 +353,7 @@ impl Nlp {
             act,
             r,
             grid,
+            dtau2: dtau.matmul(&dtau),
             dtau,
             w,
             wn,

@@ -74,7 +74,9 @@ impl Nlp {
         let l = &self.layout;
         let (d, n, nseg) = (self.d(), self.n(), l.n_segments);
         let mut c = vec![0.0; l.n_cons()];
-        if let Some(od) = &loc.ode {
+        if let (Some(od), true) = (&loc.ode, self.condensed()) {
+            self.condensed_dynamics_rows(z, od, &mut c);
+        } else if let Some(od) = &loc.ode {
             self.ode_dynamics_rows(z, &od.a, &mut c);
         } else {
             for (set, (_, f)) in self.sets.iter().zip(&loc.sets) {
@@ -117,6 +119,9 @@ impl Nlp {
                     c[base + d + k] = dot(&self.lf, &col_k(&vl, k)) - dot(&self.l0, &col_k(&vr, k));
                 }
             }
+        }
+        if self.condensed() {
+            self.condensed_junction_rows(z, &mut c);
         }
         let b = l.boundary();
         let (q_first, q_last) = (self.seg_mat(z, 0, 0), self.seg_mat(z, 0, nseg - 1));
