@@ -472,3 +472,19 @@ def test_the_open_problem_files_load_with_what_docs_switches_says():
     assert cdp.time_weight == 1.0 and cdp.effort_weights.tolist() == [0.0] and cdp.tf_bounds == (0.5, 10.0)
     assert search_discretization(drake) == search_discretization(cdp) == SEARCH_BOUNDED_DISCRETIZATION
     assert default_routes(drake) == BOUNDED_ROUTES and default_routes(cdp) == ("direct",)
+
+
+def test_optys_fixed_duration_pendulum_certifies_below_optys_cost() -> None:
+    """opty's gallery problem (examples/opty_pendulum_fixed_duration.toml; bench/vs_opty.py runs
+    opty on it): one refined solve from rest certifies 9.313946269 (|T| <= 1.483: this optimum
+    does not need the limit), below the 15.6416 opty's Ipopt reaches from its zero and random
+    starts (another local optimum), the cost within 1e-6 of the certificate's own quadrature."""
+    p = pm.problems.load(EXAMPLES / "opty_pendulum_fixed_duration.toml")
+    assert p.tf_bounds == (10.0, 10.0) and p.u_bounds[1].tolist() == [2.0]
+    sol = pm.solve(p, guess="rest", refine=True, time_budget=60)
+    cert = pm.verify(sol)
+    assert cert.certified, cert.reasons
+    assert sol.cost == pytest.approx(9.313946269, rel=1e-8)
+    assert sol.cost < 15.6415536 * (1 - 0.3)
+    assert np.max(np.abs(sol.u)) <= 2.0 + 1e-9
+    assert abs(cert.cost_recomputed - sol.cost) <= max(sol.cost_uncertainty or 0.0, 1e-6)
