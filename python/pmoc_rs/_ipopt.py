@@ -309,7 +309,7 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     if hessian not in ("exact", "limited-memory"):
         raise InvalidInput(f"hessian={hessian!r}; valid: 'exact', 'limited-memory'")
     cb = _Callbacks(core, progress)
-    n, m = int(core.n_vars), int(core.n_cons)
+    m = int(core.n_cons)
     cl = np.zeros(m) if cl is None else np.asarray(cl, dtype=float)
     cu = np.zeros(m) if cu is None else np.asarray(cu, dtype=float)
     opts: Dict[str, Any] = {"print_level": 0, "sb": "yes", "hessian_approximation": hessian,

@@ -31,15 +31,23 @@ type EvalJacG = extern "C" fn(Index, *const Number, bool, Index, Index, *mut Ind
 type EvalH = extern "C" fn(Index, *const Number, bool, Number, Index, *const Number, bool, Index, *mut Index, *mut Index, *mut Number, *mut c_void) -> bool;
 type Intermediate = extern "C" fn(Index, Index, Number, Number, Number, Number, Number, Number, Number, Number, Index, *mut c_void) -> bool;
 
+type CreateFn = unsafe extern "C" fn(Index, *const Number, *const Number, Index, *const Number, *const Number, Index, Index, Index, EvalF, EvalG, EvalGradF, EvalJacG, EvalH) -> *mut c_void;
+type FreeFn = unsafe extern "C" fn(*mut c_void);
+type StrOptFn = unsafe extern "C" fn(*mut c_void, *const c_char, *const c_char) -> bool;
+type NumOptFn = unsafe extern "C" fn(*mut c_void, *const c_char, Number) -> bool;
+type IntOptFn = unsafe extern "C" fn(*mut c_void, *const c_char, Index) -> bool;
+type SetIntermediateFn = unsafe extern "C" fn(*mut c_void, Intermediate) -> bool;
+type SolveFn = unsafe extern "C" fn(*mut c_void, *mut Number, *mut Number, *mut Number, *mut Number, *mut Number, *mut Number, *mut c_void) -> c_int;
+
 /// The entry points of the C interface.
 struct Api {
-    create: unsafe extern "C" fn(Index, *const Number, *const Number, Index, *const Number, *const Number, Index, Index, Index, EvalF, EvalG, EvalGradF, EvalJacG, EvalH) -> *mut c_void,
-    free: unsafe extern "C" fn(*mut c_void),
-    str_opt: unsafe extern "C" fn(*mut c_void, *const c_char, *const c_char) -> bool,
-    num_opt: unsafe extern "C" fn(*mut c_void, *const c_char, Number) -> bool,
-    int_opt: unsafe extern "C" fn(*mut c_void, *const c_char, Index) -> bool,
-    intermediate: unsafe extern "C" fn(*mut c_void, Intermediate) -> bool,
-    solve: unsafe extern "C" fn(*mut c_void, *mut Number, *mut Number, *mut Number, *mut Number, *mut Number, *mut Number, *mut c_void) -> c_int,
+    create: CreateFn,
+    free: FreeFn,
+    str_opt: StrOptFn,
+    num_opt: NumOptFn,
+    int_opt: IntOptFn,
+    intermediate: SetIntermediateFn,
+    solve: SolveFn,
 }
 
 fn load(path: &str) -> Result<Api, String> {
@@ -63,13 +71,13 @@ fn load(path: &str) -> Result<Api, String> {
             }
         };
         Ok(Api {
-            create: std::mem::transmute::<*mut c_void, _>(sym("CreateIpoptProblem")?),
-            free: std::mem::transmute::<*mut c_void, _>(sym("FreeIpoptProblem")?),
-            str_opt: std::mem::transmute::<*mut c_void, _>(sym("AddIpoptStrOption")?),
-            num_opt: std::mem::transmute::<*mut c_void, _>(sym("AddIpoptNumOption")?),
-            int_opt: std::mem::transmute::<*mut c_void, _>(sym("AddIpoptIntOption")?),
-            intermediate: std::mem::transmute::<*mut c_void, _>(sym("SetIntermediateCallback")?),
-            solve: std::mem::transmute::<*mut c_void, _>(sym("IpoptSolve")?),
+            create: std::mem::transmute::<*mut c_void, CreateFn>(sym("CreateIpoptProblem")?),
+            free: std::mem::transmute::<*mut c_void, FreeFn>(sym("FreeIpoptProblem")?),
+            str_opt: std::mem::transmute::<*mut c_void, StrOptFn>(sym("AddIpoptStrOption")?),
+            num_opt: std::mem::transmute::<*mut c_void, NumOptFn>(sym("AddIpoptNumOption")?),
+            int_opt: std::mem::transmute::<*mut c_void, IntOptFn>(sym("AddIpoptIntOption")?),
+            intermediate: std::mem::transmute::<*mut c_void, SetIntermediateFn>(sym("SetIntermediateCallback")?),
+            solve: std::mem::transmute::<*mut c_void, SolveFn>(sym("IpoptSolve")?),
         })
     }
 }
