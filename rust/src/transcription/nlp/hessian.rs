@@ -143,7 +143,7 @@ impl Nlp {
 
     pub(super) fn emit_hessian(&self, data: Option<(&[f64], f64, &[f64], &Local)>, rows: &mut Vec<usize>, cols: &mut Vec<usize>, vals: &mut Vec<f64>) {
         let l = &self.layout;
-        let (d, n, np, na, nseg) = (self.d(), self.n(), l.n_design, self.act.len(), l.n_segments);
+        let (d, n, na, nseg) = (self.d(), self.n(), self.act.len(), l.n_segments);
         let nn = l.n_nodes;
         let mut push = |r: usize, c: usize, v: f64| {
             debug_assert!(r >= c);
@@ -161,9 +161,6 @@ impl Nlp {
         } else if self.spec.method == Method::Ode {
             self.emit_ode_hessian(data, sigma, &mut push);
         } else {
-            let slots = self.s_slots();
-            let ns = slots.len();
-            let ne = ns + np;
             let hes = data.map(|(z, _, lambda, loc)| self.colloc_hessian(z, lambda, loc));
             // Q blocks per segment (lower triangle).
             for seg in 0..nseg {
@@ -201,30 +198,56 @@ impl Nlp {
                 }
                 m
             });
-            let zcol = |e: usize| if e < ns { slots[e] } else { l.p() + (e - ns) };
-            // The Q (and U) entries of an s slot: only its segments' (a row depends on one s).
-            let in_slot = |e: usize, seg: usize| e >= ns || self.slot_of(seg) == e;
-            for e in 0..ne {
-                let ze = zcol(e);
-                for a in 0..nn * d {
-                    if in_slot(e, a / (n * d)) {
-                        push(ze, a, hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0));
+            // U meets only the s slots (u enters linearly, with a constant coefficient).
+            self.emit_extra_columns(
+                false,
+                &|a, e| hes.as_ref().map(|h| h.1.get(a, e)).unwrap_or(0.0),
+                &|g, a_, _| mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0),
+                &|e, e2| hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0),
+                &mut push,
+            );
+        }
+    }
+
+    /// The Hessian entries of the extra unknowns `e` (the `s` slots, then `p`) in the fixed
+    /// order: per `e` its `Q` entries (`qe(a, e)`, `a` over `N d`), its `U` entries (`ue(g, a_, e)`;
+    /// for the `p` columns only when `u_with_p`), and `ee(e, e2)` for `e2 <= e`. An `s` slot has
+    /// entries only over its own segments, and two different phase scales never meet (a row
+    /// depends on one `s`).
+    pub(super) fn emit_extra_columns<P: FnMut(usize, usize, f64)>(
+        &self,
+        u_with_p: bool,
+        qe: &dyn Fn(usize, usize) -> f64,
+        ue: &dyn Fn(usize, usize, usize) -> f64,
+        ee: &dyn Fn(usize, usize) -> f64,
+        push: &mut P,
+    ) {
+        let l = &self.layout;
+        let (d, n, na, nn) = (self.d(), self.n(), self.act.len(), l.n_nodes);
+        let slots = self.s_slots();
+        let ns = slots.len();
+        let ne = ns + l.n_design;
+        let zcol = |e: usize| if e < ns { slots[e] } else { l.p() + (e - ns) };
+        let in_slot = |e: usize, seg: usize| e >= ns || self.slot_of(seg) == e;
+        for e in 0..ne {
+            let ze = zcol(e);
+            for a in 0..nn * d {
+                if in_slot(e, a / (n * d)) {
+                    push(ze, a, qe(a, e));
+                }
+            }
+            if e < ns || u_with_p {
+                for g in (0..nn).filter(|&g| in_slot(e, self.seg_of(g))) {
+                    for a_ in 0..na {
+                        push(ze, l.ui(g, a_), ue(g, a_, e));
                     }
                 }
-                if e < ns {
-                    for g in (0..nn).filter(|&g| in_slot(e, self.seg_of(g))) {
-                        for a_ in 0..na {
-                            push(ze, l.ui(g, a_), mu_u.as_ref().map(|m| m.get(g, a_)).unwrap_or(0.0));
-                        }
-                    }
+            }
+            for e2 in 0..=e {
+                if e < ns && e2 != e {
+                    continue;
                 }
-                for e2 in 0..=e {
-                    // Two different phase scales never meet in one row.
-                    if e < ns && e2 != e {
-                        continue;
-                    }
-                    push(ze, zcol(e2), hes.as_ref().map(|h| h.2.get(e, e2)).unwrap_or(0.0));
-                }
+                push(ze, zcol(e2), ee(e, e2));
             }
         }
     }

@@ -141,11 +141,8 @@ impl Nlp {
     /// slots, then `p`) its `Q`, `U` and extra entries (an `s` slot only over its segments).
     pub(super) fn emit_condensed_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, sigma: f64, push: &mut P) {
         let l = &self.layout;
-        let (d, n, np, na, nseg) = (self.d(), self.n(), l.n_design, self.act.len(), l.n_segments);
+        let (d, n, na, nseg) = (self.d(), self.n(), self.act.len(), l.n_segments);
         let nn = l.n_nodes;
-        let slots = self.s_slots();
-        let ns = slots.len();
-        let ne = ns + np;
         let acc = data.map(|(z, _, lambda, loc)| self.condensed_hessian(z, sigma, lambda, loc));
         for seg in 0..nseg {
             for a in 0..n * d {
@@ -164,27 +161,14 @@ impl Nlp {
                 }
             }
         }
-        let zcol = |e: usize| if e < ns { slots[e] } else { l.p() + (e - ns) };
-        let in_slot = |e: usize, seg: usize| e >= ns || self.slot_of(seg) == e;
-        for e in 0..ne {
-            let ze = zcol(e);
-            for a in 0..nn * d {
-                if in_slot(e, a / (n * d)) {
-                    push(ze, a, acc.as_ref().map(|h| h.qe.get(a, e)).unwrap_or(0.0));
-                }
-            }
-            for g in (0..nn).filter(|&g| in_slot(e, self.seg_of(g))) {
-                for a_ in 0..na {
-                    push(ze, l.ui(g, a_), acc.as_ref().map(|h| h.ue.get(g * na + a_, e)).unwrap_or(0.0));
-                }
-            }
-            for e2 in 0..=e {
-                if e < ns && e2 != e {
-                    continue;
-                }
-                push(ze, zcol(e2), acc.as_ref().map(|h| h.ee.get(e, e2)).unwrap_or(0.0));
-            }
-        }
+        // U meets p too here (a depends on p through M^-1 S u).
+        self.emit_extra_columns(
+            true,
+            &|a, e| acc.as_ref().map(|h| h.qe.get(a, e)).unwrap_or(0.0),
+            &|g, a_, e| acc.as_ref().map(|h| h.ue.get(g * na + a_, e)).unwrap_or(0.0),
+            &|e, e2| acc.as_ref().map(|h| h.ee.get(e, e2)).unwrap_or(0.0),
+            push,
+        );
     }
 
     /// The Hessian's blocks at `z` (see [`Nlp::emit_condensed_hessian`]); segments on threads.
