@@ -41,34 +41,32 @@ TF, TMAX = 10.0, 2.0
 STATUS = {0: "solve_succeeded", 1: "solved_to_acceptable_level", -1: "maximum_iterations_exceeded", 2: "infeasible_problem_detected"}
 
 
-def replay_error(t: np.ndarray, theta: np.ndarray, torque: np.ndarray) -> float:
-    """The true pendulum (theta'' = T - 9.81 sin theta) integrated from (0, 0) with opty's torque
-    held piecewise linear; returns max |(theta, omega)(tf) - (pi, 0)|."""
+def _replay(t: np.ndarray, torque: np.ndarray, a: float, b: float, y0: List[float]) -> np.ndarray:
+    """The true pendulum (theta'' = T - 9.81 sin theta) integrated on [a, b] from ``y0`` with
+    opty's torque held piecewise linear; the state at ``b``."""
     from scipy.integrate import solve_ivp
 
     def f(s: float, y: np.ndarray) -> List[float]:
         return [y[1], float(np.interp(s, t, torque)) - 9.81 * np.sin(y[0])]
 
-    sol = solve_ivp(f, (0.0, TF), [0.0, 0.0], rtol=1e-11, atol=1e-11, max_step=TF / len(t))
-    return float(np.max(np.abs(sol.y[:, -1] - [np.pi, 0.0])))
+    return solve_ivp(f, (a, b), y0, rtol=1e-11, atol=1e-11, max_step=TF / len(t)).y[:, -1]
+
+
+def replay_error(t: np.ndarray, theta: np.ndarray, torque: np.ndarray) -> float:
+    """The whole horizon from (0, 0): max |(theta, omega)(tf) - (pi, 0)|."""
+    return float(np.max(np.abs(_replay(t, torque, 0.0, TF, [0.0, 0.0]) - [np.pi, 0.0])))
 
 
 def restarted_replay(t: np.ndarray, theta: np.ndarray, omega: np.ndarray, torque: np.ndarray, pieces: int = 16) -> float:
     """The certificate's restarted replay (docs/switches.md) of opty's result: on each of
     ``pieces`` equal intervals the true dynamics integrated from opty's own (theta, omega) at the
     interval's start, with its torque piecewise linear; the largest miss of its state at an end."""
-    from scipy.integrate import solve_ivp
-
-    def f(s: float, y: np.ndarray) -> List[float]:
-        return [y[1], float(np.interp(s, t, torque)) - 9.81 * np.sin(y[0])]
-
     worst = 0.0
     edges = np.linspace(0.0, TF, pieces + 1)
     for a, b in zip(edges, edges[1:]):
         y0 = [float(np.interp(a, t, theta)), float(np.interp(a, t, omega))]
-        sol = solve_ivp(f, (a, b), y0, rtol=1e-11, atol=1e-11, max_step=TF / len(t))
         end = np.array([np.interp(b, t, theta), np.interp(b, t, omega)])
-        worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - end))))
+        worst = max(worst, float(np.max(np.abs(_replay(t, torque, a, b, y0) - end))))
     return worst
 
 

@@ -78,10 +78,8 @@ def test_the_c_driver_raises_an_evaluation_error_after_stopping(monkeypatch) -> 
     p = pm.Problem(name="x", chain=chain, q0=[0, 0], v0=[0, 0], qf=[np.pi, 0], vf=[0, 0], tf_bounds=(2.0, 2.0))
     core = build_core(p, "ode", 6)
     x0 = np.full(core.n_vars, np.nan)  # not finite: every evaluation fails
-    res = None
-    with pytest.raises((InvalidInput, ValueError), match="z"):
-        res = run_ipopt(core, x0, np.full(core.n_vars, -1e20), np.full(core.n_vars, 1e20), {"max_iter": 5})
-    assert res is None
+    with pytest.raises(InvalidInput, match=r"z\[0\] = NaN is not finite"):
+        run_ipopt(core, x0, np.full(core.n_vars, -1e20), np.full(core.n_vars, 1e20), {"max_iter": 5})
 
 
 def test_condensed_ode_reaches_the_velocity_unknown_optimum() -> None:

@@ -27,6 +27,7 @@ from typing import Any, Callable, Dict, Mapping, Optional
 
 import numpy as np
 
+from pmoc_rs import _core
 from pmoc_rs.errors import InvalidInput, SingularMatrixError
 
 __all__ = ["IpoptResult", "run_ipopt", "STATUS_NAMES", "SUCCESS_CODES", "INTERRUPTED", "interruptible",
@@ -224,16 +225,22 @@ def ipopt_library() -> Optional[str]:
 def driver() -> str:
     """The driver :func:`run_ipopt` uses (module doc): ``PMOC_IPOPT_DRIVER`` when set, else
     ``"c"`` when :func:`ipopt_library` finds the library, else ``"cyipopt"``."""
+    return _driver_and_library()[0]
+
+
+def _driver_and_library() -> tuple:
+    """``(driver(), the library the "c" driver opens or None)``, the library looked up once."""
     import os
 
     env = os.environ.get("PMOC_IPOPT_DRIVER")
-    if env:
-        if env not in DRIVERS:
-            raise InvalidInput(f"PMOC_IPOPT_DRIVER={env!r}; valid: {', '.join(DRIVERS)}")
-        if env == "c" and ipopt_library() is None:
-            raise InvalidInput("PMOC_IPOPT_DRIVER=c but no Ipopt library was found (set PMOC_IPOPT_LIBRARY)")
-        return env
-    return "c" if ipopt_library() is not None else "cyipopt"
+    if env and env not in DRIVERS:
+        raise InvalidInput(f"PMOC_IPOPT_DRIVER={env!r}; valid: {', '.join(DRIVERS)}")
+    if env == "cyipopt":
+        return "cyipopt", None
+    library = ipopt_library()
+    if env == "c" and library is None:
+        raise InvalidInput("PMOC_IPOPT_DRIVER=c but no Ipopt library was found (set PMOC_IPOPT_LIBRARY)")
+    return ("c", library) if library is not None else ("cyipopt", None)
 
 
 #: Set by the SIGINT handler that :func:`interruptible` installs; read by every Ipopt iteration.
@@ -316,11 +323,9 @@ def run_ipopt(core: Any, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                             "honor_original_bounds": "yes"}
     opts.update(options)
     typed = [(key, _typed_option(key, value)) for key, value in opts.items()]
-    from pmoc_rs import _core
-
     # The C driver evaluates the Rust NLP directly: a Python wrapper around it (a bench's timer)
     # goes through cyipopt.
-    library = ipopt_library() if driver() == "c" and isinstance(core, _core.NlpCore) else None
+    library = _driver_and_library()[1] if isinstance(core, _core.NlpCore) else None
     x0 = np.ascontiguousarray(x0, dtype=float)
     t0 = time.perf_counter()
     with interruptible():
@@ -375,8 +380,6 @@ def _solve_c(core: Any, library: str, x0: np.ndarray, lb: np.ndarray, ub: np.nda
     """One run through Ipopt's C interface from Rust (``_core.ipopt_solve``); ``cb.intermediate``
     is called once per iteration, as cyipopt calls it."""
     import cyipopt  # noqa: F401  (loads libipopt with its bundled MUMPS, which have no RPATH of their own)
-
-    from pmoc_rs import _core
 
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
     try:

@@ -119,15 +119,15 @@ class NlpSpec:
     path: Tuple[PathConstraint, ...] = ()
     hull: Tuple[HullBound, ...] = ()
     soft_goal: Tuple[Tuple[int, float], ...] = ()
-    #: ``ode`` only: the nodal velocities as unknowns (with kinematic rows) instead of eliminated
-    #: (``V = D_tau Q / h``, the condensed NLP; docs/theory.md §4).
-    velocities: bool = False
+    #: ``ode`` only: the nodal velocities as unknowns (with kinematic rows; the default, as
+    #: ``Ode()``) or eliminated (``V = D_tau Q / h``, the condensed NLP; docs/theory.md §4).
+    velocities: bool = True
 
 
 def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str = "gauss",
              quadrature_points: Optional[int] = None, segments: Any = None,
              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = (),
-             velocities: bool = False) -> NlpSpec:
+             velocities: bool = True) -> NlpSpec:
     """The :class:`NlpSpec` of ``problem`` for the Rust method name ``method``."""
     fixed = {k: tuple(np.nan_to_num(getattr(problem, k), nan=0.0).tolist()) for k in ("q0", "v0", "qf", "vf")}
     return NlpSpec(
@@ -228,7 +228,7 @@ class Method:
         """The Rust NLP (``_core.NlpCore``) of ``problem`` on ``n`` nodes per segment."""
         metric = self.metric if self.metric != "-" else "gauss"
         return _core.NlpCore(nlp_spec(problem, self.name, n, grid, metric, self.quadrature_points, segments,
-                                      phases, hull))
+                                      phases, hull, velocities=self.velocity_unknowns(problem)))
 
 
 @dataclass(frozen=True)
@@ -270,9 +270,9 @@ class Ode(Method):
     condensed NLP, in which ``V = D_tau Q / h`` (exactly what the kinematic rows impose) and only
     ``q``, ``u`` are unknowns. Both are the same NLP in exact arithmetic (same feasible set, same
     optimum). The condensed one has a third fewer unknowns, half the dynamics rows and a KKT
-    matrix MUMPS factors with ~5x less work at 1000+ nodes (3-link 24 x 58: 144 against 297 ms
+    matrix MUMPS factors with ~5x less work at 1000+ nodes (3-link 24 x 58: 135 against 288 ms
     per iteration), but Ipopt converges on it in more iterations from cold starts (its rows hold
-    ``D_tau^2``, entries ~n^4; on the acrobot search 2-10x the iterations per run, 133 s against
+    ``D_tau^2``, entries ~n^4; on the acrobot search 2-10x the iterations per run, 132 s against
     46 s: docs/performance.md), so it is the choice for large meshes from good starts, not the
     default."""
 
@@ -289,11 +289,6 @@ class Ode(Method):
 
     def velocity_unknowns(self, problem: Problem) -> bool:
         return self.velocities == "unknowns"
-
-    def build(self, problem: Problem, n: int, grid: str, segments: Any = None,
-              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = ()) -> Any:
-        return _core.NlpCore(nlp_spec(problem, self.name, n, grid, "gauss", None, segments, phases, hull,
-                                      velocities=self.velocity_unknowns(problem)))
 
 
 #: Most Gauss–Legendre points of galerkin.
