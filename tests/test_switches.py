@@ -476,9 +476,10 @@ def test_the_open_problem_files_load_with_what_docs_switches_says():
 
 def test_optys_fixed_duration_pendulum_certifies_below_optys_cost() -> None:
     """opty's gallery problem (examples/opty_pendulum_fixed_duration.toml; bench/vs_opty.py runs
-    opty on it): one refined solve from rest certifies 9.313946269 (|T| <= 1.483: this optimum
-    does not need the limit), below the 15.6416 opty's Ipopt reaches from its zero and random
-    starts (another local optimum), the cost within 1e-6 of the certificate's own quadrature."""
+    opty on it): one refined solve from rest certifies 9.313946 (7 digits: cost_uncertainty
+    5.9e-7; |T| <= 1.483: this optimum does not need the limit), below the 15.6416 opty's Ipopt
+    reaches from its zero and random starts (another local optimum); a finer mesh and the
+    certificate's own quadrature agree with it within that uncertainty."""
     p = pm.problems.load(EXAMPLES / "opty_pendulum_fixed_duration.toml")
     assert p.tf_bounds == (10.0, 10.0) and p.u_bounds[1].tolist() == [2.0]
     sol = pm.solve(p, guess="rest", refine=True, time_budget=60)
@@ -488,3 +489,7 @@ def test_optys_fixed_duration_pendulum_certifies_below_optys_cost() -> None:
     assert sol.cost < 15.6415536 * (1 - 0.3)
     assert np.max(np.abs(sol.u)) <= 2.0 + 1e-9
     assert abs(cert.cost_recomputed - sol.cost) <= max(sol.cost_uncertainty or 0.0, 1e-6)
+    assert sol.cost_uncertainty is not None and sol.cost_uncertainty < 1e-6 * sol.cost
+    fine = pm.solve(p, method="ode", n=24, segments=24, guess=sol, tol=1e-12)
+    assert pm.verify(fine).certified
+    assert abs(fine.cost - sol.cost) <= sol.cost_uncertainty  # 2.9e-7 measured, 5.9e-7 claimed
