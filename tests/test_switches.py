@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import pmoc_rs as pm
 from pmoc_rs.problem_file import loads
@@ -493,3 +495,56 @@ def test_optys_fixed_duration_pendulum_certifies_below_optys_cost() -> None:
     fine = pm.solve(p, method="ode", n=24, segments=24, guess=sol, tol=1e-12)
     assert pm.verify(fine).certified
     assert abs(fine.cost - sol.cost) <= sol.cost_uncertainty  # 2.9e-7 measured, 5.9e-7 claimed
+
+
+def _optys_cart_double_pendulum_lagrangian(q: np.ndarray, v: np.ndarray) -> float:
+    """The Lagrangian of opty's "Upright a Double Pendulum" model, written from its Kane setup
+    (plot_two_link_pendulum_on_a_cart.py): the cart at P1 = (x, 0), the links' 1 kg masses at
+    their tips P2, P3 with 2 kg m^2 about them, 2 m links, absolute angles q2, q3 from the x axis
+    (hanging: -pi/2), gravity 9.81 along -y. Ours: the angle from hanging, the second relative."""
+    x, th1, ph2 = q
+    xd, w1, wr = v
+    q2, q3 = th1 - math.pi / 2, th1 - math.pi / 2 + ph2
+    u2, u3 = w1, w1 + wr
+    p2 = np.array([x + 2 * math.cos(q2), 2 * math.sin(q2)])
+    v2 = np.array([xd - 2 * math.sin(q2) * u2, 2 * math.cos(q2) * u2])
+    p3 = p2 + np.array([2 * math.cos(q3), 2 * math.sin(q3)])
+    v3 = v2 + np.array([-2 * math.sin(q3) * u3, 2 * math.cos(q3) * u3])
+    kinetic = 0.5 * xd**2 + 0.5 * v2 @ v2 + 0.5 * 2.0 * u2**2 + 0.5 * v3 @ v3 + 0.5 * 2.0 * u3**2
+    return float(kinetic - 9.81 * (p2[1] + p3[1]))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-4.0, 4.0), min_size=6, max_size=6))
+def test_optys_cart_double_pendulum_file_is_optys_model(x) -> None:
+    """examples/opty_double_pendulum_on_cart.toml is opty's system: the same Lagrangian at any
+    state (a model written independently from opty's bodies and points), the same limits, ends
+    and cost (the cart's end position free, as opty leaves it)."""
+    p = pm.problems.load(EXAMPLES / "opty_double_pendulum_on_cart.toml")
+    q, v = np.asarray(x[:3]), np.asarray(x[3:])
+    assert p.chain.lagrangian(q, v) == pytest.approx(_optys_cart_double_pendulum_lagrangian(q, v), rel=1e-12, abs=1e-12)
+    assert p.u_bounds[1][0] == 50.0 and p.q_bounds[0][0] == -5.0 and p.q_bounds[1][0] == 5.0
+    assert math.isnan(p.qf[0]) and p.qf[1] == pytest.approx(math.pi) and p.qf[2] == 0.0
+    assert p.time_weight == 1.0 and p.effort_weights.tolist() == [0.0]
+
+
+#: opty's stored solution of its "Variable Duration Pendulum Swing Up" (501 nodes,
+#: pendulum_swing_up_variable_duration_501_nodes_solution.csv): h = 0.0130992325, tf = 6.5496,
+#: its objective h sum T^2 = 23.0161068.
+OPTY_VARIABLE_DURATION_COST = 23.0161068
+
+
+@pytest.mark.slow
+def test_optys_variable_duration_pendulum_certifies_below_optys_cost() -> None:
+    """opty's free-duration torque-limited swing-up (examples/opty_pendulum_variable_duration.toml):
+    the limits route from random:2 (the search's run that certifies, docs/switches.md) certifies
+    12.32805263 at tf = 14.2545 in ~18 s, 46 % below what opty stores (another local optimum:
+    longer horizons pump with less torque), with the limit kept."""
+    p = pm.problems.load(EXAMPLES / "opty_pendulum_variable_duration.toml")
+    assert p.tf_bounds == (0.5, 250.0) and p.u_bounds[1].tolist() == [2.0]
+    r = pm.route(p, "limits", guess="random:2", method="ode", n=16, segments=8, time_budget=90)
+    cert = pm.verify(r.solution)
+    assert cert.certified, cert.reasons
+    assert r.solution.cost == pytest.approx(12.32805263, rel=1e-7)
+    assert r.solution.cost < OPTY_VARIABLE_DURATION_COST * (1 - 0.4)
+    assert np.max(np.abs(r.solution.u)) <= 2.0 + 1e-9
