@@ -78,12 +78,15 @@ def solve(problem: Union[Problem, str], method: Union[str, Method, None] = None,
     memory_limit : float, optional
         Largest estimated memory (bytes) of the NLP and its factorization (default: half the
         machine's memory); above it the solve is refused with a ValueError naming what fits.
-    bounds : {"nodes", "everywhere"}
+    bounds : {"nodes", "everywhere", "states"}
         Where the problem's box bounds (``q_bounds``, ``u_bounds``, ``v_bounds``) are imposed:
         at the nodes (the default), or on the whole interpolant, by bounding its Bernstein
         coefficients on every segment (the NLP's hull rows, :func:`pmoc_rs.solve.hull_bounds`; needs ``n <= 24`` per segment). The
         certificate checks the bounds between the nodes either way; ``"everywhere"`` is what
         certifies a bang-bang (pure minimum-time) optimum, whose node-bounded polynomials overshoot.
+        ``"states"``: the hull rows for ``q`` (and ``v``) only, the forces bounded at the nodes
+        (what the refinement's switch rounds use when a state bound is active: a force that sits
+        on its bound over a phase is constant there, and hull rows on it only make Ipopt thrash).
     phases : sequence of int, optional
         Moving segment boundaries (``docs/theory.md`` §7, moving segment boundaries): one phase
         index per segment (0, then equal or one more each segment); the boundaries between phases

@@ -119,6 +119,9 @@ class NlpSpec:
     path: Tuple[PathConstraint, ...] = ()
     hull: Tuple[HullBound, ...] = ()
     soft_goal: Tuple[Tuple[int, float], ...] = ()
+    #: Force-rate penalty weights, one per actuated joint (empty: none; a regularization the
+    #: refinement adds on singular arcs, docs/theory.md §7).
+    rate_weights: Tuple[float, ...] = ()
     #: ``ode`` only: the nodal velocities as unknowns (with kinematic rows; the default, as
     #: ``Ode()``) or eliminated (``V = D_tau Q / h``, the condensed NLP; docs/theory.md §4).
     velocities: bool = True
@@ -127,7 +130,7 @@ class NlpSpec:
 def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str = "gauss",
              quadrature_points: Optional[int] = None, segments: Any = None,
              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = (),
-             velocities: bool = True) -> NlpSpec:
+             velocities: bool = True, rate_weights: Sequence[float] = ()) -> NlpSpec:
     """The :class:`NlpSpec` of ``problem`` for the Rust method name ``method``."""
     fixed = {k: tuple(np.nan_to_num(getattr(problem, k), nan=0.0).tolist()) for k in ("q0", "v0", "qf", "vf")}
     return NlpSpec(
@@ -138,7 +141,7 @@ def nlp_spec(problem: Problem, method: str, n: int, grid: str, metric: str = "ga
         effort_weights=tuple(float(x) for x in problem.effort_weights), time_weight=float(problem.time_weight),
         phases=tuple(phases or ()), path=tuple(problem.path_constraints), hull=tuple(hull),
         soft_goal=tuple((int(i), float(problem.goal_weights[i])) for i in np.flatnonzero(problem.goal_weights > 0)),
-        velocities=bool(velocities), **fixed)
+        velocities=bool(velocities), rate_weights=tuple(float(x) for x in rate_weights), **fixed)
 
 
 @dataclass(frozen=True)
@@ -224,11 +227,14 @@ class Method:
             raise InvalidInput(f"phases (moving segment boundaries) do not apply to method {self.name!r} (uniform steps)")
 
     def build(self, problem: Problem, n: int, grid: str, segments: Any = None,
-              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = ()) -> Any:
-        """The Rust NLP (``_core.NlpCore``) of ``problem`` on ``n`` nodes per segment."""
+              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = (),
+              rate_weights: Sequence[float] = ()) -> Any:
+        """The Rust NLP (``_core.NlpCore``) of ``problem`` on ``n`` nodes per segment
+        (``rate_weights``: the force-rate penalty's, one per actuated joint, or empty)."""
         metric = self.metric if self.metric != "-" else "gauss"
         return _core.NlpCore(nlp_spec(problem, self.name, n, grid, metric, self.quadrature_points, segments,
-                                      phases, hull, velocities=self.velocity_unknowns(problem)))
+                                      phases, hull, velocities=self.velocity_unknowns(problem),
+                                      rate_weights=rate_weights))
 
 
 @dataclass(frozen=True)
@@ -340,7 +346,11 @@ class Dmoc(Method):
         return 2.0 * 40.0 * float(n + 1) * float(self.width(problem)) ** 2 * 8.0 + 1e6
 
     def build(self, problem: Problem, n: int, grid: str, segments: Any = None,
-              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = ()) -> Any:
+              phases: Optional[Sequence[int]] = None, hull: Sequence[HullBound] = (),
+              rate_weights: Sequence[float] = ()) -> Any:
+        if any(float(x) != 0.0 for x in rate_weights):
+            raise InvalidInput(f"a force-rate penalty (rate_weights={list(rate_weights)!r}) does not apply to method 'dmoc' "
+                               "(its forces are constant per step)")
         if segments not in (None, 1):
             raise InvalidInput(f"segments={segments!r} does not apply to method 'dmoc' (n is its number of steps)")
         if hull:

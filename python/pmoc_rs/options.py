@@ -49,7 +49,9 @@ __all__ = ["Discretization", "Refinement", "Budget", "Clock", "as_budget", "chec
 
 GRIDS = ("chebyshev-lobatto", "chebyshev-gauss", "legendre-lobatto", "legendre-gauss")
 #: Where box bounds are imposed (``solve(bounds=...)``).
-BOUNDS = ("nodes", "everywhere")
+#: Where box bounds hold: at the nodes, on the whole interpolant (Bernstein hull rows), or on the
+#: whole interpolant for the states q (and v) and at the nodes for the forces.
+BOUNDS = ("nodes", "everywhere", "states")
 #: Refinement strategies (:mod:`pmoc_rs.refine`).
 STRATEGIES = ("auto", "h", "p")
 
@@ -65,8 +67,8 @@ def check_choice(name: str, value: object, valid: Tuple[str, ...]) -> str:
 class Discretization:
     """The mesh of one transcription: the method (a :class:`~pmoc_rs.methods.Method` or its
     name), ``n`` nodes per segment, the node grid, the segments (a count or the bounds as
-    fractions of ``tf``; None: one polynomial) and where box bounds hold (``"nodes"`` or
-    ``"everywhere"``)."""
+    fractions of ``tf``; None: one polynomial) and where box bounds hold (``"nodes"``,
+    ``"everywhere"`` or ``"states"``)."""
 
     method: Union[str, Method] = field(default_factory=Pmoc)
     n: int = 64

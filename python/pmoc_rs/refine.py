@@ -49,6 +49,18 @@ segments is not the end: its cost is off by the kink's error (Breakwell with the
 4.446163 for 4.444444). Later splits keep each new segment in its parent's phase, and the phase
 bounds where the solver moved them.
 
+Singular arcs (``docs/theory.md`` §7, force-rate penalty): a bounded force with no effort weight
+in a problem that weighs time can leave its bounds over an interval where the cost does not change
+to second order in it (measured: opty's minimum-time double pendulum on a cart, 1300-1800 Ipopt
+iterations without converging from good warm starts, the nodal forces ringing). From the round
+after one that shows such an interval (at least ``SINGULAR_MIN_LENGTH`` of tf between two arcs of
+the force), every round minimizes the cost plus ``rho sum_segments int (du/dt)^2 dt`` with ``rho =
+RATE_KAPPA * time_weight * tf^2 / U^2`` (``U`` the force's larger bound, ``tf`` the last converged
+round's): the penalty vanishes with its gradient wherever the force is constant per segment (a
+bang-bang optimum on boundaries that moved onto its switches is unchanged), damps the ringing, and
+is added to ``cost_uncertainty`` (its value at the result, ``timings["regularization"]``; the cost reported is
+the problem's own).
+
 A certified result gets ``cost_uncertainty``: a bounded one on a fixed mesh is first polished on
 its own mesh (bounds exact, tolerance 1e-12; kept when it certifies too), then re-solved with a
 quarter more nodes per segment (at most 600 nodes; else the previous converged round's cost is the
@@ -106,8 +118,22 @@ SWITCH_MIN_LENGTH = 0.01
 
 
 def _phase_arcs(found: Sequence[Any], tf: float) -> List[Any]:
-    """The arcs a switch round puts phases on (``SWITCH_MIN_NODES``, ``SWITCH_MIN_LENGTH``)."""
-    return [a for a in found if a.nodes >= SWITCH_MIN_NODES and a.end - a.start >= SWITCH_MIN_LENGTH * tf]
+    """The arcs a switch round puts phases on (``SWITCH_MIN_NODES``, ``SWITCH_MIN_LENGTH``); two
+    arcs of one bound less than ``SWITCH_MIN_LENGTH`` of tf apart are one (the force leaves its
+    bound for a moment, a stretch no phase of its own can hold either: measured on opty's
+    minimum-time double pendulum on a cart, a 0.0215 s gap, 0.7 % of tf, on the -50 arc, whose
+    10-phase switch round ended infeasible after 1251 iterations from residual 2.8e-7)."""
+    kept = sorted((a for a in found if a.nodes >= SWITCH_MIN_NODES and a.end - a.start >= SWITCH_MIN_LENGTH * tf),
+                  key=lambda a: (a.kind, a.joint, a.side, a.start))
+    out: List[Any] = []
+    for a in kept:
+        prev = out[-1] if out else None
+        if (prev is not None and (prev.kind, prev.joint, prev.side) == (a.kind, a.joint, a.side)
+                and a.start - prev.end < SWITCH_MIN_LENGTH * tf):
+            out[-1] = dataclasses.replace(prev, end=a.end, end_uncertainty=a.end_uncertainty, nodes=prev.nodes + a.nodes)
+        else:
+            out.append(a)
+    return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
 #: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
 #: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
 CHECK_MAX_NODES = 600
@@ -116,6 +142,32 @@ CHECK_MAX_NODES = 600
 #: on the minimum-time 2-link arm (ode, 4 phases, errors against a shooting solution to 1e-14):
 #: e = 7.3e-10 at n = 24, 4.4e-11 at 30 (a ratio of 17), so |J_24 - J_30| = 6.9e-10 < e_24 alone.
 RESOLVED_RATIO = 2.0
+#: The force-rate penalty's weight (module notes, singular arcs): ``rho = RATE_KAPPA * time_weight *
+#: tf^2 / U^2``. Measured on opty's double pendulum on a cart (U = 50, tf = 2.89): rho = 1e-8
+#: (kappa 3e-6) converged in 257-463 Ipopt iterations to residual 7e-9..2e-8 on 464 nodes where none
+#: converged in 1300-1800 (with or without an effort term eps int F^2 of 1e-7..1e-4).
+RATE_KAPPA = 3e-6
+#: ... switched on once a force is off its bounds between two arcs over this fraction of tf (the
+#: double pendulum on a cart: 0.29 s of 2.89, 10 %; the minimum-time arm's jumps: under 1 %).
+SINGULAR_MIN_LENGTH = 0.05
+
+
+def rate_weights(problem: Any, tf: float) -> Tuple[float, ...]:
+    """The force-rate penalty's weight of every actuated joint (module notes): ``RATE_KAPPA *
+    time_weight * tf^2 / U^2`` for a force with a finite bound and no effort weight, else 0;
+    ``()`` when no joint gets one."""
+    tw = float(getattr(problem, "time_weight", 0.0) or 0.0)
+    if not (tw > 0.0 and problem.u_bounds is not None and math.isfinite(tf) and tf > 0.0):
+        return ()
+    act = np.flatnonzero(problem.chain.actuated)
+    lo, hi = (np.asarray(x, dtype=float)[act] for x in problem.u_bounds)
+    out = []
+    for a in range(act.size):
+        big = max(abs(lo[a]) if math.isfinite(lo[a]) else 0.0, abs(hi[a]) if math.isfinite(hi[a]) else 0.0)
+        out.append(RATE_KAPPA * tw * tf * tf / (big * big) if big > 0.0 and float(problem.effort_weights[a]) == 0.0 else 0.0)
+    return tuple(out) if any(out) else ()
+
+
 #: A split at a bound violation's worst point is made when that point is at least this fraction of
 #: the segment's length from both its ends (else the midpoint).
 SPLIT_MARGIN = 0.1
@@ -237,6 +289,10 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     # Phased rounds keep the bounds on the whole interpolant when a state bound is active (or the
     # caller asked for it); on input arcs alone the nodes' bounds (module notes, switches).
     hull_phases = solve_kwargs.get("bounds") == "everywhere"
+    # The force-rate penalty (module notes, singular arcs): on from the round after one whose
+    # unweighted bounded force is off its bounds between two arcs over SINGULAR_MIN_LENGTH of tf;
+    # its reference duration the last converged round's.
+    rate_tf: List[float] = []
 
     def run(n_: int, bounds_: List[float], guess_: Any, phases_: Any = None, polish: bool = False,
             cap: Any = None):
@@ -246,12 +302,13 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         if phases_ is not None:
             # Moving boundaries: the bounds kept exactly and the KKT conditions tight, so the
             # switches are found to the digits the cost is reported to (unless the caller says);
-            # with a state bound active, the box bounds on the whole interpolant, else the
-            # boundaries move to where the polynomials can cut the corners between the nodes
-            # (module notes; hull_phases).
+            # with a state bound active, the state bounds on the whole interpolant (the forces at
+            # the nodes: on an arc a force is constant over its phase, and hull rows on it only
+            # make Ipopt thrash), else the boundaries move to where the polynomials can cut the
+            # corners between the nodes (module notes; hull_phases).
             kw = {**POLISH_OPTIONS, **kw, "phases": phases_}
-            if n_ <= MAX_HULL_NODES and hull_phases:
-                kw["bounds"] = "everywhere"
+            if n_ <= MAX_HULL_NODES and hull_phases and kw.get("bounds") != "everywhere":
+                kw["bounds"] = "states"
         if own_wall:
             left = clock.left()
             # A warm-started round that will converge does so in a fraction of the time the
@@ -259,6 +316,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             spent = sum(r.time_s for r in rounds)
             limit = left if not rounds else min(left, max(_ROUND_FLOOR_S, _ROUND_FACTOR * spent))
             kw["max_wall_time"] = max(1.0, limit if cap is None else min(limit, cap))
+        if rate_tf and as_method(method).collocation:
+            kw.setdefault("rate_weights", rate_weights(problem, rate_tf[-1]))
         return solve_once(problem, method=method, n=n_, grid=grid, metric=metric, guess=guess_,
                           segments=bounds_, **kw)
 
@@ -281,6 +340,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         round_certs[id(sol)] = cert
         certified = bool(cert.certified and sol.success)
         found = sol.arcs  # [] for dmoc
+        if sol.success and (rate_tf or _singular_stretch(problem, found, sol.tf)):
+            rate_tf.append(float(sol.tf))
         on_phases = _phase_arcs(found, sol.tf)  # the arcs a switch round would put phases on
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
@@ -415,6 +476,9 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         uncertainty, how, check_s = _cost_uncertainty(sol, round_certs[id(sol)], rounds, sol_phases, run,
                                                       clock.left(), max_n,
                                                       float(solve_kwargs.get("tol", polished_tol)))
+        if uncertainty is not None:
+            # The force-rate penalty moved the optimum by at most about its own value (module notes).
+            uncertainty = float(uncertainty) + float(sol.timings.get("regularization", 0.0))
         rounds[-1] = rounds[-1].with_(cost_check=how)
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.
     timings = {**sol.timings, "refine_total_s": time.perf_counter() - start,
@@ -435,6 +499,23 @@ STALL_MIN_ROUNDS = 4
 STALL_MIN_GROWTH = 8.0
 STALL_FLOOR = 1e3
 STALL_MARGIN = 4.0
+
+
+def _singular_stretch(problem: Any, found: Sequence[Any], tf: float) -> bool:
+    """Whether a force that :func:`rate_weights` would penalize is off both its bounds between
+    two of its arcs for at least ``SINGULAR_MIN_LENGTH`` of tf (a singular arc; a bang-bang jump
+    is a few nodes long)."""
+    weights = rate_weights(problem, tf)
+    if not weights:
+        return False
+    act = [int(j) for j in np.flatnonzero(problem.chain.actuated)]
+    for a, w in enumerate(weights):
+        if w == 0.0:
+            continue
+        mine = sorted((x for x in found if x.kind == "u" and x.joint == act[a]), key=lambda x: x.start)
+        if any(q.start - p.end >= SINGULAR_MIN_LENGTH * tf for p, q in zip(mine, mine[1:])):
+            return True
+    return False
 
 
 def _stalled(rounds: List[Round], tol: float, max_nodes: int) -> Optional[str]:

@@ -137,23 +137,31 @@ def check_memory(problem: Problem, method: Union[str, Method], n: int, n_segment
 def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str = "chebyshev-lobatto",
                metric: Optional[str] = None, quadrature_points: Optional[int] = None,
                segments: Union[None, int, Sequence[float]] = None, memory_limit: Optional[float] = None,
-               bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Any:
+               bounds: str = "nodes", phases: Optional[Sequence[int]] = None,
+               rate_weights: Sequence[float] = ()) -> Any:
     """The Rust NLP for ``problem`` (validated arguments; too large a problem is a ValueError).
     ``method`` a :class:`~pmoc_rs.methods.Method` or its name (with the string conveniences
     ``metric`` and ``quadrature_points``); ``bounds="everywhere"`` adds the Bernstein hull rows
-    (box bounds between the nodes, :func:`hull_bounds`); ``phases`` (one entry per segment,
-    :func:`check_phases`) lets the phase boundaries move."""
+    (box bounds between the nodes, :func:`hull_bounds`), ``"states"`` those of ``q`` and ``v`` only; ``phases`` (one entry per segment,
+    :func:`check_phases`) lets the phase boundaries move; ``rate_weights`` (one per actuated joint,
+    or empty) adds the force-rate penalty (a regularization: :data:`RATE_WEIGHT`)."""
     meth = as_method(method, metric, quadrature_points)
     bounds = check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
         raise InvalidInput(f"memory_limit must be a positive number of bytes, got {memory_limit!r}")
     n_segments = len(segment_fractions(segments)) - 1 if meth.supports_segments else 1
     check_memory(problem, meth, n, n_segments, memory_limit)
-    hull = hull_bounds(problem, meth) if bounds == "everywhere" else []
+    hull = hull_bounds(problem, meth) if bounds in ("everywhere", "states") else []
+    if bounds == "states":
+        hull = [h for h in hull if h.block != "u"]
     meth.check(problem, phases, hull)
     if meth.supports_segments:
         phases = check_phases(phases, n_segments)
-    return meth.build(problem, n, grid, segments, phases, hull)
+    rate_weights = tuple(rate_weights)
+    n_act = int(np.count_nonzero(problem.chain.actuated))
+    if rate_weights and (len(rate_weights) != n_act or not all(np.isfinite(x) and x >= 0 for x in rate_weights)):
+        raise InvalidInput(f"rate_weights must be {n_act} finite weights >= 0 (one per actuated joint), got {list(rate_weights)!r}")
+    return meth.build(problem, n, grid, segments, phases, hull, rate_weights)
 
 
 def check_phases(phases: Optional[Sequence[int]], n_segments: int) -> Optional[List[int]]:
@@ -324,23 +332,26 @@ def solve_once(problem: Union[Problem, str], method: str = "pmoc", n: int = 64,
                segments: Union[None, int, Sequence[float]] = None,
                progress: Optional[Callable[[Dict[str, float]], None]] = None,
                memory_limit: Optional[float] = None, bounds: str = "nodes",
-               phases: Optional[Sequence[int]] = None,
+               phases: Optional[Sequence[int]] = None, rate_weights: Sequence[float] = (),
                **ipopt_options: Any) -> Solution:
     """One transcription solved once by Ipopt, no refinement: the layer below
     :mod:`pmoc_rs.refine`. The public :func:`pmoc_rs.solve` (``pmoc_rs.api``) documents every
-    argument and composes this with the refinement."""
+    argument and composes this with the refinement. ``rate_weights`` (one per actuated joint)
+    adds the force-rate penalty to what Ipopt minimizes; the Solution's ``cost`` is the
+    problem's own cost without it, and ``timings["regularization"]`` its value."""
     from pmoc_rs._ipopt import job
 
     with job():  # SIGINT stops Ipopt at its next iteration; status "interrupted"
         return _solve_once(problem, method, n, grid, metric, guess, hessian, quadrature_points, segments,
-                           progress, ipopt_options, memory_limit, bounds, phases)
+                           progress, ipopt_options, memory_limit, bounds, phases, rate_weights)
 
 
 def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, metric: str, guess: Any,
                 hessian: str, quadrature_points: Optional[int], segments: Any,
                 progress: Optional[Callable[[Dict[str, float]], None]],
                 ipopt_options: Dict[str, Any], memory_limit: Optional[float] = None,
-                bounds: str = "nodes", phases: Optional[Sequence[int]] = None) -> Solution:
+                bounds: str = "nodes", phases: Optional[Sequence[int]] = None,
+                rate_weights: Sequence[float] = ()) -> Solution:
     t_start = time.perf_counter()
     if not isinstance(problem, Problem):
         from pmoc_rs import problems as _problems
@@ -354,7 +365,7 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
         from pmoc_rs import problems as _problems
         g = _problems.initial_guess(problem, guess)
         guess_name = guess if isinstance(guess, str) else (g.source or "solution")
-    core = build_core(problem, meth, n, grid, None, None, segments, memory_limit, bounds, phases)
+    core = build_core(problem, meth, n, grid, None, None, segments, memory_limit, bounds, phases, rate_weights)
     z0 = initial_point(core, problem, g)
     lb, ub = variable_bounds(core, problem)
     setup_s = time.perf_counter() - t_start
@@ -417,12 +428,14 @@ def _solve_once(problem: Union[Problem, str], method: str, n: int, grid: str, me
                 m[:] = vals
             mult[f"{b.name}_bound"] = m
     total = time.perf_counter() - t_start
+    regularization = float(core.regularization(res.x)) if any(rate_weights) else 0.0
     return Solution(
         problem=problem, method=meth.name, grid=out.get("grid", grid), metric=meth.metric,
         n=n, t=out["t"], q=out["q"], v=out["v"], u=out["u"], tf=out["tf"],
         params={f"l{i + 1}": float(x) for i, x in zip(problem.design, out["p"])}, chain=chain,
-        cost=float(core.objective(res.x)), iterations=res.iterations, status=res.status,
+        cost=float(core.objective(res.x)) - regularization, iterations=res.iterations, status=res.status,
         success=res.success,
-        timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s},
+        timings={"total_s": total, "setup_s": setup_s, "ipopt_s": res.ipopt_s, "callbacks_s": res.callbacks_s,
+                 **({"regularization": regularization} if any(rate_weights) else {})},
         multipliers=mult, guess=str(guess_name), segment_bounds=out["segment_bounds"],
         history=res.history)

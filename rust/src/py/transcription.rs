@@ -63,6 +63,8 @@ struct SpecArg<'py> {
     path: Vec<PathArg>,
     hull: Vec<HullArg>,
     soft_goal: Vec<(usize, f64)>,
+    /// Force-rate penalty weights per actuated joint (empty: none).
+    rate_weights: Vec<f64>,
     /// `ode` only: the velocities as unknowns (else eliminated, the condensed NLP).
     velocities: bool,
 }
@@ -112,7 +114,7 @@ impl NlpCore {
     #[new]
     fn new(py: Python<'_>, spec: SpecArg<'_>) -> PyResult<NlpCore> {
         let chain = spec.chain.inner.clone();
-        let SpecArg { design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points, segments, effort_weights, time_weight, phases, path, hull, soft_goal, velocities, .. } = spec;
+        let SpecArg { design, method, metric, grid, n, q0, v0, qf, vf, free_tf, tf, equalities, quadrature_points, segments, effort_weights, time_weight, phases, path, hull, soft_goal, rate_weights, velocities, .. } = spec;
         let inner = detach(py, move || {
             let method = parse_method(&method, &metric, n, quadrature_points, velocities)?;
             let grid = GridKind::parse(&grid)?;
@@ -123,7 +125,7 @@ impl NlpCore {
                 .map(|h| Ok(HullBound { block: Sampled::parse(&h.block)?, component: h.component, lower: h.lower, upper: h.upper }))
                 .collect::<crate::Result<Vec<_>>>()?;
             let soft_goal = soft_goal.into_iter().map(|(entry, weight)| SoftGoal { entry, weight }).collect();
-            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight, phases, path, hull, soft_goal })
+            Nlp::new(Spec { chain, design, method, grid, n_nodes: n, q0, v0, qf, vf, free_tf, tf, equalities, segments, effort_weights, time_weight, phases, path, hull, soft_goal, rate_weights })
         })?;
         NlpCore::wrap(py, inner)
     }
@@ -134,10 +136,10 @@ impl NlpCore {
     #[staticmethod]
     fn dmoc(py: Python<'_>, spec: SpecArg<'_>) -> PyResult<NlpCore> {
         let chain = spec.chain.inner.clone();
-        let SpecArg { design, n, q0, v0, qf, vf, free_tf, tf, equalities, phases, path, hull, soft_goal, .. } = spec;
+        let SpecArg { design, n, q0, v0, qf, vf, free_tf, tf, equalities, phases, path, hull, soft_goal, rate_weights, .. } = spec;
         let inner = detach(py, move || {
-            if !(phases.is_empty() && path.is_empty() && hull.is_empty() && soft_goal.is_empty()) {
-                return Err(Error::InvalidArgument("dmoc has no phases, path rows, hull rows or soft goal".into()));
+            if !(phases.is_empty() && path.is_empty() && hull.is_empty() && soft_goal.is_empty() && rate_weights.iter().all(|&r| r == 0.0)) {
+                return Err(Error::InvalidArgument("dmoc has no phases, path rows, hull rows, soft goal or force-rate penalty".into()));
             }
             let design = Design::new(&chain, design)?;
             DmocNlp::new(DmocSpec { chain, design, n_steps: n, q0, v0, qf, vf, free_tf, tf, equalities })
@@ -184,6 +186,12 @@ impl NlpCore {
 
     fn objective(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
         eval_objective(py, &*self.inner, &z)
+    }
+    /// The regularization part of the objective at `z` (the force-rate penalty; 0 without one).
+    fn regularization(&self, py: Python<'_>, z: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
+        let z = slice(&z, "z")?;
+        let inner = &*self.inner;
+        detach(py, || inner.regularization(z))
     }
     fn gradient<'py>(&self, py: Python<'py>, z: PyReadonlyArray1<'py, f64>) -> PyResult<Arr<'py>> {
         eval_vector(py, &*self.inner, &z, |t, z| t.gradient(z))

@@ -76,6 +76,11 @@ pub trait Transcription: NlpEval {
         let m = self.decision_layout().n_cons;
         (vec![0.0; m], vec![0.0; m])
     }
+    /// The part of the objective at `z` that is a regularization, not the problem's cost (the
+    /// force-rate penalty, `Spec::rate_weights`); 0 where there is none.
+    fn regularization(&self, _z: &[f64]) -> Result<f64> {
+        Ok(0.0)
+    }
 }
 
 macro_rules! impl_nlp_eval {
@@ -123,6 +128,9 @@ impl Transcription for Nlp {
     }
     fn row_bounds(&self) -> (Vec<f64>, Vec<f64>) {
         Nlp::row_bounds(self)
+    }
+    fn regularization(&self, z: &[f64]) -> Result<f64> {
+        Nlp::regularization(self, z)
     }
 }
 

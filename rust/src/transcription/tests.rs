@@ -41,6 +41,7 @@ fn spec(chain: Chain, design: Design, method: Method, grid: GridKind, n: usize, 
         path: vec![],
         hull: vec![],
         soft_goal: vec![],
+        rate_weights: vec![],
     }
 }
 
@@ -739,7 +740,59 @@ fn with_blocks(mut sp: Spec) -> Spec {
         sp.hull.push(HullBound { block: Sampled::V, component: 0, lower: -3.0, upper: 3.0 });
     }
     sp.soft_goal = (0..2 * d).map(|e| SoftGoal { entry: e, weight: 0.5 + e as f64 }).collect();
+    sp.rate_weights = vec![0.7; sp.chain.actuated().iter().filter(|&&a| a).count()];
     sp
+}
+
+#[test]
+fn rate_penalty_is_the_integral_of_the_squared_force_rate() {
+    // u(t) = t^2 (exact in every segment's polynomial of n >= 3 nodes): the penalty is
+    // rho int_0^T (2t)^2 dt = rho 4 T^3 / 3, T = sum_k f_k s_k, for fixed and moving boundaries,
+    // and it is the objective's increase over the same NLP without it.
+    for &method in &METHODS {
+        for (segments, phases, scales) in [
+            (vec![0.0, 1.0], vec![], vec![]),
+            (vec![0.0, 0.3, 0.55, 1.0], vec![], vec![]),
+            (vec![0.0, 0.3, 0.55, 1.0], vec![0, 0, 1], vec![2.0, 3.1]),
+        ] {
+            let (c, d) = acrobot();
+            let mut sp = spec(c, d, method, GridKind::ChebyshevLobatto, 6, true);
+            sp.segments = segments.clone();
+            sp.phases = phases.clone();
+            sp.rate_weights = vec![0.7];
+            let nlp = Nlp::new(sp.clone()).unwrap();
+            let base = Nlp::new(Spec { rate_weights: vec![], ..sp }).unwrap();
+            let l = nlp.layout();
+            let mut z = random_z(&nlp, &mut Lcg(31));
+            let tf = z[l.tf()];
+            for (ph, &sc) in scales.iter().enumerate() {
+                z[l.scale() + ph] = sc;
+            }
+            // The node times: segment k lasts f_k s_k (s_k = tf, or its phase's scale).
+            let nseg = segments.len() - 1;
+            let s_of = |k: usize| if phases.is_empty() { tf } else { scales[phases[k]] };
+            let (mut t0, n) = (0.0, l.nodes_per_segment);
+            for k in 0..nseg {
+                let h = (segments[k + 1] - segments[k]) * s_of(k);
+                for (i, tau) in nlp.grid().nodes().iter().enumerate() {
+                    let t = t0 + h * (tau + 1.0) / 2.0;
+                    z[l.ui(k * n + i, 0)] = t * t;
+                }
+                t0 += h;
+            }
+            let want = 0.7 * 4.0 * t0.powi(3) / 3.0;
+            let got = nlp.regularization(&z).unwrap();
+            assert!((got - want).abs() <= 1e-11 * want, "{method:?} {segments:?} {phases:?}: {got} vs {want}");
+            let diff = nlp.objective(&z).unwrap() - base.objective(&z).unwrap();
+            assert!((diff - want).abs() <= 1e-10 * want, "{method:?}: objective grows by {diff}, not {want}");
+            assert_eq!(base.regularization(&z).unwrap(), 0.0);
+        }
+    }
+    let (c, d) = acrobot();
+    let bad = |r: Vec<f64>| Nlp::new(Spec { rate_weights: r, ..spec(c.clone(), d.clone(), Method::Dae, GridKind::ChebyshevLobatto, 5, true) });
+    assert!(bad(vec![1.0, 2.0]).err().unwrap().to_string().contains("one weight per actuated joint"));
+    assert!(bad(vec![-1.0]).err().unwrap().to_string().contains("finite and >= 0"));
+    assert!(bad(vec![f64::NAN]).err().unwrap().to_string().contains("finite and >= 0"));
 }
 
 #[test]

@@ -413,13 +413,85 @@ impl Nlp {
             }
         }
     }
+}
+
+/// One segment's force-rate term: `(segment, actuated joint, columns of U, K U, U^T K U)`.
+type RateTerm = (usize, usize, Vec<usize>, Vec<f64>, f64);
+
+impl Nlp {
+    /// Per segment and rate-weighted actuated joint `a`: `(segment, a, columns of U, K U, U^T K U)`
+    /// (`z = None`: zero values), the pieces of the rate penalty
+    /// `rho_a (2 / (f_k s_k)) U^T K U` (`s_k` the segment's `s`, [`Nlp::seg_s`]).
+    fn rate_terms(&self, z: Option<&[f64]>) -> Vec<RateTerm> {
+        if self.rho.is_empty() {
+            return vec![];
+        }
+        let n = self.n();
+        let mut out = vec![];
+        for seg in 0..self.layout.n_segments {
+            for (a, &rho) in self.rho.iter().enumerate() {
+                if rho == 0.0 {
+                    continue;
+                }
+                let cols: Vec<usize> = (0..n).map(|i| self.layout.ui(seg * n + i, a)).collect();
+                let (ku, ukv) = match z {
+                    Some(z) => {
+                        let u: Vec<f64> = cols.iter().map(|&c| z[c]).collect();
+                        let ku = self.stiffness.matvec(&u);
+                        let ukv = dot(&u, &ku);
+                        (ku, ukv)
+                    }
+                    None => (vec![0.0; n], 0.0),
+                };
+                out.push((seg, a, cols, ku, ukv));
+            }
+        }
+        out
+    }
+
+    /// The force-rate penalty `sum_k sum_a rho_a (2 / (f_k s_k)) U_ka^T K U_ka` (0 without one):
+    /// `int (du/dt)^2 dt` over each segment, exact for the interpolant.
+    pub(super) fn rate_objective(&self, z: &[f64]) -> f64 {
+        self.rate_terms(Some(z)).iter().map(|(seg, a, _, _, ukv)| self.rho[*a] * 2.0 / (self.frac[*seg] * self.seg_s(z, *seg)) * ukv).sum()
+    }
+
+    /// Adds the gradient of [`Nlp::rate_objective`] to `grad`.
+    pub(super) fn rate_gradient(&self, z: &[f64], grad: &mut [f64]) {
+        for (seg, a, cols, ku, ukv) in self.rate_terms(Some(z)) {
+            let (f, s) = (self.frac[seg], self.seg_s(z, seg));
+            let c = self.rho[a] * 2.0 / f;
+            for (&col, &k) in cols.iter().zip(&ku) {
+                grad[col] += 2.0 * c / s * k;
+            }
+            if let Some(sc) = self.s_col(seg) {
+                grad[sc] -= c / (s * s) * ukv;
+            }
+        }
+    }
 
     /// The blocks' Hessian terms (lower triangle, `r >= c`) in emission order: the soft goal's
-    /// `sigma sum w (grad e grad e^T + e hess e)`, then the path rows' `lambda hess h`. `data =
-    /// None`: the structure.
+    /// `sigma sum w (grad e grad e^T + e hess e)`, the rate penalty's `sigma` times its Hessian
+    /// (per segment the dense `U`-`U` block `(4 rho / (f s)) K`, the `(U, s)` column
+    /// `-(4 rho / (f s^2)) K U` and `(s, s)` `(4 rho / (f s^3)) U^T K U`), then the path rows'
+    /// `lambda hess h`. `data = None`: the structure.
     pub(super) fn emit_block_hessian<P: FnMut(usize, usize, f64)>(&self, data: Option<(&[f64], f64, &[f64], &Local)>, push: &mut P) {
         let low = |a: usize, b: usize, v: f64, push: &mut P| if a >= b { push(a, b, v) } else { push(b, a, v) };
         let sigma = data.map(|d| d.1).unwrap_or(0.0);
+        for (seg, a, cols, ku, ukv) in self.rate_terms(data.map(|d| d.0)) {
+            let (f, s) = (self.frac[seg], data.map(|d| self.seg_s(d.0, seg)).unwrap_or(1.0));
+            let c = sigma * self.rho[a] * 4.0 / f;
+            for i in 0..cols.len() {
+                for j in 0..=i {
+                    low(cols[i], cols[j], c / s * self.stiffness.get(i, j), push);
+                }
+            }
+            if let Some(sc) = self.s_col(seg) {
+                for (&col, &k) in cols.iter().zip(&ku) {
+                    low(sc, col, -c / (s * s) * k, push);
+                }
+                push(sc, sc, c / (s * s * s) * ukv);
+            }
+        }
         for SoftTerm { weight: w, e, grad: ge, second } in self.soft_terms(data.map(|d| d.0)) {
             for (ia, &(ca, va)) in ge.iter().enumerate() {
                 for &(cb, vb) in &ge[..=ia] {

@@ -144,6 +144,10 @@ pub struct Spec {
     pub hull: Vec<HullBound>,
     /// Soft final values: a penalty in the cost instead of a hard goal (no rows of its own).
     pub soft_goal: Vec<SoftGoal>,
+    /// Weights `rho_a >= 0` of a force-rate penalty, one per actuated joint (empty: none): the
+    /// cost gains `sum_a rho_a sum_k int_{segment k} (du_a/dt)^2 dt`, each segment on its own (no
+    /// term across a junction). A regularization for singular arcs (docs/theory.md §7).
+    pub rate_weights: Vec<f64>,
 }
 
 /// One transcribed NLP.
@@ -161,6 +165,10 @@ pub struct Nlp {
     wn: Vec<f64>,
     /// Effort weights per actuated joint.
     r: Vec<f64>,
+    /// Force-rate weights per actuated joint (empty: no rate penalty) and the segment's exact
+    /// stiffness `K_ij = int_{-1}^{1} l_i'(tau) l_j'(tau) dtau` (n x n; empty without the penalty).
+    rho: Vec<f64>,
+    stiffness: Mat,
     /// Segment fractions `f_seg` (of `tf`).
     frac: Vec<f64>,
     /// The phase of every segment (empty: the boundaries are fixed).
@@ -251,6 +259,15 @@ impl Nlp {
         if r.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
             return invalid!("effort_weights must be finite and >= 0, got {r:?}");
         }
+        let rho: Vec<f64> = spec.rate_weights.clone();
+        if !rho.is_empty() && rho.len() != act.len() {
+            return invalid!("rate_weights needs one weight per actuated joint ({}), got {}", act.len(), rho.len());
+        }
+        if rho.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+            return invalid!("rate_weights must be finite and >= 0, got {rho:?}");
+        }
+        let rho = if rho.iter().any(|&x| x > 0.0) { rho } else { vec![] };
+        let stiffness = if rho.is_empty() { Mat::zeros(0, 0) } else { segment_stiffness(&grid, &dtau)? };
         if !(spec.time_weight.is_finite() && spec.time_weight >= 0.0) {
             return invalid!("time_weight must be finite and >= 0, got {}", spec.time_weight);
         }
@@ -352,6 +369,8 @@ impl Nlp {
             layout,
             act,
             r,
+            rho,
+            stiffness,
             grid,
             dtau2: dtau.matmul(&dtau),
             dtau,
@@ -648,6 +667,26 @@ impl Nlp {
         let qm = self.seg_mat(z, 0, set.seg);
         (set.rq.apply(&qm, set.n_pts), set.rx.matmul(&qm))
     }
+}
+
+/// `K_ij = int_{-1}^{1} l_i'(tau) l_j'(tau) dtau` of the grid's Lagrange basis, exact: `p'` of an
+/// interpolant `p` is the interpolant of `D_tau p` (degree `n - 2`), so `l_j'(x) = sum_i
+/// l_i(x) D_ij`, integrated by the `n`-point Gauss–Legendre rule (exact to degree `2n - 1`).
+fn segment_stiffness(grid: &Grid, dtau: &Mat) -> Result<Mat> {
+    let n = grid.nodes().len();
+    let rule = crate::quadrature::gauss(&crate::recurrence::Legendre, n)?;
+    let mut k = Mat::zeros(n, n);
+    for (&x, &wx) in rule.nodes.iter().zip(&rule.weights) {
+        let e = grid.evaluation_row(x)?;
+        let de = dtau.matvec_t(&e); // de_j = sum_i e_i D_ij = l_j'(x)
+        for i in 0..n {
+            for j in 0..n {
+                let t = k.get(i, j) + wx * de[i] * de[j];
+                k.set(i, j, t);
+            }
+        }
+    }
+    Ok(k)
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {

@@ -19,7 +19,7 @@ impl Nlp {
                 }
                 j += 0.5 * self.seg_s(z, self.seg_of(g)) * jg;
             }
-            return Ok(j + self.spec.time_weight * s + self.soft_objective(z));
+            return Ok(j + self.spec.time_weight * s + self.soft_objective(z) + self.rate_objective(z));
         }
         let mut j = 0.0;
         for g in 0..self.layout.n_nodes {
@@ -28,7 +28,15 @@ impl Nlp {
                 j += self.wn[g] * self.r[a] * u * u;
             }
         }
-        Ok(0.5 * s * j + self.spec.time_weight * s + self.soft_objective(z))
+        Ok(0.5 * s * j + self.spec.time_weight * s + self.soft_objective(z) + self.rate_objective(z))
+    }
+
+    /// The force-rate penalty's part of [`Nlp::objective`] (0 without one): a regularization,
+    /// not the problem's cost.
+    pub fn regularization(&self, z: &[f64]) -> Result<f64> {
+        self.check_z(z)?;
+        self.check_scales(z)?;
+        Ok(self.rate_objective(z))
     }
 
     pub fn gradient(&self, z: &[f64]) -> Result<Vec<f64>> {
@@ -52,6 +60,7 @@ impl Nlp {
                 grad[self.layout.tf()] = self.spec.time_weight;
             }
             self.soft_gradient(z, &mut grad);
+            self.rate_gradient(z, &mut grad);
             return Ok(grad);
         }
         let mut sum = 0.0;
@@ -66,6 +75,7 @@ impl Nlp {
             grad[self.layout.tf()] = 0.5 * sum + self.spec.time_weight;
         }
         self.soft_gradient(z, &mut grad);
+        self.rate_gradient(z, &mut grad);
         Ok(grad)
     }
 
