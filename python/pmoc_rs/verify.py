@@ -50,9 +50,10 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     ``[0, tf]``, restarted 8.8e-8).
 
 ``bounds``
-    The worst violation of the stored problem's box bounds on ``q``, ``q'``, ``u`` and of its
-    path constraints (a tip coordinate outside its bounds, a tip inside a keep-out circle, in
-    length units; end points by :func:`link_ends`) at the check times, between the nodes too.
+    The worst violation of the stored problem's box bounds on ``q``, ``q'``, ``u`` (relative to
+    ``max(1, |bound|)``, as the residual is relative to its scale) and of its path constraints (a
+    tip coordinate outside its bounds, a tip inside a keep-out circle, in length units; end points
+    by :func:`link_ends`) at the check times, between the nodes too.
 
 ``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``),
 every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`) and no bound or path constraint is
@@ -238,7 +239,7 @@ class Certificate:
             f"worst at t = {self.residual_worst_time:.4g}); nodes {g(self.residual_nodes_rel)} rel",
             f"  boundary   {g(self.boundary_error)} ({self.boundary_source}: "
             + ", ".join(f"{k} {g(v)}" for k, v in self.boundary.items()) + ")",
-            f"  bounds     worst violation {g(self.bound_violation)} (q, q', u and path constraints at the check times)",
+            f"  bounds     worst violation {g(self.bound_violation)} (q, q', u relative to max(1, |bound|), and path constraints, at the check times)",
             f"  cost       stored {self.cost_stored:.10g}, recomputed {self.cost_recomputed:.10g} (diff {g(self.cost_error)})",
             "  accuracy   " + (f"cost {format_cost(self.cost_stored, self.cost_uncertainty)} "
                                f"(uncertainty {g(self.cost_uncertainty)}: {self.cost_digits} significant digits)"
@@ -334,8 +335,11 @@ def _violations(sol, ev: Dict[str, np.ndarray]) -> List[Tuple[str, np.ndarray]]:
         lo, hi = b
         cols = act if key == "u_bounds" else np.ones(lo.size, bool)
         if np.any(cols) and values.shape[0]:
-            over = np.maximum(values[:, cols] - hi[cols], lo[cols] - values[:, cols])
-            out.append((key[0], np.max(over, axis=1)))
+            # Relative to the bound's size (at least 1), as the residual is to its scale: a force
+            # limit of 50 N held to 1e-6 N would be 50 times stricter than the dynamics themselves.
+            up = (values[:, cols] - hi[cols]) / np.maximum(1.0, np.abs(np.where(np.isfinite(hi[cols]), hi[cols], 1.0)))
+            down = (lo[cols] - values[:, cols]) / np.maximum(1.0, np.abs(np.where(np.isfinite(lo[cols]), lo[cols], 1.0)))
+            out.append((key[0], np.max(np.maximum(up, down), axis=1)))
     if prob.path_constraints:
         ends = link_ends(sol.chain, ev["q"])
         for c in prob.path_constraints:
