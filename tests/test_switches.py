@@ -548,3 +548,22 @@ def test_optys_variable_duration_pendulum_certifies_below_optys_cost() -> None:
     assert r.solution.cost == pytest.approx(12.32805263, rel=1e-7)
     assert r.solution.cost < OPTY_VARIABLE_DURATION_COST * (1 - 0.4)
     assert np.max(np.abs(r.solution.u)) <= 2.0 + 1e-9
+
+
+@pytest.mark.slow
+def test_optys_cart_double_pendulum_certifies_through_its_singular_arc() -> None:
+    """opty's minimum-time double pendulum on a cart (examples/opty_double_pendulum_on_cart.toml):
+    the force is off its bounds over a singular arc; the refinement from rest switches the force-rate
+    penalty on after round 0, and certifies at 2.890538 (~68 s, 5 rounds, 6 phases) below the
+    2.924255 opty stores, with a cost_uncertainty (4.7e-4, the penalty's value included) that
+    covers the 2.890126760 bench/singular_arc.py certifies with phases placed by hand."""
+    p = pm.problems.load(EXAMPLES / "opty_double_pendulum_on_cart.toml")
+    sol = pm.solve(p, guess="rest", refine=True, time_budget=150)
+    cert = pm.verify(sol)
+    assert cert.certified, cert.reasons
+    assert sol.cost < 2.924255
+    assert sol.timings["regularization"] > 0.0
+    assert sol.cost_uncertainty is not None and sol.cost_uncertainty >= sol.timings["regularization"]
+    assert abs(sol.cost - 2.890126760) <= sol.cost_uncertainty
+    assert sol.cost == pytest.approx(2.8905379707, rel=1e-8)
+    assert np.max(np.abs(sol.u[:, 0])) <= 50.0 * (1 + 1e-6)
