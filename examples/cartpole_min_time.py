@@ -15,6 +15,7 @@ import numpy as np
 
 import pmoc_rs as pm
 from pmoc_rs.plotting import plot_solution
+from pmoc_rs.verify import format_cost
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 # A cart (prismatic joint, carriage of mass 1) carrying a unit rod; only the cart is pushed.
@@ -30,5 +31,6 @@ assert cert.certified and cert.bound_violation <= 1e-6
 u = sol.u_at(np.linspace(0.0, sol.tf, 20001))[:, 0]
 sol.save(out / "cartpole-min-time.npz")
 plot_solution(sol, out / "cartpole-min-time.png")
-print(f"certified yes: cost {sol.cost:.10g}, tf {sol.tf:.6g}, max |u| {np.abs(u).max():.12g}, "
+# The cost to the digits its uncertainty allows (6e-8: 7 digits; the tenth digit moves with round-off).
+print(f"certified yes: cost {format_cost(sol.cost, sol.cost_uncertainty or float('nan'))}, tf {sol.tf:.6g}, max |u| {np.abs(u).max():.12g}, "
       f"cart ends at x = {sol.q[-1, 0]:.4f}, {sol.t.size} nodes")

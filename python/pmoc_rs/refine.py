@@ -58,8 +58,8 @@ the force), every round minimizes the cost plus ``rho sum_segments int (du/dt)^2
 RATE_KAPPA * time_weight * tf^2 / U^2`` (``U`` the force's larger bound, ``tf`` the last converged
 round's): the penalty vanishes with its gradient wherever the force is constant per segment (a
 bang-bang optimum on boundaries that moved onto its switches is unchanged), damps the ringing, and
-is added to ``cost_uncertainty`` (its value at the result, ``timings["regularization"]``; the cost reported is
-the problem's own).
+is added to ``cost_uncertainty`` (its value at the result, ``timings["regularization"]``; the cost
+reported is the problem's own).
 
 A certified result gets ``cost_uncertainty``: a bounded one on a fixed mesh is first polished on
 its own mesh (bounds exact, tolerance 1e-12; kept when it certifies too), then re-solved with a
@@ -134,6 +134,8 @@ def _phase_arcs(found: Sequence[Any], tf: float) -> List[Any]:
         else:
             out.append(a)
     return sorted(out, key=lambda a: (a.start, a.kind, a.joint))
+
+
 #: The cost check (cost_uncertainty) re-solves a certified result with this many more nodes per
 #: segment (a quarter more, at least 2), warm-started, when it has at most CHECK_MAX_NODES nodes.
 CHECK_MAX_NODES = 600
