@@ -136,3 +136,19 @@ def test_box_bounds_are_certified_relative_to_their_size() -> None:
         assert c.certified is ok, (delta, c.reasons)
         assert c.bound_violation == pytest.approx(delta / lim, rel=0.05)
     assert math.isfinite(cert.bound_violation)
+
+
+def test_states_bounds_cap_the_degree_in_a_refinement_as_everywhere_does() -> None:
+    """A p-refinement with bounds="states" stops raising the degree at the hull rows' limit (24
+    nodes per segment) instead of failing on it."""
+    from pmoc_rs.options import Refinement
+
+    p = carriage(track="q = [[-1.5], [0.05]]")
+    sol = pm.solve(p, method="ode", n=22, segments=2, guess="linear", bounds="states",
+                   refine=Refinement(strategy="p", max_rounds=3), time_budget=60)
+    assert max(r["n"] for r in sol.refinement) <= 24
+
+
+def test_non_numeric_rate_weights_are_bad_input() -> None:
+    with pytest.raises(InvalidInput, match="rate_weights"):
+        build_core(carriage(), "ode", 8, rate_weights=("a",))

@@ -282,7 +282,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
 
     Refinement(certify_tol, strategy, max_rounds, max_nodes, stall)  # the one check of these options
     clock = as_budget(time_budget, SOLVE_BUDGET).clock()
-    max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") == "everywhere" else 10**9
+    max_n = MAX_HULL_NODES if solve_kwargs.get("bounds") in ("everywhere", "states") else 10**9
     phases: Any = solve_kwargs.pop("phases", None)  # the phase of each segment once boundaries move
     start = time.perf_counter()
     bounds = segment_fractions(segments)
@@ -290,7 +290,7 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
     own_wall = "max_wall_time" not in solve_kwargs
     # Phased rounds keep the bounds on the whole interpolant when a state bound is active (or the
     # caller asked for it); on input arcs alone the nodes' bounds (module notes, switches).
-    hull_phases = solve_kwargs.get("bounds") == "everywhere"
+    hull_phases = solve_kwargs.get("bounds") in ("everywhere", "states")
     # The force-rate penalty (module notes, singular arcs): on from the round after one whose
     # unweighted bounded force is off its bounds between two arcs over SINGULAR_MIN_LENGTH of tf;
     # its reference duration the last converged round's.
@@ -342,8 +342,6 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
         round_certs[id(sol)] = cert
         certified = bool(cert.certified and sol.success)
         found = sol.arcs  # [] for dmoc
-        if sol.success and (rate_tf or _singular_stretch(problem, found, sol.tf)):
-            rate_tf.append(float(sol.tf))
         on_phases = _phase_arcs(found, sol.tf)  # the arcs a switch round would put phases on
         # Switches inside segments, or a switching structure that differs from the phases (a
         # phase collapsed onto a jump): the next round moves boundaries onto them (module notes).
@@ -378,6 +376,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
             jump = anchor[0] <= certify_tol and cert.residual_rel > max(_JUMP * anchor[0], certify_tol)
         rejected = anchor[1] is not None and (not sol.success or (not certified and jump))
         rounds[-1] = rounds[-1].with_(rejected=bool(rejected))
+        if sol.success and not rejected and (rate_tf or _singular_stretch(problem, found, sol.tf)):
+            rate_tf.append(float(sol.tf))
         if sol.success and cert.residual_rel < best[0]:
             best = (float(cert.residual_rel), sol, r)
         if certified and best_certified[1] is None:
@@ -479,7 +479,8 @@ def solve_refined(problem: Any, *, method: str, n: int, grid: str, metric: str, 
                                                       clock.left(), max_n,
                                                       float(solve_kwargs.get("tol", polished_tol)))
         if uncertainty is not None:
-            # The force-rate penalty moved the optimum by at most about its own value (module notes).
+            # The force-rate penalty moved the optimum by about its own value (module notes: an
+            # estimate, measured twice within 2 %; not a bound where it dominates the cost's curvature).
             uncertainty = float(uncertainty) + float(sol.timings.get("regularization", 0.0))
         rounds[-1] = rounds[-1].with_(cost_check=how)
     # A new Solution: the rounds' own Solutions (kept by callers, e.g. as warm starts) stay as solved.

@@ -144,7 +144,7 @@ def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str =
     ``metric`` and ``quadrature_points``); ``bounds="everywhere"`` adds the Bernstein hull rows
     (box bounds between the nodes, :func:`hull_bounds`), ``"states"`` those of ``q`` and ``v`` only; ``phases`` (one entry per segment,
     :func:`check_phases`) lets the phase boundaries move; ``rate_weights`` (one per actuated joint,
-    or empty) adds the force-rate penalty (a regularization: :data:`RATE_WEIGHT`)."""
+    or empty) adds the force-rate penalty (a regularization: :data:`pmoc_rs.refine.RATE_KAPPA`)."""
     meth = as_method(method, metric, quadrature_points)
     bounds = check_choice("bounds", bounds, BOUNDS)
     if memory_limit is not None and not (isinstance(memory_limit, (int, float)) and memory_limit > 0):
@@ -157,8 +157,11 @@ def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str =
     meth.check(problem, phases, hull)
     if meth.supports_segments:
         phases = check_phases(phases, n_segments)
-    rate_weights = tuple(rate_weights)
     n_act = int(np.count_nonzero(problem.chain.actuated))
+    try:
+        rate_weights = tuple(float(x) for x in rate_weights)
+    except (TypeError, ValueError):
+        raise InvalidInput(f"rate_weights must be {n_act} finite weights >= 0 (one per actuated joint), got {rate_weights!r}") from None
     if rate_weights and (len(rate_weights) != n_act or not all(np.isfinite(x) and x >= 0 for x in rate_weights)):
         raise InvalidInput(f"rate_weights must be {n_act} finite weights >= 0 (one per actuated joint), got {list(rate_weights)!r}")
     return meth.build(problem, n, grid, segments, phases, hull, rate_weights)

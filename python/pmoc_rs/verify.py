@@ -56,8 +56,8 @@ Certificate fields (all maxima are over joints and times; angles in radians):
     by :func:`link_ends`) at the check times, between the nodes too.
 
 ``certified`` is True when the relative off-grid residual is ``<= tol`` (default ``1e-6``),
-every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`) and no bound or path constraint is
-violated by more than ``1e-6`` (:data:`BOUND_TOL`), and, when the replay is run, the restarted
+every boundary error is ``<= 1e-8`` (:data:`BOUNDARY_TOL`) and no box bound is violated by more
+than ``1e-6 max(1, |bound|)`` nor a path constraint by more than ``1e-6`` (:data:`BOUND_TOL`), and, when the replay is run, the restarted
 replay is within ``1e-5`` (:data:`RESTART_TOL`). The whole-horizon replay and the cost check are
 reported, not required: a chaotic system can amplify a certified residual of ``1e-7`` into a
 visible replay drift, and that is information, not a contradiction.
@@ -81,8 +81,8 @@ __all__ = ["verify", "Certificate", "cost_digits", "format_cost", "RESTART_TOL",
 
 #: Largest boundary-condition error a certified solution may have.
 BOUNDARY_TOL = 1e-8
-#: Largest violation of a box bound (on q, v = q', u) or a path constraint between the nodes of a
-#: certified solution.
+#: Largest violation between the nodes of a certified solution: of a box bound (on q, v = q', u),
+#: relative to ``max(1, |bound|)``; of a path constraint, in length units.
 BOUND_TOL = 1e-6
 _RTOL = 1e-12
 _ATOL = 1e-12

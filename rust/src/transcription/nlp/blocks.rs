@@ -162,7 +162,7 @@ impl Nlp {
         }
         let n = layout.nodes_per_segment;
         if n > MAX_HULL_NODES {
-            return invalid!("bounds=\"everywhere\" needs at most {MAX_HULL_NODES} nodes per segment, got n = {n} (use more segments)");
+            return invalid!("bounds kept between the nodes (\"everywhere\" or \"states\") need at most {MAX_HULL_NODES} nodes per segment, got n = {n} (use more segments)");
         }
         let mut cols = Vec::new();
         for (i, h) in spec.hull.iter().enumerate() {
