@@ -157,13 +157,12 @@ def build_core(problem: Problem, method: Union[str, Method], n: int, grid: str =
     meth.check(problem, phases, hull)
     if meth.supports_segments:
         phases = check_phases(phases, n_segments)
-    n_act = int(np.count_nonzero(problem.chain.actuated))
+    # Their number and signs are checked where the penalty is built (the Rust NLP); here only that
+    # they are numbers at all.
     try:
         rate_weights = tuple(float(x) for x in rate_weights)
     except (TypeError, ValueError):
-        raise InvalidInput(f"rate_weights must be {n_act} finite weights >= 0 (one per actuated joint), got {rate_weights!r}") from None
-    if rate_weights and (len(rate_weights) != n_act or not all(np.isfinite(x) and x >= 0 for x in rate_weights)):
-        raise InvalidInput(f"rate_weights must be {n_act} finite weights >= 0 (one per actuated joint), got {list(rate_weights)!r}")
+        raise InvalidInput(f"rate_weights must be numbers, one weight >= 0 per actuated joint, got {rate_weights!r}") from None
     return meth.build(problem, n, grid, segments, phases, hull, rate_weights)
 
 
